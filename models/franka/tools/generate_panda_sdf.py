@@ -1,0 +1,466 @@
+#!/usr/bin/env python3
+"""Generates ../panda_arm_hand.sdf (Franka Panda arm + hand, primitives only).
+
+The SDF file is the deliverable; this script only exists so that the link
+geometry, the inertias derived from it, and the joint parameters stay
+consistent when somebody edits them.  Run it with the project venv:
+
+    .venv/bin/python models/franka/tools/generate_panda_sdf.py
+
+Kinematics: the public Franka Panda (== FR3) joint origins (modified DH,
+Craig convention), every joint axis = +z of the child link frame.
+Inertias: each link's mass (close to the published identified masses) is
+spread uniformly over that link's collision primitives, so centres of mass
+lie inside the geometry and the tensors are positive definite.
+"""
+
+import math
+import os
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.tree import SpatialInertia
+
+PI = math.pi
+HERE = os.path.dirname(os.path.abspath(__file__))
+OUT = os.path.join(os.path.dirname(HERE), "panda_arm_hand.sdf")
+
+WHITE = (0.92, 0.92, 0.92, 1.0)
+DARK = (0.15, 0.15, 0.15, 1.0)
+PAD_DARK = (0.06, 0.06, 0.06, 1.0)
+
+R_ARM = 0.06      # radius of the main link cylinders / joint housings.
+R_WRIST = 0.055
+
+# Reflected inertia I_refl = rotor_inertia * gear_ratio^2 (see comment in
+# the SDF header).
+GEAR = 100.0
+REFL_BIG = 0.2      # kg m^2, joints 1-4
+REFL_SMALL = 0.05   # kg m^2, joints 5-7
+FINGER_GEAR = 10.0
+REFL_FINGER = 0.05  # kg (prismatic), each finger
+
+# Finger pad (on the inner face of each finger, in the finger frame whose
+# origin is at hand z = 0.0584 and whose +y points away from the other
+# finger's closing direction, i.e. inner face at y = 0 when q = 0).
+PAD_X, PAD_Y, PAD_Z = 0.020, 0.008, 0.024
+PAD_Z0 = 0.038                     # pad spans z in [0.038, 0.062]
+FINGER_LEN = 0.062
+
+# ---------------------------------------------------------------------------
+# primitive helpers.  A primitive is a dict with: kind, size, X (RigidTransform
+# in the link frame), color, collide (bool), inertial (bool).
+
+
+def _R_from_axis(d):
+    d = np.asarray(d, float)
+    d = d / np.linalg.norm(d)
+    return RotationMatrix.MakeFromOneVector(d, 2)
+
+
+def cyl(a, b, r, color=WHITE, collide=True, inertial=True, rpy_override=None):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    L = float(np.linalg.norm(b - a))
+    if rpy_override is not None:
+        R = RotationMatrix(RollPitchYaw(rpy_override))
+    else:
+        R = _R_from_axis(b - a)
+    return dict(kind="cylinder", r=r, L=L, X=RigidTransform(R, (a + b) / 2),
+                color=color, collide=collide, inertial=inertial)
+
+
+def cap(a, b, r, color=WHITE, collide=True, inertial=True):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    L = float(np.linalg.norm(b - a))
+    return dict(kind="capsule", r=r, L=L,
+                X=RigidTransform(_R_from_axis(b - a), (a + b) / 2),
+                color=color, collide=collide, inertial=inertial)
+
+
+def box(lo, hi, color=WHITE, collide=True, inertial=True, name=None):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return dict(kind="box", size=hi - lo, X=RigidTransform((lo + hi) / 2),
+                color=color, collide=collide, inertial=inertial, name=name)
+
+
+def sph(c, r, color=WHITE, collide=True, inertial=True):
+    return dict(kind="sphere", r=r, X=RigidTransform(np.asarray(c, float)),
+                color=color, collide=collide, inertial=inertial)
+
+
+def ring(center, axis, r, thickness):
+    """Dark joint band (visual only) centred at `center` along `axis`."""
+    c = np.asarray(center, float)
+    d = np.asarray(axis, float) / np.linalg.norm(axis)
+    return cyl(c - d * thickness / 2, c + d * thickness / 2, r, color=DARK,
+               collide=False, inertial=False)
+
+
+def caps_on(center, axis, r, length, t=0.006):
+    """Dark end caps on a joint housing of given length along axis."""
+    c = np.asarray(center, float)
+    d = np.asarray(axis, float) / np.linalg.norm(axis)
+    out = []
+    for s in (+1, -1):
+        e = c + s * d * (length / 2)
+        # dark disk, then a smaller white disk proud of it: reads as a ring.
+        out.append(cyl(e - s * d * 0.002, e + s * d * (t - 0.002), r * 0.92,
+                       color=DARK, collide=False, inertial=False))
+        out.append(cyl(e, e + s * d * (t - 0.001), r * 0.72,
+                       color=WHITE, collide=False, inertial=False))
+    return out
+
+
+def volume(p):
+    if p["kind"] == "cylinder":
+        return PI * p["r"] ** 2 * p["L"]
+    if p["kind"] == "capsule":
+        return PI * p["r"] ** 2 * p["L"] + 4.0 / 3.0 * PI * p["r"] ** 3
+    if p["kind"] == "sphere":
+        return 4.0 / 3.0 * PI * p["r"] ** 3
+    if p["kind"] == "box":
+        return float(np.prod(p["size"]))
+    raise ValueError(p["kind"])
+
+
+def spatial_inertia(p, m):
+    if p["kind"] == "cylinder":
+        M = SpatialInertia.SolidCylinderWithMass(m, p["r"], p["L"], [0, 0, 1])
+    elif p["kind"] == "capsule":
+        M = SpatialInertia.SolidCapsuleWithMass(m, p["r"], p["L"], [0, 0, 1])
+    elif p["kind"] == "sphere":
+        M = SpatialInertia.SolidSphereWithMass(m, p["r"])
+    else:
+        M = SpatialInertia.SolidBoxWithMass(m, *p["size"])
+    M = M.ReExpress(p["X"].rotation())
+    return M.Shift(-p["X"].translation())
+
+
+def link_inertia(prims, mass):
+    ps = [p for p in prims if p["inertial"]]
+    vols = np.array([volume(p) for p in ps])
+    total = None
+    for p, v in zip(ps, vols):
+        M = spatial_inertia(p, mass * v / vols.sum())
+        if total is None:
+            total = M
+        else:
+            total += M
+    com = total.get_com()
+    I = total.Shift(com).CalcRotationalInertia().CopyToFullMatrix3()
+    assert np.all(np.linalg.eigvalsh(I) > 0)
+    return com, I
+
+
+# ---------------------------------------------------------------------------
+# link geometry, each in its own link frame (= the frame of its inboard joint).
+
+Z, Y, X = [0, 0, 1], [0, 1, 0], [1, 0, 0]
+
+LINKS = {}
+
+# link0: base.  joint1 at z = 0.333.
+LINKS["panda_link0"] = dict(mass=2.9, prims=[
+    cyl([0, 0, 0.0], [0, 0, 0.14], 0.075),
+    box([-0.19, -0.06, 0.0], [-0.04, 0.06, 0.11]),          # cable socket block
+    cyl([0, 0, 0.0], [0, 0, 0.012], 0.095, color=DARK, collide=False,
+        inertial=False),                                    # dark foot plate
+    ring([0, 0, 0.146], Z, 0.068, 0.014),                  # joint1 band
+])
+
+# link1: shoulder column, frame at the joint2 centre (z up, joint2 axis = +y).
+LINKS["panda_link1"] = dict(mass=4.97, prims=[
+    cyl([0, 0, -0.180], [0, 0, 0.0], R_ARM),
+    sph([0, 0, 0], R_ARM, collide=False),
+])
+
+# link2: joint2 housing (axis +z) + lower half of the upper arm (along -y).
+LINKS["panda_link2"] = dict(mass=0.65, prims=[
+    cyl([0, 0, -0.065], [0, 0, 0.065], R_ARM),
+    cyl([0, 0, 0], [0, -0.150, 0], R_ARM),
+] + caps_on([0, 0, 0], Z, R_ARM, 0.13))
+
+# link3: upper half of the upper arm (along -z back to joint2) + elbow.
+#        joint4 at (0.0825, 0, 0), axis -y.
+LINKS["panda_link3"] = dict(mass=3.23, prims=[
+    cyl([0, 0, -0.166], [0, 0, 0.0], R_ARM),
+    cap([0, 0, 0], [0.0825, 0, 0], R_ARM),
+    ring([0, 0, -0.158], Z, R_ARM + 0.003, 0.014),          # joint3 band
+])
+
+# link4: joint4 housing (axis +z) + elbow bend back to the forearm axis
+#        (x = -0.0825) pointing +y.  joint5 at (-0.0825, 0.384, 0).
+LINKS["panda_link4"] = dict(mass=3.59, prims=[
+    cyl([0, 0, -0.065], [0, 0, 0.065], R_ARM),
+    cap([0, 0, 0], [-0.0825, 0.0, 0], R_WRIST),
+    cap([-0.0825, 0, 0], [-0.0825, 0.115, 0], R_WRIST),
+] + caps_on([0, 0, 0], Z, R_ARM, 0.13))
+
+# link5: forearm, frame at the wrist (z along the forearm towards the wrist).
+#        joint6 at origin, axis -y.
+LINKS["panda_link5"] = dict(mass=1.23, prims=[
+    cyl([0, 0, -0.270], [0, 0, -0.02], R_WRIST),
+    cap([0, 0.03, -0.215], [0, 0.03, -0.07], 0.045),          # forearm fairing
+    ring([0, 0, -0.262], Z, R_WRIST + 0.004, 0.014),        # joint5 band
+])
+
+# link6: wrist housing (axis +z) + arm to joint7 at (0.088, 0, 0), axis -y.
+LINKS["panda_link6"] = dict(mass=1.67, prims=[
+    cyl([0, 0, -0.06], [0, 0, 0.06], R_WRIST),
+    cap([0, 0, 0], [0.088, 0, 0], 0.05),
+    cyl([0.088, 0.05, 0], [0.088, -0.005, 0], 0.05),
+] + caps_on([0, 0, 0], Z, R_WRIST, 0.12))
+
+# link7: flange stack, z out of the flange, flange face at z = 0.107.
+LINKS["panda_link7"] = dict(mass=0.74, prims=[
+    cyl([0, 0, 0.012], [0, 0, 0.088], 0.048),
+    box([0.0, -0.035, 0.02], [0.062, 0.035, 0.075]),         # pilot-button block
+    ring([0, 0, 0.006], Z, 0.05, 0.012),                    # joint7 band
+    cyl([0, 0, 0.088], [0, 0, 0.107], 0.040, color=DARK),    # flange
+])
+
+# hand: frame = flange rotated -pi/4 about z; fingers move along +-y.
+LINKS["panda_hand"] = dict(mass=0.73, prims=[
+    cyl([0, 0, 0.0], [0, 0, 0.010], 0.042, color=DARK),
+    box([-0.028, -0.080, 0.010], [0.028, 0.080, 0.058]),
+    cyl([-0.028, 0.080, 0.034], [0.028, 0.080, 0.034], 0.024),
+    cyl([-0.028, -0.080, 0.034], [0.028, -0.080, 0.034], 0.024),
+])
+
+
+def finger_prims():
+    return [
+        # finger body, behind the pad; inner face of the body at y = 0.008.
+        box([-0.010, 0.008, 0.0], [0.010, 0.022, FINGER_LEN], color=DARK),
+        # finger root, wider, sits against the hand.
+        box([-0.012, 0.010, 0.0], [0.012, 0.026, 0.014], color=DARK),
+        # the pad, inner face at y = 0.
+        box([-PAD_X / 2, 0.0, PAD_Z0], [PAD_X / 2, PAD_Y, PAD_Z0 + PAD_Z],
+            color=PAD_DARK, name="pad"),
+    ]
+
+
+LINKS["panda_leftfinger"] = dict(mass=0.02, prims=finger_prims())
+LINKS["panda_rightfinger"] = dict(mass=0.02, prims=finger_prims())
+
+# ---------------------------------------------------------------------------
+# joints: (name, parent, child, xyz, rpy, type, lower, upper, vel, effort,
+#          damping, rotor_inertia, gear_ratio)
+ARM_LIMITS = [(-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973),
+              (-3.0718, -0.0698), (-2.8973, 2.8973), (-0.0175, 3.7525),
+              (-2.8973, 2.8973)]
+ARM_ORIGINS = [((0, 0, 0.333), (0, 0, 0)),
+               ((0, 0, 0), (-PI / 2, 0, 0)),
+               ((0, -0.316, 0), (PI / 2, 0, 0)),
+               ((0.0825, 0, 0), (PI / 2, 0, 0)),
+               ((-0.0825, 0.384, 0), (-PI / 2, 0, 0)),
+               ((0, 0, 0), (PI / 2, 0, 0)),
+               ((0.088, 0, 0), (PI / 2, 0, 0))]
+ARM_DAMPING = [0.5, 0.5, 0.5, 0.5, 0.2, 0.2, 0.2]
+
+
+def fmt(v):
+    s = f"{v:.12g}"
+    return "0" if s in ("-0", "0") else s
+
+
+def vec(v):
+    return " ".join(fmt(x) for x in v)
+
+
+def pose_str(X):
+    rpy = RollPitchYaw(X.rotation()).vector()
+    return vec(list(X.translation()) + list(rpy))
+
+
+def geom_str(p):
+    if p["kind"] == "cylinder":
+        return (f"<cylinder><radius>{fmt(p['r'])}</radius>"
+                f"<length>{fmt(p['L'])}</length></cylinder>")
+    if p["kind"] == "capsule":
+        return (f"<capsule><radius>{fmt(p['r'])}</radius>"
+                f"<length>{fmt(p['L'])}</length></capsule>")
+    if p["kind"] == "sphere":
+        return f"<sphere><radius>{fmt(p['r'])}</radius></sphere>"
+    return f"<box><size>{vec(p['size'])}</size></box>"
+
+
+PAD_PROPS = """          <drake:proximity_properties>
+            <drake:compliant_hydroelastic/>
+            <drake:hydroelastic_modulus>2.0e6</drake:hydroelastic_modulus>
+            <drake:hunt_crossley_dissipation>4.0</drake:hunt_crossley_dissipation>
+            <drake:relaxation_time>0.01</drake:relaxation_time>
+            <drake:mu_dynamic>1.0</drake:mu_dynamic>
+            <drake:mu_static>1.0</drake:mu_static>
+          </drake:proximity_properties>"""
+
+
+def link_xml(name, spec, pose_rel):
+    com, I = link_inertia(spec["prims"], spec["mass"])
+    out = [f'    <link name="{name}">']
+    if pose_rel is not None:
+        out.append(f'      <pose relative_to="{pose_rel[0]}">'
+                   f'{vec(pose_rel[1])}</pose>')
+    out.append("      <inertial>")
+    out.append(f"        <pose>{vec(com)} 0 0 0</pose>")
+    out.append(f"        <mass>{fmt(spec['mass'])}</mass>")
+    out.append("        <inertia>")
+    out.append(f"          <ixx>{I[0, 0]:.6g}</ixx><ixy>{I[0, 1]:.6g}</ixy>"
+               f"<ixz>{I[0, 2]:.6g}</ixz>")
+    out.append(f"          <iyy>{I[1, 1]:.6g}</iyy><iyz>{I[1, 2]:.6g}</iyz>"
+               f"<izz>{I[2, 2]:.6g}</izz>")
+    out.append("        </inertia>")
+    out.append("      </inertial>")
+    for k, p in enumerate(spec["prims"]):
+        vname = p.get("name") or f"v{k}"
+        out.append(f'      <visual name="{vname}_visual">')
+        out.append(f"        <pose>{pose_str(p['X'])}</pose>")
+        out.append(f"        <geometry>{geom_str(p)}</geometry>")
+        out.append(f"        <material><diffuse>{vec(p['color'])}</diffuse>"
+                   f"</material>")
+        out.append("      </visual>")
+    for k, p in enumerate(spec["prims"]):
+        if not p["collide"]:
+            continue
+        cname = p.get("name") or f"c{k}"
+        out.append(f'      <collision name="{cname}_collision">')
+        out.append(f"        <pose>{pose_str(p['X'])}</pose>")
+        out.append(f"        <geometry>{geom_str(p)}</geometry>")
+        if p.get("name") == "pad":
+            out.append(PAD_PROPS)
+        out.append("      </collision>")
+    out.append("    </link>")
+    return "\n".join(out)
+
+
+def joint_xml(name, parent, child, xyz, rpy, lower, upper, vel, effort, damp,
+              refl, gear, jtype="revolute", axis=(0, 0, 1),
+              expressed_in=None):
+    rotor = refl / gear ** 2
+    ax = (f'<xyz expressed_in="{expressed_in}">' if expressed_in
+          else "<xyz>") + vec(axis) + "</xyz>"
+    return f"""    <joint name="{name}" type="{jtype}">
+      <pose relative_to="{parent}">{vec(list(xyz) + list(rpy))}</pose>
+      <parent>{parent}</parent>
+      <child>{child}</child>
+      <axis>
+        {ax}
+        <limit>
+          <lower>{fmt(lower)}</lower>
+          <upper>{fmt(upper)}</upper>
+          <effort>{fmt(effort)}</effort>
+          <velocity>{fmt(vel)}</velocity>
+        </limit>
+        <dynamics>
+          <damping>{fmt(damp)}</damping>
+        </dynamics>
+      </axis>
+      <drake:rotor_inertia>{rotor:.6g}</drake:rotor_inertia>
+      <drake:gear_ratio>{fmt(gear)}</drake:gear_ratio>
+    </joint>"""
+
+
+HEADER = f"""<?xml version="1.0"?>
+<!--
+  Franka Emika Panda arm + Franka Hand, authored from scratch for the
+  showharness project (primitives only, no meshes).
+
+  GENERATED by models/franka/tools/generate_panda_sdf.py; edit that script
+  and re-run it rather than editing this file by hand.
+
+  Kinematics: public Panda/FR3 joint origins; each joint axis is +z of the
+  child link frame (link frame == frame of its inboard joint).
+    flange (panda_link8) = panda_link7 + (0, 0, 0.107)
+    panda_hand          = flange rotated (0, 0, -pi/4); hand +z = approach.
+    panda_tcp           = panda_hand + (0, 0, 0.1034) (between fingertips).
+    panda_finger_joint1 moves panda_leftfinger  along +y of the hand,
+    panda_finger_joint2 moves panda_rightfinger along -y of the hand,
+    both in [0, 0.04] m, opening width = q1 + q2 (positive effort OPENS).
+
+  panda_link0 is NOT welded here; the scenario welds panda::panda_link0.
+
+  Dynamics choices (picked for a stable discrete plant at dt = 2..4 ms):
+    * masses: near the published identified Panda masses; each link's mass
+      is spread uniformly over its collision primitives to get the CoM and
+      rotational inertia.
+    * joint damping: 0.5 N m s/rad (joints 1-4), 0.2 (5-7), fingers 5 N s/m.
+    * reflected rotor inertia I_refl = drake:rotor_inertia * gear_ratio^2:
+        joints 1-4: {REFL_BIG} kg m^2  (rotor {REFL_BIG / GEAR ** 2:g}, ratio {GEAR:g})
+        joints 5-7: {REFL_SMALL} kg m^2 (rotor {REFL_SMALL / GEAR ** 2:g}, ratio {GEAR:g})
+        fingers:    {REFL_FINGER} kg       (rotor {REFL_FINGER / FINGER_GEAR ** 2:g}, ratio {FINGER_GEAR:g})
+    * effort limits 87 / 12 N m, fingers 100 N: Drake creates one actuator
+      per joint (9 in total, order = joint order below).
+
+  Contact: all links are in the self-ignoring collision filter group
+  "panda_self" (no arm/hand/finger self-contact, pad vs pad included).
+  Only the finger pads carry hydroelastic properties (compliant boxes);
+  every other arm geometry falls back to point contact.
+-->
+<sdf version="1.9">
+  <model name="panda">"""
+
+
+def main():
+    parts = [HEADER]
+    # links 0..7 with poses relative to their inboard joints.
+    parts.append(link_xml("panda_link0", LINKS["panda_link0"], None))
+    for i in range(1, 8):
+        parts.append(link_xml(f"panda_link{i}", LINKS[f"panda_link{i}"],
+                              (f"panda_joint{i}", (0, 0, 0, 0, 0, 0))))
+    for i in range(1, 8):
+        xyz, rpy = ARM_ORIGINS[i - 1]
+        lo, hi = ARM_LIMITS[i - 1]
+        big = i <= 4
+        parts.append(joint_xml(
+            f"panda_joint{i}", f"panda_link{i - 1}", f"panda_link{i}",
+            xyz, rpy, lo, hi, 2.175 if big else 2.61, 87 if big else 12,
+            ARM_DAMPING[i - 1], REFL_BIG if big else REFL_SMALL, GEAR))
+    parts.append("""    <!-- flange frame (panda_link8 in Franka's naming) -->
+    <frame name="panda_link8" attached_to="panda_link7">
+      <pose relative_to="panda_link7">0 0 0.107 0 0 0</pose>
+    </frame>""")
+    parts.append(link_xml("panda_hand", LINKS["panda_hand"],
+                          ("panda_link8", (0, 0, 0, 0, 0, -PI / 4))))
+    parts.append("""    <joint name="panda_hand_joint" type="fixed">
+      <parent>panda_link7</parent>
+      <child>panda_hand</child>
+    </joint>
+    <!-- tool centre point: between the fingertips, +z = approach -->
+    <frame name="panda_tcp" attached_to="panda_hand">
+      <pose relative_to="panda_hand">0 0 0.1034 0 0 0</pose>
+    </frame>""")
+    # fingers: both finger frames sit at hand z = 0.0584 (q = 0); the right
+    # finger frame is rotated by pi about z so the same geometry mirrors.
+    parts.append(link_xml("panda_leftfinger", LINKS["panda_leftfinger"],
+                          ("panda_finger_joint1", (0, 0, 0, 0, 0, 0))))
+    parts.append(link_xml("panda_rightfinger", LINKS["panda_rightfinger"],
+                          ("panda_finger_joint2", (0, 0, 0, 0, 0, 0))))
+    parts.append(joint_xml(
+        "panda_finger_joint1", "panda_hand", "panda_leftfinger",
+        (0, 0, 0.0584), (0, 0, 0), 0.0, 0.04, 0.2, 100, 5.0, REFL_FINGER,
+        FINGER_GEAR, jtype="prismatic", axis=(0, 1, 0),
+        expressed_in="panda_hand"))
+    parts.append(joint_xml(
+        "panda_finger_joint2", "panda_hand", "panda_rightfinger",
+        (0, 0, 0.0584), (0, 0, PI), 0.0, 0.04, 0.2, 100, 5.0, REFL_FINGER,
+        FINGER_GEAR, jtype="prismatic", axis=(0, -1, 0),
+        expressed_in="panda_hand"))
+    members = "\n".join(
+        f"      <drake:member>{n}</drake:member>"
+        for n in [f"panda_link{i}" for i in range(8)]
+        + ["panda_hand", "panda_leftfinger", "panda_rightfinger"])
+    parts.append(f"""    <!-- no self-collision anywhere inside the arm + hand + fingers -->
+    <drake:collision_filter_group name="panda_self">
+{members}
+      <drake:ignored_collision_filter_group>panda_self</drake:ignored_collision_filter_group>
+    </drake:collision_filter_group>
+  </model>
+</sdf>
+""")
+    with open(OUT, "w") as f:
+        f.write("\n".join(parts))
+    print("wrote", OUT)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,3 @@
+"""showharness-drake: Show-Harness as a Drake systems diagram."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,80 @@
+"""The Policy protocol: an observation in, a decision out.
+
+Policies see what a real robot would give them: camera frames, proprioception,
+the task instruction and the history of executed units. Only a policy that
+sets `privileged = True` (the oracle) is also handed simulator ground truth,
+and it gets it explicitly in `Observation.privileged`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from showharness_drake.actions import Action
+from showharness_drake.interpreter import StepResult
+
+
+@dataclasses.dataclass(frozen=True)
+class Proprioception:
+    ee_pose: RigidTransform          # measured tool pose, motion frame
+    ee_setpoint: RigidTransform      # the interpreter's current setpoint
+    gripper_width: float             # measured opening (m)
+    gripper_closed: bool             # last gripper unit was GRASP
+    joint_positions: np.ndarray
+    wrench: np.ndarray               # [torque; force] at the tool, contact proxy
+
+
+@dataclasses.dataclass(frozen=True)
+class HistoryEntry:
+    step: int
+    action: Action
+    result: StepResult | None
+
+
+@dataclasses.dataclass(frozen=True)
+class Observation:
+    step: int
+    time: float
+    task: str                         # the instruction text
+    images: dict[str, np.ndarray]     # camera name -> HxWx3 uint8 RGB
+    proprio: Proprioception
+    history: tuple[HistoryEntry, ...]  # oldest first
+    # Simulator ground truth, only for policies with privileged = True:
+    # model-scoped body name ('block::block') -> world pose.
+    privileged: dict[str, RigidTransform] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Decision:
+    """One or more units to execute in order (more than one is an open-loop
+    chunk), the translation step for them ('fine', 'coarse' or metres), and
+    free-form notes that go into the step log."""
+
+    actions: tuple[Action, ...]
+    step: str | float = "fine"
+    reasoning: str = ""
+    info: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        if not self.actions:
+            raise ValueError("a decision needs at least one action")
+
+
+@runtime_checkable
+class Policy(Protocol):
+    name: str
+    privileged: bool
+
+    def reset(self, task: str, seed: int) -> None:
+        """Start a new episode."""
+
+    def decide(self, observation: Observation) -> Decision:
+        """Choose the next unit(s). Called only by the DecisionSystem."""
+
+
+class PolicyError(RuntimeError):
+    """A policy could not produce a decision (the episode ends, logged)."""

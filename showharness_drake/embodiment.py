@@ -1,0 +1,96 @@
+"""EmbodimentSpec: how semantic units become motion on one robot.
+
+Everything the interpreter g_E needs and nothing about controllers: R_E, the
+step sizes, the safe workspace and per-step limits, and the gripper widths.
+Loaded from YAML (as part of a scenario, or on its own) with yaml_load_typed.
+"""
+
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from showharness_drake.config_errors import ConfigError, load_typed
+
+
+@dataclasses.dataclass
+class WorkspaceBox:
+    """Axis-aligned box in the motion frame that the setpoint may not leave (m)."""
+
+    min: list[float] = dataclasses.field(default_factory=lambda: [0.20, -0.40, 0.0])
+    max: list[float] = dataclasses.field(default_factory=lambda: [0.80, 0.40, 0.60])
+
+
+@dataclasses.dataclass
+class EmbodimentSpec:
+    name: str = "franka"
+    # Arms driven by this embodiment; station ports are named `<arm>.<signal>`.
+    arms: list[str] = dataclasses.field(default_factory=lambda: ["franka"])
+    # R_E as rows of a 3x3 matrix. Its columns are the motion-frame directions
+    # of semantic forward, left and up. The default suits an agent-view camera
+    # that faces the robot from the front: forward (into the image) is -x.
+    semantic_to_motion: list[list[float]] = dataclasses.field(
+        default_factory=lambda: [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
+    fine_step: float = 0.02
+    coarse_step: float = 0.04
+    rotation_step_deg: float = 15.0
+    workspace: WorkspaceBox = dataclasses.field(default_factory=WorkspaceBox)
+    # Lowest allowed setpoint height (m, motion frame): keeps the fingertips
+    # off the table even when the workspace box reaches lower.
+    table_floor: float = 0.01
+    max_translation_per_step: float = 0.06
+    max_rotation_per_step_deg: float = 30.0
+    # The approach axis may not tilt further than this from its initial
+    # direction: keeps the hand from turning up into the arm.
+    max_tilt_deg: float = 75.0
+    gripper_open_width: float = 0.08
+    gripper_closed_width: float = 0.0
+
+    def __post_init__(self):
+        self.validate()
+
+    @property
+    def R_E(self) -> np.ndarray:
+        return np.asarray(self.semantic_to_motion, dtype=float)
+
+    def validate(self) -> None:
+        R = np.asarray(self.semantic_to_motion, dtype=float)
+        if R.shape != (3, 3):
+            raise ConfigError("embodiment.semantic_to_motion", f"must be 3x3, got shape {R.shape}")
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise ConfigError("embodiment.semantic_to_motion",
+                              "must be a rotation matrix (orthonormal, determinant +1)")
+        for name in ("fine_step", "coarse_step", "rotation_step_deg",
+                     "max_translation_per_step", "max_rotation_per_step_deg"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"embodiment.{name}", f"must be positive, got {getattr(self, name)}")
+        lo, hi = np.asarray(self.workspace.min, float), np.asarray(self.workspace.max, float)
+        if lo.shape != (3,) or hi.shape != (3,) or np.any(lo >= hi):
+            raise ConfigError("embodiment.workspace", "min and max must be 3-vectors with min < max")
+        if not self.gripper_closed_width <= self.gripper_open_width:
+            raise ConfigError("embodiment.gripper_open_width",
+                              "must be at least gripper_closed_width")
+        if not self.arms:
+            raise ConfigError("embodiment.arms", "needs at least one arm")
+
+    def workspace_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.asarray(self.workspace.min, dtype=float).copy()
+        hi = np.asarray(self.workspace.max, dtype=float)
+        lo[2] = max(lo[2], self.table_floor)
+        return lo, hi
+
+    def step_for(self, size: str | float) -> float:
+        """'fine' / 'coarse' or an explicit length in metres."""
+        if size == "fine":
+            return self.fine_step
+        if size == "coarse":
+            return self.coarse_step
+        value = float(size)
+        if value <= 0:
+            raise ValueError(f"step size must be positive, got {value}")
+        return value
+
+
+def load_embodiment(path: str | Path) -> EmbodimentSpec:
+    return load_typed(EmbodimentSpec, Path(path), root="embodiment")

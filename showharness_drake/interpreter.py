@@ -1,0 +1,225 @@
+"""The SemanticInterpreter g_E: semantic units in, bounded Cartesian setpoints out.
+
+Implements eq. 4 of the paper,
+
+    s_{t+1} = Pi_E( x_t + sigma_t R_E d_a,  exp(theta_t [R_E r_a]x) Q_t ),
+
+with the setpoint s_t = (x_t, Q_t) held in the Context. `ground()` is the pure
+function; `SemanticInterpreter` is the Drake system that applies it each time
+the DecisionSystem issues a new command. Gripper units bypass the pose update.
+Pi_E here is: clip a translation longer than the per-step limit, clip a
+rotation larger than the per-step limit, and *block* (leave the setpoint
+unchanged) any unit that would take the setpoint out of the workspace box,
+below the table floor, or tilt the hand past max_tilt_deg. Every unit yields a
+StepResult saying what was commanded, what was applied, and why they differ.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from showharness_drake.actions import Action, Unit
+from showharness_drake.embodiment import EmbodimentSpec
+
+STATUS_OK = "ok"
+STATUS_CLIPPED = "clipped"
+STATUS_BLOCKED = "blocked"
+STATUS_GRIPPER = "gripper"
+STATUS_NO_MOTION = "no_motion"  # DONE and STILL
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionCommand:
+    """What the DecisionSystem sends: the `seq`-th unit and its step size (m)."""
+
+    seq: int = 0
+    action: Action | None = None
+    step: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class StepResult:
+    seq: int
+    token: str
+    kind: str
+    step: float
+    commanded_translation: tuple[float, float, float]
+    applied_translation: tuple[float, float, float]
+    commanded_rotation_deg: float
+    applied_rotation_deg: float
+    status: str
+    reason: str = ""
+
+    @property
+    def blocked(self) -> bool:
+        return self.status == STATUS_BLOCKED
+
+    @property
+    def clipped(self) -> bool:
+        return self.status == STATUS_CLIPPED
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def ground(spec: EmbodimentSpec, setpoint: RigidTransform, action: Action, step: float,
+           reference_axis: np.ndarray, seq: int = 0) -> tuple[RigidTransform, StepResult]:
+    """Apply one unit to `setpoint`; returns the new setpoint and what happened.
+
+    `reference_axis` is the hand's approach axis (motion frame) when the
+    episode started; max_tilt_deg is measured from it.
+    """
+    base = dict(seq=seq, token=action.token, kind=action.kind, step=float(step))
+    zero = (0.0, 0.0, 0.0)
+    if action.is_gripper:
+        return setpoint, StepResult(**base, commanded_translation=zero, applied_translation=zero,
+                                    commanded_rotation_deg=0.0, applied_rotation_deg=0.0,
+                                    status=STATUS_GRIPPER)
+    if not (action.is_move or action.is_rotation):
+        return setpoint, StepResult(**base, commanded_translation=zero, applied_translation=zero,
+                                    commanded_rotation_deg=0.0, applied_rotation_deg=0.0,
+                                    status=STATUS_NO_MOTION)
+    R_E = spec.R_E
+    x = setpoint.translation()
+    Q = setpoint.rotation()
+    status, reasons = STATUS_OK, []
+
+    if action.is_move:
+        dx_cmd = step * (R_E @ action.translation_direction())
+        dx = dx_cmd
+        norm = float(np.linalg.norm(dx))
+        if norm > spec.max_translation_per_step + 1e-12:
+            dx = dx * (spec.max_translation_per_step / norm)
+            status = STATUS_CLIPPED
+            reasons.append(f"translation {norm:.3f} m clipped to the per-step limit "
+                           f"{spec.max_translation_per_step:.3f} m")
+        x_new = x + dx
+        lo, hi = spec.workspace_bounds()
+        violations = []
+        for i, axis in enumerate("xyz"):
+            if x_new[i] < lo[i] - 1e-9 and dx[i] < 0:
+                what = "table floor" if i == 2 and lo[2] == spec.table_floor else f"workspace {axis} min"
+                violations.append(f"{axis} {x_new[i]:.3f} m below the {what} {lo[i]:.3f} m")
+            if x_new[i] > hi[i] + 1e-9 and dx[i] > 0:
+                violations.append(f"{axis} {x_new[i]:.3f} m above the workspace {axis} max {hi[i]:.3f} m")
+        if violations:
+            return setpoint, StepResult(
+                **base, commanded_translation=tuple(map(float, dx_cmd)), applied_translation=zero,
+                commanded_rotation_deg=0.0, applied_rotation_deg=0.0, status=STATUS_BLOCKED,
+                reason="would leave the safe workspace: " + "; ".join(violations))
+        new = RigidTransform(Q, x_new)
+        return new, StepResult(**base, commanded_translation=tuple(map(float, dx_cmd)),
+                               applied_translation=tuple(map(float, dx)),
+                               commanded_rotation_deg=0.0, applied_rotation_deg=0.0,
+                               status=status, reason="; ".join(reasons))
+
+    # Rotation: the step is an angle in degrees (the embodiment's rotation_step_deg).
+    theta_cmd = float(step)
+    theta = min(theta_cmd, spec.max_rotation_per_step_deg)
+    if theta < theta_cmd:
+        status = STATUS_CLIPPED
+        reasons.append(f"rotation {theta_cmd:.1f} deg clipped to the per-step limit "
+                       f"{spec.max_rotation_per_step_deg:.1f} deg")
+    axis = R_E @ action.rotation_vector()
+    Q_new = RotationMatrix(AngleAxis(np.radians(theta), axis / np.linalg.norm(axis))) @ Q
+    approach = Q_new.matrix()[:, 2]
+    tilt = np.degrees(np.arccos(np.clip(approach @ reference_axis, -1.0, 1.0)))
+    signed = theta_cmd if action.unit is Unit.ROTATE_CCW else -theta_cmd
+    if tilt > spec.max_tilt_deg + 1e-9:
+        return setpoint, StepResult(
+            **base, commanded_translation=zero, applied_translation=zero,
+            commanded_rotation_deg=signed, applied_rotation_deg=0.0, status=STATUS_BLOCKED,
+            reason=f"would tilt the hand {tilt:.1f} deg, past the limit {spec.max_tilt_deg:.1f} deg")
+    applied = theta if action.unit is Unit.ROTATE_CCW else -theta
+    return RigidTransform(Q_new, x), StepResult(
+        **base, commanded_translation=zero, applied_translation=zero,
+        commanded_rotation_deg=signed, applied_rotation_deg=applied,
+        status=status, reason="; ".join(reasons))
+
+
+@dataclasses.dataclass(frozen=True)
+class _InterpreterState:
+    setpoint: RigidTransform
+    reference_axis: np.ndarray
+    gripper_width: float
+    last_seq: int
+    last_result: StepResult | None
+
+
+class SemanticInterpreter(LeafSystem):
+    """Drake system for one arm.
+
+    Input ``action`` (ActionCommand) and ``<arm>.ee_pose_measured`` (used once,
+    at initialization, to start the setpoint where the hand is). Outputs
+    ``<arm>.ee_pose_command`` (RigidTransform), ``<arm>.gripper_command``
+    (desired width, m) and ``<arm>.step_result`` (the last StepResult, or None).
+    A new command is applied at the first update after its `seq` changes.
+    """
+
+    def __init__(self, spec: EmbodimentSpec, arm: str, update_period: float = 0.005):
+        super().__init__()
+        self._spec = spec
+        self.arm = arm
+        self._action_port = self.DeclareAbstractInputPort(
+            "action", AbstractValue.Make(ActionCommand()))
+        self._measured_port = self.DeclareAbstractInputPort(
+            f"{arm}.ee_pose_measured", AbstractValue.Make(RigidTransform()))
+        initial = _InterpreterState(RigidTransform(), np.array([0.0, 0.0, -1.0]),
+                                    spec.gripper_open_width, 0, None)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
+        ticket = {self.abstract_state_ticket(self._state_index)}
+        self.DeclareAbstractOutputPort(
+            f"{arm}.ee_pose_command", lambda: AbstractValue.Make(RigidTransform()),
+            self._calc_pose_command, prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            f"{arm}.gripper_command", BasicVector(1), self._calc_gripper_command,
+            prerequisites_of_calc=ticket)
+        self.DeclareAbstractOutputPort(
+            f"{arm}.step_result", lambda: AbstractValue.Make(None),
+            self._calc_step_result, prerequisites_of_calc=ticket)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(update_period, 0.0, self._update)
+
+    def _get(self, context) -> _InterpreterState:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def setpoint(self, context) -> RigidTransform:
+        return self._get(context).setpoint
+
+    def _initialize(self, context, state):
+        X = self._measured_port.Eval(context)
+        axis = X.rotation().matrix()[:, 2].copy()
+        state.get_mutable_abstract_state(self._state_index).set_value(
+            _InterpreterState(X, axis, self._spec.gripper_open_width, 0, None))
+        return EventStatus.Succeeded()
+
+    def _update(self, context, state):
+        current = self._get(context)
+        command = self._action_port.Eval(context)
+        if command.action is None or command.seq == current.last_seq:
+            return EventStatus.DidNothing()
+        setpoint, result = ground(self._spec, current.setpoint, command.action, command.step,
+                                  current.reference_axis, seq=command.seq)
+        width = current.gripper_width
+        if command.action.unit is Unit.GRASP:
+            width = self._spec.gripper_closed_width
+        elif command.action.unit is Unit.RELEASE:
+            width = self._spec.gripper_open_width
+        state.get_mutable_abstract_state(self._state_index).set_value(
+            _InterpreterState(setpoint, current.reference_axis, width, command.seq, result))
+        return EventStatus.Succeeded()
+
+    def _calc_pose_command(self, context, output):
+        output.set_value(self._get(context).setpoint)
+
+    def _calc_gripper_command(self, context, output):
+        output.SetAtIndex(0, self._get(context).gripper_width)
+
+    def _calc_step_result(self, context, output):
+        output.set_value(self._get(context).last_result)

@@ -1,0 +1,139 @@
+"""Scenario: everything one station needs, as plain dataclasses loaded from YAML.
+
+The shape follows Drake's hardware_sim scenarios (model directives, a plant
+config, cameras) and adds what this project needs: the arms and their frames,
+the embodiment (R_E, steps, limits), the controller choice, and the decision
+loop's settle tolerances. Load with `load_scenario(path)`; a broken file gets a
+ConfigError naming the field.
+"""
+
+
+import dataclasses
+from pathlib import Path
+
+from pydrake.geometry import RenderEngineVtkParams
+from pydrake.multibody.parsing import ModelDirective
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.sensors import CameraConfig
+
+from showharness_drake.config_errors import ConfigError, load_typed
+from showharness_drake.embodiment import EmbodimentSpec
+
+CONTROLLER_TYPES = ("cartesian_impedance", "diff_ik_joint_pd")
+
+
+@dataclasses.dataclass
+class ArmConfig:
+    """Which model instance and frames make up one arm (`name` prefixes its ports)."""
+
+    name: str = "franka"
+    model_instance: str = "panda"
+    tcp_frame: str = "panda_tcp"
+    arm_joints: list[str] = dataclasses.field(
+        default_factory=lambda: [f"panda_joint{i}" for i in range(1, 8)])
+    finger_joints: list[str] = dataclasses.field(
+        default_factory=lambda: ["panda_finger_joint1", "panda_finger_joint2"])
+    # Initial joint positions (rad); the posture the null-space term holds.
+    home: list[float] = dataclasses.field(
+        default_factory=lambda: [0.0, -0.6, 0.0, -2.2, 0.0, 1.6, 0.785])
+
+    def validate(self):
+        if len(self.home) != len(self.arm_joints):
+            raise ConfigError(f"arms.{self.name}.home",
+                              f"has {len(self.home)} values for {len(self.arm_joints)} arm joints")
+
+
+@dataclasses.dataclass
+class ControllerConfig:
+    """Arm and gripper control. `type` picks the arm controller:
+
+    cartesian_impedance: torque = J^T Lambda (K e - D v) + gravity + null space.
+    diff_ik_joint_pd:    Drake's differential IK integrator -> joint PD + gravity.
+    """
+
+    type: str = "cartesian_impedance"
+    # Cartesian impedance, as natural frequencies of the decoupled task-space
+    # error dynamics (rad/s) with a damping ratio.
+    translational_frequency: float = 14.0
+    rotational_frequency: float = 14.0
+    damping_ratio: float = 1.0
+    nullspace_stiffness: float = 10.0
+    nullspace_damping: float = 2.0
+    # Differential IK + joint PD.
+    diff_ik_time_step: float = 0.005
+    joint_kp: list[float] = dataclasses.field(
+        default_factory=lambda: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0])
+    joint_kd: list[float] = dataclasses.field(
+        default_factory=lambda: [50.0, 50.0, 50.0, 50.0, 15.0, 12.0, 5.0])
+    # Gripper: width servo with a grasp force limit (N, per finger).
+    gripper_force_limit: float = 40.0
+    gripper_kp: float = 2000.0
+    gripper_kd: float = 40.0
+
+    def validate(self):
+        if self.type not in CONTROLLER_TYPES:
+            raise ConfigError("controller.type",
+                              f"unknown controller {self.type!r}; choose one of {CONTROLLER_TYPES}")
+        if self.gripper_force_limit <= 0:
+            raise ConfigError("controller.gripper_force_limit", "must be positive")
+
+
+@dataclasses.dataclass
+class DecisionConfig:
+    """When a unit counts as settled, and how long it may take at most."""
+
+    check_period: float = 0.02
+    position_tolerance: float = 0.002   # m, setpoint vs measured
+    rotation_tolerance_deg: float = 1.5
+    speed_tolerance: float = 0.01       # m/s of the TCP
+    gripper_speed_tolerance: float = 0.005  # m/s of the finger width
+    gripper_min_time: float = 0.15      # s before a gripper unit can settle
+    move_time_budget: float = 1.5       # s
+    gripper_time_budget: float = 1.5    # s
+    max_steps: int = 50
+
+    def validate(self):
+        if self.check_period <= 0 or self.max_steps <= 0:
+            raise ConfigError("decision", "check_period and max_steps must be positive")
+
+
+@dataclasses.dataclass
+class Scenario:
+    directives: list[ModelDirective] = dataclasses.field(default_factory=list)
+    plant_config: MultibodyPlantConfig = dataclasses.field(default_factory=MultibodyPlantConfig)
+    arms: list[ArmConfig] = dataclasses.field(default_factory=lambda: [ArmConfig()])
+    cameras: list[CameraConfig] = dataclasses.field(default_factory=list)
+    # The camera whose frame defines forward/left/up for the semantic units.
+    reference_view: str = "agentview"
+    # The VTK render engine every camera uses (named "default"); lights here.
+    render_engine: RenderEngineVtkParams = dataclasses.field(
+        default_factory=RenderEngineVtkParams)
+    embodiment: EmbodimentSpec = dataclasses.field(default_factory=EmbodimentSpec)
+    controller: ControllerConfig = dataclasses.field(default_factory=ControllerConfig)
+    decision: DecisionConfig = dataclasses.field(default_factory=DecisionConfig)
+
+    def validate(self):
+        names = [c.name for c in self.cameras]
+        if len(set(names)) != len(names):
+            raise ConfigError("scenario.cameras", f"camera names must be unique, got {names}")
+        if self.cameras and self.reference_view not in names:
+            raise ConfigError("scenario.reference_view",
+                              f"{self.reference_view!r} is not one of the cameras {names}")
+        arm_names = [a.name for a in self.arms]
+        if sorted(arm_names) != sorted(self.embodiment.arms):
+            raise ConfigError("scenario.arms",
+                              f"arms {arm_names} do not match embodiment.arms {self.embodiment.arms}")
+
+    def camera(self, name: str) -> CameraConfig:
+        for c in self.cameras:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    return load_typed(Scenario, Path(path), root="scenario")
+
+
+def load_scenario_text(text: str) -> Scenario:
+    return load_typed(Scenario, text, root="scenario")

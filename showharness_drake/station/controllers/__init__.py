@@ -1,0 +1,18 @@
+"""Arm and gripper controllers for the simulated station.
+
+Each is a Drake LeafSystem templated on the scalar type (@TemplateSystem), so
+the closed loop can be linearized with AutoDiffXd for analysis.
+"""
+
+from showharness_drake.station.controllers.cartesian_impedance import (
+    CartesianImpedanceController, CartesianImpedanceController_)
+from showharness_drake.station.controllers.gripper import (
+    GripperWidthController, GripperWidthController_)
+from showharness_drake.station.controllers.joint_pd import (
+    JointPdController, JointPdController_)
+
+__all__ = [
+    "CartesianImpedanceController", "CartesianImpedanceController_",
+    "GripperWidthController", "GripperWidthController_",
+    "JointPdController", "JointPdController_",
+]

@@ -1,0 +1,356 @@
+"""Builds the simulated station Diagram from a Scenario.
+
+MultibodyPlant + SceneGraph from the scenario's model directives, one
+controller stack per arm (Cartesian impedance, or differential IK + joint PD,
+plus the force-limited gripper), RgbdSensors for the cameras, and the port
+contract of station/ports.py as the Diagram's exported ports.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import MakeRenderEngineVtk, MeshcatVisualizer, SceneGraph
+from pydrake.math import RigidTransform
+from pydrake.multibody.inverse_kinematics import (
+    DifferentialInverseKinematicsIntegrator, DifferentialInverseKinematicsParameters)
+from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import MatrixGain, Multiplexer
+from pydrake.systems.sensors import RgbdSensor
+
+from showharness_drake.paths import MODELS_DIR
+from showharness_drake.scenario import ArmConfig, Scenario
+from showharness_drake.station import ports
+from showharness_drake.station.controllers import (
+    CartesianImpedanceController, GripperWidthController, JointPdController)
+
+RENDERER_NAME = "default"
+
+
+class StationBuildError(RuntimeError):
+    pass
+
+
+def make_parser(plant: MultibodyPlant) -> Parser:
+    parser = Parser(plant)
+    parser.package_map().AddPackageXml(str(MODELS_DIR / "package.xml"))
+    return parser
+
+
+def _arm_model_directive(scenario: Scenario, arm: ArmConfig):
+    for d in scenario.directives:
+        if d.add_model and d.add_model.name == arm.model_instance:
+            return d.add_model
+    raise StationBuildError(
+        f"arm {arm.name!r}: no add_model directive named {arm.model_instance!r}")
+
+
+def _arm_base_weld(scenario: Scenario, arm: ArmConfig):
+    for d in scenario.directives:
+        if d.add_weld and d.add_weld.child.startswith(arm.model_instance + "::"):
+            return d.add_weld
+    raise StationBuildError(f"arm {arm.name!r}: no add_weld directive fixes its base")
+
+
+def make_control_plant(scenario: Scenario, arm: ArmConfig) -> MultibodyPlant:
+    """A continuous plant of the arm alone (fingers welded open): the model the
+    controllers compute kinematics, inertia and gravity from."""
+    model = _arm_model_directive(scenario, arm)
+    weld = _arm_base_weld(scenario, arm)
+    plant = MultibodyPlant(time_step=0.0)
+    parser = make_parser(plant)
+    parser.SetAutoRenaming(True)
+    (instance,) = (parser.AddModels(url=model.file) if "://" in model.file
+                   else parser.AddModels(model.file))
+    if weld.parent != "world":
+        raise StationBuildError(f"arm {arm.name!r}: the base must be welded to world")
+    X_PC = weld.X_PC.GetDeterministicValue() if weld.X_PC else RigidTransform()
+    plant.WeldFrames(plant.world_frame(),
+                     plant.GetFrameByName(weld.child.split("::", 1)[1], instance), X_PC)
+    for name in arm.finger_joints:
+        joint = plant.GetJointByName(name, instance)
+        parent, child = joint.frame_on_parent(), joint.frame_on_child()
+        for index in plant.GetJointActuatorIndices():  # per-instance lists need Finalize
+            actuator = plant.get_joint_actuator(index)
+            if actuator.joint().name() == name:
+                plant.RemoveJointActuator(actuator)
+        plant.RemoveJoint(joint)
+        plant.WeldFrames(parent, child, RigidTransform())
+    plant.Finalize()
+    if plant.num_positions() != len(arm.arm_joints):
+        raise StationBuildError(
+            f"arm {arm.name!r}: control plant has {plant.num_positions()} positions, "
+            f"expected {len(arm.arm_joints)} arm joints")
+    return plant
+
+
+class PoseToVector(LeafSystem):
+    """RigidTransform -> [qw qx qy qz x y z], for the vector-valued controller."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareAbstractInputPort("pose", AbstractValue.Make(RigidTransform()))
+        self.DeclareVectorOutputPort("vector", BasicVector(7), self._calc)
+
+    def _calc(self, context, output):
+        X = self.get_input_port(0).Eval(context)
+        output.SetFromVector(np.concatenate(
+            [X.rotation().ToQuaternion().wxyz(), X.translation()]))
+
+
+class FramePoseOutput(LeafSystem):
+    """World pose of a fixed frame on a body, from the plant's body_poses."""
+
+    def __init__(self, body_index, X_BF: RigidTransform):
+        super().__init__()
+        self._body_index = body_index
+        self._X_BF = X_BF
+        self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self.DeclareAbstractOutputPort(
+            "pose", lambda: AbstractValue.Make(RigidTransform()), self._calc)
+
+    def _calc(self, context, output):
+        poses = self.get_input_port(0).Eval(context)
+        output.set_value(poses[int(self._body_index)] @ self._X_BF)
+
+
+class WrenchEstimator(LeafSystem):
+    """External wrench at the tool frame from the arm's joint contact torques:
+    F = pinv(J^T) tau_contact. It is what a torque-sensing arm reports."""
+
+    def __init__(self, control_plant: MultibodyPlant, tool_frame: str):
+        super().__init__()
+        from pydrake.multibody.tree import JacobianWrtVariable
+        self._kV = JacobianWrtVariable.kV
+        self._plant = control_plant
+        self._ctx = control_plant.CreateDefaultContext()
+        self._frame = control_plant.GetFrameByName(tool_frame)
+        n = control_plant.num_positions()
+        self._n = n
+        self.DeclareVectorInputPort("arm_state", BasicVector(2 * n))
+        self.DeclareVectorInputPort("contact_torque", BasicVector(n))
+        self.DeclareVectorOutputPort("wrench", BasicVector(6), self._calc)
+
+    def _calc(self, context, output):
+        x = self.get_input_port(0).Eval(context)
+        tau = self.get_input_port(1).Eval(context)
+        self._plant.SetPositions(self._ctx, x[:self._n])
+        world = self._plant.world_frame()
+        J = self._plant.CalcJacobianSpatialVelocity(
+            self._ctx, self._kV, self._frame, np.zeros(3), world, world)
+        output.SetFromVector(np.linalg.pinv(J.T, rcond=1e-3) @ tau)
+
+
+@dataclasses.dataclass
+class ArmHandles:
+    config: ArmConfig
+    instance: object
+    control_plant: MultibodyPlant
+    arm_q_indices: list[int]     # into the plant's full position vector
+    finger_q_indices: list[int]
+
+
+@dataclasses.dataclass
+class SimStation:
+    diagram: Diagram
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    scenario: Scenario
+    arms: dict[str, ArmHandles]
+    camera_names: list[str]
+
+    def plant_context(self, root_context):
+        return self.plant.GetMyMutableContextFromRoot(root_context)
+
+    def body_indices(self) -> dict[str, int]:
+        """Model-scoped body names ('block::block') -> BodyIndex, for body_poses."""
+        out = {}
+        for i in range(self.plant.num_bodies()):
+            body = self.plant.get_body(type(self.plant.world_body().index())(i))
+            instance_name = self.plant.GetModelInstanceName(body.model_instance())
+            out[f"{instance_name}::{body.name()}"] = i
+        return out
+
+    def set_arm_home(self, root_context, arm: str, opening: float | None = None):
+        handles = self.arms[arm]
+        ctx = self.plant_context(root_context)
+        q = self.plant.GetPositions(ctx)
+        q[handles.arm_q_indices] = handles.config.home
+        width = self.scenario.embodiment.gripper_open_width if opening is None else opening
+        q[handles.finger_q_indices] = width / 2
+        self.plant.SetPositions(ctx, q)
+
+
+def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    try:
+        ProcessModelDirectives(ModelDirectives(directives=scenario.directives), plant,
+                               make_parser(plant))
+    except Exception as e:
+        raise StationBuildError(f"scenario.directives: {e}") from None
+    plant.Finalize()
+    scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(scenario.render_engine))
+
+    arms = {}
+    for arm in scenario.arms:
+        arms[arm.name] = _add_arm(builder, scenario, plant, arm)
+    for camera in scenario.cameras:
+        _add_camera(builder, plant, scene_graph, camera)
+
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+
+    diagram = builder.Build()
+    diagram.set_name("sim_station")
+    station = SimStation(diagram, plant, scene_graph, scenario, arms,
+                         [c.name for c in scenario.cameras])
+    ports.check_station_ports(diagram, list(arms), station.camera_names, hardware=False)
+    return station
+
+
+def _position_indices(plant, instance, joint_names) -> list[int]:
+    out = []
+    for name in joint_names:
+        try:
+            joint = plant.GetJointByName(name, instance)
+        except RuntimeError as e:
+            raise StationBuildError(f"arm joint {name!r}: {e}") from None
+        out.append(joint.position_start())
+    return out
+
+
+def _selector(rows: list[int], size: int) -> np.ndarray:
+    S = np.zeros((len(rows), size))
+    S[np.arange(len(rows)), rows] = 1.0
+    return S
+
+
+def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig) -> ArmHandles:
+    name = arm.name
+    try:
+        instance = plant.GetModelInstanceByName(arm.model_instance)
+    except RuntimeError:
+        raise StationBuildError(f"arm {name!r}: no model instance {arm.model_instance!r}") from None
+    control_plant = make_control_plant(scenario, arm)
+    arm_q = _position_indices(plant, instance, arm.arm_joints)
+    finger_q = _position_indices(plant, instance, arm.finger_joints)
+    nq, nv = plant.num_positions(), plant.num_velocities()
+    # Positions and velocities of the full plant; per-instance ports would do
+    # too, but the full state keeps the selection independent of model order.
+    vel = [plant.GetJointByName(j, instance).velocity_start() + nq for j in arm.arm_joints]
+    fvel = [plant.GetJointByName(j, instance).velocity_start() + nq for j in arm.finger_joints]
+    state_port = plant.get_state_output_port()
+    arm_state = builder.AddNamedSystem(f"{name}.arm_state", MatrixGain(_selector(arm_q + vel, nq + nv)))
+    finger_state = builder.AddNamedSystem(
+        f"{name}.finger_state", MatrixGain(_selector(finger_q + fvel, nq + nv)))
+    builder.Connect(state_port, arm_state.get_input_port())
+    builder.Connect(state_port, finger_state.get_input_port())
+
+    tool = arm.tcp_frame
+    cfg = scenario.controller
+    if cfg.type == "cartesian_impedance":
+        controller = builder.AddNamedSystem(
+            f"{name}.cartesian_impedance",
+            CartesianImpedanceController(control_plant, tool, cfg, arm.home))
+        to_vector = builder.AddNamedSystem(f"{name}.pose_to_vector", PoseToVector())
+        builder.Connect(to_vector.get_output_port(), controller.GetInputPort("pose_desired"))
+        builder.ExportInput(to_vector.get_input_port(), ports.arm_port(name, "ee_pose_command"))
+    else:
+        params = DifferentialInverseKinematicsParameters(
+            control_plant.num_positions(), control_plant.num_velocities())
+        params.set_nominal_joint_position(np.asarray(arm.home))
+        lo = control_plant.GetPositionLowerLimits()
+        hi = control_plant.GetPositionUpperLimits()
+        params.set_joint_position_limits((lo, hi))
+        vlim = control_plant.GetVelocityUpperLimits()
+        params.set_joint_velocity_limits((-vlim, vlim))
+        ik = builder.AddNamedSystem(f"{name}.diff_ik", DifferentialInverseKinematicsIntegrator(
+            control_plant, control_plant.world_frame(), control_plant.GetFrameByName(tool),
+            cfg.diff_ik_time_step, params))
+        builder.Connect(arm_state.get_output_port(), ik.GetInputPort("robot_state"))
+        controller = builder.AddNamedSystem(
+            f"{name}.joint_pd", JointPdController(control_plant, cfg.joint_kp, cfg.joint_kd))
+        builder.Connect(ik.GetOutputPort("joint_positions"), controller.GetInputPort("q_desired"))
+        builder.ExportInput(ik.GetInputPort("X_AE_desired"), ports.arm_port(name, "ee_pose_command"))
+    builder.Connect(arm_state.get_output_port(), controller.GetInputPort("arm_state"))
+
+    gripper = builder.AddNamedSystem(f"{name}.gripper_controller", GripperWidthController(
+        cfg.gripper_kp, cfg.gripper_kd, cfg.gripper_force_limit))
+    builder.Connect(finger_state.get_output_port(), gripper.GetInputPort("finger_state"))
+    builder.ExportInput(gripper.GetInputPort("width_desired"),
+                        ports.arm_port(name, "gripper_command"))
+
+    # [arm torques; finger forces] -> the instance's actuation vector, whose
+    # order is the actuators' order in the model file.
+    joint_order = arm.arm_joints + arm.finger_joints
+    nu = plant.num_actuated_dofs(instance)
+    B = np.zeros((nu, len(joint_order)))
+    actuator_row = {}
+    row = 0
+    for index in plant.GetJointActuatorIndices(instance):
+        actuator_row[plant.get_joint_actuator(index).joint().name()] = row
+        row += 1
+    for col, joint in enumerate(joint_order):
+        if joint not in actuator_row:
+            raise StationBuildError(f"arm {name!r}: joint {joint!r} has no actuator")
+        B[actuator_row[joint], col] = 1.0
+    mux = builder.AddNamedSystem(f"{name}.actuation_mux", Multiplexer([len(arm.arm_joints), 2]))
+    to_actuation = builder.AddNamedSystem(f"{name}.actuation", MatrixGain(B))
+    builder.Connect(controller.GetOutputPort("arm_torque"), mux.get_input_port(0))
+    builder.Connect(gripper.GetOutputPort("finger_force"), mux.get_input_port(1))
+    builder.Connect(mux.get_output_port(), to_actuation.get_input_port())
+    builder.Connect(to_actuation.get_output_port(), plant.get_actuation_input_port(instance))
+
+    # Measured signals.
+    tcp = plant.GetFrameByName(tool, instance)
+    pose = builder.AddNamedSystem(f"{name}.tcp_pose", FramePoseOutput(
+        tcp.body().index(), tcp.GetFixedPoseInBodyFrame()))
+    builder.Connect(plant.get_body_poses_output_port(), pose.get_input_port())
+    builder.ExportOutput(pose.get_output_port(), ports.arm_port(name, "ee_pose_measured"))
+    builder.ExportOutput(arm_state.get_output_port(), ports.arm_port(name, "joint_state_measured"))
+    width = builder.AddNamedSystem(f"{name}.gripper_width", MatrixGain(np.array([[1.0, 1.0, 0, 0]])))
+    builder.Connect(finger_state.get_output_port(), width.get_input_port())
+    builder.ExportOutput(width.get_output_port(), ports.arm_port(name, "gripper_width_measured"))
+
+    # The instance's contact-force port is ordered like its velocities.
+    instance_v = list(plant.GetVelocitiesFromArray(instance, np.arange(nv, dtype=float)))
+    local = [instance_v.index(plant.GetJointByName(j, instance).velocity_start())
+             for j in arm.arm_joints]
+    contact_arm = builder.AddNamedSystem(
+        f"{name}.contact_torque", MatrixGain(_selector(local, len(instance_v))))
+    builder.Connect(plant.get_generalized_contact_forces_output_port(instance),
+                    contact_arm.get_input_port())
+    wrench = builder.AddNamedSystem(f"{name}.wrench_estimator", WrenchEstimator(control_plant, tool))
+    builder.Connect(arm_state.get_output_port(), wrench.GetInputPort("arm_state"))
+    builder.Connect(contact_arm.get_output_port(), wrench.GetInputPort("contact_torque"))
+    builder.ExportOutput(wrench.get_output_port(), ports.arm_port(name, "wrench_estimated"))
+    return ArmHandles(arm, instance, control_plant, arm_q, finger_q)
+
+
+def _add_camera(builder, plant, scene_graph, config) -> None:
+    color, depth = config.MakeCameras()
+    base = config.X_PB.base_frame or "world"
+    try:
+        frame = plant.world_frame() if base == "world" else _scoped_frame(plant, base)
+    except (RuntimeError, ValueError) as e:
+        raise StationBuildError(f"camera {config.name!r}: base_frame {base!r}: {e}") from None
+    X_BodyCamera = frame.GetFixedPoseInBodyFrame() @ config.X_PB.GetDeterministicValue()
+    sensor = builder.AddNamedSystem(config.name, RgbdSensor(
+        plant.GetBodyFrameIdOrThrow(frame.body().index()), X_BodyCamera, color, depth))
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    builder.ExportOutput(sensor.color_image_output_port(), ports.camera_port(config.name))
+
+
+def _scoped_frame(plant, scoped: str):
+    if "::" not in scoped:
+        raise ValueError("name frames as 'model_instance::frame'")
+    instance_name, frame_name = scoped.split("::", 1)
+    return plant.GetFrameByName(frame_name, plant.GetModelInstanceByName(instance_name))
