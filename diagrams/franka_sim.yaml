@@ -102,8 +102,8 @@ embodiment:
 
 controller:
   type: cartesian_impedance   # or diff_ik_joint_pd
-  translational_frequency: 14.0
-  rotational_frequency: 14.0
+  translational_frequency: 22.0
+  rotational_frequency: 22.0
   damping_ratio: 1.0
   nullspace_stiffness: 10.0
   nullspace_damping: 2.0

@@ -151,6 +151,11 @@ class _InterpreterState:
     last_seq: int
     last_result: StepResult | None
 
+    def __deepcopy__(self, memo):
+        # Immutable: Drake clones abstract state at every unrestricted
+        # update, and sharing is safe where nothing is ever mutated.
+        return self
+
 
 class SemanticInterpreter(LeafSystem):
     """Drake system for one arm.
@@ -162,7 +167,8 @@ class SemanticInterpreter(LeafSystem):
     A new command is applied at the first update after its `seq` changes.
     """
 
-    def __init__(self, spec: EmbodimentSpec, arm: str, update_period: float = 0.005):
+    def __init__(self, spec: EmbodimentSpec, arm: str, update_period: float = 0.02,
+                 update_offset: float = 0.0):
         super().__init__()
         self._spec = spec
         self.arm = arm
@@ -184,7 +190,7 @@ class SemanticInterpreter(LeafSystem):
             f"{arm}.step_result", lambda: AbstractValue.Make(None),
             self._calc_step_result, prerequisites_of_calc=ticket)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(update_period, 0.0, self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(update_period, update_offset, self._update)
 
     def _get(self, context) -> _InterpreterState:
         return context.get_abstract_state(self._state_index).get_value()

@@ -67,8 +67,8 @@ class ControllerConfig:
         default_factory=lambda: [50.0, 50.0, 50.0, 50.0, 15.0, 12.0, 5.0])
     # Gripper: width servo with a grasp force limit (N, per finger).
     gripper_force_limit: float = 40.0
-    gripper_kp: float = 2000.0
-    gripper_kd: float = 40.0
+    gripper_kp: float = 800.0
+    gripper_kd: float = 10.0
 
     def validate(self):
         if self.type not in CONTROLLER_TYPES:

@@ -94,6 +94,11 @@ class _State:
     history: tuple[HistoryEntry, ...] = ()
     outcome: EpisodeOutcome | None = None
 
+    def __deepcopy__(self, memo):
+        # Immutable: Drake clones abstract state at every unrestricted
+        # update, and sharing is safe where nothing is ever mutated.
+        return self
+
 
 class EpisodeListener:
     """Hooks for recording; the default does nothing."""

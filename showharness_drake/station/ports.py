@@ -26,6 +26,7 @@ CAMERA_OUTPUTS = {
 # Simulation only. Only the oracle policy and task success checks may read them.
 PRIVILEGED_OUTPUTS = {
     "body_poses": "list of RigidTransform, indexed by the plant's BodyIndex",
+    "body_spatial_velocities": "list of SpatialVelocity, indexed by BodyIndex",
     "contact_results": "ContactResults",
     "query_object": "QueryObject of the SceneGraph",
 }

@@ -203,6 +203,7 @@ def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
         _add_camera(builder, plant, scene_graph, camera)
 
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(plant.get_body_spatial_velocities_output_port(), "body_spatial_velocities")
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
     if meshcat is not None:

@@ -1,0 +1,1 @@
+"""The agent room: the DecisionSystem, the Policy protocol and the policies."""

@@ -1,0 +1,1 @@
+"""Episode output: one recorder, one episode folder format."""

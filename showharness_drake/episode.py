@@ -1,0 +1,212 @@
+"""One episode: the harness diagram around a station, run until it ends.
+
+    DecisionSystem --action--> SemanticInterpreter --ee_pose_command / gripper_command--> station
+          ^                                                                                  |
+          +------ images, proprioception, step results, task success <--------------------+
+
+This is the place that knows both the station builder and the agent, which
+keeps agent/ free of station imports (and lets a hardware station slot in).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+
+from showharness_drake.agent.decision import DecisionSystem, EpisodeListener, EpisodeOutcome
+from showharness_drake.agent.policies import OraclePolicy, RandomPolicy, ScriptedPolicy
+from showharness_drake.agent.policy import Policy
+from showharness_drake.data.recorder import EpisodeRecorder
+from showharness_drake.interpreter import SemanticInterpreter
+from showharness_drake.scenario import Scenario
+from showharness_drake.station import ports
+from showharness_drake.station.sim_station import SimStation, build_sim_station
+from showharness_drake.tasks.monitor import TaskSuccessMonitor
+from showharness_drake.tasks.spec import TaskSpec
+
+
+class UnknownPolicyError(ValueError):
+    pass
+
+
+def make_policy(name: str, scenario: Scenario, task: TaskSpec, seed: int,
+                tokens: list[str] | None = None) -> Policy:
+    if name == "oracle":
+        if task.goal is None:
+            raise UnknownPolicyError(f"task {task.name!r} has no goal an oracle can play")
+        return OraclePolicy(scenario.embodiment, task.goal)
+    if name == "scripted":
+        if not tokens:
+            raise UnknownPolicyError("the scripted policy needs --tokens, e.g. --tokens MV_FWD GRASP")
+        return ScriptedPolicy(tokens)
+    if name == "random":
+        return RandomPolicy(seed)
+    raise UnknownPolicyError(f"unknown policy {name!r}; choose one of oracle, scripted, random")
+
+
+@dataclasses.dataclass
+class Harness:
+    diagram: object
+    station: SimStation
+    interpreter: SemanticInterpreter
+    decision: DecisionSystem
+    monitor: TaskSuccessMonitor
+
+
+def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
+                  listener: EpisodeListener | None = None, meshcat=None) -> Harness:
+    if len(scenario.arms) != 1:
+        raise NotImplementedError("the single-arm harness drives exactly one arm; "
+                                  "two-arm rigs need the dual-arm decision form")
+    arm = scenario.arms[0].name
+    station = build_sim_station(scenario, meshcat=meshcat)
+    bodies = station.body_indices()
+    missing = [b for b in task.bodies if b not in bodies]
+    if missing:
+        raise ValueError(f"task {task.name!r} needs bodies {missing} that the scenario lacks")
+    decision_config = dataclasses.replace(
+        scenario.decision, max_steps=min(scenario.decision.max_steps, task.max_steps))
+
+    builder = DiagramBuilder()
+    st = builder.AddNamedSystem("station", station.diagram)
+    # The interpreter polls for new commands at the decision rate, one plant
+    # step after the DecisionSystem, so a unit starts at most one step late
+    # and every event lands on a plant step.
+    interpreter = builder.AddNamedSystem("interpreter", SemanticInterpreter(
+        scenario.embodiment, arm, update_period=decision_config.check_period,
+        update_offset=scenario.plant_config.time_step or 0.001))
+    decision = builder.AddNamedSystem("decision", DecisionSystem(
+        policy, scenario.embodiment, decision_config, arm, station.camera_names, task.instruction,
+        privileged_bodies=bodies if policy.privileged else None, listener=listener,
+        num_arm_joints=len(scenario.arms[0].arm_joints)))
+    monitor = builder.AddNamedSystem("task_monitor", TaskSuccessMonitor(
+        task, arm, bodies, scenario.embodiment.gripper_open_width))
+
+    p = lambda s: ports.arm_port(arm, s)
+    builder.Connect(decision.GetOutputPort("action"), interpreter.GetInputPort("action"))
+    builder.Connect(interpreter.GetOutputPort(p("ee_pose_command")), st.GetInputPort(p("ee_pose_command")))
+    builder.Connect(interpreter.GetOutputPort(p("gripper_command")), st.GetInputPort(p("gripper_command")))
+    builder.Connect(interpreter.GetOutputPort(p("ee_pose_command")), decision.GetInputPort(p("ee_pose_command")))
+    builder.Connect(interpreter.GetOutputPort(p("step_result")), decision.GetInputPort(p("step_result")))
+    for target in (interpreter, decision, monitor):
+        builder.Connect(st.GetOutputPort(p("ee_pose_measured")), target.GetInputPort(p("ee_pose_measured")))
+    for signal in ("joint_state_measured", "gripper_width_measured", "wrench_estimated"):
+        builder.Connect(st.GetOutputPort(p(signal)), decision.GetInputPort(p(signal)))
+    builder.Connect(st.GetOutputPort(p("gripper_width_measured")),
+                    monitor.GetInputPort(p("gripper_width_measured")))
+    for camera in station.camera_names:
+        builder.Connect(st.GetOutputPort(ports.camera_port(camera)),
+                        decision.GetInputPort(ports.camera_port(camera)))
+    builder.Connect(st.GetOutputPort("body_poses"), monitor.GetInputPort("body_poses"))
+    builder.Connect(st.GetOutputPort("body_spatial_velocities"),
+                    monitor.GetInputPort("body_spatial_velocities"))
+    builder.Connect(monitor.GetOutputPort("task_success"), decision.GetInputPort("task_success"))
+    if policy.privileged:
+        builder.Connect(st.GetOutputPort("body_poses"), decision.GetInputPort("body_poses"))
+    diagram = builder.Build()
+    diagram.set_name("showharness")
+    return Harness(diagram, station, interpreter, decision, monitor)
+
+
+@dataclasses.dataclass
+class EpisodeResult:
+    success: bool
+    reason: str
+    steps: int
+    sim_time: float
+    wall_time: float
+    detail: str = ""
+    shortest_steps: int | None = None
+    out_dir: str | None = None
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
+                out_dir: Path | None = None, scenario_path: str = "", meshcat=None,
+                progress=None) -> EpisodeResult:
+    """Run one episode; with `out_dir`, record it there. `progress(record)` is
+    called after every executed unit."""
+    rng = np.random.default_rng(seed)
+    placement = task.sample_placement(rng)
+    policy.reset(task.instruction, seed)
+    recorder = None
+    listener = None
+    if out_dir is not None:
+        recorder = EpisodeRecorder(
+            out_dir, {
+                "scenario": scenario_path, "task": task.name, "instruction": task.instruction,
+                "policy": policy.name, "seed": seed, "controller": scenario.controller.type,
+                "placement": {name: {"translation": X.translation().tolist(),
+                                     "rpy": X.rotation().ToRollPitchYaw().vector().tolist()}
+                              for name, X in placement.items()},
+                "cameras": [c.name for c in scenario.cameras],
+            }, views=[c.name for c in scenario.cameras], progress=progress)
+        listener = recorder
+    elif progress is not None:
+        listener = _ProgressOnly(progress)
+
+    start = time.perf_counter()
+    result = None
+    try:
+        harness = build_harness(scenario, task, policy, listener, meshcat=meshcat)
+        context = harness.diagram.CreateDefaultContext()
+        station = harness.station
+        station_context = station.diagram.GetMyMutableContextFromRoot(context)
+        plant_context = station.plant.GetMyMutableContextFromRoot(context)
+        for name, X in placement.items():
+            instance, body = name.split("::")
+            station.plant.SetFreeBodyPose(
+                plant_context, station.plant.GetBodyByName(body, station.plant.GetModelInstanceByName(instance)), X)
+        for arm in scenario.arms:
+            station.set_arm_home(context, arm.name)
+        del station_context
+
+        simulator = Simulator(harness.diagram, context)
+        if meshcat is not None:
+            simulator.set_target_realtime_rate(1.0)
+
+        def stop_when_over(root_context):
+            if harness.decision.outcome(harness.decision.GetMyContextFromRoot(root_context)):
+                return EventStatus.ReachedTermination(harness.decision, "episode over")
+            return EventStatus.Succeeded()
+
+        simulator.set_monitor(stop_when_over)
+        simulator.Initialize()
+        cfg = scenario.decision
+        horizon = (cfg.max_steps + 1) * max(cfg.move_time_budget, cfg.gripper_time_budget) + 1.0
+        simulator.AdvanceTo(horizon)
+        outcome: EpisodeOutcome | None = harness.decision.outcome(
+            harness.decision.GetMyContextFromRoot(context))
+        if outcome is None:
+            outcome = EpisodeOutcome("sim_horizon", False, len(harness.decision.history(
+                harness.decision.GetMyContextFromRoot(context))), context.get_time(),
+                "the simulation horizon ran out before the episode ended")
+        result = EpisodeResult(
+            success=outcome.success, reason=outcome.reason, steps=outcome.steps,
+            sim_time=outcome.time, wall_time=time.perf_counter() - start, detail=outcome.detail,
+            shortest_steps=getattr(policy, "shortest_steps", None),
+            out_dir=str(out_dir) if out_dir else None)
+        return result
+    except BaseException as e:
+        if recorder is not None:
+            recorder.close({"success": False, "reason": "interrupted",
+                            "detail": f"{type(e).__name__}: {e}"}, status="interrupted")
+        raise
+    finally:
+        if recorder is not None and result is not None:
+            recorder.close(result.to_dict())
+
+
+class _ProgressOnly(EpisodeListener):
+    def __init__(self, progress):
+        self._progress = progress
+
+    def on_step_end(self, record) -> None:
+        self._progress(record)

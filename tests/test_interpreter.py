@@ -1,0 +1,92 @@
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource
+
+from showharness_drake.actions import parse_action
+from showharness_drake.embodiment import EmbodimentSpec
+from showharness_drake.interpreter import ActionCommand, SemanticInterpreter, ground
+
+DOWN = RollPitchYaw(np.pi, 0, 0)
+AXIS = np.array([0.0, 0.0, -1.0])
+
+
+@pytest.fixture
+def spec():
+    return EmbodimentSpec()
+
+
+def start(x=0.5, y=0.0, z=0.3):
+    return RigidTransform(DOWN, [x, y, z])
+
+
+def test_move_maps_through_R_E(spec):
+    X, r = ground(spec, start(), parse_action("MV_FWD"), 0.02, AXIS)
+    np.testing.assert_allclose(X.translation(), [0.48, 0.0, 0.3])  # forward is -x
+    assert r.status == "ok" and r.applied_translation == pytest.approx((-0.02, 0, 0))
+    X, _ = ground(spec, start(), parse_action("MV_LEFT+MV_UP"), 0.04, AXIS)
+    np.testing.assert_allclose(X.translation(), [0.5, -0.04, 0.34])
+
+
+def test_floor_and_workspace_block_without_moving(spec):
+    X0 = start(z=0.025)
+    X, r = ground(spec, X0, parse_action("MV_DOWN"), 0.02, AXIS)
+    assert r.blocked and "table floor" in r.reason
+    np.testing.assert_allclose(X.translation(), X0.translation())
+    assert r.commanded_translation[2] == pytest.approx(-0.02) and r.applied_translation == (0, 0, 0)
+    _, r = ground(spec, start(x=0.79), parse_action("MV_BACK"), 0.04, AXIS)
+    assert r.blocked and "x max" in r.reason
+    # Moving back inside from outside the box is allowed.
+    _, r = ground(spec, start(x=0.85), parse_action("MV_FWD"), 0.02, AXIS)
+    assert r.status == "ok"
+
+
+def test_per_step_limit_clips_and_says_so(spec):
+    X, r = ground(spec, start(), parse_action("MV_UP"), 0.10, AXIS)
+    assert r.clipped and "per-step" in r.reason
+    np.testing.assert_allclose(X.translation()[2], 0.3 + spec.max_translation_per_step)
+
+
+def test_rotation_is_fifteen_degrees_about_semantic_axis(spec):
+    X0 = start()
+    X, r = ground(spec, X0, parse_action("ROTATE_CCW"), 15.0, AXIS)
+    angle = X0.rotation().InvertAndCompose(X.rotation()).ToAngleAxis()
+    assert np.degrees(angle.angle()) == pytest.approx(15.0)
+    np.testing.assert_allclose(X.translation(), X0.translation())
+    assert r.applied_rotation_deg == pytest.approx(15.0)
+    # Tilting the approach axis past the limit is blocked.
+    X = X0
+    for _ in range(5):
+        X, r = ground(spec, X, parse_action("ROTATE_CW:x"), 15.0, AXIS)
+    assert r.status == "ok"
+    X, r = ground(spec, X, parse_action("ROTATE_CW:x"), 15.0, AXIS)
+    assert r.blocked and "tilt" in r.reason
+
+
+def test_gripper_and_done_leave_the_pose_alone(spec):
+    for token, status in [("GRASP", "gripper"), ("RELEASE", "gripper"), ("DONE", "no_motion"),
+                          ("STILL", "no_motion")]:
+        X, r = ground(spec, start(), parse_action(token), 0.02, AXIS)
+        assert r.status == status
+        np.testing.assert_allclose(X.GetAsMatrix4(), start().GetAsMatrix4())
+
+
+def test_interpreter_system_applies_each_command_once(spec):
+    builder = DiagramBuilder()
+    interp = builder.AddSystem(SemanticInterpreter(spec, "franka", update_period=0.01))
+    cmd = builder.AddSystem(ConstantValueSource(AbstractValue.Make(
+        ActionCommand(1, parse_action("MV_UP"), 0.02))))
+    pose = builder.AddSystem(ConstantValueSource(AbstractValue.Make(start())))
+    builder.Connect(cmd.get_output_port(), interp.GetInputPort("action"))
+    builder.Connect(pose.get_output_port(), interp.GetInputPort("franka.ee_pose_measured"))
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.AdvanceTo(0.1)  # ten updates, one command
+    ctx = interp.GetMyContextFromRoot(sim.get_context())
+    X = interp.GetOutputPort("franka.ee_pose_command").Eval(ctx)
+    np.testing.assert_allclose(X.translation(), [0.5, 0.0, 0.32])
+    assert interp.GetOutputPort("franka.step_result").Eval(ctx).seq == 1
+    assert interp.GetOutputPort("franka.gripper_command").Eval(ctx)[0] == spec.gripper_open_width

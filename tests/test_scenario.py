@@ -1,0 +1,56 @@
+from pathlib import Path
+
+import pytest
+
+from showharness_drake.config_errors import ConfigError
+from showharness_drake.embodiment import load_embodiment
+from showharness_drake.paths import DEFAULT_SCENARIO
+from showharness_drake.scenario import load_scenario, load_scenario_text
+
+
+def test_default_scenario_loads(scenario):
+    assert scenario.plant_config.time_step > 0
+    assert [c.name for c in scenario.cameras] == ["agentview", "wrist"]
+    assert scenario.cameras[0].width == 256
+    assert scenario.embodiment.fine_step == 0.02 and scenario.embodiment.coarse_step == 0.04
+    assert scenario.controller.type == "cartesian_impedance"
+
+
+def _with(old, new):
+    text = DEFAULT_SCENARIO.read_text()
+    assert old in text
+    return text.replace(old, new, 1)
+
+
+@pytest.mark.parametrize("old,new,field", [
+    ("  fine_step: 0.02", "  fine_step: big", "scenario.embodiment.fine_step"),
+    ("  fine_step: 0.02", "  fine_stp: 0.02", "scenario.embodiment"),
+    ("  type: cartesian_impedance", "  type: pid", "controller.type"),
+    ("  - [0.0, 0.0, 1.0]", "  - [0.0, 0.0, 2.0]", "embodiment.semantic_to_motion"),
+    ("reference_view: agentview", "reference_view: top", "scenario.reference_view"),
+    ("  time_step: 0.004", "  time_stp: 0.004", "scenario.plant_config"),
+    ("  width: 256", "  width: wide", "scenario.cameras"),
+])
+def test_broken_scenarios_name_the_field(old, new, field):
+    with pytest.raises(ConfigError) as e:
+        load_scenario_text(_with(old, new))
+    assert str(e.value).startswith(field), str(e.value)
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(ConfigError, match="file not found"):
+        load_scenario(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("embodiment: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_scenario(bad)
+
+
+def test_embodiment_loads_alone(tmp_path):
+    path = tmp_path / "e.yaml"
+    path.write_text("fine_step: 0.01\ncoarse_step: 0.02\n")
+    spec = load_embodiment(path)
+    assert spec.step_for("fine") == 0.01 and spec.step_for("coarse") == 0.02
+    path.write_text("fine_step: -1\n")
+    with pytest.raises(ConfigError, match="fine_step"):
+        load_embodiment(path)
