@@ -111,7 +111,7 @@ controller:
 
 decision:
   check_period: 0.02
-  position_tolerance: 0.002
-  rotation_tolerance_deg: 1.5
+  position_tolerance: 0.001
+  rotation_tolerance_deg: 0.5
   speed_tolerance: 0.01
   max_steps: 50

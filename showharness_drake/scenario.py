@@ -83,8 +83,8 @@ class DecisionConfig:
     """When a unit counts as settled, and how long it may take at most."""
 
     check_period: float = 0.02
-    position_tolerance: float = 0.002   # m, setpoint vs measured
-    rotation_tolerance_deg: float = 1.5
+    position_tolerance: float = 0.001   # m, setpoint vs measured
+    rotation_tolerance_deg: float = 0.5
     speed_tolerance: float = 0.01       # m/s of the TCP
     gripper_speed_tolerance: float = 0.005  # m/s of the finger width
     gripper_min_time: float = 0.15      # s before a gripper unit can settle

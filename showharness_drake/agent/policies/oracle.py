@@ -29,7 +29,7 @@ PAD_BELOW_TCP = 0.005        # finger pad centres sit this far past the tool cen
 FINGERTIP_BELOW_TCP = 0.02   # lowest finger point below the tool centre
 APPROACH_CLEARANCE = 0.01    # fingertips above the object top while moving sideways
 CARRY_CLEARANCE = 0.012      # held object's bottom above the receptacle rim
-CLEAR_HEIGHT = 0.02          # tool centre above the released object's top
+CLEAR_HEIGHT = 0.016         # tool centre above the released object top (success wants 0.015)
 EMPTY_GRASP_WIDTH = 0.01     # fingers closed this far: nothing between them
 MAX_GRASP_ATTEMPTS = 3
 

@@ -1,0 +1,109 @@
+"""Closed-loop episodes through the whole diagram: DecisionSystem -> interpreter
+-> controllers -> MultibodyPlant -> cameras -> DecisionSystem."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from showharness_drake.agent.policies import OraclePolicy, ScriptedPolicy
+from showharness_drake.episode import run_episode
+from showharness_drake.tasks import get_task
+
+
+def rows_of(folder):
+    return [json.loads(line) for line in (folder / "steps.jsonl").read_text().splitlines()]
+
+
+def test_oracle_puts_the_block_on_the_plate_and_leaves_a_complete_folder(scenario, tmp_path):
+    task = get_task("block_to_plate")
+    out = tmp_path / "episode"
+    result = run_episode(scenario, task, OraclePolicy(scenario.embodiment, task.goal), 3, out)
+    assert result.success and result.reason == "success"
+    assert result.steps <= 1.2 * result.shortest_steps
+
+    rows = rows_of(out)
+    assert len(rows) == result.steps
+    assert [r["step"] for r in rows] == list(range(len(rows)))
+    tokens = [r["token"] for r in rows]
+    assert "GRASP" in tokens and tokens.index("GRASP") < tokens.index("RELEASE")
+    for r in rows:
+        for view in ("agentview", "wrist"):
+            frame = cv2.imread(str(out / r["frames"][view]))
+            assert frame is not None and frame.shape == (256, 256, 3)
+        assert {"ee_pose", "gripper_width", "blocked", "clipped", "settle_time",
+                "decision_wall_time", "step_size"} <= set(r)
+    # The frame of a step is taken before its unit: the first frame shows the
+    # start pose, the grasp step's frame shows open fingers.
+    grasp = rows[tokens.index("GRASP")]
+    assert grasp["gripper_width"] > 0.07 and grasp["gripper_width_after"] < 0.045
+
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["status"] == "finished" and meta["result"]["success"] is True
+    assert meta["seed"] == 3 and meta["task"] == "block_to_plate" and "drake" in meta["versions"]
+    video = cv2.VideoCapture(str(out / "video.mp4"))
+    assert video.isOpened() and int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == len(rows) + 1
+    ok, frame = video.read()
+    assert ok and frame.shape[:2] == (256, 512)
+
+
+def test_scripted_units_move_two_centimetres_and_floor_blocks(scenario, tmp_path):
+    task = get_task("block_to_plate")
+    tokens = ["MV_FWD", "MV_LEFT+MV_UP@coarse", "ROTATE_CW"] + ["MV_DOWN@0.06"] * 9
+    out = tmp_path / "scripted"
+    result = run_episode(scenario, task, ScriptedPolicy(tokens), 0, out)
+    assert not result.success and result.reason == "done"
+    rows = rows_of(out)
+    fwd = np.subtract(rows[0]["ee_pose_after"][:3], rows[0]["ee_pose"][:3])
+    assert fwd[0] == pytest.approx(-0.02, abs=0.002) and np.abs(fwd[1:]).max() < 0.003
+    diag = np.subtract(rows[1]["ee_pose_after"][:3], rows[1]["ee_pose"][:3])
+    np.testing.assert_allclose(diag, [0.0, -0.04, 0.04], atol=0.003)
+    assert rows[2]["result"]["applied_rotation_deg"] == pytest.approx(-15.0)
+    downs = rows[3:-1]
+    assert any(r["blocked"] and "table floor" in r["reason"] for r in downs)
+    assert min(r["ee_pose_after"][2] for r in downs) >= scenario.embodiment.table_floor - 0.003
+    assert all(r["settle_time"] <= 0.6 for r in rows[:2])
+
+
+def test_diff_ik_controller_path_tracks_units_too(scenario, tmp_path):
+    scenario.controller.type = "diff_ik_joint_pd"
+    result = run_episode(scenario, get_task("block_to_plate"),
+                         ScriptedPolicy(["MV_BACK", "MV_RIGHT"]), 0, tmp_path / "ik")
+    rows = rows_of(tmp_path / "ik")
+    d0 = np.subtract(rows[0]["ee_pose_after"][:3], rows[0]["ee_pose"][:3])
+    d1 = np.subtract(rows[1]["ee_pose_after"][:3], rows[1]["ee_pose"][:3])
+    np.testing.assert_allclose(d0, [0.02, 0, 0], atol=0.003)
+    np.testing.assert_allclose(d1, [0, 0.02, 0], atol=0.003)
+    assert result.steps == 3
+
+
+class _Interrupting(ScriptedPolicy):
+    def decide(self, observation):
+        if observation.step == 3:
+            raise KeyboardInterrupt
+        return super().decide(observation)
+
+
+class _Broken(ScriptedPolicy):
+    def decide(self, observation):
+        if observation.step == 2:
+            raise RuntimeError("model server went away")
+        return super().decide(observation)
+
+
+def test_interrupted_episode_keeps_every_executed_step(scenario, tmp_path):
+    out = tmp_path / "interrupted"
+    with pytest.raises(KeyboardInterrupt):
+        run_episode(scenario, get_task("block_to_plate"), _Interrupting(["MV_UP"] * 5), 0, out)
+    assert len(rows_of(out)) == 3
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["status"] == "interrupted" and meta["steps_recorded"] == 3
+    assert cv2.VideoCapture(str(out / "video.mp4")).read()[0]
+
+
+def test_policy_error_ends_the_episode_with_a_reason(scenario, tmp_path):
+    result = run_episode(scenario, get_task("block_to_plate"), _Broken(["MV_UP"] * 5), 0,
+                         tmp_path / "broken")
+    assert result.reason == "policy_error" and "model server went away" in result.detail
+    assert len(rows_of(tmp_path / "broken")) == 2
