@@ -41,7 +41,7 @@ arms:
 
 cameras:
 # Third-person view from in front of the robot, looking back at the workspace:
-# the reference view for forward/left/up (forward = into the image = -x).
+# the reference view for forward/left/up.
 - name: agentview
   width: 256
   height: 256
@@ -80,10 +80,11 @@ render_engine:
 embodiment:
   name: franka
   arms: [franka]
-  # Columns: motion-frame directions of semantic forward, left, up. The
-  # agent view faces the robot, so forward is -x and left is -y.
+  # Columns: motion-frame directions of semantic forward, left, up, read off
+  # the agent view (forward = toward the image bottom, left = image left).
+  # The agent view faces the robot, so forward is +x and left is -y.
   semantic_to_motion:
-  - [-1.0, 0.0, 0.0]
+  - [1.0, 0.0, 0.0]
   - [0.0, -1.0, 0.0]
   - [0.0, 0.0, 1.0]
   fine_step: 0.02

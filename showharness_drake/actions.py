@@ -4,9 +4,10 @@ A policy chooses one `Action` per decision. An action is one unit (``MV_FWD``,
 ``ROTATE_CW`` about an axis, ``GRASP``...) or a composite diagonal: two
 orthogonal translation units executed together in one step (``MV_FWD+MV_LEFT``).
 
-Directions are *semantic*: they are expressed in the reference view's frame
-(forward = away from the viewer, left = image left, up = against gravity) and
-only the embodiment's R_E (see embodiment.py) maps them to robot motion.
+Directions are *semantic*: they are read off the reference view (forward =
+toward the image bottom, i.e. the viewer; left = image left; up = against
+gravity), the convention of the paper's prompts, and only the embodiment's
+R_E (see embodiment.py) maps them to robot motion.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ class Unit(str, enum.Enum):
     STILL = "STILL"
 
 
-# Semantic frame: +x forward, +y left, +z up (right-handed: fwd x left = up).
+# Semantic frame: +x forward, +y left, +z up (mirror-imaged when read off a view).
 MOVE_DIRECTIONS: dict[Unit, tuple[int, int, int]] = {
     Unit.MV_FWD: (1, 0, 0),
     Unit.MV_BACK: (-1, 0, 0),

@@ -28,10 +28,13 @@ class EmbodimentSpec:
     # Arms driven by this embodiment; station ports are named `<arm>.<signal>`.
     arms: list[str] = dataclasses.field(default_factory=lambda: ["franka"])
     # R_E as rows of a 3x3 matrix. Its columns are the motion-frame directions
-    # of semantic forward, left and up. The default suits an agent-view camera
-    # that faces the robot from the front: forward (into the image) is -x.
+    # of semantic forward, left and up, which are read off the reference view
+    # as in the paper's prompts: forward = toward the image bottom (the
+    # viewer), left = image left, up = up. For the default agent view, which
+    # faces the robot, that is forward +x (away from the base), left -y.
+    # That frame is mirror-imaged, so R_E may be a reflection (det -1).
     semantic_to_motion: list[list[float]] = dataclasses.field(
-        default_factory=lambda: [[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
+        default_factory=lambda: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
     fine_step: float = 0.02
     coarse_step: float = 0.04
     rotation_step_deg: float = 15.0
@@ -58,9 +61,9 @@ class EmbodimentSpec:
         R = np.asarray(self.semantic_to_motion, dtype=float)
         if R.shape != (3, 3):
             raise ConfigError("embodiment.semantic_to_motion", f"must be 3x3, got shape {R.shape}")
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
             raise ConfigError("embodiment.semantic_to_motion",
-                              "must be a rotation matrix (orthonormal, determinant +1)")
+                              "must be orthonormal (a rotation, or a rotation with a mirror)")
         for name in ("fine_step", "coarse_step", "rotation_step_deg",
                      "max_translation_per_step", "max_rotation_per_step_deg"):
             if getattr(self, name) <= 0:

@@ -56,7 +56,7 @@ def test_scripted_units_move_two_centimetres_and_floor_blocks(scenario, tmp_path
     assert not result.success and result.reason == "done"
     rows = rows_of(out)
     fwd = np.subtract(rows[0]["ee_pose_after"][:3], rows[0]["ee_pose"][:3])
-    assert fwd[0] == pytest.approx(-0.02, abs=0.002) and np.abs(fwd[1:]).max() < 0.003
+    assert fwd[0] == pytest.approx(0.02, abs=0.002) and np.abs(fwd[1:]).max() < 0.003
     diag = np.subtract(rows[1]["ee_pose_after"][:3], rows[1]["ee_pose"][:3])
     np.testing.assert_allclose(diag, [0.0, -0.04, 0.04], atol=0.003)
     assert rows[2]["result"]["applied_rotation_deg"] == pytest.approx(-15.0)
@@ -73,7 +73,7 @@ def test_diff_ik_controller_path_tracks_units_too(scenario, tmp_path):
     rows = rows_of(tmp_path / "ik")
     d0 = np.subtract(rows[0]["ee_pose_after"][:3], rows[0]["ee_pose"][:3])
     d1 = np.subtract(rows[1]["ee_pose_after"][:3], rows[1]["ee_pose"][:3])
-    np.testing.assert_allclose(d0, [0.02, 0, 0], atol=0.003)
+    np.testing.assert_allclose(d0, [-0.02, 0, 0], atol=0.003)
     np.testing.assert_allclose(d1, [0, 0.02, 0], atol=0.003)
     assert result.steps == 3
 

@@ -25,8 +25,8 @@ def start(x=0.5, y=0.0, z=0.3):
 
 def test_move_maps_through_R_E(spec):
     X, r = ground(spec, start(), parse_action("MV_FWD"), 0.02, AXIS)
-    np.testing.assert_allclose(X.translation(), [0.48, 0.0, 0.3])  # forward is -x
-    assert r.status == "ok" and r.applied_translation == pytest.approx((-0.02, 0, 0))
+    np.testing.assert_allclose(X.translation(), [0.52, 0.0, 0.3])  # forward is +x
+    assert r.status == "ok" and r.applied_translation == pytest.approx((0.02, 0, 0))
     X, _ = ground(spec, start(), parse_action("MV_LEFT+MV_UP"), 0.04, AXIS)
     np.testing.assert_allclose(X.translation(), [0.5, -0.04, 0.34])
 
@@ -37,10 +37,10 @@ def test_floor_and_workspace_block_without_moving(spec):
     assert r.blocked and "table floor" in r.reason
     np.testing.assert_allclose(X.translation(), X0.translation())
     assert r.commanded_translation[2] == pytest.approx(-0.02) and r.applied_translation == (0, 0, 0)
-    _, r = ground(spec, start(x=0.79), parse_action("MV_BACK"), 0.04, AXIS)
+    _, r = ground(spec, start(x=0.79), parse_action("MV_FWD"), 0.04, AXIS)
     assert r.blocked and "x max" in r.reason
     # Moving back inside from outside the box is allowed.
-    _, r = ground(spec, start(x=0.85), parse_action("MV_FWD"), 0.02, AXIS)
+    _, r = ground(spec, start(x=0.85), parse_action("MV_BACK"), 0.02, AXIS)
     assert r.status == "ok"
 
 

@@ -27,6 +27,7 @@ def _with(old, new):
     ("  fine_step: 0.02", "  fine_stp: 0.02", "scenario.embodiment"),
     ("  type: cartesian_impedance", "  type: pid", "controller.type"),
     ("  - [0.0, 0.0, 1.0]", "  - [0.0, 0.0, 2.0]", "embodiment.semantic_to_motion"),
+    ("  - [1.0, 0.0, 0.0]", "  - [0.0, 1.0, 0.0]", "embodiment.semantic_to_motion"),
     ("reference_view: agentview", "reference_view: top", "scenario.reference_view"),
     ("  time_step: 0.004", "  time_stp: 0.004", "scenario.plant_config"),
     ("  width: 256", "  width: wide", "scenario.cameras"),
