@@ -2,6 +2,7 @@
 
     showharness sim --scenario diagrams/franka_sim.yaml --task block_to_plate \\
                     --policy oracle --seed 0 --out runs/demo [--meshcat]
+    showharness sim --policy vlm --backend gemini --model gemini-3.1-pro-preview --effort medium
 """
 
 from __future__ import annotations
@@ -34,11 +35,22 @@ def cmd_sim(args) -> int:
     from showharness_drake.station.sim_station import StationBuildError
     from showharness_drake.tasks.spec import UnknownTaskError, get_task
 
+    from showharness_drake.agent.backends.base import BackendError
+    from showharness_drake.agent.plugins import UnknownPluginError
+    from showharness_drake.episode import VlmSettings
+
+    if args.list_plugins:
+        return list_plugins(args.plugins)
+    vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
+                      plugins=args.plugins, effort=args.effort, cache=args.cache,
+                      replay=args.replay, representation=args.representation,
+                      rotation=args.rotation, demo_video=args.demo_video)
     try:
         scenario = load_scenario(args.scenario)
         task = get_task(args.task)
-        policy = make_policy(args.policy, scenario, task, args.seed, args.tokens)
-    except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError) as e:
+        policy = make_policy(args.policy, scenario, task, args.seed, args.tokens, vlm)
+    except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
+            UnknownPluginError, BackendError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path("runs") / (
@@ -64,10 +76,25 @@ def cmd_sim(args) -> int:
         print(f"\ninterrupted; every executed step is in {out}", file=sys.stderr)
         return 130
     shortest = f" shortest={result.shortest_steps}" if result.shortest_steps is not None else ""
+    stats = result.policy_stats or {}
+    if stats.get("valid_answer_rate") is not None:
+        shortest += f" valid_answers={100 * stats['valid_answer_rate']:.0f}%"
     detail = f" ({result.detail})" if result.detail else ""
     print(f"success={result.success} steps={result.steps}{shortest} reason={result.reason}{detail} "
           f"sim={result.sim_time:.1f}s wall={result.wall_time:.1f}s out={out}", flush=True)
     return 0 if result.success else 1
+
+
+def list_plugins(selection: str | None) -> int:
+    from showharness_drake.agent.plugins import PLUGIN_CLASSES, parse_plugin_list
+    enabled = parse_plugin_list(selection)
+    for name, cls in PLUGIN_CLASSES.items():
+        doc = " ".join((sys.modules[cls.__module__].__doc__ or "").split())
+        summary = doc.split(": ", 1)[-1].split(". ")[0].rstrip(".")
+        print(f"[{'x' if name in enabled else ' '}] {name:18s} {summary}")
+    print("toggle with --plugins, e.g. --plugins -action_chunking (leave one out), "
+          "--plugins all, --plugins none,+proprioception")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,6 +109,23 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--out", help="episode folder (default: runs/<task>_<policy>_seed<N>_<time>)")
     sim.add_argument("--meshcat", action="store_true", help="open Drake's Meshcat 3D view")
+    vlm = sim.add_argument_group("--policy vlm (zero-shot VLM agent)")
+    vlm.add_argument("--backend", default="openai",
+                     help="provider profile in diagrams/backends/ (openai, vllm, sglang, ollama, "
+                          "openrouter, gemini, gemini_openai, anthropic) or a YAML path")
+    vlm.add_argument("--model", help="override the profile's model")
+    vlm.add_argument("--base-url", help="override the profile's base URL")
+    vlm.add_argument("--plugins", help="'default', 'all', 'none', a list, or edits like "
+                                       "-action_chunking,+visual_prompt")
+    vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
+    vlm.add_argument("--effort", choices=["low", "medium", "high"], help="thinking effort")
+    vlm.add_argument("--cache", help="cache model responses in this directory")
+    vlm.add_argument("--replay", help="replay an episode from this cache with no network calls")
+    vlm.add_argument("--representation", default="names_conventions",
+                     choices=["names_conventions", "names_only", "symbols_conventions",
+                              "symbols_only"], help="how the action alphabet is shown")
+    vlm.add_argument("--rotation", action="store_true", help="offer ROTATE_CW / ROTATE_CCW")
+    vlm.add_argument("--demo-video", help="a demonstration video the planner learns the procedure from")
     sim.set_defaults(func=cmd_sim)
     return parser
 

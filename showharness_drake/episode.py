@@ -34,8 +34,65 @@ class UnknownPolicyError(ValueError):
     pass
 
 
+@dataclasses.dataclass
+class VlmSettings:
+    """Command-line choices for --policy vlm."""
+
+    backend: str = "openai"            # a profile name in diagrams/backends/ or a YAML path
+    model: str | None = None
+    base_url: str | None = None
+    plugins: str | None = None         # see agent.plugins.parse_plugin_list
+    effort: str | None = None          # low | medium | high (None: the profile's)
+    cache: str | None = None           # read-through response cache directory
+    replay: str | None = None          # replay from this cache; no network at all
+    representation: str = "names_conventions"
+    rotation: bool = False
+    demo_video: str | None = None      # a demonstration video for in-context planning
+    demo_frames: int = 8
+
+
+def make_vlm_policy(settings: VlmSettings, scenario: Scenario) -> Policy:
+    from showharness_drake.agent.backends.cache import ResponseCache
+    from showharness_drake.agent.backends.profiles import load_profile, make_backend
+    from showharness_drake.agent.plugins import parse_plugin_list
+    from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
+
+    profile = load_profile(settings.backend)
+    overrides = {k: v for k, v in (("model", settings.model), ("base_url", settings.base_url),
+                                   ("effort", settings.effort)) if v is not None}
+    profile = dataclasses.replace(profile, **overrides)
+    profile.validate()
+    cache = None
+    if settings.replay:
+        cache = ResponseCache(settings.replay, mode="replay")
+    elif settings.cache:
+        cache = ResponseCache(settings.cache, mode="readwrite")
+    backend = make_backend(profile, cache=cache)
+    demo = read_video_frames(settings.demo_video, settings.demo_frames) if settings.demo_video else ()
+    options = VlmOptions(plugins=parse_plugin_list(settings.plugins), effort=profile.effort,
+                         representation=settings.representation, rotation=settings.rotation,
+                         max_tokens=profile.max_tokens, demo_frames=demo)
+    return VlmPolicy(backend, scenario.embodiment, options)
+
+
+def read_video_frames(path: str, count: int) -> tuple:
+    """`count` frames sampled evenly, in order, as RGB arrays."""
+    import cv2
+    video = cv2.VideoCapture(str(path))
+    total = int(video.get(cv2.CAP_PROP_FRAME_COUNT))
+    if not video.isOpened() or total <= 0:
+        raise UnknownPolicyError(f"cannot read the demonstration video {path}")
+    frames = []
+    for index in np.linspace(0, total - 1, min(count, total)).round().astype(int):
+        video.set(cv2.CAP_PROP_POS_FRAMES, int(index))
+        ok, frame = video.read()
+        if ok:
+            frames.append(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+    return tuple(frames)
+
+
 def make_policy(name: str, scenario: Scenario, task: TaskSpec, seed: int,
-                tokens: list[str] | None = None) -> Policy:
+                tokens: list[str] | None = None, vlm: VlmSettings | None = None) -> Policy:
     if name == "oracle":
         if task.goal is None:
             raise UnknownPolicyError(f"task {task.name!r} has no goal an oracle can play")
@@ -46,7 +103,9 @@ def make_policy(name: str, scenario: Scenario, task: TaskSpec, seed: int,
         return ScriptedPolicy(tokens)
     if name == "random":
         return RandomPolicy(seed)
-    raise UnknownPolicyError(f"unknown policy {name!r}; choose one of oracle, scripted, random")
+    if name == "vlm":
+        return make_vlm_policy(vlm or VlmSettings(), scenario)
+    raise UnknownPolicyError(f"unknown policy {name!r}; choose one of oracle, scripted, random, vlm")
 
 
 @dataclasses.dataclass
@@ -122,6 +181,7 @@ class EpisodeResult:
     wall_time: float
     detail: str = ""
     shortest_steps: int | None = None
+    policy_stats: dict | None = None
     out_dir: str | None = None
 
     def to_dict(self) -> dict:
@@ -149,6 +209,8 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
                 "cameras": [c.name for c in scenario.cameras],
             }, views=[c.name for c in scenario.cameras], progress=progress)
         listener = recorder
+        if hasattr(policy, "attach_logs"):
+            policy.attach_logs(recorder.log_call, recorder.log_event)
     elif progress is not None:
         listener = _ProgressOnly(progress)
 
@@ -192,6 +254,7 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
             success=outcome.success, reason=outcome.reason, steps=outcome.steps,
             sim_time=outcome.time, wall_time=time.perf_counter() - start, detail=outcome.detail,
             shortest_steps=getattr(policy, "shortest_steps", None),
+            policy_stats=policy.stats() if hasattr(policy, "stats") else None,
             out_dir=str(out_dir) if out_dir else None)
         return result
     except BaseException as e:

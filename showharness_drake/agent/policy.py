@@ -9,6 +9,7 @@ and it gets it explicitly in `Observation.privileged`.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -74,6 +75,12 @@ class Policy(Protocol):
 
     def decide(self, observation: Observation) -> Decision:
         """Choose the next unit(s). Called only by the DecisionSystem."""
+
+
+def pixel_sha256(image: np.ndarray) -> str:
+    """Hash of a frame's raw RGB pixels: the same for the frame a policy was
+    sent and the frame the recorder saved, so logs can be matched to frames."""
+    return hashlib.sha256(np.ascontiguousarray(image).tobytes()).hexdigest()
 
 
 class PolicyError(RuntimeError):

@@ -4,6 +4,9 @@
     <out>/steps.jsonl             one row per executed unit, appended and fsync'ed as it settles
     <out>/frames/<view>/NNNN.png  each camera's frame before unit NNNN executed (final.png: last)
     <out>/video.mp4               the views side by side, one frame per decision
+    <out>/calls.jsonl             model policies: every model call (prompt, image hashes,
+                                  parameters, raw answer, parsed decision, tokens, latency, cost)
+    <out>/events.jsonl            model policies: the plan and its stage transitions
 
 Every step is on disk the moment it settles, so a crash or Ctrl-C loses
 nothing already executed; `close()` (also called on interruption) finalizes
@@ -22,6 +25,7 @@ import cv2
 import numpy as np
 
 from showharness_drake.agent.decision import EpisodeListener, EpisodeOutcome, StepRecord
+from showharness_drake.agent.policy import pixel_sha256
 
 VIDEO_NAME = "video.mp4"
 
@@ -67,6 +71,8 @@ class EpisodeRecorder(EpisodeListener):
                              started=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         write_json_atomic(self.out / "metadata.json", self.metadata)
         self._steps = open(self.out / "steps.jsonl", "a", buffering=1)
+        self._logs: dict[str, object] = {}
+        self._frame_hashes: dict[str, str] = {}
         self._fps = video_fps
         self._video = None
         self._frames_in_video = 0
@@ -77,11 +83,13 @@ class EpisodeRecorder(EpisodeListener):
     # -- EpisodeListener ---------------------------------------------------------------
     def on_decision(self, record: StepRecord, frames: dict[str, np.ndarray]) -> None:
         self._save_frames(f"{record.step:04d}", frames)
+        self._frame_hashes = {v: pixel_sha256(frames[v]) for v in self.views}
         self._add_video_frame(frames, f"{record.step:02d} {record.token}")
 
     def on_step_end(self, record: StepRecord) -> None:
         row = record.to_dict()
         row["frames"] = {v: f"frames/{v}/{record.step:04d}.png" for v in self.views}
+        row["frame_pixel_sha256"] = self._frame_hashes
         self._steps.write(json.dumps(row, default=_json_default) + "\n")
         self._steps.flush()
         os.fsync(self._steps.fileno())
@@ -92,6 +100,20 @@ class EpisodeRecorder(EpisodeListener):
     def on_episode_end(self, outcome: EpisodeOutcome, frames: dict[str, np.ndarray]) -> None:
         self._save_frames("final", frames)
         self._add_video_frame(frames, f"end: {outcome.reason}")
+
+    def log_call(self, record: dict) -> None:
+        self._append("calls.jsonl", record)
+
+    def log_event(self, record: dict) -> None:
+        self._append("events.jsonl", record)
+
+    def _append(self, name: str, record: dict) -> None:
+        f = self._logs.get(name)
+        if f is None:
+            f = self._logs[name] = open(self.out / name, "a", buffering=1)
+        f.write(json.dumps(record, default=_json_default) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
 
     # -- files -------------------------------------------------------------------------
     def _save_frames(self, name: str, frames: dict[str, np.ndarray]) -> None:
@@ -121,6 +143,8 @@ class EpisodeRecorder(EpisodeListener):
             return
         self._closed = True
         self._steps.close()
+        for f in self._logs.values():
+            f.close()
         if self._video is not None:
             self._video.release()
         self.metadata.update(status=status, result=result, steps_recorded=self.rows,

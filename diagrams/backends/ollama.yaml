@@ -1,0 +1,17 @@
+# A local Ollama server through its OpenAI-compatible /v1 endpoint (no key).
+# Pull a vision model first: ollama pull qwen2.5vl:7b
+provider: ollama
+base_url: http://127.0.0.1:11434/v1
+model: qwen2.5vl:7b
+api_key_env: null
+effort: null           # reasoning_effort for thinking models (qwen3, gpt-oss...)
+image_size: 512        # longest side of each camera frame sent (pixels); null keeps it
+jpeg_quality: 90
+timeout_s: 120
+max_retries: 4         # on 408/409/425/429/5xx and connection errors, with backoff
+max_tokens: 1024       # floor for the answer budget (thinking budget comes on top)
+temperature: null      # null: the provider's default
+# Prices in USD per million tokens, for cost_usd in the logs. A local server
+# costs nothing per token: leave null (cost unknown) or put your GPU cost here.
+price_input_per_mtok: null
+price_output_per_mtok: null

@@ -1,0 +1,16 @@
+# OpenAI Chat Completions (api.openai.com). Key: export OPENAI_API_KEY=...
+provider: openai
+base_url: https://api.openai.com/v1
+model: gpt-5-mini
+api_key_env: OPENAI_API_KEY
+effort: low            # reasoning_effort; null for models without reasoning (gpt-4.1...)
+image_size: 512        # longest side of each camera frame sent (pixels); null keeps it
+jpeg_quality: 90
+timeout_s: 120
+max_retries: 4         # on 408/409/425/429/5xx and connection errors, with backoff
+max_tokens: 1024       # floor for the answer budget (thinking budget comes on top)
+temperature: null      # null: the provider's default
+# Prices in USD per million tokens, for cost_usd in the logs. Fill them in
+# from https://openai.com/api/pricing; null reports the cost as unknown.
+price_input_per_mtok: null
+price_output_per_mtok: null

@@ -1,0 +1,17 @@
+# A local SGLang server (python -m sglang.launch_server --model-path <model>),
+# OpenAI-compatible, no key by default. Token answers are constrained with a regex.
+provider: sglang
+base_url: http://127.0.0.1:30000/v1
+model: Qwen/Qwen2.5-VL-7B-Instruct
+api_key_env: null
+effort: null           # see vllm.yaml
+image_size: 512        # longest side of each camera frame sent (pixels); null keeps it
+jpeg_quality: 90
+timeout_s: 120
+max_retries: 4         # on 408/409/425/429/5xx and connection errors, with backoff
+max_tokens: 1024       # floor for the answer budget (thinking budget comes on top)
+temperature: null      # null: the provider's default
+# Prices in USD per million tokens, for cost_usd in the logs. A local server
+# costs nothing per token: leave null (cost unknown) or put your GPU cost here.
+price_input_per_mtok: null
+price_output_per_mtok: null

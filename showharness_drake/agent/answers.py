@@ -1,0 +1,137 @@
+"""Reading a controller's answer.
+
+The contract is `{"decision": "ONE_ACTION", "reasoning": "..."}` plus fields
+some plugins add (stage_complete, resolve). Reasoning models often wrap it in
+prose or markdown; `parse_answer` takes the first JSON object that has a
+"decision", and when there is none it recovers the final unit named in the
+prose. Anything else is a MalformedAnswer: the harness asks once more, then
+falls back to a logged no-motion step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+
+
+class MalformedAnswer(ValueError):
+    def __init__(self, problem: str, text: str):
+        self.problem = problem
+        self.text = text
+        super().__init__(problem)
+
+
+@dataclasses.dataclass(frozen=True)
+class ParsedAnswer:
+    decision: str                     # a member of the alphabet
+    reasoning: str
+    wrist_visible: bool | None        # from `WRIST: YES/NO`
+    plan: tuple[str, ...]             # `PLAN: M1, M2, ...` members of the alphabet
+    stage_complete: bool
+    resolve: str | None
+    from_prose: bool                  # recovered without a JSON object
+
+
+def json_objects(text: str):
+    """Every top-level JSON object in `text`, in order (fences and prose ignored)."""
+    decoder = json.JSONDecoder()
+    i = 0
+    while (start := text.find("{", i)) != -1:
+        try:
+            value, end = decoder.raw_decode(text, start)
+        except json.JSONDecodeError:
+            i = start + 1
+            continue
+        if isinstance(value, dict):
+            yield value
+        i = end
+
+
+def normalize_token(value: str, alphabet: tuple[str, ...]) -> str | None:
+    cleaned = re.sub(r"^[\s\"'`*.:,;!()\[\]]+|[\s\"'`*.:,;!()\[\]]+$", "", str(value)).upper()
+    for token in alphabet:
+        if cleaned == token.upper():
+            return token
+    return None
+
+
+def _wrist(text: str) -> bool | None:
+    m = re.search(r"WRIST\s*:\s*(YES|NO)\b", text, re.IGNORECASE)
+    return None if m is None else m.group(1).upper() == "YES"
+
+
+def _plan(text: str, alphabet: tuple[str, ...]) -> tuple[str, ...]:
+    m = re.search(r"PLAN\s*:\s*([A-Za-z0-9_,\s]+)", text)
+    if not m:
+        return ()
+    moves = []
+    for word in re.split(r"[,\s]+", m.group(1).strip()):
+        token = normalize_token(word, alphabet) if word else None
+        if token is None:
+            break
+        moves.append(token)
+    return tuple(moves)
+
+
+def parse_answer(text: str, alphabet: tuple[str, ...]) -> ParsedAnswer:
+    if text is None or not str(text).strip():
+        raise MalformedAnswer("the answer was empty", text or "")
+    text = str(text)
+    for obj in json_objects(text):
+        if "decision" not in obj:
+            continue
+        decision = normalize_token(obj["decision"], alphabet)
+        if decision is None:
+            raise MalformedAnswer(
+                f"decision {obj['decision']!r} is not one of {', '.join(alphabet)}", text)
+        reasoning = str(obj.get("reasoning", ""))
+        resolve = obj.get("resolve")
+        return ParsedAnswer(
+            decision=decision, reasoning=reasoning,
+            wrist_visible=_wrist(reasoning) if _wrist(reasoning) is not None else _wrist(text),
+            plan=_plan(reasoning, alphabet) or _plan(text, alphabet),
+            stage_complete=obj.get("stage_complete") is True,
+            resolve=str(resolve) if resolve not in (None, "", "null") else None,
+            from_prose=False)
+    # No JSON contract: a reasoning model's prose. Take the last unit it names.
+    pattern = r"(?<![A-Za-z0-9_])(" + "|".join(re.escape(t) for t in
+                                                sorted(alphabet, key=len, reverse=True)) + \
+        r")(?![A-Za-z0-9_])"
+    named = re.findall(pattern, text)
+    if not named:
+        raise MalformedAnswer(
+            f'no JSON {{"decision": ...}} and no action from {", ".join(alphabet)} in the answer',
+            text)
+    return ParsedAnswer(decision=named[-1], reasoning=text.strip()[-500:],
+                        wrist_visible=_wrist(text), plan=_plan(text, alphabet),
+                        stage_complete=False, resolve=None, from_prose=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class DualAnswer:
+    """The two-arm joint form: one unit per arm, STILL for an idle arm."""
+
+    left: str
+    right: str
+    reasoning: str
+
+
+def parse_dual_answer(text: str, alphabet: tuple[str, ...]) -> DualAnswer:
+    """`{"left": "MV_FWD", "right": "STILL", "reasoning": ...}` (STILL is always allowed)."""
+    allowed = tuple(alphabet) + (("STILL",) if "STILL" not in alphabet else ())
+    if text is None or not str(text).strip():
+        raise MalformedAnswer("the answer was empty", text or "")
+    for obj in json_objects(str(text)):
+        if "left" not in obj and "right" not in obj:
+            continue
+        units = {}
+        for arm in ("left", "right"):
+            if arm not in obj:
+                raise MalformedAnswer(f'the joint form needs both "left" and "right", "{arm}" is missing', text)
+            token = normalize_token(obj[arm], allowed)
+            if token is None:
+                raise MalformedAnswer(f"{arm} arm: {obj[arm]!r} is not one of {', '.join(allowed)}", text)
+            units[arm] = token
+        return DualAnswer(units["left"], units["right"], str(obj.get("reasoning", "")))
+    raise MalformedAnswer('no JSON {"left": ..., "right": ...} in the answer', str(text))

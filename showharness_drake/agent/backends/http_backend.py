@@ -1,0 +1,440 @@
+"""The machinery every HTTP backend shares: key, images, retries, cache, usage.
+
+A provider module subclasses `HTTPBackend` and supplies four things: the
+endpoint path, the auth headers, the request body (built from the request, the
+effective settings and the encoded images) and the parsing of the response
+JSON into (text, usage, finish reason). Everything else lives here, once.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import datetime
+import email.utils
+import json
+import os
+import random
+import time
+from typing import TYPE_CHECKING, Callable
+
+import httpx
+
+from showharness_drake.agent.backends.base import (
+    AuthenticationError,
+    BackendError,
+    BackendTimeoutError,
+    BackendUnavailableError,
+    BadRequestError,
+    CacheMissError,
+    MalformedAnswerError,
+    MissingKeyError,
+    ModelRequest,
+    ModelResponse,
+    RateLimitError,
+    ServerError,
+    Usage,
+)
+from showharness_drake.agent.backends.cache import ResponseCache, request_hash
+from showharness_drake.agent.backends.images import EncodedImage, encode_image
+from showharness_drake.agent.backends.usage import cost_usd
+
+if TYPE_CHECKING:
+    from showharness_drake.agent.backends.profiles import BackendProfile
+
+# Retried statuses (plus every 5xx); anything else 4xx fails at once.
+RETRYABLE_STATUS = frozenset({408, 409, 425, 429})
+BACKOFF_BASE_S = 0.5
+BACKOFF_CAP_S = 20.0
+# A Retry-After beyond this is not waited out in full: the next attempt then
+# most likely fails again and the RateLimitError says so.
+MAX_RETRY_AFTER_S = 300.0
+
+# Extra room added to the wire token limit when thinking is on, for providers
+# whose limit counts thinking tokens too (so the answer keeps its own budget).
+THINKING_HEADROOM = {"low": 1024, "medium": 4096, "high": 16000}
+
+_FROM_ENV = object()
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """The effective parameters of one call (request over profile)."""
+
+    max_tokens: int            # the answer's own budget
+    temperature: float | None
+    effort: str | None         # None | "none" | "low" | "medium" | "high"
+
+    @property
+    def thinking(self) -> bool:
+        return self.effort not in (None, "none")
+
+    def wire_max_tokens(self) -> int:
+        """The limit to send where thinking tokens count against it."""
+        return self.max_tokens + (THINKING_HEADROOM[self.effort] if self.thinking else 0)
+
+
+def parse_retry_after(headers, now: datetime.datetime | None = None) -> float | None:
+    """Seconds to wait from Retry-After (delta seconds or an HTTP date), or from
+    retry-after-ms when a provider sends that instead; None when absent."""
+    ms = headers.get("retry-after-ms") if headers is not None else None
+    if ms:
+        try:
+            return max(0.0, float(ms) / 1000.0)
+        except ValueError:
+            pass
+    value = headers.get("retry-after") if headers is not None else None
+    if not value:
+        return None
+    value = value.strip()
+    try:
+        return max(0.0, float(value))
+    except ValueError:
+        pass
+    try:
+        when = email.utils.parsedate_to_datetime(value)
+    except (TypeError, ValueError, IndexError):
+        return None
+    if when is None:
+        return None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=datetime.timezone.utc)
+    now = now or datetime.datetime.now(datetime.timezone.utc)
+    return max(0.0, (when - now).total_seconds())
+
+
+def provider_error_message(response: httpx.Response) -> str:
+    """The provider's own error message (OpenAI, Gemini and Anthropic all nest
+    it as error.message), else the start of the body."""
+    try:
+        body = response.json()
+    except ValueError:
+        return response.text.strip()[:500]
+    if isinstance(body, dict):
+        err = body.get("error")
+        if isinstance(err, dict) and err.get("message"):
+            return str(err["message"])
+        if isinstance(err, str) and err:
+            return err
+        if body.get("message"):
+            return str(body["message"])
+        if body.get("detail"):
+            return str(body["detail"])
+    return json.dumps(body)[:500]
+
+
+class HTTPBackend(abc.ABC):
+    """Base class of the provider backends (see ModelBackend in base.py)."""
+
+    provider: str
+    model: str
+
+    def __init__(self, profile: "BackendProfile", *, api_key=_FROM_ENV,
+                 cache: ResponseCache | None = None,
+                 sleep: Callable[[float], None] = time.sleep,
+                 client: httpx.Client | None = None,
+                 rng: random.Random | None = None, seed: int | None = None):
+        profile.validate()
+        self.profile = profile
+        self.provider = profile.provider
+        self.model = profile.model
+        self.base_url = profile.resolved_base_url().rstrip("/")
+        self.api_key_env = profile.api_key_env
+        self.cache = cache
+        self.sleep = sleep
+        self.rng = rng if rng is not None else random.Random(seed)
+        self._api_key = self._resolve_key(api_key)
+        self._owns_client = client is None
+        self._client = client   # made on first use: replay never needs one
+
+    @property
+    def client(self) -> httpx.Client:
+        if self._client is None:
+            self._client = httpx.Client(timeout=httpx.Timeout(self.profile.timeout_s))
+        return self._client
+
+    # -- key ---------------------------------------------------------------
+
+    def _resolve_key(self, api_key) -> str | None:
+        if api_key is not _FROM_ENV:
+            return api_key
+        env = self.api_key_env
+        if not env:
+            return None
+        key = os.environ.get(env, "")
+        if key:
+            return key
+        if self.cache is not None and self.cache.replay:
+            return None  # replay never sends anything, so no key is needed
+        raise MissingKeyError(
+            f"backend {self.provider!r} (model {self.model}) needs an API key in environment "
+            f"variable {env}, which is not set: export {env}=<your key>, or choose a profile "
+            f"that needs none (vllm, sglang, ollama), or replay from a response cache.",
+            env_var=env, provider=self.provider)
+
+    # -- hooks for the provider modules -----------------------------------
+
+    @abc.abstractmethod
+    def _path(self, request: ModelRequest) -> str:
+        ...
+
+    @abc.abstractmethod
+    def _auth_headers(self) -> dict[str, str]:
+        ...
+
+    @abc.abstractmethod
+    def _build_body(self, request: ModelRequest, s: Settings,
+                    images: tuple[EncodedImage, ...], redact: bool) -> dict:
+        """The JSON body; with redact=True the image data is left out (for the log)."""
+        ...
+
+    @abc.abstractmethod
+    def _parse(self, raw: dict) -> tuple[str, Usage, str | None]:
+        """(answer text, usage, finish reason) from the provider's JSON."""
+        ...
+
+    def _classify_client_error(self, response: httpx.Response, message: str) -> BackendError | None:
+        """A provider may map a 4xx to something more precise (Gemini's bad key is a 400)."""
+        return None
+
+    # -- the call ------------------------------------------------------------
+
+    def settings(self, request: ModelRequest) -> Settings:
+        p = self.profile
+        return Settings(
+            max_tokens=max(int(request.max_tokens), int(p.max_tokens)),
+            temperature=request.temperature if request.temperature is not None else p.temperature,
+            effort=request.effort if request.effort is not None else p.effort)
+
+    def encode_images(self, request: ModelRequest) -> tuple[EncodedImage, ...]:
+        return tuple(encode_image(view, rgb, self.profile.image_size, self.profile.jpeg_quality)
+                     for view, rgb in request.images)
+
+    def url(self, request: ModelRequest) -> str:
+        return self.base_url + self._path(request)
+
+    def request_record(self, request: ModelRequest, s: Settings,
+                       images: tuple[EncodedImage, ...]) -> dict:
+        return {
+            "provider": self.provider,
+            "base_url": self.base_url,
+            "url": self.url(request),
+            "model": self.model,
+            "role": request.role,
+            "response": request.response,
+            "system": request.system,
+            "prompt": request.prompt,
+            "alphabet": list(request.alphabet) if request.alphabet is not None else None,
+            "json_schema": request.json_schema,
+            "parameters": {
+                "max_tokens": s.max_tokens,
+                "temperature": s.temperature,
+                "effort": s.effort,
+                "image_size": self.profile.image_size,
+                "jpeg_quality": self.profile.jpeg_quality,
+                "timeout_s": self.profile.timeout_s,
+                "max_retries": self.profile.max_retries,
+            },
+            "images": [img.record() for img in images],
+            "body": self._build_body(request, s, images, redact=True),
+        }
+
+    def complete(self, request: ModelRequest) -> ModelResponse:
+        s = self.settings(request)
+        images = self.encode_images(request)
+        body = self._build_body(request, s, images, redact=False)
+        key = request_hash(self.provider, self.base_url, self.model, body)
+        record = self.request_record(request, s, images)
+        record["request_hash"] = key
+
+        t0 = time.perf_counter()
+        if self.cache is not None:
+            entry = self.cache.get(key)
+            if entry is not None:
+                return self._from_cache(entry, key, record, time.perf_counter() - t0)
+            if self.cache.replay:
+                raise CacheMissError(
+                    f"replay mode: no cached answer for this {self.provider} request (role "
+                    f"{request.role!r}, model {self.model}, hash {key[:16]}...) in "
+                    f"{self.cache.directory}. The request differs from the recorded one "
+                    f"(prompt, images, model or parameters changed?); record it again with "
+                    f"cache mode 'readwrite'.", request_hash=key, provider=self.provider)
+
+        raw, attempts = self._post(self.url(request), body)
+        latency = time.perf_counter() - t0
+        text, usage, finish = self._parse_checked(raw)
+        record["attempts"] = attempts
+        response = ModelResponse(
+            text=text, usage=usage,
+            cost_usd=cost_usd(usage, self.profile.price_input_per_mtok,
+                              self.profile.price_output_per_mtok),
+            latency_s=latency, model=self.model, provider=self.provider, cached=False,
+            request_hash=key, raw=raw, request_record=record, finish_reason=finish)
+        if self.cache is not None:
+            self.cache.put(key, {
+                "provider": self.provider, "base_url": self.base_url, "model": self.model,
+                "request_record": record, "raw": raw, "text": text,
+                "usage": dataclasses.asdict(usage), "finish_reason": finish,
+                "latency_s": latency})
+        return response
+
+    def _from_cache(self, entry: dict, key: str, record: dict, latency: float) -> ModelResponse:
+        raw = entry["raw"]
+        if "text" in entry and isinstance(entry.get("usage"), dict):
+            text = entry["text"]
+            usage = Usage(**{k: int(entry["usage"].get(k, 0)) for k in
+                             ("prompt_tokens", "completion_tokens", "total_tokens")})
+            finish = entry.get("finish_reason")
+        else:
+            text, usage, finish = self._parse_checked(raw)
+        record = dict(record, cached=True)
+        return ModelResponse(
+            text=text, usage=usage,
+            cost_usd=cost_usd(usage, self.profile.price_input_per_mtok,
+                              self.profile.price_output_per_mtok),
+            latency_s=latency, model=self.model, provider=self.provider, cached=True,
+            request_hash=key, raw=raw, request_record=record, finish_reason=finish)
+
+    def _parse_checked(self, raw: dict) -> tuple[str, Usage, str | None]:
+        try:
+            return self._parse(raw)
+        except BackendError:
+            raise
+        except (KeyError, IndexError, TypeError, AttributeError, ValueError) as e:
+            raise MalformedAnswerError(
+                f"{self.provider} answered HTTP 200 with JSON that is not a "
+                f"{type(self).__name__} response ({type(e).__name__}: {e}); is base_url "
+                f"({self.base_url}) the right API for provider {self.provider!r}?",
+                raw_text=json.dumps(raw)[:2000], provider=self.provider) from None
+
+    # -- HTTP with retries -------------------------------------------------
+
+    def _headers(self) -> dict[str, str]:
+        return {"content-type": "application/json", "accept": "application/json",
+                **self._auth_headers()}
+
+    def backoff(self, attempt: int, retry_after: float | None) -> float:
+        """Full-jitter exponential backoff, never shorter than Retry-After."""
+        delay = self.rng.uniform(0.0, min(BACKOFF_CAP_S, BACKOFF_BASE_S * (2 ** attempt)))
+        if retry_after is not None:
+            delay = max(delay, min(retry_after, MAX_RETRY_AFTER_S))
+        return delay
+
+    def _post(self, url: str, body: dict) -> tuple[dict, int]:
+        content = json.dumps(body, ensure_ascii=False).encode("utf-8")
+        headers = self._headers()
+        attempts = int(self.profile.max_retries) + 1
+        last: tuple[str, object] = ("none", None)
+        for attempt in range(attempts):
+            retry_after = None
+            try:
+                resp = self.client.post(url, content=content, headers=headers,
+                                        timeout=httpx.Timeout(self.profile.timeout_s))
+            except httpx.UnsupportedProtocol as e:
+                raise BackendUnavailableError(
+                    f"cannot call {url}: {e}. base_url in the {self.provider} profile must start "
+                    f"with http:// or https://.", provider=self.provider) from None
+            except httpx.TimeoutException as e:
+                last = ("timeout", e)
+            except httpx.TransportError as e:   # refused, reset, DNS, protocol errors
+                last = ("unavailable", e)
+            except httpx.RequestError as e:     # e.g. a body that fails to decode
+                last = ("unavailable", e)
+            else:
+                status = resp.status_code
+                if 200 <= status < 300:
+                    return self._decode(resp), attempt + 1
+                if status in RETRYABLE_STATUS or status >= 500:
+                    last = ("status", resp)
+                    retry_after = parse_retry_after(resp.headers)
+                else:
+                    raise self._client_error(resp)
+            if attempt + 1 < attempts:
+                self.sleep(self.backoff(attempt, retry_after))
+        raise self._final_error(url, last, attempts)
+
+    def _decode(self, resp: httpx.Response) -> dict:
+        try:
+            raw = resp.json()
+        except ValueError:
+            raw = None
+        if not isinstance(raw, dict):
+            raise MalformedAnswerError(
+                f"{self.provider} answered HTTP {resp.status_code} with a body that is not a "
+                f"JSON object ({resp.headers.get('content-type', 'no content type')}, "
+                f"{len(resp.content)} bytes): {resp.text[:200]!r}. Check that base_url "
+                f"({self.base_url}) points at the API itself, not a proxy or web page.",
+                raw_text=resp.text[:5000], provider=self.provider, status=resp.status_code)
+        return raw
+
+    def _client_error(self, resp: httpx.Response) -> BackendError:
+        status = resp.status_code
+        message = provider_error_message(resp)
+        special = self._classify_client_error(resp, message)
+        if special is not None:
+            return special
+        if status in (401, 403):
+            return self._auth_error(status, message)
+        if status == 404:
+            hint = (f"check base_url ({self.base_url}) and the model name {self.model!r}"
+                    f" in the profile")
+        else:
+            hint = (f"check the model name {self.model!r} and the request parameters "
+                    f"(effort, max_tokens, response format) in the profile")
+        return BadRequestError(
+            f"{self.provider} refused the request (HTTP {status}): {message} -- {hint}.",
+            provider_message=message, provider=self.provider, status=status)
+
+    def _auth_error(self, status: int, message: str) -> AuthenticationError:
+        if self.api_key_env:
+            todo = f"check the key in environment variable {self.api_key_env}"
+        else:
+            todo = ("the server wants a key but the profile names none: set api_key_env in "
+                    "the profile and export that variable")
+        return AuthenticationError(
+            f"{self.provider} rejected the credentials (HTTP {status}): {message} -- {todo}.",
+            env_var=self.api_key_env, provider=self.provider, status=status)
+
+    def _final_error(self, url: str, last: tuple[str, object], attempts: int) -> BackendError:
+        kind, what = last
+        tries = f"{attempts} attempt{'s' if attempts != 1 else ''}"
+        if kind == "timeout":
+            return BackendTimeoutError(
+                f"{self.provider} gave no answer within timeout_s={self.profile.timeout_s:g} s "
+                f"({tries}, {url}). Raise timeout_s in the profile, lower the effort or "
+                f"max_tokens, or check that the server is not overloaded.",
+                attempts=attempts, provider=self.provider)
+        if kind == "unavailable":
+            return BackendUnavailableError(
+                f"cannot reach {self.provider} at {url} ({tries}): {type(what).__name__}: "
+                f"{what}. Is the server running and is base_url right? (a local vllm/sglang/"
+                f"ollama server must be started first)", attempts=attempts, provider=self.provider)
+        resp: httpx.Response = what  # type: ignore[assignment]
+        message = provider_error_message(resp)
+        if resp.status_code == 429:
+            return RateLimitError(
+                f"{self.provider} is still rate-limiting after {tries} (HTTP 429): {message}. "
+                f"Wait and rerun, slow the episode down, or raise max_retries in the profile.",
+                attempts=attempts, provider=self.provider, status=429)
+        return ServerError(
+            f"{self.provider} failed with HTTP {resp.status_code} on all {tries}: {message}. "
+            f"The provider is in trouble: try again later or use another profile.",
+            attempts=attempts, provider=self.provider, status=resp.status_code)
+
+    # -- lifecycle -----------------------------------------------------------
+
+    def close(self) -> None:
+        if self._owns_client and self._client is not None:
+            self._client.close()
+            self._client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __repr__(self) -> str:
+        # Never shows the key.
+        return f"{type(self).__name__}(provider={self.provider!r}, model={self.model!r}, " \
+               f"base_url={self.base_url!r})"

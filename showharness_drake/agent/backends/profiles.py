@@ -1,0 +1,131 @@
+"""Provider profiles: which API, which model, which key variable, which limits.
+
+A profile is a small YAML file (diagrams/backends/<name>.yaml) loaded into
+`BackendProfile` with the project's typed loader, so a broken field is named:
+``backend.max_retries: invalid literal for int() ...``. `make_backend` turns a
+profile into a ModelBackend; callers override fields with dataclasses.replace:
+
+    profile = dataclasses.replace(load_profile("openai"), model="gpt-5-mini")
+    backend = make_backend(profile, cache=ResponseCache("runs/cache"))
+"""
+
+# No `from __future__ import annotations` here: pydrake's yaml_load_typed
+# needs the real type objects of BackendProfile's fields.
+
+import dataclasses
+import re
+import time
+from pathlib import Path
+
+from showharness_drake.agent.backends.base import EFFORTS
+from showharness_drake.config_errors import ConfigError, load_typed
+from showharness_drake.paths import DIAGRAMS_DIR
+
+BACKENDS_DIR = DIAGRAMS_DIR / "backends"
+
+PROVIDERS = ("openai", "vllm", "sglang", "ollama", "openrouter", "gemini_openai",
+             "gemini", "anthropic")
+
+DEFAULT_BASE_URLS = {
+    "openai": "https://api.openai.com/v1",
+    "vllm": "http://127.0.0.1:8000/v1",
+    "sglang": "http://127.0.0.1:30000/v1",
+    "ollama": "http://127.0.0.1:11434/v1",
+    "openrouter": "https://openrouter.ai/api/v1",
+    "gemini_openai": "https://generativelanguage.googleapis.com/v1beta/openai",
+    "gemini": "https://generativelanguage.googleapis.com/v1beta",
+    "anthropic": "https://api.anthropic.com/v1",
+}
+
+_ENV_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_LOOKS_LIKE_A_KEY = re.compile(r"^(sk-|sk_|AIza|xai-|gsk_|hf_)")
+
+
+@dataclasses.dataclass
+class BackendProfile:
+    provider: str = ""
+    base_url: str = ""                 # empty: the provider's usual endpoint
+    model: str = ""
+    api_key_env: str | None = None     # the NAME of the variable holding the key
+    image_size: int | None = 512       # longest side in pixels; None keeps the frames' size
+    jpeg_quality: int = 90
+    timeout_s: float = 120.0
+    max_retries: int = 4
+    effort: str | None = "medium"      # None | "none" | "low" | "medium" | "high"
+    temperature: float | None = None
+    max_tokens: int = 1024             # floor for a request's own answer budget
+    price_input_per_mtok: float | None = None    # USD per million prompt tokens
+    price_output_per_mtok: float | None = None   # USD per million completion tokens
+
+    def validate(self, root: str = "backend") -> None:
+        if self.provider not in PROVIDERS:
+            raise ConfigError(f"{root}.provider",
+                              f"unknown provider {self.provider!r}; expected one of "
+                              f"{', '.join(PROVIDERS)}")
+        if not self.model.strip():
+            raise ConfigError(f"{root}.model", "empty; name the model to call")
+        if self.base_url and not self.base_url.startswith(("http://", "https://")):
+            raise ConfigError(f"{root}.base_url",
+                              f"{self.base_url!r} must start with http:// or https://")
+        if self.api_key_env is not None:
+            if _LOOKS_LIKE_A_KEY.match(self.api_key_env) or not _ENV_NAME.match(self.api_key_env):
+                # Never echo the value: it may be the secret itself.
+                raise ConfigError(f"{root}.api_key_env",
+                                  "must be the NAME of an environment variable (e.g. "
+                                  "OPENAI_API_KEY), not the key itself; put the key in that "
+                                  "variable")
+        if self.effort is not None and self.effort not in EFFORTS:
+            raise ConfigError(f"{root}.effort",
+                              f"{self.effort!r} is not one of {', '.join(EFFORTS)} or null")
+        if self.image_size is not None and self.image_size < 16:
+            raise ConfigError(f"{root}.image_size", f"{self.image_size} is below 16 pixels")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ConfigError(f"{root}.jpeg_quality", f"{self.jpeg_quality} is not in 1..100")
+        if not self.timeout_s > 0:
+            raise ConfigError(f"{root}.timeout_s", f"{self.timeout_s} must be > 0")
+        if self.max_retries < 0:
+            raise ConfigError(f"{root}.max_retries", f"{self.max_retries} must be >= 0")
+        if self.max_tokens < 1:
+            raise ConfigError(f"{root}.max_tokens", f"{self.max_tokens} must be >= 1")
+        for name in ("price_input_per_mtok", "price_output_per_mtok"):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise ConfigError(f"{root}.{name}", f"{value} must be >= 0")
+
+    def resolved_base_url(self) -> str:
+        return (self.base_url or DEFAULT_BASE_URLS[self.provider]).rstrip("/")
+
+
+def available_profiles() -> list[str]:
+    return sorted(p.stem for p in BACKENDS_DIR.glob("*.yaml"))
+
+
+def load_profile(name_or_path) -> BackendProfile:
+    """A bare name ("openai") is diagrams/backends/<name>.yaml; anything else is a path."""
+    if isinstance(name_or_path, Path):
+        path = name_or_path
+    else:
+        text = str(name_or_path)
+        if "/" in text or "\\" in text or text.endswith((".yaml", ".yml")):
+            path = Path(text)
+        else:
+            path = BACKENDS_DIR / f"{text}.yaml"
+            if not path.is_file():
+                raise ConfigError("backend", f"no profile named {text!r}; available: "
+                                  f"{', '.join(available_profiles())} (or give a path to a "
+                                  f"YAML file)")
+    return load_typed(BackendProfile, Path(path), root="backend")
+
+
+def make_backend(profile: BackendProfile, cache=None, sleep=time.sleep, client=None, **kwargs):
+    """The ModelBackend for `profile`. The key is read now, from
+    os.environ[profile.api_key_env] (MissingKeyError, naming the variable, when
+    it is unset); extra kwargs (rng, seed, api_key) go to the backend class."""
+    profile.validate()
+    if profile.provider == "gemini":
+        from showharness_drake.agent.backends.gemini import GeminiBackend as cls
+    elif profile.provider == "anthropic":
+        from showharness_drake.agent.backends.anthropic import AnthropicBackend as cls
+    else:
+        from showharness_drake.agent.backends.openai_compat import OpenAICompatibleBackend as cls
+    return cls(profile, cache=cache, sleep=sleep, client=client, **kwargs)

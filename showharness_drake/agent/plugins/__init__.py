@@ -1,0 +1,51 @@
+"""The nine harness plugins of the paper's Table 1, one module and one prompt
+text file each, all toggled by name."""
+
+from showharness_drake.agent.plugins.action_chunking import ActionChunking
+from showharness_drake.agent.plugins.action_history import ActionHistory
+from showharness_drake.agent.plugins.adaptive_step import AdaptiveStep
+from showharness_drake.agent.plugins.failure_recovery import FailureRecovery
+from showharness_drake.agent.plugins.multi_view import MultiViewGuidance
+from showharness_drake.agent.plugins.proprioception import Proprioception
+from showharness_drake.agent.plugins.situated_planning import SituatedPlanning
+from showharness_drake.agent.plugins.subtask_planning import SubtaskPlanning
+from showharness_drake.agent.plugins.visual_prompt import VisualPrompt
+
+# In the paper's perceive -> reason -> act order.
+PLUGIN_CLASSES = {cls.name: cls for cls in (
+    MultiViewGuidance, Proprioception, SubtaskPlanning, SituatedPlanning, ActionChunking,
+    AdaptiveStep, VisualPrompt, ActionHistory, FailureRecovery)}
+PLUGIN_NAMES = tuple(PLUGIN_CLASSES)
+# The paper's default: everything on except Situated Planning and Visual Prompt.
+DEFAULT_ENABLED = frozenset(PLUGIN_NAMES) - {"situated_planning", "visual_prompt"}
+
+
+class UnknownPluginError(ValueError):
+    pass
+
+
+def parse_plugin_list(text: str | None, base=DEFAULT_ENABLED) -> frozenset[str]:
+    """'all', 'none', 'default', or a comma list where '-name' removes and
+    'name' / '+name' adds, applied to the defaults: e.g. '-action_chunking'."""
+    if text is None or text.strip() in ("", "default"):
+        return frozenset(base)
+    enabled = set(base)
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if items and not any(t.startswith(("+", "-")) or t in ("all", "none") for t in items):
+        enabled = set()  # a plain list means exactly these
+    for item in items:
+        if item == "all":
+            enabled = set(PLUGIN_NAMES)
+            continue
+        if item == "none":
+            enabled = set()
+            continue
+        name = item.lstrip("+-")
+        if name not in PLUGIN_CLASSES:
+            raise UnknownPluginError(
+                f"unknown plugin {name!r}; plugins are {', '.join(PLUGIN_NAMES)}")
+        if item.startswith("-"):
+            enabled.discard(name)
+        else:
+            enabled.add(name)
+    return frozenset(enabled)

@@ -1,0 +1,11 @@
+"""Multi-View Guidance: which camera to steer by, and the wrist check."""
+
+from showharness_drake.agent.plugins.base import Plugin, Turn
+
+
+class MultiViewGuidance(Plugin):
+    name = "multi_view"
+    needs_wrist_check = True
+
+    def slots(self, turn: Turn) -> dict[str, str]:
+        return {"view_guidance": self.text("guidance", gripper_color=turn.gripper_color)}
