@@ -78,7 +78,10 @@ def cmd_sim(args) -> int:
     shortest = f" shortest={result.shortest_steps}" if result.shortest_steps is not None else ""
     stats = result.policy_stats or {}
     if stats.get("valid_answer_rate") is not None:
-        shortest += f" valid_answers={100 * stats['valid_answer_rate']:.0f}%"
+        usage = stats["usage"]
+        cost = f" cost=${usage['cost_usd']:.4f}" if usage["cost_usd"] is not None else ""
+        shortest += (f" valid_answers={100 * stats['valid_answer_rate']:.0f}% "
+                     f"model_calls={usage['calls']} tokens={usage['total_tokens']}{cost}")
     detail = f" ({result.detail})" if result.detail else ""
     print(f"success={result.success} steps={result.steps}{shortest} reason={result.reason}{detail} "
           f"sim={result.sim_time:.1f}s wall={result.wall_time:.1f}s out={out}", flush=True)
@@ -92,7 +95,7 @@ def list_plugins(selection: str | None) -> int:
         doc = " ".join((sys.modules[cls.__module__].__doc__ or "").split())
         summary = doc.split(": ", 1)[-1].split(". ")[0].rstrip(".")
         print(f"[{'x' if name in enabled else ' '}] {name:18s} {summary}")
-    print("toggle with --plugins, e.g. --plugins -action_chunking (leave one out), "
+    print("toggle with --plugins, e.g. --plugins=-action_chunking (leave one out), "
           "--plugins all, --plugins none,+proprioception")
     return 0
 
@@ -116,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     vlm.add_argument("--model", help="override the profile's model")
     vlm.add_argument("--base-url", help="override the profile's base URL")
     vlm.add_argument("--plugins", help="'default', 'all', 'none', a list, or edits like "
-                                       "-action_chunking,+visual_prompt")
+                                       "-action_chunking,+visual_prompt (write --plugins=-name)")
     vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
     vlm.add_argument("--effort", choices=["low", "medium", "high"], help="thinking effort")
     vlm.add_argument("--cache", help="cache model responses in this directory")

@@ -57,6 +57,7 @@ def make_vlm_policy(settings: VlmSettings, scenario: Scenario) -> Policy:
     from showharness_drake.agent.plugins import parse_plugin_list
     from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 
+    plugins = parse_plugin_list(settings.plugins)  # a typo fails before any key is needed
     profile = load_profile(settings.backend)
     overrides = {k: v for k, v in (("model", settings.model), ("base_url", settings.base_url),
                                    ("effort", settings.effort)) if v is not None}
@@ -69,7 +70,7 @@ def make_vlm_policy(settings: VlmSettings, scenario: Scenario) -> Policy:
         cache = ResponseCache(settings.cache, mode="readwrite")
     backend = make_backend(profile, cache=cache)
     demo = read_video_frames(settings.demo_video, settings.demo_frames) if settings.demo_video else ()
-    options = VlmOptions(plugins=parse_plugin_list(settings.plugins), effort=profile.effort,
+    options = VlmOptions(plugins=plugins, effort=profile.effort,
                          representation=settings.representation, rotation=settings.rotation,
                          max_tokens=profile.max_tokens, demo_frames=demo)
     return VlmPolicy(backend, scenario.embodiment, options)

@@ -37,3 +37,33 @@ def test_console_script_is_installed():
     result = subprocess.run([sys.executable, "-m", "showharness_drake.cli", "--help"],
                             capture_output=True, text=True)
     assert result.returncode == 0 and "sim" in result.stdout
+
+
+def test_cli_vlm_policy_over_a_loopback_server(tmp_path, capsys):
+    from fake_providers import FakeOpenAIServer
+    answers = iter(['{"decision":"MV_UP","reasoning":"up"}', '{"decision":"DONE","reasoning":"done"}'])
+    with FakeOpenAIServer(lambda request: next(answers)) as server:
+        profile = tmp_path / "local.yaml"
+        profile.write_text(f"provider: openai\nbase_url: {server.base_url}\nmodel: local-test\n"
+                           "api_key_env: null\nprice_input_per_mtok: 1.0\nprice_output_per_mtok: 1.0\n")
+        code = main(["sim", "--policy", "vlm", "--backend", str(profile), "--plugins", "none",
+                     "--out", str(tmp_path / "run")])
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert code == 1 and "steps=2" in last and "valid_answers=100%" in last and "model_calls=2" in last
+    assert (tmp_path / "run" / "calls.jsonl").read_text().count("\n") == 2
+
+
+def test_cli_vlm_errors_are_one_clear_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    assert main(["sim", "--policy", "vlm", "--backend", "openai", "--out", str(tmp_path / "a")]) == 2
+    assert "OPENAI_API_KEY" in capsys.readouterr().err
+    assert main(["sim", "--policy", "vlm", "--backend", "nosuch", "--out", str(tmp_path / "b")]) == 2
+    assert "nosuch" in capsys.readouterr().err
+    assert main(["sim", "--policy", "vlm", "--plugins=-telepathy", "--out", str(tmp_path / "c")]) == 2
+    assert "unknown plugin 'telepathy'" in capsys.readouterr().err
+
+
+def test_cli_lists_plugins(capsys):
+    assert main(["sim", "--list-plugins", "--plugins=-action_chunking"]) == 0
+    out = capsys.readouterr().out
+    assert "[ ] action_chunking" in out and "[x] multi_view" in out and "[ ] visual_prompt" in out

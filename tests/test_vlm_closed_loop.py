@@ -107,7 +107,9 @@ def test_openai_wire_episode_succeeds_and_logs_every_call(scenario, tmp_path):
     # The adaptive step followed the model's WRIST answer.
     assert {s["step_size"] for s in steps if s["kind"] == "move"} == {0.02, 0.04}
     meta = json.loads((out / "metadata.json").read_text())
-    assert meta["result"]["policy_stats"]["model_calls"] == len(calls)
+    stats = meta["result"]["policy_stats"]
+    assert stats["model_calls"] == stats["usage"]["calls"] == len(calls)
+    assert stats["usage"]["cost_usd"] == pytest.approx(sum(c["cost_usd"] for c in calls))
 
 
 def test_gemini_wire_episode_succeeds(scenario, tmp_path):

@@ -20,6 +20,7 @@ import numpy as np
 from showharness_drake.actions import Unit, parse_action, single
 from showharness_drake.agent.answers import MalformedAnswer, ParsedAnswer, json_objects, parse_answer
 from showharness_drake.agent.backends.base import ModelRequest
+from showharness_drake.agent.backends.usage import UsageMeter
 from showharness_drake.agent.plan import Plan, PlanError
 from showharness_drake.agent.plugins import DEFAULT_ENABLED, PLUGIN_CLASSES
 from showharness_drake.agent.plugins.adaptive_step import AdaptiveStep
@@ -106,13 +107,15 @@ class VlmPolicy:
         self._repaired = 0
         self._fallbacks = 0
         self._prose = 0
+        self.usage = UsageMeter()
 
     def stats(self) -> dict:
         asked = max(self._controller_calls, 1)
         return {"controller_decisions": self._controller_calls, "valid_answers": self._valid,
                 "repaired_answers": self._repaired, "fallback_no_motion": self._fallbacks,
                 "recovered_from_prose": self._prose, "model_calls": self._calls,
-                "valid_answer_rate": self._valid / asked if self._controller_calls else None}
+                "valid_answer_rate": self._valid / asked if self._controller_calls else None,
+                "usage": self.usage.summary()}
 
     # -- model calls -------------------------------------------------------------------
     def _call(self, role: str, prompt: str, images: dict[str, np.ndarray], step: int,
@@ -123,6 +126,7 @@ class VlmPolicy:
         start = time.perf_counter()
         result = self.backend.complete(request)
         self._calls += 1
+        self.usage.record(result)
         record = {
             "step": step, "role": role, "request": result.request_record,
             "image_pixel_sha256": {name: pixel_sha256(img) for name, img in images.items()},
