@@ -27,6 +27,7 @@ from showharness_drake.scenario import Scenario
 from showharness_drake.station import ports
 from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
+from showharness_drake.tasks.scene import scenario_for_task
 from showharness_drake.tasks.spec import TaskSpec
 
 
@@ -194,6 +195,7 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
                 progress=None) -> EpisodeResult:
     """Run one episode; with `out_dir`, record it there. `progress(record)` is
     called after every executed unit."""
+    scenario = scenario_for_task(scenario, task)
     rng = np.random.default_rng(seed)
     placement = task.sample_placement(rng)
     policy.reset(task.instruction, seed)

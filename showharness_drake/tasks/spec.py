@@ -1,7 +1,7 @@
 """Declarative task specs and their physical success predicates.
 
-A task names the free bodies it uses, how to place them (a seeded sampler),
-the instruction a policy is given, a success predicate over simulator ground
+A task names the models it needs, how to place them (a seeded sampler), the
+instruction a policy is given, a success predicate over simulator ground
 truth, a step cap, and the pick-and-place goal an oracle can play.
 """
 
@@ -13,6 +13,8 @@ from typing import Callable
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from showharness_drake.tasks.catalogue import OBJECTS, RECEPTACLES, ObjectInfo, ReceptacleInfo
+
 
 @dataclasses.dataclass(frozen=True)
 class PickPlaceGoal:
@@ -20,10 +22,13 @@ class PickPlaceGoal:
 
     object_body: str            # model-scoped body name, e.g. 'block::block'
     target_body: str
-    object_half_height: float   # object frame origin to its bottom (m)
+    grasp_point: tuple[float, float, float]  # where the fingers close, object frame (m)
+    object_bottom: float        # object frame origin down to its bottom, resting upright (m)
+    object_top: float           # object frame origin up to its top (m)
     target_surface: float       # height of the receptacle's support surface above its frame
     target_rim: float           # rim height above the support surface
-    grasp_symmetry_deg: float   # yaw symmetry of the object's grasp faces (90 for a cube)
+    grasp_axis: str = "x"       # object axis the fingers close along
+    grasp_symmetry_deg: float = 90.0  # yaw symmetry of that grasp (0: round, any yaw)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,80 +46,92 @@ class WorldState:
 class TaskSpec:
     name: str
     instruction: str
-    bodies: tuple[str, ...]
+    models: dict[str, str]            # model instance name -> model file the task needs
+    bodies: tuple[str, ...]           # bodies the success predicate reads
     sample_placement: Callable[[np.random.Generator], dict[str, RigidTransform]]
     success: Callable[[WorldState], bool]
     goal: PickPlaceGoal | None = None
     max_steps: int = 50
+    held_out: bool = False            # never shown in fine-tuning demonstrations
 
 
-def resting_in(state: WorldState, obj: str, target: str, *, half_height: float,
-               surface: float, radius: float, max_gap: float = 0.01,
+# -- predicates -------------------------------------------------------------------------
+def resting_in(state: WorldState, obj: ObjectInfo, receptacle: ReceptacleInfo,
                max_speed: float = 0.03) -> bool:
-    """`obj` rests on `target`'s support surface, inside `radius` of its centre."""
-    X_o, X_t = state.poses[obj], state.poses[target]
-    d = X_o.translation() - X_t.translation()
+    """`obj` lies on `receptacle`'s support surface, inside its usable radius,
+    and has come to rest (not held above it, not on the rim, not outside)."""
+    X_o, X_r = state.poses[obj.body], state.poses[receptacle.body]
+    d = X_o.translation() - X_r.translation()
     horizontal = float(np.hypot(d[0], d[1]))
-    # Lowest point of a box-like object: its centre minus the half height
-    # along whichever axis is vertical, which the rotation tells.
-    bottom = X_o.translation()[2] - half_height * float(
-        np.max(np.abs(X_o.rotation().matrix()[2, :])))
-    gap = bottom - (X_t.translation()[2] + surface)
-    return (horizontal <= radius and -0.006 <= gap <= max_gap
-            and state.speeds.get(obj, 0.0) <= max_speed)
+    height = d[2] - receptacle.surface      # object frame above the support surface
+    # Upright it sits at obj.bottom; tipped over it may sit up to half its height higher.
+    lying = obj.bottom - 0.006 <= height <= obj.bottom + 0.5 * (obj.bottom + obj.top) + 0.01
+    return horizontal <= receptacle.radius and lying and state.speeds[obj.body] <= max_speed
 
 
-def gripper_released_and_clear(state: WorldState, obj: str, *, top: float,
-                               clearance: float = 0.015, open_fraction: float = 0.85) -> bool:
+def gripper_released_and_clear(state: WorldState, obj: ObjectInfo, *, clearance: float = 0.015,
+                               open_fraction: float = 0.85) -> bool:
     """Fingers open and the tool centre above the object's top, or away from it."""
     if state.gripper_width < open_fraction * state.gripper_open_width:
         return False
-    p_tcp, p_obj = state.tcp.translation(), state.poses[obj].translation()
-    above = p_tcp[2] - (p_obj[2] + top) >= clearance
+    p_tcp, p_obj = state.tcp.translation(), state.poses[obj.body].translation()
+    above = p_tcp[2] - (p_obj[2] + obj.top) >= clearance
     away = float(np.hypot(*(p_tcp[:2] - p_obj[:2]))) >= 0.08
     return above or away
 
 
-# -- block_to_plate --------------------------------------------------------------------
-BLOCK = "block::block"
-PLATE = "plate::plate"
-BLOCK_HALF = 0.02
-PLATE_SURFACE = 0.012
-PLATE_RADIUS = 0.09
+# -- object-to-receptacle tasks -----------------------------------------------------------
+PLACEMENT_REGION = (np.array([0.40, -0.22]), np.array([0.65, 0.22]))
 
 
-def _block_to_plate_placement(rng: np.random.Generator) -> dict[str, RigidTransform]:
-    """Block and plate anywhere in the reachable table region, at least 15 cm apart."""
-    region_lo, region_hi = np.array([0.40, -0.22]), np.array([0.65, 0.22])
-    while True:
-        block_xy = rng.uniform(region_lo, region_hi)
-        plate_xy = rng.uniform(region_lo, region_hi)
-        if np.linalg.norm(block_xy - plate_xy) >= 0.17:
-            break
-    yaw = rng.uniform(-np.pi / 4, np.pi / 4)
-    return {
-        BLOCK: RigidTransform(RollPitchYaw(0, 0, yaw), [*block_xy, BLOCK_HALF + 1e-4]),
-        PLATE: RigidTransform([*plate_xy, 1e-4]),
-    }
+def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False) -> TaskSpec:
+    obj, rec = OBJECTS[obj_name], RECEPTACLES[receptacle_name]
+    lo, hi = PLACEMENT_REGION
+    gap = obj.footprint + rec.footprint + 0.03
+
+    def placement(rng: np.random.Generator) -> dict[str, RigidTransform]:
+        # Rejection sampling; the region is wide enough that this ends fast.
+        while True:
+            a, b = rng.uniform(lo, hi), rng.uniform(lo, hi)
+            if np.linalg.norm(a - b) >= gap:
+                break
+        yaw = rng.uniform(-np.pi / 4, np.pi / 4)
+        return {obj.body: RigidTransform(RollPitchYaw(0, 0, yaw), [*a, obj.bottom + 1e-4]),
+                rec.body: RigidTransform([*b, 1e-4])}
+
+    def success(state: WorldState) -> bool:
+        return resting_in(state, obj, rec) and gripper_released_and_clear(state, obj)
+
+    return TaskSpec(
+        name=f"{obj.name}_to_{rec.name}",
+        instruction=f"Pick up {obj.description} and put it {'in' if rec.rim > 0.02 else 'on'} "
+                    f"{rec.description}.",
+        models={obj.name: obj.file, rec.name: rec.file},
+        bodies=(obj.body, rec.body), sample_placement=placement, success=success,
+        goal=PickPlaceGoal(object_body=obj.body, target_body=rec.body,
+                           grasp_point=obj.grasp_point, object_bottom=obj.bottom,
+                           object_top=obj.top, target_surface=rec.surface, target_rim=rec.rim,
+                           grasp_axis=obj.grasp_axis, grasp_symmetry_deg=obj.grasp_symmetry_deg),
+        held_out=held_out)
 
 
-def _block_to_plate_success(state: WorldState) -> bool:
-    return (resting_in(state, BLOCK, PLATE, half_height=BLOCK_HALF, surface=PLATE_SURFACE,
-                       radius=PLATE_RADIUS - 0.015)
-            and gripper_released_and_clear(state, BLOCK, top=BLOCK_HALF))
+# The paper's cross-task set: five objects x {plate, bowl}; the teddy bear and
+# the chess piece are held out of fine-tuning demonstrations.
+CROSS_TASK_OBJECTS = ("block", "banana", "tennis_ball", "teddy_bear", "chess_piece")
+HELD_OUT_OBJECTS = ("teddy_bear", "chess_piece")
 
 
-BLOCK_TO_PLATE = TaskSpec(
-    name="block_to_plate",
-    instruction="Pick up the red block and put it on the plate.",
-    bodies=(BLOCK, PLATE),
-    sample_placement=_block_to_plate_placement,
-    success=_block_to_plate_success,
-    goal=PickPlaceGoal(object_body=BLOCK, target_body=PLATE, object_half_height=BLOCK_HALF,
-                       target_surface=PLATE_SURFACE, target_rim=0.01, grasp_symmetry_deg=90.0),
-)
+def _registry() -> dict[str, TaskSpec]:
+    tasks = {}
+    for obj in CROSS_TASK_OBJECTS:
+        for rec in ("plate", "bowl"):
+            if obj in OBJECTS and rec in RECEPTACLES:
+                task = pick_place_task(obj, rec, held_out=obj in HELD_OUT_OBJECTS)
+                tasks[task.name] = task
+    return tasks
 
-TASKS: dict[str, TaskSpec] = {t.name: t for t in (BLOCK_TO_PLATE,)}
+
+TASKS: dict[str, TaskSpec] = _registry()
 
 
 class UnknownTaskError(KeyError):

@@ -84,28 +84,30 @@ class OraclePolicy:
         X_tgt = obs.privileged[g.target_body]
         p_obj, p_tgt = X_obj.translation(), X_tgt.translation()
         floor = self._spec.table_floor
-        grasp_z = max(p_obj[2] + PAD_BELOW_TCP, floor)
-        top = p_obj[2] + g.object_half_height
-        grasp = np.array([p_obj[0], p_obj[1], grasp_z])
+        grasp = X_obj @ np.asarray(g.grasp_point, dtype=float)
+        grasp[2] = max(grasp[2] + PAD_BELOW_TCP, floor)
+        top = p_obj[2] + g.object_top
         grasp_cell = list(self._cell(grasp))
         while self._origin[2] + grasp_cell[2] * self._f < floor - 1e-9:
             grasp_cell[2] += 1
         approach_guard = self._cell_up(top + APPROACH_CLEARANCE + FINGERTIP_BELOW_TCP)
         hold = self._hold_offset if self._hold_offset is not None else (
-            self._origin[2] + grasp_cell[2] * self._f - (p_obj[2] - g.object_half_height))
+            self._origin[2] + grasp_cell[2] * self._f - (p_obj[2] - g.object_bottom))
         carry_z = p_tgt[2] + g.target_surface + g.target_rim + CARRY_CLEARANCE + hold
         place_cell = list(self._cell([p_tgt[0], p_tgt[1], carry_z]))
         place_cell[2] = self._cell_up(carry_z)
         return tuple(grasp_cell), approach_guard, tuple(place_cell), place_cell[2], top
 
     def _yaw_units(self, obs: Observation) -> int:
-        """Signed number of ROTATE_CCW (about semantic z) to align the fingers
-        with the object's faces (negative: that many ROTATE_CW)."""
+        """Signed number of ROTATE_CCW (about semantic z) to align the fingers'
+        closing direction with the object's grasp axis (negative: ROTATE_CW)."""
+        sym = self._goal.grasp_symmetry_deg
+        if sym <= 0:  # round objects: any yaw grasps
+            return 0
         X_obj = obs.privileged[self._goal.object_body]
         fingers = obs.proprio.ee_setpoint.rotation().matrix()[:, 1]
-        faces = X_obj.rotation().matrix()[:, 0]
+        faces = X_obj.rotation().matrix()[:, "xyz".index(self._goal.grasp_axis)]
         error = math.degrees(math.atan2(faces[1], faces[0]) - math.atan2(fingers[1], fingers[0]))
-        sym = self._goal.grasp_symmetry_deg
         error = (error + sym / 2) % sym - sym / 2
         ccw_sign = float(np.sign(self._R[:, 2] @ np.array([0.0, 0.0, 1.0])))
         return int(round(error / self._spec.rotation_step_deg)) * int(ccw_sign)
@@ -146,7 +148,7 @@ class OraclePolicy:
                 return Decision((single(Unit.RELEASE),), "fine", "empty grasp: reopen and retry")
             X_obj = obs.privileged[self._goal.object_body]
             self._hold_offset = (setpoint.translation()[2]
-                                 - (X_obj.translation()[2] - self._goal.object_half_height))
+                                 - (X_obj.translation()[2] - self._goal.object_bottom))
             self._phase = "transport"
             grasp, approach_guard, place, carry_guard, top = self._targets(obs)
         if self._phase == "transport":
@@ -174,7 +176,7 @@ class OraclePolicy:
         transport = guarded_leg_steps(grasp, place, carry_guard)
         g = self._goal
         placed_top = (obs.privileged[g.target_body].translation()[2] + g.target_surface
-                      + 2 * g.object_half_height)
+                      + g.object_bottom + g.object_top)
         place_z = self._origin[2] + place[2] * self._f
         clear = vertical_steps(max(0, math.ceil((placed_top + CLEAR_HEIGHT - place_z) / self._f
                                                 - 1e-9)))

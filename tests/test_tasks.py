@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from showharness_drake.tasks import TASKS, get_task
+from showharness_drake.tasks.catalogue import OBJECTS, RECEPTACLES
+from showharness_drake.tasks.scene import scenario_for_task
+from showharness_drake.tasks.spec import UnknownTaskError, WorldState
+
+
+def state(task, obj_xyz, rec_xyz=(0.5, 0.1, 0.0), tcp_z=0.12, width=0.08, speed=0.0, tcp_xy=None,
+          obj_rpy=(0, 0, 0)):
+    obj_body, rec_body = task.bodies
+    tcp_xy = obj_xyz[:2] if tcp_xy is None else tcp_xy
+    return WorldState(
+        poses={obj_body: RigidTransform(RollPitchYaw(*obj_rpy), obj_xyz),
+               rec_body: RigidTransform(rec_xyz)},
+        speeds={obj_body: speed, rec_body: 0.0},
+        tcp=RigidTransform([*tcp_xy, tcp_z]), gripper_width=width, gripper_open_width=0.08)
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_success_predicate_passes_and_fails_physically(name):
+    task = get_task(name)
+    obj = OBJECTS[task.name.split("_to_")[0]]
+    rec = RECEPTACLES[task.name.split("_to_")[1]]
+    on = (0.5, 0.1, rec.surface + obj.bottom)
+    assert task.success(state(task, on))
+    assert not task.success(state(task, (0.5 + rec.radius + 0.02, 0.1, obj.bottom)))   # beside it
+    assert not task.success(state(task, (0.5, 0.1, on[2] + 0.08), tcp_z=on[2] + 0.1))  # held above
+    assert not task.success(state(task, on, width=0.03))                               # still closed
+    assert not task.success(state(task, on, speed=0.2))                                # still moving
+    assert not task.success(state(task, on, tcp_z=on[2] + obj.top))                    # not clear
+
+
+def test_placements_are_seeded_and_apart():
+    task = get_task("block_to_plate")
+    a = task.sample_placement(np.random.default_rng(7))
+    b = task.sample_placement(np.random.default_rng(7))
+    c = task.sample_placement(np.random.default_rng(8))
+    assert all(np.allclose(a[k].GetAsMatrix4(), b[k].GetAsMatrix4()) for k in a)
+    assert not np.allclose(a["block::block"].translation(), c["block::block"].translation())
+    for seed in range(50):
+        p = task.sample_placement(np.random.default_rng(seed))
+        d = p["block::block"].translation()[:2] - p["plate::plate"].translation()[:2]
+        assert np.linalg.norm(d) > 0.12
+
+
+def test_scene_keeps_robot_and_table_and_only_the_task_objects(scenario):
+    names = lambda sc: [d.add_model.name for d in sc.directives if d.add_model]
+    assert names(scenario_for_task(scenario, get_task("block_to_plate"))) == \
+        ["table", "panda", "block", "plate"]
+    with pytest.raises(UnknownTaskError, match="known tasks"):
+        get_task("juggle")
