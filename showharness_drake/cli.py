@@ -3,6 +3,8 @@
     showharness sim --scenario diagrams/franka_sim.yaml --task block_to_plate \\
                     --policy oracle --seed 0 --out runs/demo [--meshcat]
     showharness sim --policy vlm --backend gemini --model gemini-3.1-pro-preview --effort medium
+    showharness eval --suite cross_task --policy oracle --policy random --trials 10 --seed 0 \\
+                     --workers 2 --out runs/eval_cross_task
 """
 
 from __future__ import annotations
@@ -88,6 +90,40 @@ def cmd_sim(args) -> int:
     return 0 if result.success else 1
 
 
+def cmd_eval(args) -> int:
+    import shlex
+
+    from showharness_drake.eval import (EvalError, EvalRuntimeError, UnknownSuiteError, run_suite,
+                                        suite_cells, summary, write_report)
+
+    try:
+        cells = suite_cells(args.suite)
+    except UnknownSuiteError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("runs") / (
+        f"eval_{args.suite}_{time.strftime('%Y%m%d-%H%M%S')}")
+    try:
+        rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
+                         workers=args.workers, out=out, scenario_path=args.scenario)
+    except (EvalError, EvalRuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2 if isinstance(e, EvalError) else 1
+    except KeyboardInterrupt:
+        again = ["eval", "--suite", args.suite]
+        for policy in args.policy or ["oracle"]:
+            again += ["--policy", policy]
+        again += ["--trials", str(args.trials), "--seed", str(args.seed), "--workers",
+                  str(args.workers), "--out", str(out), "--scenario", str(args.scenario)]
+        print(f"resume with: showharness {shlex.join(again)}", file=sys.stderr)
+        return 130
+    paths = write_report(rows, out)
+    print(summary(rows))
+    print(f"results: {out / 'results.jsonl'}  table: {paths['summary.md']}  "
+          f"plots: {paths['success_per_task.png']}, {paths['steps_per_task.png']}")
+    return 0
+
+
 def list_plugins(selection: str | None) -> int:
     from showharness_drake.agent.plugins import PLUGIN_CLASSES, parse_plugin_list
     enabled = parse_plugin_list(selection)
@@ -130,6 +166,22 @@ def build_parser() -> argparse.ArgumentParser:
     vlm.add_argument("--rotation", action="store_true", help="offer ROTATE_CW / ROTATE_CCW")
     vlm.add_argument("--demo-video", help="a demonstration video the planner learns the procedure from")
     sim.set_defaults(func=cmd_sim)
+
+    ev = sub.add_parser("eval", help="evaluate policies over a task suite: results, table, plots",
+                        description="Run every (policy, task, condition, trial) of a suite as a "
+                                    "recorded episode, resumably, and write summary.md/.csv and "
+                                    "plots. Rerun the same command to resume an interrupted run.")
+    ev.add_argument("--suite", default="cross_task", help="a suite name (cross_task, smoke, ...)")
+    ev.add_argument("--policy", action="append",
+                    help="repeatable: oracle, random, scripted:TOKEN,TOKEN or vlm:<backend profile> "
+                         "(default: oracle)")
+    ev.add_argument("--trials", type=int, default=10, help="trials per task and policy")
+    ev.add_argument("--seed", type=int, default=0, help="base seed of the trial placements")
+    ev.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    ev.add_argument("--out", help="run folder (default: runs/eval_<suite>_<time>); "
+                                  "an existing one is resumed")
+    ev.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario YAML")
+    ev.set_defaults(func=cmd_eval)
     return parser
 
 

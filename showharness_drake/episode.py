@@ -81,16 +81,20 @@ def read_video_frames(path: str, count: int) -> tuple:
     """`count` frames sampled evenly, in order, as RGB arrays."""
     import cv2
     video = cv2.VideoCapture(str(path))
-    total = int(video.get(cv2.CAP_PROP_FRAME_COUNT))
-    if not video.isOpened() or total <= 0:
-        raise UnknownPolicyError(f"cannot read the demonstration video {path}")
-    frames = []
-    for index in np.linspace(0, total - 1, min(count, total)).round().astype(int):
-        video.set(cv2.CAP_PROP_POS_FRAMES, int(index))
-        ok, frame = video.read()
-        if ok:
+    try:
+        total = int(video.get(cv2.CAP_PROP_FRAME_COUNT))
+        if not video.isOpened() or total <= 0:
+            raise ValueError(f"--demo-video: cannot read a video from {path}")
+        frames = []
+        for index in np.linspace(0, total - 1, min(count, total)).round().astype(int):
+            video.set(cv2.CAP_PROP_POS_FRAMES, int(index))
+            ok, frame = video.read()
+            if not ok:
+                raise ValueError(f"--demo-video: frame {index} of {path} cannot be decoded")
             frames.append(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
-    return tuple(frames)
+        return tuple(frames)
+    finally:
+        video.release()
 
 
 def make_policy(name: str, scenario: Scenario, task: TaskSpec, seed: int,
@@ -212,10 +216,11 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
                 "cameras": [c.name for c in scenario.cameras],
             }, views=[c.name for c in scenario.cameras], progress=progress)
         listener = recorder
-        if hasattr(policy, "attach_logs"):
-            policy.attach_logs(recorder.log_call, recorder.log_event)
     elif progress is not None:
         listener = _ProgressOnly(progress)
+    if hasattr(policy, "attach_logs"):  # model policies log every call and plan change
+        policy.attach_logs(*((recorder.log_call, recorder.log_event) if recorder
+                             else (_discard, _discard)))
 
     start = time.perf_counter()
     result = None
@@ -223,7 +228,6 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
         harness = build_harness(scenario, task, policy, listener, meshcat=meshcat)
         context = harness.diagram.CreateDefaultContext()
         station = harness.station
-        station_context = station.diagram.GetMyMutableContextFromRoot(context)
         plant_context = station.plant.GetMyMutableContextFromRoot(context)
         for name, X in placement.items():
             instance, body = name.split("::")
@@ -231,7 +235,6 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
                 plant_context, station.plant.GetBodyByName(body, station.plant.GetModelInstanceByName(instance)), X)
         for arm in scenario.arms:
             station.set_arm_home(context, arm.name)
-        del station_context
 
         simulator = Simulator(harness.diagram, context)
         if meshcat is not None:
@@ -268,6 +271,10 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
     finally:
         if recorder is not None and result is not None:
             recorder.close(result.to_dict())
+
+
+def _discard(record) -> None:
+    pass
 
 
 class _ProgressOnly(EpisodeListener):

@@ -21,9 +21,15 @@ def test_prose_fences_and_case():
     assert a.decision == "MV_DOWN" and a.wrist_visible is True
 
 
-def test_reasoning_model_prose_yields_the_last_named_unit():
+def test_reasoning_model_prose_yields_the_final_unit():
     a = parse_answer("MV_LEFT would overshoot, MV_FWD is blocked... final answer: GRASP", ALPHABET)
     assert a.decision == "GRASP" and a.from_prose
+    a = parse_answer("My decision: MV_UP, since MV_DOWN would hit the table.", ALPHABET)
+    assert a.decision == "MV_UP"
+    # An echo of the alphabet or a "not DONE yet" never ends the episode.
+    for text in ["Options were MV_UP, GRASP, RELEASE, DONE", "We are not DONE yet"]:
+        with pytest.raises(MalformedAnswer, match="DONE counts only"):
+            parse_answer(text, ALPHABET)
 
 
 @pytest.mark.parametrize("text,problem", [

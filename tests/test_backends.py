@@ -55,9 +55,9 @@ def key(monkeypatch):
 
 @pytest.fixture
 def rgb():
-    """A smooth 240x320 RGB frame (small JPEG, deterministic)."""
-    y, x = np.mgrid[0:240, 0:320]
-    return np.stack([x * 255 // 319, y * 255 // 239, (x + y) % 256], axis=-1).astype(np.uint8)
+    """A smooth 480x640 RGB frame (deterministic), larger than the 512 px default."""
+    y, x = np.mgrid[0:480, 0:640]
+    return np.stack([x * 255 // 639, y * 255 // 479, (x + y) % 256], axis=-1).astype(np.uint8)
 
 
 class Sleeps(list):
@@ -206,7 +206,7 @@ def test_image_size_none_keeps_size_and_quality_is_used(key, rgb):
         complete_text(backend_for(s, "vllm", image_size=None, jpeg_quality=50),
                       req(images=(("a", rgb),)))
         small = FakeOpenAIServer.request_images(s.last_request.json)[0]
-        assert decode_jpeg(small).shape == (240, 320, 3)
+        assert decode_jpeg(small).shape == (480, 640, 3)
         complete_text(backend_for(s, "vllm", image_size=None, jpeg_quality=98),
                       req(images=(("a", rgb),)))
         big = FakeOpenAIServer.request_images(s.last_request.json)[0]
@@ -774,3 +774,10 @@ def test_token_parser_examples():
     assert parse_token("MV_FWD+", alphabet) == "MV_FWD"
     assert parse_token("I choose DONE", alphabet) is None
     assert parse_token("", alphabet) is None
+
+
+def test_small_frames_are_not_enlarged(key):
+    small = np.full((64, 80, 3), 77, np.uint8)
+    with FakeOpenAIServer(lambda r: "ok") as s:
+        complete_text(backend_for(s, "vllm", image_size=512), req(images=(("a", small),)))
+        assert decode_jpeg(FakeOpenAIServer.request_images(s.last_request.json)[0]).shape == (64, 80, 3)

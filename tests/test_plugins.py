@@ -86,6 +86,20 @@ def test_off_is_byte_identical_to_never_having_it(name, others, monkeypatch):
     assert re.search(r"\{[a-z_]+\}", off) is None and "\n\n\n" not in off
 
 
+def test_every_plugin_slot_is_in_the_controller_template():
+    from showharness_drake.agent.prompting import prompt_text
+    template = prompt_text("controller")
+    for slot in vlm_policy.PLUGIN_SLOTS:
+        assert "{" + slot + "}" in template, slot
+
+
+@pytest.mark.parametrize("name", ["multi_view", "adaptive_step", "action_chunking"])
+def test_plugins_that_read_the_wrist_answer_ask_for_it(name):
+    assert "WRIST CHECK" in prompt(frozenset({name}))
+    assert "WRIST CHECK" not in prompt(frozenset(PLUGIN_NAMES) - {"multi_view", "adaptive_step",
+                                                                    "action_chunking"})
+
+
 def test_plugin_free_prompt_keeps_the_contract():
     text = prompt(frozenset())
     assert text.startswith("TASK: Pick up the red block")

@@ -87,10 +87,14 @@ def test_empty_grasp_reopens_rolls_back_and_says_so_next_time():
             HistoryEntry(3, parse_action("RELEASE"), None),),
             proprio=dataclasses.replace(obs.proprio, gripper_closed=False))
         answers.controller.append('{"decision":"MV_UP","reasoning":"WRIST: NO"}')
-        policy.memory.recovery = None
         policy.decide(reopened)
-    last = answers.prompts[-1]
-    assert "Recent moves, newest first: RELEASE, GRASP(empty), MV_LEFT, MV_DOWN" in last
+        answers.controller.append('{"decision":"MV_UP","reasoning":"WRIST: NO"}')
+        policy.decide(dataclasses.replace(reopened, step=5))
+    after_reopen, later = answers.prompts[-2], answers.prompts[-1]
+    assert "Recent moves, newest first: RELEASE, GRASP(empty), MV_LEFT, MV_DOWN" in after_reopen
+    assert "Recovery: The fingers closed on nothing" in after_reopen
+    assert "WRIST CHECK" in after_reopen and "STAGE: GRASP (1 of 2)" in after_reopen
+    assert "Recovery:" not in later  # said once
 
 
 def test_visual_prompt_marks_the_image_sent_to_the_controller():
@@ -124,6 +128,19 @@ def test_situated_plan_branch_is_resolved_from_the_view():
     assert "OPEN QUESTION" not in policy.controller_prompt(policy._turn(observation()))
     assert [e["event"] for e in events] == ["plan", "stage_complete", "branch_resolved"]
     assert [s["id"] for s in policy.plan.to_json()["subgoals"]] == ["grasp_block", "place_right", "retreat"]
+
+
+def test_completion_cannot_skip_an_open_branch():
+    answers = Scripted(['{"decision":"MV_UP","reasoning":"WRIST: NO","stage_complete":true}',
+                        '{"decision":"MV_UP","reasoning":"WRIST: NO","stage_complete":true}',
+                        '{"decision":"MV_UP","reasoning":"WRIST: NO","resolve":"Left","stage_complete":true}'],
+                       plan=PLAN)
+    with FakeOpenAIServer(answers) as server:
+        policy, calls, events = make_policy(server, plugins=frozenset({"subtask_planning", "situated_planning"}))
+        for step in (2, 3, 4):
+            policy.decide(dataclasses.replace(observation(), step=step))
+    assert [e["event"] for e in events] == ["plan", "stage_complete", "branch_resolved"]
+    assert policy.plan.current().id == "place_left"
 
 
 def test_demo_video_outline_feeds_the_planner():

@@ -11,8 +11,9 @@ falls back to a logged no-motion step.
 from __future__ import annotations
 
 import dataclasses
-import json
 import re
+
+from showharness_drake.agent.backends.base import extract_json_object, parse_token
 
 
 class MalformedAnswer(ValueError):
@@ -33,29 +34,6 @@ class ParsedAnswer:
     from_prose: bool                  # recovered without a JSON object
 
 
-def json_objects(text: str):
-    """Every top-level JSON object in `text`, in order (fences and prose ignored)."""
-    decoder = json.JSONDecoder()
-    i = 0
-    while (start := text.find("{", i)) != -1:
-        try:
-            value, end = decoder.raw_decode(text, start)
-        except json.JSONDecodeError:
-            i = start + 1
-            continue
-        if isinstance(value, dict):
-            yield value
-        i = end
-
-
-def normalize_token(value: str, alphabet: tuple[str, ...]) -> str | None:
-    cleaned = re.sub(r"^[\s\"'`*.:,;!()\[\]]+|[\s\"'`*.:,;!()\[\]]+$", "", str(value)).upper()
-    for token in alphabet:
-        if cleaned == token.upper():
-            return token
-    return None
-
-
 def _wrist(text: str) -> bool | None:
     m = re.search(r"WRIST\s*:\s*(YES|NO)\b", text, re.IGNORECASE)
     return None if m is None else m.group(1).upper() == "YES"
@@ -67,7 +45,7 @@ def _plan(text: str, alphabet: tuple[str, ...]) -> tuple[str, ...]:
         return ()
     moves = []
     for word in re.split(r"[,\s]+", m.group(1).strip()):
-        token = normalize_token(word, alphabet) if word else None
+        token = parse_token(word, alphabet) if word else None
         if token is None:
             break
         moves.append(token)
@@ -78,10 +56,9 @@ def parse_answer(text: str, alphabet: tuple[str, ...]) -> ParsedAnswer:
     if text is None or not str(text).strip():
         raise MalformedAnswer("the answer was empty", text or "")
     text = str(text)
-    for obj in json_objects(text):
-        if "decision" not in obj:
-            continue
-        decision = normalize_token(obj["decision"], alphabet)
+    obj = extract_json_object(text)
+    if obj is not None and "decision" in obj:
+        decision = parse_token(obj["decision"], alphabet)
         if decision is None:
             raise MalformedAnswer(
                 f"decision {obj['decision']!r} is not one of {', '.join(alphabet)}", text)
@@ -94,16 +71,26 @@ def parse_answer(text: str, alphabet: tuple[str, ...]) -> ParsedAnswer:
             stage_complete=obj.get("stage_complete") is True,
             resolve=str(resolve) if resolve not in (None, "", "null") else None,
             from_prose=False)
-    # No JSON contract: a reasoning model's prose. Take the last unit it names.
+    # No JSON contract: a reasoning model's prose. Take the unit named after
+    # its last "final"/"decision"/"answer", else the last unit it names; an
+    # echo of the alphabet or a "not DONE yet" must not end the episode, so
+    # DONE is only ever taken from the JSON contract.
     pattern = r"(?<![A-Za-z0-9_])(" + "|".join(re.escape(t) for t in
                                                 sorted(alphabet, key=len, reverse=True)) + \
         r")(?![A-Za-z0-9_])"
-    named = re.findall(pattern, text)
+    cue = None
+    for cue in re.finditer(r"(final|decision|answer)", text, re.IGNORECASE):
+        pass
+    tail = re.findall(pattern, text[cue.end():]) if cue else []
+    named = tail[:1] or re.findall(pattern, text)[-1:]
     if not named:
         raise MalformedAnswer(
             f'no JSON {{"decision": ...}} and no action from {", ".join(alphabet)} in the answer',
             text)
-    return ParsedAnswer(decision=named[-1], reasoning=text.strip()[-500:],
+    if named[0] == "DONE":
+        raise MalformedAnswer('DONE counts only inside the JSON contract {"decision": "DONE"}',
+                              text)
+    return ParsedAnswer(decision=named[0], reasoning=text.strip()[-500:],
                         wrist_visible=_wrist(text), plan=_plan(text, alphabet),
                         stage_complete=False, resolve=None, from_prose=True)
 
@@ -122,14 +109,13 @@ def parse_dual_answer(text: str, alphabet: tuple[str, ...]) -> DualAnswer:
     allowed = tuple(alphabet) + (("STILL",) if "STILL" not in alphabet else ())
     if text is None or not str(text).strip():
         raise MalformedAnswer("the answer was empty", text or "")
-    for obj in json_objects(str(text)):
-        if "left" not in obj and "right" not in obj:
-            continue
+    obj = extract_json_object(str(text))
+    if obj is not None and ("left" in obj or "right" in obj):
         units = {}
         for arm in ("left", "right"):
             if arm not in obj:
                 raise MalformedAnswer(f'the joint form needs both "left" and "right", "{arm}" is missing', text)
-            token = normalize_token(obj[arm], allowed)
+            token = parse_token(obj[arm], allowed)
             if token is None:
                 raise MalformedAnswer(f"{arm} arm: {obj[arm]!r} is not one of {', '.join(allowed)}", text)
             units[arm] = token

@@ -90,7 +90,6 @@ class _State:
     in_flight: StepRecord | None = None
     queue: tuple[Action, ...] = ()
     queue_step: float = 0.0
-    queue_info: tuple = ()
     history: tuple[HistoryEntry, ...] = ()
     outcome: EpisodeOutcome | None = None
 
@@ -220,13 +219,16 @@ class DecisionSystem(LeafSystem):
         t = context.get_time()
         history = state.history
         if state.in_flight is not None:
+            result = self._step_result.Eval(context)
+            if result is not None and result.seq != state.seq:
+                result = None  # timed out before the interpreter took the unit
             done = dataclasses.replace(
-                state.in_flight, result=self._step_result.Eval(context),
-                settle_time=t - state.issued_time, timed_out=timed_out,
-                ee_pose_after=pose_vector(self._measured.Eval(context)),
+                state.in_flight, result=result, settle_time=t - state.issued_time,
+                timed_out=timed_out, ee_pose_after=pose_vector(self._measured.Eval(context)),
                 gripper_width_after=float(self._width.Eval(context)[0]))
             self._listener.on_step_end(done)
-            history = history + (HistoryEntry(done.step, state.command.action, done.result),)
+            moved = tuple(float(a - b) for a, b in zip(done.ee_pose_after[:3], done.ee_pose[:3]))
+            history = history + (HistoryEntry(done.step, state.command.action, done.result, moved),)
 
         outcome = self._check_end(context, state, history)
         if outcome is not None:
@@ -236,7 +238,7 @@ class DecisionSystem(LeafSystem):
             return EventStatus.Succeeded()
 
         frames = self._read_frames(context)
-        queue, step, info = state.queue, state.queue_step, state.queue_info
+        queue, step, info = state.queue, state.queue_step, {}
         source, reasoning, wall = "chunk", "", 0.0
         if not queue:
             observation = self._observe(context, frames, history)
@@ -254,7 +256,7 @@ class DecisionSystem(LeafSystem):
                                         queue=()))
                 return EventStatus.Succeeded()
             wall = time.perf_counter() - start
-            queue, step, info = decision.actions, self._spec.step_for(decision.step), ()
+            queue, step = decision.actions, self._spec.step_for(decision.step)
             source, reasoning, info = "policy", decision.reasoning, decision.info
         action, queue = queue[0], queue[1:]
         step_value = self._spec.rotation_step_deg if action.is_rotation else step
@@ -267,8 +269,7 @@ class DecisionSystem(LeafSystem):
         self._listener.on_decision(record, frames)
         state_out.get_mutable_abstract_state(self._state_index).set_value(_State(
             seq=seq, command=ActionCommand(seq, action, step_value), issued_time=t,
-            in_flight=record, queue=queue, queue_step=step, queue_info=(),
-            history=history, outcome=None))
+            in_flight=record, queue=queue, queue_step=step, history=history, outcome=None))
         return EventStatus.Succeeded()
 
     def _check_end(self, context, state: _State, history) -> EpisodeOutcome | None:

@@ -96,15 +96,20 @@ class Plan:
         return None
 
     def advance(self) -> None:
-        if not self.finished:
+        """Complete the current stage; an open branch is only passed by resolving it."""
+        if not self.finished and isinstance(self.items[self.index], Stage):
             self.index += 1
 
     def resolve(self, answer: str) -> bool:
+        """Replace the open branch with the stages of `answer` (any case)."""
         branch = self.open_branch()
-        if branch is None or answer not in branch.options:
+        if branch is None:
+            return False
+        chosen = {k.strip().lower(): k for k in branch.options}.get(str(answer).strip().lower())
+        if chosen is None:
             return False
         at = self.items.index(branch)
-        self.items[at:at + 1] = list(branch.options[answer])
+        self.items[at:at + 1] = list(branch.options[chosen])
         return True
 
     def roll_back_to_grasp(self) -> bool:

@@ -34,6 +34,7 @@ class HistoryEntry:
     step: int
     action: Action
     result: StepResult | None
+    moved: tuple[float, float, float] | None = None  # measured tool displacement (m)
 
 
 @dataclasses.dataclass(frozen=True)

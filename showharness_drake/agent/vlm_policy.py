@@ -18,7 +18,8 @@ import time
 import numpy as np
 
 from showharness_drake.actions import Unit, parse_action, single
-from showharness_drake.agent.answers import MalformedAnswer, ParsedAnswer, json_objects, parse_answer
+from showharness_drake.agent.answers import MalformedAnswer, ParsedAnswer, parse_answer
+from showharness_drake.agent.backends.base import extract_json_object
 from showharness_drake.agent.backends.base import ModelRequest
 from showharness_drake.agent.backends.usage import UsageMeter
 from showharness_drake.agent.plan import Plan, PlanError
@@ -27,7 +28,7 @@ from showharness_drake.agent.plugins.adaptive_step import AdaptiveStep
 from showharness_drake.agent.plugins.base import Memory, Turn
 from showharness_drake.agent.plugins.failure_recovery import FAILURES_THAT_REOPEN
 from showharness_drake.agent.policy import Decision, Observation, pixel_sha256
-from showharness_drake.agent.prompting import plugin_sections, prompt_sections, prompt_text, render
+from showharness_drake.agent.prompting import prompt_sections, prompt_text, render
 from showharness_drake.agent.representation import Representation
 from showharness_drake.embodiment import EmbodimentSpec
 
@@ -42,7 +43,7 @@ PLUGIN_SLOTS = ("plan", "situated", "history", "recovery", "proprio", "visual_pr
 @dataclasses.dataclass(frozen=True)
 class VlmOptions:
     plugins: frozenset[str] = DEFAULT_ENABLED
-    effort: str | None = "medium"
+    effort: str | None = None        # None: the backend profile's effort
     representation: str = "names_conventions"
     rotation: bool = False           # offer ROTATE_CW / ROTATE_CCW (tasks that reorient)
     chunk_size: int = 3
@@ -101,6 +102,7 @@ class VlmPolicy:
         self.plan: Plan | None = None
         self._demo_outline: str | None = None
         self._empty_grasp_steps: set[int] = set()
+        self._pending_recovery: str | None = None
         self._calls = 0
         self._controller_calls = 0
         self._valid = 0
@@ -110,11 +112,11 @@ class VlmPolicy:
         self.usage = UsageMeter()
 
     def stats(self) -> dict:
-        asked = max(self._controller_calls, 1)
         return {"controller_decisions": self._controller_calls, "valid_answers": self._valid,
                 "repaired_answers": self._repaired, "fallback_no_motion": self._fallbacks,
                 "recovered_from_prose": self._prose, "model_calls": self._calls,
-                "valid_answer_rate": self._valid / asked if self._controller_calls else None,
+                "valid_answer_rate": (self._valid / self._controller_calls
+                                      if self._controller_calls else None),
                 "usage": self.usage.summary()}
 
     # -- model calls -------------------------------------------------------------------
@@ -140,7 +142,7 @@ class VlmPolicy:
 
     def _json_call(self, role, prompt, images, step) -> tuple[dict | None, dict]:
         result, record = self._call(role, prompt, images, step)
-        obj = next(json_objects(result.text or ""), None)
+        obj = extract_json_object(result.text or "")
         record["parsed"] = obj
         self.call_log(record)
         return obj, record
@@ -158,7 +160,7 @@ class VlmPolicy:
         if self.options.demo_frames and self._demo_outline is None:
             self._analyse_demo(obs)
         situated = self.plugins.get("situated_planning")
-        video_ref = (f"REFERENCE DEMONSTRATION (follow its procedure): {self._demo_outline}"
+        video_ref = (render(prompt_text("video_ref"), {"outline": self._demo_outline})
                      if self._demo_outline else "")
         prompt = render(prompt_text("planner"), {
             "task": obs.task, "video_ref": video_ref,
@@ -170,8 +172,8 @@ class VlmPolicy:
                 self.event_log({"step": obs.step, "event": "plan", "plan": self.plan.to_json()})
                 return
             except PlanError as e:
-                prompt = render(prompt_text("repair"), {
-                    "problem": str(e), "answer": record["answer"], "output_contract": "Return the JSON plan only."})
+                prompt = self._repair_prompt(prompt, str(e), record["answer"],
+                                             "Return the JSON plan only.")
         # Two unusable plans: one stage that is the whole task, so control can go on.
         self.plan = Plan.from_json({"subgoals": [{
             "id": "task", "target": obs.task, "affordance": "the object named in the task",
@@ -202,15 +204,15 @@ class VlmPolicy:
         for plugin in self.plugins.values():
             values.update(plugin.slots(turn))
         if any(p.needs_wrist_check for p in self.plugins.values()):
-            values["wrist_check"] = plugin_sections("multi_view")["wrist_check"]
+            values["wrist_check"] = prompt_text("wrist_check")
         conventions = prompt_sections("conventions")[self.representation.mode]
         values.update(
             task=obs.task,
             gripper_state="closed" if obs.proprio.gripper_closed else "open",
             conventions=render(conventions, self.representation.symbol_values()),
-            rotation=(f"- ROTATE_CW / ROTATE_CCW turn the gripper {self.spec.rotation_step_deg:.0f}"
-                      " degrees about the vertical; use them to line the fingers up with the"
-                      " object's faces" if self.options.rotation else ""),
+            rotation=(render(prompt_text("rotation"),
+                             {"degrees": f"{self.spec.rotation_step_deg:.0f}"})
+                      if self.options.rotation else ""),
             output_contract=self.contract(turn))
         return self.representation.translate(render(prompt_text("controller"), values))
 
@@ -218,9 +220,13 @@ class VlmPolicy:
     def decide(self, obs: Observation) -> Decision:
         turn = self._turn(obs)
         recovery = self.plugins.get("failure_recovery")
-        self.memory.recovery = recovery.assess(turn) if recovery else None
-        if self.memory.recovery in FAILURES_THAT_REOPEN:
+        found = recovery.assess(turn) if recovery else None
+        if found in FAILURES_THAT_REOPEN:
+            self.memory.recovery = found
             return self._recover(obs)
+        # A reopening failure is reported in the first prompt after the reopen.
+        self.memory.recovery = found or self._pending_recovery
+        self._pending_recovery = None
         if "subtask_planning" in self.plugins and self.plan is None:
             self._make_plan(obs)
             turn = self._turn(obs)
@@ -230,7 +236,6 @@ class VlmPolicy:
             images = self._mark_affordance(obs, images)
         prompt = self.controller_prompt(turn)
         parsed, record = self._ask_controller(prompt, images, obs.step, turn)
-        self.memory.previous_ee_z = float(obs.proprio.ee_pose.translation()[2])
         if parsed is None:
             return Decision((single(Unit.STILL),), "fine",
                             "no usable answer after one repair request: holding still",
@@ -252,9 +257,9 @@ class VlmPolicy:
         except MalformedAnswer as e:
             record.update(valid=False, problem=e.problem)
             self.call_log(record)
-            repair = render(prompt_text("repair"), {
-                "problem": e.problem, "answer": e.text, "output_contract": self.contract(turn)})
-            result, record = self._call("repair", self.representation.translate(repair),
+            repair = self._repair_prompt(prompt, e.problem, e.text,
+                                         self.representation.translate(self.contract(turn)))
+            result, record = self._call("repair", repair,
                                         images, step, response="json", alphabet=alphabet)
             try:
                 parsed = self._parse(result.text)
@@ -268,6 +273,13 @@ class VlmPolicy:
             self._repaired += 1
             return parsed, record
 
+    @staticmethod
+    def _repair_prompt(original: str, problem: str, answer: str, contract: str) -> str:
+        """The original request again (so the model keeps its context), then
+        what was wrong with its answer."""
+        return original + "\n\n" + render(prompt_text("repair"), {
+            "problem": problem, "answer": answer, "output_contract": contract})
+
     def _parse(self, text: str) -> ParsedAnswer:
         parsed = parse_answer(text, self.representation.shown)
         return dataclasses.replace(parsed, decision=self.representation.unit_of(parsed.decision),
@@ -276,11 +288,16 @@ class VlmPolicy:
     def _act(self, obs: Observation, parsed: ParsedAnswer) -> Decision:
         self.memory.wrist_visible = parsed.wrist_visible
         if self.plan is not None:
+            resolved = False
             if parsed.resolve and "situated_planning" in self.plugins:
-                if self.plan.resolve(parsed.resolve):
-                    self.event_log({"step": obs.step, "event": "branch_resolved",
-                                    "answer": parsed.resolve, "plan": self.plan.to_json()})
-            if parsed.stage_complete and not self.plan.finished:
+                resolved = self.plan.resolve(parsed.resolve)
+                self.event_log({"step": obs.step,
+                                "event": "branch_resolved" if resolved else "branch_answer_unknown",
+                                "answer": parsed.resolve, "plan": self.plan.to_json()})
+            # The first chosen stage starts now; a completion in the same
+            # answer was about the open question, not about it.
+            if parsed.stage_complete and not resolved and self.plan.current() is not None \
+                    and not self.plan.finished:
                 done = self.plan.current()
                 self.plan.advance()
                 self.event_log({"step": obs.step, "event": "stage_complete",
@@ -305,6 +322,7 @@ class VlmPolicy:
             if entry.action.unit is Unit.GRASP:
                 self._empty_grasp_steps.add(entry.step)
                 break
+        self._pending_recovery = kind
         rolled = self.plan.roll_back_to_grasp() if self.plan else False
         self.event_log({"step": obs.step, "event": "failure_recovery", "failure": kind,
                         "rolled_back_to": self.plan.index if rolled else None})

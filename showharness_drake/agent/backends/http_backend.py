@@ -16,6 +16,7 @@ import json
 import os
 import random
 import time
+import urllib.parse
 from typing import TYPE_CHECKING, Callable
 
 import httpx
@@ -55,6 +56,16 @@ MAX_RETRY_AFTER_S = 300.0
 THINKING_HEADROOM = {"low": 1024, "medium": 4096, "high": 16000}
 
 _FROM_ENV = object()
+
+
+def redact_url(url: str) -> str:
+    """The URL without user:password@ and without a query string: either may
+    carry a credential, and recorded URLs end up in logs and cache files."""
+    parts = urllib.parse.urlsplit(url)
+    netloc = parts.hostname or ""
+    if parts.port:
+        netloc += f":{parts.port}"
+    return urllib.parse.urlunsplit((parts.scheme, netloc, parts.path, "", ""))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,8 +228,8 @@ class HTTPBackend(abc.ABC):
                        images: tuple[EncodedImage, ...]) -> dict:
         return {
             "provider": self.provider,
-            "base_url": self.base_url,
-            "url": self.url(request),
+            "base_url": redact_url(self.base_url),
+            "url": redact_url(self.url(request)),
             "model": self.model,
             "role": request.role,
             "response": request.response,
@@ -272,7 +283,7 @@ class HTTPBackend(abc.ABC):
             request_hash=key, raw=raw, request_record=record, finish_reason=finish)
         if self.cache is not None:
             self.cache.put(key, {
-                "provider": self.provider, "base_url": self.base_url, "model": self.model,
+                "provider": self.provider, "base_url": redact_url(self.base_url), "model": self.model,
                 "request_record": record, "raw": raw, "text": text,
                 "usage": dataclasses.asdict(usage), "finish_reason": finish,
                 "latency_s": latency})
@@ -304,7 +315,7 @@ class HTTPBackend(abc.ABC):
             raise MalformedAnswerError(
                 f"{self.provider} answered HTTP 200 with JSON that is not a "
                 f"{type(self).__name__} response ({type(e).__name__}: {e}); is base_url "
-                f"({self.base_url}) the right API for provider {self.provider!r}?",
+                f"({redact_url(self.base_url)}) the right API for provider {self.provider!r}?",
                 raw_text=json.dumps(raw)[:2000], provider=self.provider) from None
 
     # -- HTTP with retries -------------------------------------------------
@@ -332,7 +343,7 @@ class HTTPBackend(abc.ABC):
                                         timeout=httpx.Timeout(self.profile.timeout_s))
             except httpx.UnsupportedProtocol as e:
                 raise BackendUnavailableError(
-                    f"cannot call {url}: {e}. base_url in the {self.provider} profile must start "
+                    f"cannot call {redact_url(url)}: {e}. base_url in the {self.provider} profile must start "
                     f"with http:// or https://.", provider=self.provider) from None
             except httpx.TimeoutException as e:
                 last = ("timeout", e)
@@ -363,7 +374,7 @@ class HTTPBackend(abc.ABC):
                 f"{self.provider} answered HTTP {resp.status_code} with a body that is not a "
                 f"JSON object ({resp.headers.get('content-type', 'no content type')}, "
                 f"{len(resp.content)} bytes): {resp.text[:200]!r}. Check that base_url "
-                f"({self.base_url}) points at the API itself, not a proxy or web page.",
+                f"({redact_url(self.base_url)}) points at the API itself, not a proxy or web page.",
                 raw_text=resp.text[:5000], provider=self.provider, status=resp.status_code)
         return raw
 
@@ -376,7 +387,7 @@ class HTTPBackend(abc.ABC):
         if status in (401, 403):
             return self._auth_error(status, message)
         if status == 404:
-            hint = (f"check base_url ({self.base_url}) and the model name {self.model!r}"
+            hint = (f"check base_url ({redact_url(self.base_url)}) and the model name {self.model!r}"
                     f" in the profile")
         else:
             hint = (f"check the model name {self.model!r} and the request parameters "
@@ -437,4 +448,4 @@ class HTTPBackend(abc.ABC):
     def __repr__(self) -> str:
         # Never shows the key.
         return f"{type(self).__name__}(provider={self.provider!r}, model={self.model!r}, " \
-               f"base_url={self.base_url!r})"
+               f"base_url={redact_url(self.base_url)!r})"

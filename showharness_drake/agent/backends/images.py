@@ -40,18 +40,19 @@ class EncodedImage:
 
 
 def resize_longest_side(rgb: np.ndarray, size: int | None) -> np.ndarray:
-    """Scale so the longest side is `size` pixels (aspect kept); None keeps it."""
+    """Shrink so the longest side is at most `size` pixels (aspect kept); a
+    smaller frame is sent as it is (enlarging costs tokens and adds nothing);
+    None keeps every frame's size."""
     if size is None:
         return rgb
     h, w = rgb.shape[:2]
     longest = max(h, w)
-    if longest == size:
+    if longest <= size:
         return rgb
     scale = size / longest
     new_w = max(1, round(w * scale))
     new_h = max(1, round(h * scale))
-    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
-    return cv2.resize(rgb, (new_w, new_h), interpolation=interp)
+    return cv2.resize(rgb, (new_w, new_h), interpolation=cv2.INTER_AREA)
 
 
 def encode_image(view: str, rgb: np.ndarray, size: int | None = 512,

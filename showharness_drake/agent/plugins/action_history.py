@@ -13,6 +13,6 @@ class ActionHistory(Plugin):
         self.length = length
 
     def slots(self, turn: Turn) -> dict[str, str]:
-        recent = list(reversed(turn.memory.recent[-self.length:]))
+        recent = list(reversed(turn.memory.recent[-self.length:])) if self.length > 0 else []
         return {"history": self.text("recent", moves=", ".join(recent) if recent else "none"),
                 "history_rules": self.text("rules")}

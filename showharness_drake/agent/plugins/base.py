@@ -28,7 +28,6 @@ class Memory:
     width_after_grasp: float | None = None  # width at the first decision after GRASP
     recovery: str | None = None             # failure_recovery note key for this turn
     marked_view: str | None = None          # visual_prompt marked this view this turn
-    previous_ee_z: float | None = None      # measured tool height at the previous decision
     table_height: float = 0.0
 
 

@@ -31,10 +31,9 @@ class Proprioception(Plugin):
             hint = ""
         stall = ""
         last = obs.history[-1] if obs.history else None
-        before = turn.memory.previous_ee_z
-        if last and last.action.unit is Unit.MV_DOWN and last.result and before is not None:
+        if last and last.action.unit is Unit.MV_DOWN and last.result and last.moved:
             commanded = -last.result.commanded_translation[2]
-            moved = before - obs.proprio.ee_pose.translation()[2]
+            moved = -last.moved[2]
             if commanded > 0 and moved < STALL_FRACTION * commanded:
                 stall = self.text("descend_stall", moved_cm=f"{100 * max(moved, 0.0):.1f}",
                                   commanded_cm=f"{100 * commanded:.1f}")

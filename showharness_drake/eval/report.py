@@ -1,0 +1,232 @@
+"""Tables and plots from the rows of a run, shaped like the paper's Table 2.
+
+    <out>/summary.md            rows = task (and condition), columns = policies,
+    <out>/summary.csv           cells "successes/trials (mean steps over successes)", an "all" row
+    <out>/success_per_task.png  success rate per task, one bar per policy
+    <out>/steps_per_task.png    mean steps of the successful trials, error bars = std
+
+`summary(rows)` is the short text version printed at the end of a run.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from showharness_drake.eval.suites import DEFAULT_CONDITION
+
+HELD_OUT_MARK = "†"
+
+
+@dataclasses.dataclass
+class CellStats:
+    trials: int = 0
+    successes: int = 0
+    errors: int = 0
+    success_steps: list = dataclasses.field(default_factory=list)
+
+    def add(self, row: dict) -> None:
+        self.trials += 1
+        self.errors += row.get("reason") == "error"
+        if row.get("success"):
+            self.successes += 1
+            self.success_steps.append(row["steps"])
+
+    @property
+    def rate(self) -> float:
+        return self.successes / self.trials if self.trials else math.nan
+
+    @property
+    def mean_steps(self) -> float:
+        return float(np.mean(self.success_steps)) if self.success_steps else math.nan
+
+    @property
+    def std_steps(self) -> float:
+        return float(np.std(self.success_steps)) if self.success_steps else math.nan
+
+    def text(self) -> str:
+        if not self.trials:
+            return "–"
+        steps = f"{self.mean_steps:.1f}" if self.success_steps else "–"
+        return f"{self.successes}/{self.trials} ({steps})"
+
+
+def _held_out(task: str) -> bool:
+    from showharness_drake.tasks.spec import TASKS
+    return bool(getattr(TASKS.get(task), "held_out", False))
+
+
+def _label(task: str, condition: str) -> str:
+    name = task + (HELD_OUT_MARK if _held_out(task) else "")
+    return name if condition == DEFAULT_CONDITION else f"{name} [{condition}]"
+
+
+@dataclasses.dataclass
+class Table:
+    policies: list[str]
+    cells: list[tuple[str, str]]                         # (task, condition), in row order
+    stats: dict[tuple[str, str], dict[str, CellStats]]
+    total: dict[str, CellStats]
+
+
+def tabulate(rows: list[dict], policies: list[str] | None = None) -> Table:
+    """Group rows by (task, condition) and policy, in first-appearance order."""
+    policies = list(policies) if policies else list(dict.fromkeys(r["policy"] for r in rows))
+    cells = list(dict.fromkeys((r["task"], r["condition"]) for r in rows))
+    stats = {cell: {p: CellStats() for p in policies} for cell in cells}
+    total = {p: CellStats() for p in policies}
+    for row in rows:
+        if row["policy"] not in total:
+            continue
+        stats[(row["task"], row["condition"])][row["policy"]].add(row)
+        total[row["policy"]].add(row)
+    return Table(policies, cells, stats, total)
+
+
+def _table_rows(table: Table) -> list[list[str]]:
+    body = [[_label(*cell)] + [table.stats[cell][p].text() for p in table.policies]
+            for cell in table.cells]
+    body.append(["all"] + [table.total[p].text() for p in table.policies])
+    body.append(["all (% success)"] + [f"{100 * table.total[p].rate:.1f}" if table.total[p].trials
+                                       else "–" for p in table.policies])
+    return body
+
+
+def _markdown_table(header: list[str], body: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + [":---:"] * (len(header) - 1)) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in body]
+    return "\n".join(lines)
+
+
+def _policy_totals(table: Table, rows: list[dict]) -> tuple[list[str], list[list[str]]]:
+    header = ["policy", "trials", "successes", "success %", "mean steps (successes)", "errors",
+              "invalid answers / decisions", "tokens", "cost (USD)"]
+    body = []
+    for p in table.policies:
+        mine = [r for r in rows if r["policy"] == p]
+        t = table.total[p]
+        costs = [r["cost_usd"] for r in mine if r.get("cost_usd") is not None]
+        decisions = sum(r.get("decisions") or 0 for r in mine)
+        invalid = sum(r.get("invalid_answers") or 0 for r in mine)
+        body.append([p, str(t.trials), str(t.successes),
+                     f"{100 * t.rate:.1f}" if t.trials else "–",
+                     f"{t.mean_steps:.1f} ± {t.std_steps:.1f}" if t.success_steps else "–",
+                     str(t.errors), f"{invalid}/{decisions}" if decisions else "–",
+                     str(sum(r.get("tokens") or 0 for r in mine)),
+                     f"{sum(costs):.4f}" if costs else "–"])
+    return header, body
+
+
+def write_report(rows: list[dict], out: Path, policies: list[str] | None = None) -> dict[str, Path]:
+    """Write summary.md, summary.csv and the two plots into `out`; return their paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = tabulate(rows, policies)
+    header = ["task"] + table.policies
+    body = _table_rows(table)
+
+    any_held_out = any(_held_out(task) for task, _ in table.cells)
+    trials = sorted({s.trials for cell in table.stats.values() for s in cell.values() if s.trials})
+    notes = [f"Cells: successes/trials (mean steps over the successful trials); "
+             f"{'/'.join(map(str, trials)) or 0} trials per cell."]
+    if any_held_out:
+        notes.append(f"{HELD_OUT_MARK}: held-out task (unseen in fine-tuning).")
+    errors = sum(t.errors for t in table.total.values())
+    if errors:
+        notes.append(f"{errors} trial(s) ended in an error (reason \"error\" in results.jsonl; "
+                     "the traceback is in the episode folder's error.txt).")
+    totals_header, totals_body = _policy_totals(table, rows)
+    md = ["# Evaluation summary", "", _markdown_table(header, body), "", *notes, "",
+          "## Per policy", "", _markdown_table(totals_header, totals_body), ""]
+    paths = {"summary.md": out / "summary.md", "summary.csv": out / "summary.csv"}
+    paths["summary.md"].write_text("\n".join(md))
+
+    with open(paths["summary.csv"], "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["task", "condition", "held_out"] + table.policies)
+        for cell, values in zip(table.cells, body):
+            writer.writerow([cell[0], cell[1], int(_held_out(cell[0]))] + values[1:])
+        for values in body[len(table.cells):]:
+            writer.writerow([values[0], "", ""] + values[1:])
+
+    paths["success_per_task.png"] = out / "success_per_task.png"
+    paths["steps_per_task.png"] = out / "steps_per_task.png"
+    labels = [_label(*cell) for cell in table.cells]
+    rates = [[100 * table.stats[cell][p].rate for cell in table.cells] for p in table.policies]
+    _bar_chart(paths["success_per_task.png"], labels, table.policies, rates, None,
+               title="Success rate per task", ylabel="success rate (%)", ylim=(0, 100),
+               value_format="{:.0f}%", trials=trials)
+    means = [[table.stats[cell][p].mean_steps for cell in table.cells] for p in table.policies]
+    stds = [[table.stats[cell][p].std_steps for cell in table.cells] for p in table.policies]
+    _bar_chart(paths["steps_per_task.png"], labels, table.policies, means, stds,
+               title="Steps per task (successful trials; error bars: std)",
+               ylabel="steps (semantic units)", ylim=None, value_format="{:.1f}", trials=trials)
+    return paths
+
+
+def _bar_chart(path: Path, groups: list[str], series: list[str], values, errors, *, title: str,
+               ylabel: str, ylim, value_format: str, trials) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    n_groups, n_series = len(groups), len(series)
+    width = max(6.4, 1.1 + n_groups * (0.35 + 0.32 * n_series))
+    fig = Figure(figsize=(width, 4.6), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = np.arange(n_groups)
+    bar = 0.8 / max(n_series, 1)
+    colors = [f"C{i % 10}" for i in range(n_series)]
+    for i, name in enumerate(series):
+        v = np.asarray(values[i], dtype=float)
+        pos = x - 0.4 + bar * (i + 0.5)
+        err = np.nan_to_num(np.asarray(errors[i], dtype=float)) if errors is not None else None
+        bars = ax.bar(pos, np.nan_to_num(v), bar * 0.92, yerr=err, capsize=3 if err is not None else 0,
+                      color=colors[i], label=name, error_kw={"elinewidth": 1})
+        for b, value in zip(bars, v):
+            text = "n/a" if math.isnan(value) else value_format.format(value)
+            ax.annotate(text, (b.get_x() + b.get_width() / 2, b.get_height()), xytext=(0, 2),
+                        textcoords="offset points", ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(x, groups, rotation=20 if n_groups > 4 else 0,
+                  ha="right" if n_groups > 4 else "center")
+    ax.set_xlabel("task")
+    ax.set_ylabel(ylabel)
+    per_cell = f" — {'/'.join(map(str, trials))} trials per bar" if trials else ""
+    ax.set_title(title + per_cell)
+    if ylim:
+        ax.set_ylim(ylim[0], ylim[1] * 1.08)
+    else:
+        ax.set_ylim(bottom=0)
+        top = ax.get_ylim()[1]
+        ax.set_ylim(0, top * 1.08 if top > 0 else 1)
+    ax.grid(axis="y", alpha=0.3)
+    ax.set_axisbelow(True)
+    ax.legend(title="policy", loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    fig.savefig(path, bbox_inches="tight")
+
+
+def summary(rows: list[dict], policies: list[str] | None = None) -> str:
+    """A short text table for the terminal, with the throughput of this invocation
+    when `rows` came from run_suite."""
+    table = tabulate(rows, policies)
+    header = ["task"] + table.policies
+    body = _table_rows(table)
+    widths = [max(len(r[i]) for r in [header] + body) for i in range(len(header))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in [header] + body]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    ran = getattr(rows, "ran", None)
+    elapsed = getattr(rows, "elapsed_s", None)
+    if ran is not None and elapsed is not None:
+        reused = getattr(rows, "reused", 0)
+        again = f" ({reused} reused from an earlier run)" if reused else ""
+        if ran:
+            rate = 60.0 * ran / elapsed if elapsed > 0 else math.inf
+            lines.append(f"{ran} trials in {elapsed:.1f} s with {getattr(rows, 'workers', 1)} "
+                         f"worker(s): {rate:.1f} trials/min{again}")
+        else:
+            lines.append(f"nothing to run: all {len(rows)} trials were already finished")
+    return "\n".join(lines)

@@ -1,0 +1,552 @@
+"""Run a suite: every (policy, cell, trial) as one recorded episode, resumably.
+
+    <out>/run.json                      the scenario (path and content hash) and each invocation
+    <out>/results.jsonl                 one row per finished trial, appended and fsync'ed
+    <out>/episodes/<policy>/<task>/<condition>/trial_NN/   the episode folder of each trial
+
+A trial's seed depends on (seed, task, condition, trial index) only, so every
+policy meets the same object placements. A finished trial (its row is in
+results.jsonl) is never run again; a trial whose folder exists without a row
+was interrupted, and its folder is deleted and the trial rerun. Trials run in
+`workers` spawned processes that each load the scenario once.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import hashlib
+import json
+import multiprocessing
+import os
+import queue
+import re
+import shutil
+import signal
+import sys
+import time
+import traceback
+import zlib
+from pathlib import Path
+
+from showharness_drake.eval.suites import Cell, apply_condition
+
+RESULTS = "results.jsonl"
+RUN_FILE = "run.json"
+LOCK_FILE = ".lock"
+
+
+class EvalError(ValueError):
+    """Bad input to an evaluation run (a policy, a cell, the out folder); nothing ran."""
+
+
+class EvalRuntimeError(RuntimeError):
+    """The run could not go on (a worker could not start)."""
+
+
+# -- policies ---------------------------------------------------------------------------
+
+POLICY_HELP = "oracle, random, scripted:TOKEN,TOKEN (e.g. scripted:MV_UP,DONE) or vlm:<backend profile>"
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicySpec:
+    text: str                       # as the user wrote it; the name in rows and tables
+    kind: str                       # oracle | random | scripted | vlm
+    tokens: tuple[str, ...] = ()
+    backend: str | None = None
+
+    @property
+    def slug(self) -> str:
+        """A folder name for the policy."""
+        slug = re.sub(r"[^A-Za-z0-9_.@+=-]", "_", re.sub(r"[:,]", "-", self.text))
+        if len(slug) > 80:
+            slug = f"{slug[:70]}-{zlib.crc32(self.text.encode()):08x}"
+        return slug
+
+
+def parse_policy(text: str) -> PolicySpec:
+    kind, colon, arg = text.partition(":")
+    if kind in ("oracle", "random") and not colon:
+        return PolicySpec(text, kind)
+    if kind == "scripted":
+        tokens = tuple(t.strip() for t in arg.split(",") if t.strip())
+        if not tokens:
+            raise EvalError(f"policy {text!r}: name the units, e.g. scripted:MV_UP,DONE")
+        return PolicySpec(text, kind, tokens=tokens)
+    if kind == "vlm":
+        return PolicySpec(text, kind, backend=arg or None)
+    raise EvalError(f"unknown policy {text!r}; use {POLICY_HELP}")
+
+
+def _check_policy(spec: PolicySpec, scenario, vlm_settings) -> None:
+    """Fail now, with the policy named, rather than in every trial."""
+    try:
+        if spec.kind == "scripted":
+            from showharness_drake.actions import parse_action
+            for token in spec.tokens:
+                text, _, step = token.partition("@")
+                parse_action(text)
+                if step:
+                    scenario.embodiment.step_for(step)
+        elif spec.kind == "vlm":
+            from showharness_drake.episode import make_vlm_policy
+            make_vlm_policy(_vlm_settings(spec, vlm_settings), scenario)
+    except Exception as e:
+        raise EvalError(f"policy {spec.text!r}: {e}") from None
+
+
+def _vlm_settings(spec: PolicySpec, base):
+    from showharness_drake.episode import VlmSettings
+    settings = base or VlmSettings()
+    return dataclasses.replace(settings, backend=spec.backend) if spec.backend else settings
+
+
+def _make_policy(spec: PolicySpec, scenario, task, seed: int, vlm_settings):
+    from showharness_drake.episode import make_policy
+    return make_policy(spec.kind, scenario, task, seed, list(spec.tokens),
+                       _vlm_settings(spec, vlm_settings) if spec.kind == "vlm" else None)
+
+
+# -- trials -----------------------------------------------------------------------------
+
+def trial_seed(seed: int, task: str, condition: str, trial: int) -> int:
+    """The episode seed of one trial: the same for every policy, stable across runs."""
+    return zlib.crc32(f"{seed}/{task}/{condition}/{trial}".encode()) & 0x7FFFFFFF
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    policy: PolicySpec
+    cell: Cell
+    trial: int
+    seed: int                       # the trial's episode seed
+    episode: str                    # folder relative to out
+
+    @property
+    def key(self) -> tuple:
+        return row_key(self.policy.text, self.cell.task, self.cell.condition, self.trial, self.seed)
+
+
+def row_key(policy, task, condition, trial, seed) -> tuple:
+    return (policy, task, condition, int(trial), int(seed))
+
+
+def _key_of(row: dict) -> tuple:
+    return row_key(row["policy"], row["task"], row["condition"], row["trial"], row["seed"])
+
+
+def run_trial(scenario, job: Job, out: Path, scenario_path: str, vlm_settings=None) -> dict:
+    """Run one trial and return its row; an exception becomes a row with reason 'error'."""
+    from showharness_drake.episode import run_episode
+    from showharness_drake.tasks.spec import get_task
+
+    folder = Path(out) / job.episode
+    if folder.exists():                     # left by an interrupted run
+        shutil.rmtree(folder)
+    row = {"policy": job.policy.text, "task": job.cell.task, "condition": job.cell.condition,
+           "trial": job.trial, "seed": job.seed}
+    start = time.perf_counter()
+    try:
+        task = get_task(job.cell.task)
+        trial_scenario = apply_condition(scenario, job.cell.condition, job.seed)
+        policy = _make_policy(job.policy, trial_scenario, task, job.seed, vlm_settings)
+        result = run_episode(trial_scenario, task, policy, job.seed, folder,
+                             scenario_path=scenario_path)
+    except Exception as e:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "error.txt").write_text(traceback.format_exc())
+        row.update(success=False, steps=_steps_recorded(folder), shortest_steps=None,
+                   reason="error", detail=f"{type(e).__name__}: {e}",
+                   **_policy_numbers(None), sim_time=None,
+                   wall_time=round(time.perf_counter() - start, 3), episode=job.episode)
+        return row
+    row.update(success=bool(result.success), steps=int(result.steps),
+               shortest_steps=result.shortest_steps, reason=result.reason, detail=result.detail,
+               **_policy_numbers(result.policy_stats), sim_time=round(float(result.sim_time), 4),
+               wall_time=round(float(result.wall_time), 3), episode=job.episode)
+    return row
+
+
+def _policy_numbers(stats: dict | None) -> dict:
+    stats = stats or {}
+    usage = stats.get("usage") or {}
+    return {"invalid_answers": int(stats.get("fallback_no_motion") or 0),
+            "decisions": int(stats.get("controller_decisions") or 0),
+            "model_calls": int(usage.get("calls") or 0),
+            "tokens": int(usage.get("total_tokens") or 0),
+            "cost_usd": usage.get("cost_usd")}
+
+
+def _steps_recorded(folder: Path) -> int:
+    try:
+        return sum(1 for line in (folder / "steps.jsonl").read_text().splitlines() if line.strip())
+    except OSError:
+        return 0
+
+
+# -- the out folder ---------------------------------------------------------------------
+
+def read_results(path: Path) -> list[dict]:
+    """The rows of results.jsonl. A last line cut short by a crash (no newline: each
+    row is written whole, newline last) is dropped, and cut from the file so the next
+    row starts on a line of its own."""
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    if end < len(data):
+        with open(path, "r+b") as f:
+            f.truncate(end)
+    rows = []
+    for number, line in enumerate(data[:end].decode().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            raise EvalError(f"{path}:{number} is not a JSON row; repair or remove that line") from None
+    return rows
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _prepare_out(out: Path, scenario_path: Path, seed: int) -> dict:
+    """Check that `out` is empty or an eval folder of the same scenario; return run.json."""
+    resolved = str(scenario_path.resolve())
+    digest = _sha256(scenario_path)
+    if out.exists() and not out.is_dir():
+        raise EvalError(f"--out {out} is a file, not a folder")
+    run_file = out / RUN_FILE
+    if run_file.exists():
+        try:
+            run = json.loads(run_file.read_text())
+        except json.JSONDecodeError as e:
+            raise EvalError(f"{run_file} is not valid JSON ({e}); choose another --out") from None
+        if run.get("scenario_resolved") != resolved:
+            raise EvalError(f"{out} holds a run on scenario {run.get('scenario_resolved')}, not "
+                            f"{resolved}; results of two scenarios are never mixed: choose another --out")
+        if run.get("scenario_sha256") != digest:
+            raise EvalError(f"the scenario {resolved} changed since {out} was started; restore it "
+                            "or choose another --out")
+        return run
+    if out.exists() and any(p.name != LOCK_FILE for p in out.iterdir()):
+        raise EvalError(f"--out {out} is not empty and holds no {RUN_FILE}; choose another --out")
+    return {"scenario": str(scenario_path), "scenario_resolved": resolved,
+            "scenario_sha256": digest, "seed": seed,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "invocations": []}
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+class _Lock:
+    """One run per out folder at a time."""
+
+    def __init__(self, out: Path):
+        self.path = out / LOCK_FILE
+        self.file = None
+
+    def __enter__(self):
+        import fcntl
+        self.file = open(self.path, "w")
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.file.close()
+            raise EvalError(f"another eval is running in {self.path.parent}") from None
+        return self
+
+    def __exit__(self, *exc):
+        self.file.close()
+
+
+class _ResultsFile:
+    def __init__(self, path: Path):
+        self._f = open(path, "a")
+
+    def append(self, row: dict) -> None:
+        self._f.write(json.dumps(row) + "\n")
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
+    def close(self):
+        self._f.close()
+
+
+# -- progress ---------------------------------------------------------------------------
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m:d}:{s:02d}"
+
+
+class _Progress:
+    def __init__(self, total: int, done: int, successes: int, enabled: bool, stream=None):
+        self.total, self.done, self.successes = total, done, successes
+        self.ran = 0
+        self.errors = 0
+        self.enabled = enabled
+        self.stream = stream or sys.stderr
+        self.start = time.perf_counter()
+        self._width = 0
+        self._last = 0.0
+
+    def add(self, row: dict) -> None:
+        self.done += 1
+        self.ran += 1
+        self.successes += bool(row.get("success"))
+        self.errors += row.get("reason") == "error"
+        self.show(force=True)
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+    def show(self, force=False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self._last < 1.0:
+            return
+        self._last = now
+        elapsed = self.elapsed()
+        left = self.total - self.done
+        eta = _clock(elapsed / self.ran * left) if self.ran else "--"
+        errors = f"  {self.errors} errors" if self.errors else ""
+        line = (f"eval {self.done}/{self.total} trials  {self.successes} successes{errors}  "
+                f"elapsed {_clock(elapsed)}  ETA {eta}")
+        self.stream.write("\r" + line.ljust(self._width))
+        self.stream.flush()
+        self._width = len(line)
+
+    def finish(self) -> None:
+        if self.enabled:
+            self.show(force=True)
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# -- execution --------------------------------------------------------------------------
+
+def _worker_main(worker_id, scenario_path, vlm_settings, out, inbox, outbox):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent decides when to stop
+    from showharness_drake.scenario import load_scenario
+    try:
+        scenario = load_scenario(scenario_path)
+    except BaseException as e:
+        outbox.put(("fatal", worker_id, f"worker {worker_id} could not load {scenario_path}: {e}"))
+        return
+    while True:
+        job = inbox.get()
+        if job is None:
+            return
+        outbox.put(("row", worker_id, run_trial(scenario, job, out, str(scenario_path), vlm_settings)))
+
+
+def _run_in_process(jobs, scenario_path, vlm_settings, out, on_row):
+    from showharness_drake.scenario import load_scenario
+    scenario = load_scenario(scenario_path)
+    for job in jobs:
+        on_row(run_trial(scenario, job, out, str(scenario_path), vlm_settings))
+
+
+def _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick):
+    ctx = multiprocessing.get_context("spawn")
+    outbox = ctx.Queue()
+    pending = collections.deque(jobs)
+    inflight: dict[int, Job] = {}
+    procs: dict[int, tuple] = {}
+    remaining = len(jobs)
+
+    def feed(wid):
+        inbox = procs[wid][1]
+        if pending:
+            inflight[wid] = pending.popleft()
+            inbox.put(inflight[wid])
+        else:
+            inbox.put(None)
+
+    def start(wid):
+        inbox = ctx.Queue()
+        proc = ctx.Process(target=_worker_main, name=f"showharness-eval-{wid}", daemon=True,
+                           args=(wid, str(scenario_path), vlm_settings, str(out), inbox, outbox))
+        # The workers never see Ctrl-C (they inherit the blocked SIGINT); the parent
+        # stops them, so no worker dies halfway with a traceback of its own.
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            proc.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        procs[wid] = (proc, inbox)
+        feed(wid)
+
+    try:
+        for wid in range(min(workers, len(jobs))):
+            start(wid)
+        next_id = len(procs)
+        while remaining:
+            try:
+                kind, wid, payload = outbox.get(timeout=0.5)
+            except queue.Empty:
+                kind = None
+            if kind == "row":
+                inflight.pop(wid, None)
+                on_row(payload)
+                remaining -= 1
+                feed(wid)
+            elif kind == "fatal":
+                raise EvalRuntimeError(payload)
+            for wid, (proc, inbox) in list(procs.items()):
+                if proc.is_alive() or wid not in inflight:
+                    continue
+                job = inflight.pop(wid)     # the worker died in the middle of a trial
+                on_row(_died_row(job, proc.exitcode))
+                remaining -= 1
+                del procs[wid]
+                if pending:
+                    start(next_id)
+                    next_id += 1
+            tick()
+    finally:
+        for proc, inbox in procs.values():
+            inbox.cancel_join_thread()
+            if proc.is_alive():
+                proc.terminate()
+        for proc, _ in procs.values():
+            proc.join(timeout=10)
+        outbox.cancel_join_thread()
+
+
+def _died_row(job: Job, exitcode) -> dict:
+    return {"policy": job.policy.text, "task": job.cell.task, "condition": job.cell.condition,
+            "trial": job.trial, "seed": job.seed, "success": False, "steps": 0,
+            "shortest_steps": None, "reason": "error",
+            "detail": f"the worker process died during this trial (exit code {exitcode})",
+            **_policy_numbers(None), "sim_time": None, "wall_time": None, "episode": job.episode}
+
+
+class SuiteRows(list):
+    """The rows of a run (a list of dicts, in policy, cell, trial order), with what
+    this invocation did: `ran` trials in `elapsed_s` seconds, `reused` from before."""
+
+    ran: int = 0
+    reused: int = 0
+    elapsed_s: float = 0.0
+    workers: int = 1
+    out: Path | None = None
+
+
+def plan_jobs(cells: list[Cell], policies: list[PolicySpec], trials: int, seed: int,
+              first_seed: int) -> list[Job]:
+    jobs = []
+    suffix = "" if seed == first_seed else f"_seed{seed}"
+    for policy in policies:
+        for cell in cells:
+            for trial in range(trials):
+                episode = (Path("episodes") / policy.slug / cell.task / cell.condition /
+                           f"trial_{trial:02d}{suffix}")
+                jobs.append(Job(policy, cell, trial, trial_seed(seed, cell.task, cell.condition, trial),
+                                episode.as_posix()))
+    return jobs
+
+
+def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, workers: int,
+              out: Path, scenario_path=None, progress: bool = True, vlm_settings=None) -> SuiteRows:
+    """Run every (policy, cell, trial) not already in `out`/results.jsonl; return all
+    the rows of this request. Raises EvalError on bad input before anything runs;
+    on KeyboardInterrupt it stops the workers, keeps every finished row and re-raises."""
+    from showharness_drake.paths import DEFAULT_SCENARIO
+    from showharness_drake.scenario import load_scenario
+    from showharness_drake.tasks.spec import TASKS
+
+    out = Path(out)
+    scenario_path = Path(scenario_path or DEFAULT_SCENARIO)
+    if trials < 1:
+        raise EvalError(f"--trials must be at least 1, got {trials}")
+    if workers < 1:
+        raise EvalError(f"--workers must be at least 1, got {workers}")
+    if not cells:
+        raise EvalError("the suite has no cells")
+    if isinstance(policies, str):
+        policies = [policies]
+    specs = []
+    for text in dict.fromkeys(policies):          # in order, without repeats
+        specs.append(parse_policy(text))
+    if not specs:
+        raise EvalError(f"name at least one policy: {POLICY_HELP}")
+    slugs = collections.Counter(s.slug for s in specs)
+    if clash := [s.text for s in specs if slugs[s.slug] > 1]:
+        raise EvalError(f"policies {clash} would share one episode folder; name them apart")
+    for cell in cells:
+        if cell.task not in TASKS:
+            raise EvalError(f"unknown task {cell.task!r}; known tasks: {', '.join(sorted(TASKS))}")
+    try:
+        scenario = load_scenario(scenario_path)
+    except ValueError as e:
+        raise EvalError(str(e)) from None
+    for condition in dict.fromkeys(c.condition for c in cells):
+        try:
+            apply_condition(scenario, condition, 0)
+        except ValueError as e:
+            raise EvalError(str(e)) from None
+    for spec in specs:
+        _check_policy(spec, scenario, vlm_settings)
+    run = _prepare_out(out, scenario_path, seed)
+
+    out.mkdir(parents=True, exist_ok=True)
+    with _Lock(out):
+        finished = {}
+        for row in read_results(out / RESULTS):
+            finished.setdefault(_key_of(row), row)
+        jobs = plan_jobs(cells, specs, trials, seed, run["seed"])
+        todo = [job for job in jobs if job.key not in finished]
+        run["invocations"].append({
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "cells": [dataclasses.asdict(c) for c in cells],
+            "policies": [s.text for s in specs], "trials": trials, "seed": seed, "workers": workers,
+            "argv": sys.argv})
+        _write_json(out / RUN_FILE, run)
+
+        reused = [finished[job.key] for job in jobs if job.key in finished]
+        bar = _Progress(len(jobs), len(reused), sum(bool(r.get("success")) for r in reused), progress)
+        if progress:
+            again = f", {len(reused)} already done" if reused else ""
+            print(f"eval: {len(specs)} policies x {len(cells)} cells x {trials} trials = {len(jobs)} "
+                  f"trials{again}; {min(workers, max(len(todo), 1))} worker(s) -> {out}",
+                  file=sys.stderr, flush=True)
+        results = _ResultsFile(out / RESULTS)
+        new_rows = {}
+
+        def on_row(row):
+            results.append(row)
+            new_rows[_key_of(row)] = row
+            bar.add(row)
+
+        try:
+            bar.show(force=True)
+            if todo:
+                if workers == 1 or len(todo) == 1:
+                    _run_in_process(todo, scenario_path, vlm_settings, out, on_row)
+                else:
+                    _run_in_workers(todo, workers, scenario_path, vlm_settings, out, on_row, bar.show)
+        except KeyboardInterrupt:
+            bar.finish()
+            if progress:
+                print(f"interrupted: {bar.done} of {bar.total} trials are finished and kept in "
+                      f"{out / RESULTS}; run the same command again (same --out) to resume",
+                      file=sys.stderr, flush=True)
+            raise
+        finally:
+            results.close()
+        bar.finish()
+
+    rows = SuiteRows(finished.get(job.key) or new_rows[job.key] for job in jobs)
+    rows.ran, rows.reused, rows.elapsed_s = bar.ran, len(reused), bar.elapsed()
+    rows.workers, rows.out = workers, out
+    return rows
