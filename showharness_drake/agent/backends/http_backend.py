@@ -70,7 +70,9 @@ def redact_url(url: str) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class Settings:
-    """The effective parameters of one call (request over profile)."""
+    """The effective parameters of one call: temperature and effort from the
+    request when it sets them, else from the profile; max_tokens is the larger
+    of the two (the profile's value is a floor)."""
 
     max_tokens: int            # the answer's own budget
     temperature: float | None
