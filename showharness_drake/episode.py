@@ -27,7 +27,7 @@ from showharness_drake.scenario import Scenario
 from showharness_drake.station import ports
 from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
-from showharness_drake.tasks.scene import scenario_for_task
+from showharness_drake.tasks.variations import apply_variation
 from showharness_drake.tasks.spec import TaskSpec
 
 
@@ -196,12 +196,11 @@ class EpisodeResult:
 
 def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
                 out_dir: Path | None = None, scenario_path: str = "", meshcat=None,
-                progress=None) -> EpisodeResult:
-    """Run one episode; with `out_dir`, record it there. `progress(record)` is
-    called after every executed unit."""
-    scenario = scenario_for_task(scenario, task)
-    rng = np.random.default_rng(seed)
-    placement = task.sample_placement(rng)
+                progress=None, condition: str = "default") -> EpisodeResult:
+    """Run one episode of `task` under an environment `condition` (see
+    tasks/variations.py); with `out_dir`, record it there. `progress(record)`
+    is called after every executed unit."""
+    scenario, placement = apply_variation(scenario, task, condition, seed)
     policy.reset(task.instruction, seed)
     recorder = None
     listener = None
@@ -209,6 +208,7 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
         recorder = EpisodeRecorder(
             out_dir, {
                 "scenario": scenario_path, "task": task.name, "instruction": task.instruction,
+                "condition": condition,
                 "policy": policy.name, "seed": seed, "controller": scenario.controller.type,
                 "placement": {name: {"translation": X.translation().tolist(),
                                      "rpy": X.rotation().ToRollPitchYaw().vector().tolist()}

@@ -43,12 +43,32 @@ class WorldState:
 
 
 @dataclasses.dataclass(frozen=True)
+class PlacementRegion:
+    """Where objects go: the rectangle lo..hi (x, y), or the ring of it between
+    `inner` and `outer`, as fractions of its half-extent about its centre."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    inner: float = 0.0
+    outer: float = 1.0
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        centre, half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
+        while True:
+            u = rng.uniform(-self.outer, self.outer, 2)
+            if np.max(np.abs(u)) >= self.inner:
+                return centre + u * half
+
+
+@dataclasses.dataclass(frozen=True)
 class TaskSpec:
     name: str
     instruction: str
     models: dict[str, str]            # model instance name -> model file the task needs
     bodies: tuple[str, ...]           # bodies the success predicate reads
-    sample_placement: Callable[[np.random.Generator], dict[str, RigidTransform]]
+    # (rng, region or None for the task's own) -> body name -> pose
+    sample_placement: Callable[[np.random.Generator, "PlacementRegion | None"],
+                               dict[str, RigidTransform]]
     success: Callable[[WorldState], bool]
     goal: PickPlaceGoal | None = None
     max_steps: int = 50
@@ -81,18 +101,18 @@ def gripper_released_and_clear(state: WorldState, obj: ObjectInfo, *, clearance:
 
 
 # -- object-to-receptacle tasks -----------------------------------------------------------
-PLACEMENT_REGION = (np.array([0.40, -0.22]), np.array([0.65, 0.22]))
+PLACEMENT_REGION = PlacementRegion(np.array([0.40, -0.22]), np.array([0.65, 0.22]))
 
 
 def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False) -> TaskSpec:
     obj, rec = OBJECTS[obj_name], RECEPTACLES[receptacle_name]
-    lo, hi = PLACEMENT_REGION
     gap = obj.footprint + rec.footprint + 0.03
 
-    def placement(rng: np.random.Generator) -> dict[str, RigidTransform]:
-        # Rejection sampling; the region is wide enough that this ends fast.
+    def placement(rng: np.random.Generator, region: PlacementRegion | None = None):
+        region = region or PLACEMENT_REGION
+        # Rejection sampling; the regions are wide enough that this ends fast.
         while True:
-            a, b = rng.uniform(lo, hi), rng.uniform(lo, hi)
+            a, b = region.sample(rng), region.sample(rng)
             if np.linalg.norm(a - b) >= gap:
                 break
         yaw = rng.uniform(-np.pi / 4, np.pi / 4)
