@@ -117,7 +117,12 @@ def cmd_eval(args) -> int:
                   str(args.workers), "--out", str(out), "--scenario", str(args.scenario)]
         print(f"resume with: showharness {shlex.join(again)}", file=sys.stderr)
         return 130
-    paths = write_report(rows, out)
+    try:
+        paths = write_report(rows, out)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted while writing the report; every trial is in {out / 'results.jsonl'}; "
+              "run the same command again to write it", file=sys.stderr)
+        return 130
     print(summary(rows))
     print(f"results: {out / 'results.jsonl'}  table: {paths['summary.md']}  "
           f"plots: {paths['success_per_task.png']}, {paths['steps_per_task.png']}")

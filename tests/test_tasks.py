@@ -24,13 +24,19 @@ def test_success_predicate_passes_and_fails_physically(name):
     task = get_task(name)
     obj = OBJECTS[task.name.split("_to_")[0]]
     rec = RECEPTACLES[task.name.split("_to_")[1]]
-    on = (0.5, 0.1, rec.surface + obj.bottom)
-    assert task.success(state(task, on))
-    assert not task.success(state(task, (0.5 + rec.radius + 0.02, 0.1, obj.bottom)))   # beside it
-    assert not task.success(state(task, (0.5, 0.1, on[2] + 0.08), tcp_z=on[2] + 0.1))  # held above
-    assert not task.success(state(task, on, width=0.03))                               # still closed
-    assert not task.success(state(task, on, speed=0.2))                                # still moving
-    assert not task.success(state(task, on, tcp_z=on[2] + obj.top))                    # not clear
+    # Object frame heights that put its centre where we want it.
+    frame_z = lambda centre_z: centre_z - obj.centre[2]
+    on_z = rec.surface + obj.half_height
+    on = (0.5, 0.1, frame_z(on_z))
+    top = on_z + obj.half_height
+    assert task.success(state(task, on, tcp_z=top + 0.03))
+    beside = (0.5 + rec.radius + 0.02, 0.1, frame_z(obj.half_height))
+    assert not task.success(state(task, beside, tcp_z=top + 0.03))
+    above = (0.5, 0.1, frame_z(on_z + 2 * obj.half_height + 0.03))
+    assert not task.success(state(task, above, tcp_z=top + 0.2))                      # held above
+    assert not task.success(state(task, on, tcp_z=top + 0.03, width=0.03))            # still closed
+    assert not task.success(state(task, on, tcp_z=top + 0.03, speed=0.2))             # still moving
+    assert not task.success(state(task, on, tcp_z=top))                               # not clear
 
 
 def test_placements_are_seeded_and_apart():

@@ -10,9 +10,9 @@ from showharness_drake.eval.report import summary, tabulate, write_report
 from showharness_drake.eval.runner import (EvalError, EvalRuntimeError, PolicySpec, SuiteRows,
                                            parse_policy, read_results, run_suite, trial_seed)
 from showharness_drake.eval.suites import (SUITES, Cell, UnknownConditionError, UnknownSuiteError,
-                                           apply_condition, suite_cells)
+                                           check_condition, suite_cells)
 
-__all__ = ["Cell", "SUITES", "suite_cells", "apply_condition", "UnknownSuiteError",
+__all__ = ["Cell", "SUITES", "suite_cells", "check_condition", "UnknownSuiteError",
            "UnknownConditionError", "run_suite", "SuiteRows", "EvalError", "EvalRuntimeError",
            "PolicySpec", "parse_policy", "read_results", "trial_seed", "write_report", "summary",
            "tabulate"]

@@ -163,8 +163,8 @@ def write_report(rows: list[dict], out: Path, policies: list[str] | None = None)
     means = [[table.stats[cell][p].mean_steps for cell in table.cells] for p in table.policies]
     stds = [[table.stats[cell][p].std_steps for cell in table.cells] for p in table.policies]
     _bar_chart(paths["steps_per_task.png"], labels, table.policies, means, stds,
-               title="Steps per task (successful trials; error bars: std)",
-               ylabel="steps (semantic units)", ylim=None, value_format="{:.1f}", trials=trials)
+               title="Mean steps per task (successful trials only; error bars: ±1 std)",
+               ylabel="steps (semantic units)", ylim=None, value_format="{:.1f}", trials=None)
     return paths
 
 
@@ -187,9 +187,9 @@ def _bar_chart(path: Path, groups: list[str], series: list[str], values, errors,
         err = np.nan_to_num(np.asarray(errors[i], dtype=float)) if errors is not None else None
         bars = ax.bar(pos, np.nan_to_num(v), bar * 0.92, yerr=err, capsize=3 if err is not None else 0,
                       color=colors[i], label=name, error_kw={"elinewidth": 1})
-        for b, value in zip(bars, v):
+        for b, value, e in zip(bars, v, err if err is not None else np.zeros(len(v))):
             text = "n/a" if math.isnan(value) else value_format.format(value)
-            ax.annotate(text, (b.get_x() + b.get_width() / 2, b.get_height()), xytext=(0, 2),
+            ax.annotate(text, (b.get_x() + b.get_width() / 2, b.get_height() + e), xytext=(0, 2),
                         textcoords="offset points", ha="center", va="bottom", fontsize=8)
     ax.set_xticks(x, groups, rotation=20 if n_groups > 4 else 0,
                   ha="right" if n_groups > 4 else "center")

@@ -29,7 +29,7 @@ import traceback
 import zlib
 from pathlib import Path
 
-from showharness_drake.eval.suites import Cell, apply_condition
+from showharness_drake.eval.suites import Cell, check_condition
 
 RESULTS = "results.jsonl"
 RUN_FILE = "run.json"
@@ -149,10 +149,9 @@ def run_trial(scenario, job: Job, out: Path, scenario_path: str, vlm_settings=No
     start = time.perf_counter()
     try:
         task = get_task(job.cell.task)
-        trial_scenario = apply_condition(scenario, job.cell.condition, job.seed)
-        policy = _make_policy(job.policy, trial_scenario, task, job.seed, vlm_settings)
-        result = run_episode(trial_scenario, task, policy, job.seed, folder,
-                             scenario_path=scenario_path)
+        policy = _make_policy(job.policy, scenario, task, job.seed, vlm_settings)
+        result = run_episode(scenario, task, policy, job.seed, folder,
+                             scenario_path=scenario_path, condition=job.cell.condition)
     except Exception as e:
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "error.txt").write_text(traceback.format_exc())
@@ -343,6 +342,7 @@ def _worker_main(worker_id, scenario_path, vlm_settings, out, inbox, outbox):
     except BaseException as e:
         outbox.put(("fatal", worker_id, f"worker {worker_id} could not load {scenario_path}: {e}"))
         return
+    outbox.put(("ready", worker_id, None))
     while True:
         job = inbox.get()
         if job is None:
@@ -363,6 +363,7 @@ def _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tic
     pending = collections.deque(jobs)
     inflight: dict[int, Job] = {}
     procs: dict[int, tuple] = {}
+    ready: set[int] = set()
     remaining = len(jobs)
 
     def feed(wid):
@@ -396,7 +397,9 @@ def _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tic
                 kind, wid, payload = outbox.get(timeout=0.5)
             except queue.Empty:
                 kind = None
-            if kind == "row":
+            if kind == "ready":
+                ready.add(wid)
+            elif kind == "row":
                 inflight.pop(wid, None)
                 on_row(payload)
                 remaining -= 1
@@ -406,6 +409,12 @@ def _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tic
             for wid, (proc, inbox) in list(procs.items()):
                 if proc.is_alive() or wid not in inflight:
                     continue
+                if wid not in ready:
+                    raise EvalRuntimeError(
+                        f"worker process {wid} exited with code {proc.exitcode} before it could run "
+                        "a trial (its traceback is above). A script that calls run_suite with "
+                        "workers > 1 must guard its top level with `if __name__ == \"__main__\":` "
+                        "(spawned workers import it); workers=1 runs in this process")
                 job = inflight.pop(wid)     # the worker died in the middle of a trial
                 on_row(_died_row(job, proc.exitcode))
                 remaining -= 1
@@ -419,9 +428,11 @@ def _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tic
             inbox.cancel_join_thread()
             if proc.is_alive():
                 proc.terminate()
-        for proc, _ in procs.values():
+        for proc, inbox in procs.values():
             proc.join(timeout=10)
+            inbox.close()
         outbox.cancel_join_thread()
+        outbox.close()
 
 
 def _died_row(job: Job, exitcode) -> dict:
@@ -493,7 +504,7 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
         raise EvalError(str(e)) from None
     for condition in dict.fromkeys(c.condition for c in cells):
         try:
-            apply_condition(scenario, condition, 0)
+            check_condition(condition)
         except ValueError as e:
             raise EvalError(str(e)) from None
     for spec in specs:

@@ -5,9 +5,9 @@ is one line:
 
     SUITES["plate_tasks"] = lambda: [Cell(t) for t in TASKS if t.endswith("_to_plate")]
 
-A condition other than "default" names an environment variation (background,
-lighting, viewpoint, distractors, ...) that `apply_condition` applies to the
-scenario of each trial.
+A condition other than "default" names an environment variation of
+tasks/variations.py (background, lighting, viewpoint, distractors, the
+workspace-shift levels), which run_episode applies to each trial.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-from showharness_drake.scenario import Scenario
 from showharness_drake.tasks.spec import TASKS
+from showharness_drake.tasks.variations import VARIATIONS
 
 DEFAULT_CONDITION = "default"
 
@@ -41,8 +41,12 @@ class UnknownConditionError(ValueError):
     pass
 
 
+# The environment suite runs a rigid and an irregular object under every variation.
+CROSS_ENV_TASKS = ("block_to_plate", "banana_to_bowl")
+
 SUITES: dict[str, Callable[[], list[Cell]]] = {
     "cross_task": lambda: [Cell(name) for name in TASKS],
+    "cross_env": lambda: [Cell(t, v) for t in CROSS_ENV_TASKS if t in TASKS for v in VARIATIONS],
     "smoke": lambda: [Cell("block_to_plate")],
 }
 
@@ -56,12 +60,8 @@ def suite_cells(name: str) -> list[Cell]:
     return list(make())
 
 
-def apply_condition(scenario: Scenario, condition: str, seed: int) -> Scenario:
-    """The scenario of one trial under `condition` (seeded, for randomized variations).
-
-    Only "default" (the scenario unchanged) exists so far; the environment
-    variations module replaces this function."""
-    if condition == DEFAULT_CONDITION:
-        return scenario
-    raise UnknownConditionError(
-        f"unknown condition {condition!r}; only {DEFAULT_CONDITION!r} is implemented so far")
+def check_condition(condition: str) -> None:
+    """Raise UnknownConditionError unless `condition` is a known variation."""
+    if condition not in VARIATIONS:
+        raise UnknownConditionError(
+            f"unknown condition {condition!r}; choose one of {', '.join(VARIATIONS)}")

@@ -1,9 +1,10 @@
 """The objects and receptacles tasks are built from, with the geometry a
 placement sampler, a success predicate and the oracle need.
 
-Each entry names its model file in models/objects/. Frames: the block's is at
-its centre; every other object's is at the centre of its lowest resting
-point, so `bottom` is how far the frame sits above the table when it rests.
+Each entry names its model file in models/objects/. Geometry is given
+about the object's centre (`centre`, in the object frame), because a rolling
+ball's frame origin travels over its surface: the block's frame is at its
+centre, every other object's on the table under it.
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ import dataclasses
 class ObjectInfo:
     name: str                               # model instance and body name
     description: str                        # how the instruction names it
-    grasp_point: tuple[float, float, float]  # where the fingers close, object frame (m)
-    bottom: float                           # frame origin above the object's bottom (m)
-    top: float                              # frame origin below the object's top (m)
+    grasp_point: tuple[float, float, float]  # where the finger pads close, object frame (m)
+    centre: tuple[float, float, float]      # object frame (m)
+    half_height: float                      # centre to bottom (and top) resting upright (m)
     footprint: float                        # radius it covers on the table (m)
     grasp_axis: str = "x"                   # object axis the fingers close along
     grasp_symmetry_deg: float = 90.0        # 0: round, any yaw grasps
@@ -50,11 +51,22 @@ class ReceptacleInfo:
         return f"{self.name}::{self.name}"
 
 
+# Grasp points from the models' `grasp` frames, less the 5 mm the finger pads
+# sit beyond the tool centre.
 OBJECTS = {o.name: o for o in (
-    ObjectInfo("block", "the red block", (0.0, 0.0, 0.0), bottom=0.02, top=0.02,
+    ObjectInfo("block", "the red block", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.02,
                footprint=0.03, trait="rigid"),
+    ObjectInfo("banana", "the banana", (0.0, 0.0, 0.015), (0.0, 0.0, 0.0175), 0.0175,
+               footprint=0.09, grasp_axis="x", grasp_symmetry_deg=180.0, trait="irregular"),
+    ObjectInfo("tennis_ball", "the tennis ball", (0.0, 0.0, 0.0325), (0.0, 0.0, 0.0325), 0.0325,
+               footprint=0.035, grasp_symmetry_deg=0.0, trait="rolls"),
+    ObjectInfo("teddy_bear", "the teddy bear", (0.004, 0.0, 0.0925), (0.0, 0.0, 0.061), 0.061,
+               footprint=0.045, grasp_axis="y", grasp_symmetry_deg=180.0, trait="soft"),
+    ObjectInfo("chess_piece", "the chess piece", (0.0, 0.0, 0.039), (0.0, 0.0, 0.025), 0.025,
+               footprint=0.02, grasp_symmetry_deg=0.0, trait="small, needs precision"),
 )}
 
 RECEPTACLES = {r.name: r for r in (
     ReceptacleInfo("plate", "the plate", surface=0.012, rim=0.01, radius=0.075, footprint=0.095),
+    ReceptacleInfo("bowl", "the bowl", surface=0.009, rim=0.041, radius=0.05, footprint=0.08),
 )}

@@ -22,9 +22,9 @@ class PickPlaceGoal:
 
     object_body: str            # model-scoped body name, e.g. 'block::block'
     target_body: str
-    grasp_point: tuple[float, float, float]  # where the fingers close, object frame (m)
-    object_bottom: float        # object frame origin down to its bottom, resting upright (m)
-    object_top: float           # object frame origin up to its top (m)
+    grasp_point: tuple[float, float, float]  # where the finger pads close, object frame (m)
+    object_centre: tuple[float, float, float]  # object frame (m)
+    object_half_height: float   # centre to bottom (and top) resting upright (m)
     target_surface: float       # height of the receptacle's support surface above its frame
     target_rim: float           # rim height above the support surface
     grasp_axis: str = "x"       # object axis the fingers close along
@@ -80,12 +80,13 @@ def resting_in(state: WorldState, obj: ObjectInfo, receptacle: ReceptacleInfo,
                max_speed: float = 0.03) -> bool:
     """`obj` lies on `receptacle`'s support surface, inside its usable radius,
     and has come to rest (not held above it, not on the rim, not outside)."""
-    X_o, X_r = state.poses[obj.body], state.poses[receptacle.body]
-    d = X_o.translation() - X_r.translation()
+    centre = state.poses[obj.body] @ np.asarray(obj.centre, dtype=float)
+    d = centre - state.poses[receptacle.body].translation()
     horizontal = float(np.hypot(d[0], d[1]))
-    height = d[2] - receptacle.surface      # object frame above the support surface
-    # Upright it sits at obj.bottom; tipped over it may sit up to half its height higher.
-    lying = obj.bottom - 0.006 <= height <= obj.bottom + 0.5 * (obj.bottom + obj.top) + 0.01
+    height = d[2] - receptacle.surface      # centre above the support surface
+    # Upright the centre is half_height up; tipped over it may sit higher or lower.
+    h = obj.half_height
+    lying = 0.4 * h - 0.006 <= height <= 2.0 * h + 0.01
     return horizontal <= receptacle.radius and lying and state.speeds[obj.body] <= max_speed
 
 
@@ -94,8 +95,9 @@ def gripper_released_and_clear(state: WorldState, obj: ObjectInfo, *, clearance:
     """Fingers open and the tool centre above the object's top, or away from it."""
     if state.gripper_width < open_fraction * state.gripper_open_width:
         return False
-    p_tcp, p_obj = state.tcp.translation(), state.poses[obj.body].translation()
-    above = p_tcp[2] - (p_obj[2] + obj.top) >= clearance
+    p_tcp = state.tcp.translation()
+    p_obj = state.poses[obj.body] @ np.asarray(obj.centre, dtype=float)
+    above = p_tcp[2] - (p_obj[2] + obj.half_height) >= clearance
     away = float(np.hypot(*(p_tcp[:2] - p_obj[:2]))) >= 0.08
     return above or away
 
@@ -116,7 +118,8 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False)
             if np.linalg.norm(a - b) >= gap:
                 break
         yaw = rng.uniform(-np.pi / 4, np.pi / 4)
-        return {obj.body: RigidTransform(RollPitchYaw(0, 0, yaw), [*a, obj.bottom + 1e-4]),
+        z = obj.half_height - obj.centre[2] + 1e-4   # resting on the table
+        return {obj.body: RigidTransform(RollPitchYaw(0, 0, yaw), [*a, z]),
                 rec.body: RigidTransform([*b, 1e-4])}
 
     def success(state: WorldState) -> bool:
@@ -129,8 +132,9 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False)
         models={obj.name: obj.file, rec.name: rec.file},
         bodies=(obj.body, rec.body), sample_placement=placement, success=success,
         goal=PickPlaceGoal(object_body=obj.body, target_body=rec.body,
-                           grasp_point=obj.grasp_point, object_bottom=obj.bottom,
-                           object_top=obj.top, target_surface=rec.surface, target_rim=rec.rim,
+                           grasp_point=obj.grasp_point, object_centre=obj.centre,
+                           object_half_height=obj.half_height, target_surface=rec.surface,
+                           target_rim=rec.rim,
                            grasp_axis=obj.grasp_axis, grasp_symmetry_deg=obj.grasp_symmetry_deg),
         held_out=held_out)
 

@@ -130,7 +130,7 @@ def _distractors(scenario: Scenario, task: TaskSpec, placement: dict, rng):
             raise RuntimeError("could not place the distractors away from the task objects")
         occupied.append((xy, obj.footprint))
         extra[obj.body] = RigidTransform(RollPitchYaw(0, 0, rng.uniform(-np.pi, np.pi)),
-                                         [*xy, obj.bottom + 1e-4])
+                                         [*xy, obj.half_height - obj.centre[2] + 1e-4])
     directives = list(scenario.directives) + [
         ModelDirective(add_model=AddModel(name=o.name, file=o.file)) for o in chosen]
     return dataclasses.replace(scenario, directives=directives), extra

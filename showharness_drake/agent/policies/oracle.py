@@ -82,17 +82,18 @@ class OraclePolicy:
         g = self._goal
         X_obj = obs.privileged[g.object_body]
         X_tgt = obs.privileged[g.target_body]
-        p_obj, p_tgt = X_obj.translation(), X_tgt.translation()
+        p_tgt = X_tgt.translation()
         floor = self._spec.table_floor
         grasp = X_obj @ np.asarray(g.grasp_point, dtype=float)
         grasp[2] = max(grasp[2] + PAD_BELOW_TCP, floor)
-        top = p_obj[2] + g.object_top
+        centre = X_obj @ np.asarray(g.object_centre, dtype=float)
+        top = centre[2] + g.object_half_height
         grasp_cell = list(self._cell(grasp))
         while self._origin[2] + grasp_cell[2] * self._f < floor - 1e-9:
             grasp_cell[2] += 1
         approach_guard = self._cell_up(top + APPROACH_CLEARANCE + FINGERTIP_BELOW_TCP)
         hold = self._hold_offset if self._hold_offset is not None else (
-            self._origin[2] + grasp_cell[2] * self._f - (p_obj[2] - g.object_bottom))
+            self._origin[2] + grasp_cell[2] * self._f - (centre[2] - g.object_half_height))
         carry_z = p_tgt[2] + g.target_surface + g.target_rim + CARRY_CLEARANCE + hold
         place_cell = list(self._cell([p_tgt[0], p_tgt[1], carry_z]))
         place_cell[2] = self._cell_up(carry_z)
@@ -146,9 +147,9 @@ class OraclePolicy:
                 self._attempts += 1
                 self._phase = "approach" if self._attempts < MAX_GRASP_ATTEMPTS else "give_up"
                 return Decision((single(Unit.RELEASE),), "fine", "empty grasp: reopen and retry")
-            X_obj = obs.privileged[self._goal.object_body]
-            self._hold_offset = (setpoint.translation()[2]
-                                 - (X_obj.translation()[2] - self._goal.object_bottom))
+            g = self._goal
+            centre = obs.privileged[g.object_body] @ np.asarray(g.object_centre, dtype=float)
+            self._hold_offset = setpoint.translation()[2] - (centre[2] - g.object_half_height)
             self._phase = "transport"
             grasp, approach_guard, place, carry_guard, top = self._targets(obs)
         if self._phase == "transport":
@@ -176,7 +177,7 @@ class OraclePolicy:
         transport = guarded_leg_steps(grasp, place, carry_guard)
         g = self._goal
         placed_top = (obs.privileged[g.target_body].translation()[2] + g.target_surface
-                      + g.object_bottom + g.object_top)
+                      + 2 * g.object_half_height)
         place_z = self._origin[2] + place[2] * self._f
         clear = vertical_steps(max(0, math.ceil((placed_top + CLEAR_HEIGHT - place_z) / self._f
                                                 - 1e-9)))
