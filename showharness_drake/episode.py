@@ -188,6 +188,7 @@ class EpisodeResult:
     detail: str = ""
     shortest_steps: int | None = None
     policy_stats: dict | None = None
+    final_state: dict | None = None    # ground truth at the end: poses and speeds
     out_dir: str | None = None
 
     def to_dict(self) -> dict:
@@ -256,11 +257,20 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
             outcome = EpisodeOutcome("sim_horizon", False, len(harness.decision.history(
                 harness.decision.GetMyContextFromRoot(context))), context.get_time(),
                 "the simulation horizon ran out before the episode ended")
+        world = harness.monitor.world_state(harness.monitor.GetMyContextFromRoot(context))
+        final_state = {
+            "bodies": {name: {"xyz": X.translation().round(4).tolist(),
+                              "rpy_deg": np.degrees(X.rotation().ToRollPitchYaw().vector()).round(1).tolist(),
+                              "speed": round(world.speeds[name], 4)}
+                       for name, X in world.poses.items()},
+            "tcp_xyz": world.tcp.translation().round(4).tolist(),
+            "gripper_width": round(world.gripper_width, 4)}
         result = EpisodeResult(
             success=outcome.success, reason=outcome.reason, steps=outcome.steps,
             sim_time=outcome.time, wall_time=time.perf_counter() - start, detail=outcome.detail,
             shortest_steps=getattr(policy, "shortest_steps", None),
             policy_stats=policy.stats() if hasattr(policy, "stats") else None,
+            final_state=final_state,
             out_dir=str(out_dir) if out_dir else None)
         return result
     except BaseException as e:

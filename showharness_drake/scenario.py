@@ -88,6 +88,9 @@ class DecisionConfig:
     speed_tolerance: float = 0.01       # m/s of the TCP
     gripper_speed_tolerance: float = 0.005  # m/s of the finger width
     gripper_min_time: float = 0.15      # s before a gripper unit can settle
+    # After DONE the scene gets this long to come to rest (a released object
+    # may still be falling or rolling) before the task's success is judged.
+    done_settle_time: float = 1.0
     move_time_budget: float = 1.5       # s
     gripper_time_budget: float = 1.5    # s
     max_steps: int = 50

@@ -194,6 +194,8 @@ class DecisionSystem(LeafSystem):
         X = self._measured.Eval(context)
         width = self._width.Eval(context)[0]
         dt = self._cfg.check_period
+        if action is not None and action.unit is Unit.DONE:
+            return elapsed >= self._cfg.done_settle_time, False
         if gripper:
             still = abs(width - previous[3]) / dt < self._cfg.gripper_speed_tolerance
             ok = still and elapsed >= self._cfg.gripper_min_time

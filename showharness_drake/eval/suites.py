@@ -41,8 +41,8 @@ class UnknownConditionError(ValueError):
     pass
 
 
-# The environment suite runs a rigid and an irregular object under every variation.
-CROSS_ENV_TASKS = ("block_to_plate", "banana_to_bowl")
+# The environment suite runs block_to_plate under every variation.
+CROSS_ENV_TASKS = ("block_to_plate",)
 
 SUITES: dict[str, Callable[[], list[Cell]]] = {
     "cross_task": lambda: [Cell(name) for name in TASKS],

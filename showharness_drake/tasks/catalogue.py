@@ -68,5 +68,5 @@ OBJECTS = {o.name: o for o in (
 
 RECEPTACLES = {r.name: r for r in (
     ReceptacleInfo("plate", "the plate", surface=0.012, rim=0.01, radius=0.075, footprint=0.095),
-    ReceptacleInfo("bowl", "the bowl", surface=0.009, rim=0.041, radius=0.05, footprint=0.08),
+    ReceptacleInfo("bowl", "the bowl", surface=0.009, rim=0.041, radius=0.07, footprint=0.10),
 )}

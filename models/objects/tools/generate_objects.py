@@ -445,7 +445,8 @@ def chess_piece():
 
 
 def bowl():
-    n, r_in, wall, height = 20, 0.070, 0.006, 0.050
+    # Wide enough for the 17 cm banana to lie flat on the floor.
+    n, r_in, wall, height = 24, 0.090, 0.006, 0.050
     foot_h, floor_t, r_feet, foot_r = 0.003, 0.006, 0.055, 0.005
     r_out = r_in + wall
     floor_z = foot_h + floor_t / 2
