@@ -27,6 +27,7 @@ from showharness_drake.scenario import Scenario
 from showharness_drake.station import ports
 from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
+from showharness_drake.tasks.scene import scenario_for_task
 from showharness_drake.tasks.variations import apply_variation
 from showharness_drake.tasks.spec import TaskSpec
 
@@ -99,6 +100,8 @@ def read_video_frames(path: str, count: int) -> tuple:
 
 def make_policy(name: str, scenario: Scenario, task: TaskSpec, seed: int,
                 tokens: list[str] | None = None, vlm: VlmSettings | None = None) -> Policy:
+    """The named policy, set up with the embodiment the task is played with."""
+    scenario = scenario_for_task(scenario, task)
     if name == "oracle":
         if task.goal is None:
             raise UnknownPolicyError(f"task {task.name!r} has no goal an oracle can play")

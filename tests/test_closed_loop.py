@@ -107,3 +107,18 @@ def test_policy_error_ends_the_episode_with_a_reason(scenario, tmp_path):
                          tmp_path / "broken")
     assert result.reason == "policy_error" and "model server went away" in result.detail
     assert len(rows_of(tmp_path / "broken")) == 2
+
+
+@pytest.mark.parametrize("name", ["block_stacking", "carrot_grasp_90"])
+def test_oracle_plays_capability_tasks_with_their_step_and_rotations(scenario, tmp_path, name):
+    from showharness_drake.episode import make_policy
+    task = get_task(name)
+    policy = make_policy("oracle", scenario, task, 3)
+    result = run_episode(scenario, task, policy, 3, tmp_path / name)
+    assert result.success, result
+    rows = rows_of(tmp_path / name)
+    moves = {r["step_size"] for r in rows if r["kind"] == "move"}
+    if name == "block_stacking":
+        assert moves <= {0.01, 0.02}  # never the default 4 cm coarse step
+    else:
+        assert sum(r["kind"] == "rotate" for r in rows) >= 5

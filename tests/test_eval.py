@@ -181,10 +181,13 @@ def test_out_folder_and_input_checks(base_run, tmp_path):
 
 
 def test_suites():
-    assert suite_cells("cross_task") == [Cell(t) for t in TASKS]
+    cross = suite_cells("cross_task")
+    assert len(cross) == 10 and all(c.task in TASKS for c in cross)
+    assert {c.task for c in suite_cells("capability")} == {
+        "block_stacking", "carrot_grasp_0", "carrot_grasp_45", "carrot_grasp_90"}
     assert suite_cells("smoke") == [Cell("block_to_plate", "default")]
     assert Cell("block_to_plate", "shift_s3") in suite_cells("cross_env")
-    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: cross_env, cross_task, smoke"):
+    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: capability, cross_env, cross_task, smoke"):
         suite_cells("nope")
     assert set(SUITES) >= {"cross_task", "smoke"}
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-from showharness_drake.tasks.spec import TASKS
+from showharness_drake.tasks.spec import CAPABILITY_TASKS, CROSS_TASK_OBJECTS, TASKS
 from showharness_drake.tasks.variations import VARIATIONS
 
 DEFAULT_CONDITION = "default"
@@ -45,7 +45,8 @@ class UnknownConditionError(ValueError):
 CROSS_ENV_TASKS = ("block_to_plate",)
 
 SUITES: dict[str, Callable[[], list[Cell]]] = {
-    "cross_task": lambda: [Cell(name) for name in TASKS],
+    "cross_task": lambda: [Cell(f"{o}_to_{r}") for o in CROSS_TASK_OBJECTS for r in ("plate", "bowl")],
+    "capability": lambda: [Cell(name) for name in CAPABILITY_TASKS],
     "cross_env": lambda: [Cell(t, v) for t in CROSS_ENV_TASKS if t in TASKS for v in VARIATIONS],
     "smoke": lambda: [Cell("block_to_plate")],
 }

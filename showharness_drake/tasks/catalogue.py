@@ -12,8 +12,22 @@ from __future__ import annotations
 import dataclasses
 
 
+class _OneBodyModel:
+    """A model file in models/objects/ whose single body shares its name."""
+
+    name: str
+
+    @property
+    def file(self) -> str:
+        return f"package://showharness_models/objects/{self.name}.sdf"
+
+    @property
+    def body(self) -> str:
+        return f"{self.name}::{self.name}"
+
+
 @dataclasses.dataclass(frozen=True)
-class ObjectInfo:
+class ObjectInfo(_OneBodyModel):
     name: str                               # model instance and body name
     description: str                        # how the instruction names it
     grasp_point: tuple[float, float, float]  # where the finger pads close, object frame (m)
@@ -24,31 +38,16 @@ class ObjectInfo:
     grasp_symmetry_deg: float = 90.0        # 0: round, any yaw grasps
     trait: str = ""                         # why the paper chose it
 
-    @property
-    def file(self) -> str:
-        return f"package://showharness_models/objects/{self.name}.sdf"
-
-    @property
-    def body(self) -> str:
-        return f"{self.name}::{self.name}"
-
 
 @dataclasses.dataclass(frozen=True)
-class ReceptacleInfo:
+class ReceptacleInfo(_OneBodyModel):
     name: str
     description: str
     surface: float      # support surface above the frame origin (m)
     rim: float          # rim height above the support surface (m)
     radius: float       # usable radius for a placed object's centre (m)
     footprint: float    # outer radius on the table (m)
-
-    @property
-    def file(self) -> str:
-        return f"package://showharness_models/objects/{self.name}.sdf"
-
-    @property
-    def body(self) -> str:
-        return f"{self.name}::{self.name}"
+    rest_height: float = 0.0  # frame origin above the table when it rests (m)
 
 
 # Grasp points from the models' `grasp` frames, less the 5 mm the finger pads
@@ -62,6 +61,8 @@ OBJECTS = {o.name: o for o in (
                footprint=0.035, grasp_symmetry_deg=0.0, trait="rolls"),
     ObjectInfo("teddy_bear", "the teddy bear", (0.004, 0.0, 0.0925), (0.0, 0.0, 0.061), 0.061,
                footprint=0.045, grasp_axis="y", grasp_symmetry_deg=180.0, trait="soft"),
+    ObjectInfo("carrot", "the carrot", (0.0, 0.0, 0.015), (0.0, 0.0, 0.014), 0.014,
+               footprint=0.08, grasp_axis="y", grasp_symmetry_deg=180.0, trait="elongated"),
     ObjectInfo("chess_piece", "the chess piece", (0.0, 0.0, 0.039), (0.0, 0.0, 0.025), 0.025,
                footprint=0.02, grasp_symmetry_deg=0.0, trait="small, needs precision"),
 )}
@@ -69,4 +70,8 @@ OBJECTS = {o.name: o for o in (
 RECEPTACLES = {r.name: r for r in (
     ReceptacleInfo("plate", "the plate", surface=0.012, rim=0.01, radius=0.075, footprint=0.095),
     ReceptacleInfo("bowl", "the bowl", surface=0.009, rim=0.041, radius=0.07, footprint=0.10),
+    # Stacking: the blue block's top face is the support surface; "aligned"
+    # means the red block's centre within 1.2 cm of the blue one's.
+    ReceptacleInfo("blue_block", "the blue block", surface=0.02, rim=0.0, radius=0.012,
+                   footprint=0.03, rest_height=0.02),
 )}

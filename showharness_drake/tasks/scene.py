@@ -1,5 +1,6 @@
-"""Fit a scenario's scene to a task: keep the robot and the fixed furniture,
-keep only the free objects the task uses, and add the models it needs."""
+"""Fit a scenario to a task: keep the robot and the fixed furniture, keep only
+the free objects the task uses, add the models it needs, and apply the
+task's embodiment overrides (e.g. a 1 cm step)."""
 
 from __future__ import annotations
 
@@ -25,4 +26,8 @@ def scenario_for_task(scenario: Scenario, task: TaskSpec) -> Scenario:
     for name, file in task.models.items():
         if name not in present:
             kept.append(ModelDirective(add_model=AddModel(name=name, file=file)))
-    return dataclasses.replace(scenario, directives=kept)
+    embodiment = scenario.embodiment
+    if task.embodiment_overrides:
+        embodiment = dataclasses.replace(embodiment, **task.embodiment_overrides)
+        embodiment.validate()
+    return dataclasses.replace(scenario, directives=kept, embodiment=embodiment)

@@ -73,6 +73,8 @@ class TaskSpec:
     goal: PickPlaceGoal | None = None
     max_steps: int = 50
     held_out: bool = False            # never shown in fine-tuning demonstrations
+    # Embodiment fields the task sets, e.g. a 1 cm step for fine-grained work.
+    embodiment_overrides: dict = dataclasses.field(default_factory=dict)
 
 
 # -- predicates -------------------------------------------------------------------------
@@ -106,7 +108,13 @@ def gripper_released_and_clear(state: WorldState, obj: ObjectInfo, *, clearance:
 PLACEMENT_REGION = PlacementRegion(np.array([0.40, -0.22]), np.array([0.65, 0.22]))
 
 
-def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False) -> TaskSpec:
+def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False, *,
+                    name: str | None = None, instruction: str | None = None,
+                    yaw_deg: float | None = None, embodiment_overrides: dict | None = None
+                    ) -> TaskSpec:
+    """Put `obj_name` on or in `receptacle_name`. `yaw_deg` fixes the object's
+    yaw (else it is drawn in +-45 deg); `embodiment_overrides` e.g. sets the
+    step sizes the task is played with."""
     obj, rec = OBJECTS[obj_name], RECEPTACLES[receptacle_name]
     gap = obj.footprint + rec.footprint + 0.03
 
@@ -117,18 +125,18 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False)
             a, b = region.sample(rng), region.sample(rng)
             if np.linalg.norm(a - b) >= gap:
                 break
-        yaw = rng.uniform(-np.pi / 4, np.pi / 4)
+        yaw = rng.uniform(-np.pi / 4, np.pi / 4) if yaw_deg is None else np.radians(yaw_deg)
         z = obj.half_height - obj.centre[2] + 1e-4   # resting on the table
         return {obj.body: RigidTransform(RollPitchYaw(0, 0, yaw), [*a, z]),
-                rec.body: RigidTransform([*b, 1e-4])}
+                rec.body: RigidTransform([*b, rec.rest_height + 1e-4])}
 
     def success(state: WorldState) -> bool:
         return resting_in(state, obj, rec) and gripper_released_and_clear(state, obj)
 
     return TaskSpec(
-        name=f"{obj.name}_to_{rec.name}",
-        instruction=f"Pick up {obj.description} and put it {'in' if rec.rim > 0.02 else 'on'} "
-                    f"{rec.description}.",
+        name=name or f"{obj.name}_to_{rec.name}",
+        instruction=instruction or (f"Pick up {obj.description} and put it "
+                                    f"{'in' if rec.rim > 0.02 else 'on'} {rec.description}."),
         models={obj.name: obj.file, rec.name: rec.file},
         bodies=(obj.body, rec.body), sample_placement=placement, success=success,
         goal=PickPlaceGoal(object_body=obj.body, target_body=rec.body,
@@ -136,7 +144,7 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False)
                            object_half_height=obj.half_height, target_surface=rec.surface,
                            target_rim=rec.rim,
                            grasp_axis=obj.grasp_axis, grasp_symmetry_deg=obj.grasp_symmetry_deg),
-        held_out=held_out)
+        held_out=held_out, embodiment_overrides=dict(embodiment_overrides or {}))
 
 
 # The paper's cross-task set: five objects x {plate, bowl}; the teddy bear and
@@ -145,13 +153,27 @@ CROSS_TASK_OBJECTS = ("block", "banana", "tennis_ball", "teddy_bear", "chess_pie
 HELD_OUT_OBJECTS = ("teddy_bear", "chess_piece")
 
 
+# Sec. 5.3 capability scenarios built from the same factory.
+FINE_STEP = {"fine_step": 0.01, "coarse_step": 0.02}
+CAPABILITY_TASKS = ("block_stacking", "carrot_grasp_0", "carrot_grasp_45", "carrot_grasp_90")
+
+
 def _registry() -> dict[str, TaskSpec]:
     tasks = {}
     for obj in CROSS_TASK_OBJECTS:
         for rec in ("plate", "bowl"):
-            if obj in OBJECTS and rec in RECEPTACLES:
-                task = pick_place_task(obj, rec, held_out=obj in HELD_OUT_OBJECTS)
-                tasks[task.name] = task
+            task = pick_place_task(obj, rec, held_out=obj in HELD_OUT_OBJECTS)
+            tasks[task.name] = task
+    tasks["block_stacking"] = pick_place_task(
+        "block", "blue_block", name="block_stacking",
+        instruction="Stack the red block on top of the blue block.",
+        embodiment_overrides=FINE_STEP)
+    # The carrot lies at 0, 45 or 90 degrees to the open fingers: the last two
+    # need ROTATE units before the grasp.
+    for angle in (0, 45, 90):
+        tasks[f"carrot_grasp_{angle}"] = pick_place_task(
+            "carrot", "plate", name=f"carrot_grasp_{angle}", yaw_deg=float(angle),
+            instruction="Pick up the carrot and put it on the plate.")
     return tasks
 
 
