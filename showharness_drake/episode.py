@@ -129,8 +129,8 @@ class Harness:
 def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
                   listener: EpisodeListener | None = None, meshcat=None) -> Harness:
     if len(scenario.arms) != 1:
-        raise NotImplementedError("the single-arm harness drives exactly one arm; "
-                                  "two-arm rigs need the dual-arm decision form")
+        raise ValueError(f"this harness drives exactly one arm, the scenario has "
+                         f"{len(scenario.arms)}: two-arm rigs are not supported yet")
     arm = scenario.arms[0].name
     station = build_sim_station(scenario, meshcat=meshcat)
     bodies = station.body_indices()

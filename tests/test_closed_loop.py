@@ -122,3 +122,13 @@ def test_oracle_plays_capability_tasks_with_their_step_and_rotations(scenario, t
         assert moves <= {0.01, 0.02}  # never the default 4 cm coarse step
     else:
         assert sum(r["kind"] == "rotate" for r in rows) >= 5
+
+
+def test_same_seed_same_placement_and_same_oracle_units(scenario, tmp_path):
+    task = get_task("tennis_ball_to_plate")
+    runs = []
+    for name in ("a", "b"):
+        run_episode(scenario, task, OraclePolicy(scenario.embodiment, task.goal), 11, tmp_path / name)
+        meta = json.loads((tmp_path / name / "metadata.json").read_text())
+        runs.append((meta["placement"], [r["token"] for r in rows_of(tmp_path / name)]))
+    assert runs[0] == runs[1]

@@ -52,3 +52,27 @@ def test_controller_holds_and_tracks_a_setpoint(station):
     assert d.GetOutputPort("franka.gripper_width_measured").Eval(ctx)[0] == pytest.approx(0.02, abs=2e-3)
     assert d.GetOutputPort("franka.joint_state_measured").Eval(ctx).shape == (14,)
     assert np.all(np.isfinite(d.GetOutputPort("franka.wrench_estimated").Eval(ctx)))
+
+
+def test_controllers_convert_to_autodiff_for_linearization(station):
+    from pydrake.autodiffutils import AutoDiffXd, InitializeAutoDiff
+    controller = station.diagram.GetSubsystemByName("franka.cartesian_impedance")
+    ad = controller.ToAutoDiffXd()
+    ctx = ad.CreateDefaultContext()
+    q = np.array([0.0, -0.55, 0.0, -2.25, 0.0, 1.7, 0.785])
+    x = np.concatenate([q, np.zeros(7)])
+    ad.get_input_port(0).FixValue(ctx, InitializeAutoDiff(x).flatten())
+    plant = station.arms["franka"].control_plant
+    pc = plant.CreateDefaultContext()
+    plant.SetPositions(pc, q)
+    X = plant.GetFrameByName("panda_tcp").CalcPoseInWorld(pc)
+    pose = np.concatenate([X.rotation().ToQuaternion().wxyz(), X.translation()])
+    ad.get_input_port(1).FixValue(ctx, np.array([AutoDiffXd(v) for v in pose]))
+    tau = ad.get_output_port(0).Eval(ctx)
+    from pydrake.autodiffutils import ExtractGradient, ExtractValue
+    D = ExtractGradient(tau)
+    assert D.shape == (7, 14) and np.all(np.isfinite(D))
+    # At the setpoint the torque is gravity compensation, and it stiffens against motion.
+    assert np.all(np.diag(D[:, :7]) < 0)
+    gripper = station.diagram.GetSubsystemByName("franka.gripper_controller").ToAutoDiffXd()
+    assert gripper.num_output_ports() == 1

@@ -1,10 +1,10 @@
-"""Prompt text lives in files; this fills their named placeholders.
+"""Prompt text lives in files; this fills their named slots.
 
-A placeholder is ``{name}`` (letters, digits, underscores). Filling is plain
-string replacement, so JSON braces in the text stay as they are. A line that
-holds nothing but a placeholder which renders empty is dropped entirely:
-that is what makes a disabled plugin leave the prompt byte-identical to a
-prompt built without it. An unknown placeholder is an error, not silence.
+A slot is ``{name}`` (letters, digits, underscores). Filling is plain string
+replacement, so JSON braces in the text stay as they are. A line that holds
+nothing but a slot which renders empty is dropped entirely: that is what
+makes a disabled plugin leave the prompt byte-identical to a prompt built
+without it. A slot without a value is an error, not silence.
 """
 
 from __future__ import annotations
@@ -58,13 +58,13 @@ def prompt_sections(name: str) -> dict[str, str]:
 
 
 def render(template: str, values: dict[str, str]) -> str:
-    """Fill every placeholder of `template` from `values` (all must be given)."""
+    """Fill every slot of `template` from `values` (all must be given)."""
     lines = []
     for line in template.split("\n"):
         names = _PLACEHOLDER.findall(line)
         for name in names:
             if name not in values:
-                raise PromptError(f"prompt placeholder {{{name}}} has no value")
+                raise PromptError(f"prompt slot {{{name}}} has no value")
         stripped = line.strip()
         only = _PLACEHOLDER.fullmatch(stripped)
         if only and values[only.group(1)] == "":

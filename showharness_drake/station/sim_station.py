@@ -18,6 +18,7 @@ from pydrake.multibody.inverse_kinematics import (
     DifferentialInverseKinematicsIntegrator, DifferentialInverseKinematicsParameters)
 from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import MatrixGain, Multiplexer
 from pydrake.systems.sensors import RgbdSensor
@@ -124,7 +125,6 @@ class WrenchEstimator(LeafSystem):
 
     def __init__(self, control_plant: MultibodyPlant, tool_frame: str):
         super().__init__()
-        from pydrake.multibody.tree import JacobianWrtVariable
         self._kV = JacobianWrtVariable.kV
         self._plant = control_plant
         self._ctx = control_plant.CreateDefaultContext()
@@ -170,7 +170,7 @@ class SimStation:
         """Model-scoped body names ('block::block') -> BodyIndex, for body_poses."""
         out = {}
         for i in range(self.plant.num_bodies()):
-            body = self.plant.get_body(type(self.plant.world_body().index())(i))
+            body = self.plant.get_body(BodyIndex(i))
             instance_name = self.plant.GetModelInstanceName(body.model_instance())
             out[f"{instance_name}::{body.name()}"] = i
         return out

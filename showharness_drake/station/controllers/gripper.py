@@ -11,6 +11,8 @@ pulls it to the centre.
 from __future__ import annotations
 
 import numpy as np
+from pydrake.math import max as dmax
+from pydrake.math import min as dmin
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
@@ -41,16 +43,11 @@ def GripperWidthController_(T):
             q1, q2, v1, v2 = self.get_input_port(0).Eval(context)
             w_d = self.get_input_port(1).Eval(context)[0]
             f = kp * (w_d - (q1 + q2)) - kd * (v1 + v2)
-            f = min(max(f, -limit), limit) if T is float else _clip(f, limit)
+            f = dmin(dmax(f, -limit), limit)  # works for double and AutoDiffXd
             c = -ckp * (q1 - q2) - ckd * (v1 - v2)
             output.SetFromVector(np.array([f + c, f - c]))
 
     return Impl
-
-
-def _clip(value, limit):
-    from pydrake.math import max as dmax, min as dmin
-    return dmin(dmax(value, -limit), limit)
 
 
 GripperWidthController = GripperWidthController_[None]

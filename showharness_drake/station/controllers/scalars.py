@@ -6,4 +6,5 @@ mass matrix does not finish."""
 from pydrake.autodiffutils import AutoDiffXd
 
 SCALARS = (float, AutoDiffXd)
-SCALAR_PAIRS = ((AutoDiffXd, float),)
+# Both directions, as pydrake registers them for its own systems.
+SCALAR_PAIRS = ((AutoDiffXd, float), (float, AutoDiffXd))
