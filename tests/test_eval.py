@@ -58,6 +58,9 @@ def test_rows_seeds_and_episode_folders(base_run):
     assert [r["seed"] for r in rows[:2]] == [r["seed"] for r in rows[2:]]
     assert rows[0]["seed"] != rows[1]["seed"]
     assert rows[0]["seed"] == trial_seed(0, "block_to_plate", "default", 0) == 924025320
+    # Visual conditions replay the default scenes; the others get their own.
+    assert trial_seed(0, "block_to_plate", "lighting", 0) == 924025320
+    assert trial_seed(0, "block_to_plate", "shift_s3", 0) != 924025320
     placements = [json.loads((out / r["episode"] / "metadata.json").read_text())["placement"]
                   for r in (rows[0], rows[2])]
     assert placements[0] == placements[1]

@@ -30,6 +30,7 @@ import zlib
 from pathlib import Path
 
 from showharness_drake.eval.suites import Cell, check_condition
+from showharness_drake.tasks.variations import VISUAL_VARIATIONS
 
 RESULTS = "results.jsonl"
 RUN_FILE = "run.json"
@@ -111,7 +112,13 @@ def _make_policy(spec: PolicySpec, scenario, task, seed: int, vlm_settings):
 # -- trials -----------------------------------------------------------------------------
 
 def trial_seed(seed: int, task: str, condition: str, trial: int) -> int:
-    """The episode seed of one trial: the same for every policy, stable across runs."""
+    """The episode seed of one trial: the same for every policy, stable across runs.
+
+    A visual-only condition (background, lighting, viewpoint) takes the seed of
+    the default condition, so its trials show the very same scenes as the
+    default ones and differ only in what the cameras see."""
+    if condition in VISUAL_VARIATIONS:
+        condition = "default"
     return zlib.crc32(f"{seed}/{task}/{condition}/{trial}".encode()) & 0x7FFFFFFF
 
 
