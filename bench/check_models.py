@@ -218,17 +218,10 @@ def solve_ik(arm_plant, p_tcp, R_tcp, q_guess):
     return res.GetSolution(q)[:7]
 
 
-def grasp_test(arm_plant, X_home, time_step, approx, squeeze, xy=None,
-               verbose=True):
-    R = X_home.rotation()
-    xy = X_home.translation()[:2] if xy is None else np.asarray(xy, float)
-    yaw = RollPitchYaw(R).yaw_angle()
-    z_grasp, z_pre, lift = BLOCK_HALF, 0.13, 0.10
-
-    # Timeline (s): [0, T0] descend z_pre -> z_grasp, [T0, T1] settle,
-    # [T1, T2] close (force ramp 0.1 s, then constant), [T2, T3] lift,
-    # [T3, T4] hold.
-    T0, T1, T2, T3, T4 = 1.0, 1.3, 2.3, 3.3, 3.8
+def grasp_lift_plan(arm_plant, xy, R, z_pre, z_grasp, lift, times, squeeze):
+    """Joint trajectory (descend, settle, close, lift, hold) by IK at the tool
+    centre, and the finger force over time: open until T1, then squeeze."""
+    T0, T1, T2, T3, T4 = times
 
     def smooth(s):
         return s * s * (3 - 2 * s)
@@ -254,6 +247,23 @@ def grasp_test(arm_plant, X_home, time_step, approx, squeeze, xy=None,
             return np.array([10.0, 10.0])          # hold open at the limit
         s = min(1.0, (t - T1) / 0.1)
         return -squeeze * s * np.ones(2)
+    return q_traj, finger_force
+
+
+def grasp_test(arm_plant, X_home, time_step, approx, squeeze, xy=None,
+               verbose=True):
+    R = X_home.rotation()
+    xy = X_home.translation()[:2] if xy is None else np.asarray(xy, float)
+    yaw = RollPitchYaw(R).yaw_angle()
+    z_grasp, z_pre, lift = BLOCK_HALF, 0.13, 0.10
+
+    # Timeline (s): [0, T0] descend z_pre -> z_grasp, [T0, T1] settle,
+    # [T1, T2] close (force ramp 0.1 s, then constant), [T2, T3] lift,
+    # [T3, T4] hold.
+    T0, T1, T2, T3, T4 = 1.0, 1.3, 2.3, 3.3, 3.8
+
+    q_traj, finger_force = grasp_lift_plan(arm_plant, xy, R, z_pre, z_grasp, lift,
+                                           (T0, T1, T2, T3, T4), squeeze)
 
     builder = DiagramBuilder()
     plant, sg = AddMultibodyPlant(
@@ -272,7 +282,7 @@ def grasp_test(arm_plant, X_home, time_step, approx, squeeze, xy=None,
     sim = Simulator(diagram)
     ctx = sim.get_mutable_context()
     pctx = plant.GetMyMutableContextFromRoot(ctx)
-    plant.SetPositions(pctx, panda, full_q(qs[0]))
+    plant.SetPositions(pctx, panda, full_q(q_traj.value(0.0).ravel()))
     block_body = plant.GetBodyByName("block", block)
     plant.SetFreeBodyPose(
         pctx, block_body,

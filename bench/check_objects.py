@@ -272,9 +272,7 @@ def grasp_test(name, squeeze=30.0):
     import sys
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from check_models import (
-        FINGER_OPEN, Q_HOME, PandaPdController, full_q, make_arm_plant,
-        solve_ik)
-    from pydrake.trajectories import PiecewisePolynomial
+        FINGER_OPEN, Q_HOME, PandaPdController, full_q, grasp_lift_plan, make_arm_plant)
 
     arm_plant = make_arm_plant()
     actx = arm_plant.CreateDefaultContext()
@@ -299,28 +297,8 @@ def grasp_test(name, squeeze=30.0):
     z_grasp, z_pre, lift = p_OG[2] + z_obj, 0.16, 0.10
     T0, T1, T2, T3, T4 = 1.0, 1.3, 2.3, 3.3, 3.8
 
-    def smooth(u):
-        return u * u * (3 - 2 * u)
-
-    ts, qs, q_prev = [], [], full_q(Q_HOME)
-    for t, z in ([(0.0, z_pre)]
-                 + [(T0 * u, z_pre + (z_grasp - z_pre) * smooth(u))
-                    for u in np.linspace(0.1, 1.0, 10)]
-                 + [(T1, z_grasp), (T2, z_grasp)]
-                 + [(T2 + (T3 - T2) * u, z_grasp + lift * smooth(u))
-                    for u in np.linspace(0.1, 1.0, 10)]
-                 + [(T4, z_grasp + lift)]):
-        qa = solve_ik(arm_plant, np.array([xy[0], xy[1], z]), R, q_prev)
-        q_prev = full_q(qa)
-        ts.append(t)
-        qs.append(qa)
-    q_traj = PiecewisePolynomial.CubicShapePreserving(
-        ts, np.array(qs).T, zero_end_point_derivatives=True)
-
-    def finger_force(t):
-        if t < T1:
-            return np.array([10.0, 10.0])
-        return -squeeze * min(1.0, (t - T1) / 0.1) * np.ones(2)
+    q_traj, finger_force = grasp_lift_plan(arm_plant, xy, R, z_pre, z_grasp, lift,
+                                           (T0, T1, T2, T3, T4), squeeze)
 
     panda = plant.GetModelInstanceByName("panda")
     ctrl = builder.AddSystem(PandaPdController(arm_plant, q_traj,
@@ -330,7 +308,7 @@ def grasp_test(name, squeeze=30.0):
                     plant.get_actuation_input_port(panda))
     sim = Simulator(builder.Build())
     pctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
-    plant.SetPositions(pctx, panda, full_q(qs[0], FINGER_OPEN))
+    plant.SetPositions(pctx, panda, full_q(q_traj.value(0.0).ravel(), FINGER_OPEN))
     plant.SetFreeBodyPose(pctx, body, RigidTransform(R_WO, p_WO))
     tcp = plant.GetFrameByName("panda_tcp", panda)
     sim.Initialize()
