@@ -46,7 +46,8 @@ class CellStats:
 
     @property
     def std_steps(self) -> float:
-        return float(np.std(self.success_steps)) if self.success_steps else math.nan
+        # Sample standard deviation: undefined for fewer than two successes.
+        return float(np.std(self.success_steps, ddof=1)) if len(self.success_steps) > 1 else math.nan
 
     def text(self) -> str:
         if not self.trials:

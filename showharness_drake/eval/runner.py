@@ -193,15 +193,16 @@ def _steps_recorded(folder: Path) -> int:
 
 # -- the out folder ---------------------------------------------------------------------
 
-def read_results(path: Path) -> list[dict]:
+def read_results(path: Path, repair: bool = False) -> list[dict]:
     """The rows of results.jsonl. A last line cut short by a crash (no newline: each
-    row is written whole, newline last) is dropped, and cut from the file so the next
-    row starts on a line of its own."""
+    row is written whole, newline last) is dropped; with `repair` (only the run
+    holding the out folder's lock) it is also cut from the file, so the next row
+    starts on a line of its own."""
     if not path.exists():
         return []
     data = path.read_bytes()
     end = data.rfind(b"\n") + 1
-    if end < len(data):
+    if repair and end < len(data):
         with open(path, "r+b") as f:
             f.truncate(end)
     rows = []
@@ -209,9 +210,11 @@ def read_results(path: Path) -> list[dict]:
         if not line.strip():
             continue
         try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            raise EvalError(f"{path}:{number} is not a JSON row; repair or remove that line") from None
+            row = json.loads(line)
+            _key_of(row)
+        except (json.JSONDecodeError, KeyError, TypeError):
+            raise EvalError(f"{path}:{number} is not a result row; repair or remove that line") from None
+        rows.append(row)
     return rows
 
 
@@ -223,8 +226,6 @@ def _prepare_out(out: Path, scenario_path: Path, seed: int) -> dict:
     """Check that `out` is empty or an eval folder of the same scenario; return run.json."""
     resolved = str(scenario_path.resolve())
     digest = _sha256(scenario_path)
-    if out.exists() and not out.is_dir():
-        raise EvalError(f"--out {out} is a file, not a folder")
     run_file = out / RUN_FILE
     if run_file.exists():
         try:
@@ -343,6 +344,9 @@ class _Progress:
 
 def _worker_main(worker_id, scenario_path, vlm_settings, out, inbox, outbox):
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent decides when to stop
+    # Unblock it again (it was blocked around the spawn) so that processes a
+    # policy starts, e.g. a local model server, still receive Ctrl-C.
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     from showharness_drake.scenario import load_scenario
     try:
         scenario = load_scenario(scenario_path)
@@ -400,20 +404,28 @@ def _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tic
             start(wid)
         next_id = len(procs)
         while remaining:
+            messages = []
             try:
-                kind, wid, payload = outbox.get(timeout=0.5)
+                messages.append(outbox.get(timeout=0.5))
+                while True:
+                    messages.append(outbox.get_nowait())
             except queue.Empty:
-                kind = None
-            if kind == "ready":
-                ready.add(wid)
-            elif kind == "row":
-                inflight.pop(wid, None)
-                on_row(payload)
-                remaining -= 1
-                feed(wid)
-            elif kind == "fatal":
-                raise EvalRuntimeError(payload)
-            for wid, (proc, inbox) in list(procs.items()):
+                pass
+            for kind, wid, payload in messages:
+                if kind == "ready":
+                    ready.add(wid)
+                elif kind == "row":
+                    if wid not in procs or wid not in inflight:
+                        continue            # already written as a died-mid-trial row
+                    inflight.pop(wid)
+                    on_row(payload)
+                    remaining -= 1
+                    feed(wid)
+                elif kind == "fatal":
+                    raise EvalRuntimeError(payload)
+            # A dead worker is judged only once all it sent has been read, so a
+            # row or a fatal error it sent just before exiting is never lost.
+            for wid, (proc, inbox) in list(procs.items()) if not messages else ():
                 if proc.is_alive() or wid not in inflight:
                     continue
                 if wid not in ready:
@@ -516,12 +528,14 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
             raise EvalError(str(e)) from None
     for spec in specs:
         _check_policy(spec, scenario, vlm_settings)
-    run = _prepare_out(out, scenario_path, seed)
-
+    if out.exists() and not out.is_dir():
+        raise EvalError(f"--out {out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
     with _Lock(out):
+        # run.json is read and written under the lock: two runs never interleave.
+        run = _prepare_out(out, scenario_path, seed)
         finished = {}
-        for row in read_results(out / RESULTS):
+        for row in read_results(out / RESULTS, repair=True):
             finished.setdefault(_key_of(row), row)
         jobs = plan_jobs(cells, specs, trials, seed, run["seed"])
         todo = [job for job in jobs if job.key not in finished]

@@ -28,10 +28,6 @@ class Cell:
     task: str
     condition: str = DEFAULT_CONDITION
 
-    @property
-    def label(self) -> str:
-        return self.task if self.condition == DEFAULT_CONDITION else f"{self.task} [{self.condition}]"
-
 
 class UnknownSuiteError(ValueError):
     pass
@@ -47,7 +43,7 @@ CROSS_ENV_TASKS = ("block_to_plate",)
 SUITES: dict[str, Callable[[], list[Cell]]] = {
     "cross_task": lambda: [Cell(f"{o}_to_{r}") for o in CROSS_TASK_OBJECTS for r in ("plate", "bowl")],
     "capability": lambda: [Cell(name) for name in CAPABILITY_TASKS],
-    "cross_env": lambda: [Cell(t, v) for t in CROSS_ENV_TASKS if t in TASKS for v in VARIATIONS],
+    "cross_env": lambda: [Cell(t, v) for t in CROSS_ENV_TASKS for v in VARIATIONS],
     "smoke": lambda: [Cell("block_to_plate")],
 }
 

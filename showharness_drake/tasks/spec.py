@@ -42,6 +42,9 @@ class WorldState:
     gripper_open_width: float
 
 
+MAX_PLACEMENT_TRIES = 10_000  # rejection sampling gives up with a clear error after this
+
+
 @dataclasses.dataclass(frozen=True)
 class PlacementRegion:
     """Where objects go: the rectangle lo..hi (x, y), or the ring of it between
@@ -54,10 +57,11 @@ class PlacementRegion:
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         centre, half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
-        while True:
+        for _ in range(MAX_PLACEMENT_TRIES):
             u = rng.uniform(-self.outer, self.outer, 2)
             if np.max(np.abs(u)) >= self.inner:
                 return centre + u * half
+        raise ValueError(f"placement region {self} has (almost) no area to sample from")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,11 +124,12 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False,
 
     def placement(rng: np.random.Generator, region: PlacementRegion | None = None):
         region = region or PLACEMENT_REGION
-        # Rejection sampling; the regions are wide enough that this ends fast.
-        while True:
+        for _ in range(MAX_PLACEMENT_TRIES):
             a, b = region.sample(rng), region.sample(rng)
             if np.linalg.norm(a - b) >= gap:
                 break
+        else:
+            raise ValueError(f"cannot place {obj.name} and {rec.name} {gap:.2f} m apart in {region}")
         yaw = rng.uniform(-np.pi / 4, np.pi / 4) if yaw_deg is None else np.radians(yaw_deg)
         z = obj.half_height - obj.centre[2] + 1e-4   # resting on the table
         return {obj.body: RigidTransform(RollPitchYaw(0, 0, yaw), [*a, z]),

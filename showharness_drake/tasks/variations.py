@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
+import os
 import tempfile
 from pathlib import Path
 
@@ -50,9 +51,11 @@ def _scenery_file(name: str, text: str) -> str:
     folder.mkdir(exist_ok=True)
     path = folder / f"{name}_{hashlib.sha256(text.encode()).hexdigest()[:12]}.sdf"
     if not path.exists():
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(text)
-        tmp.replace(path)
+        # A private temp file per writer: parallel eval workers may race here.
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
     return f"file://{path}"
 
 
