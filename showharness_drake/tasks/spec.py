@@ -114,8 +114,8 @@ PLACEMENT_REGION = PlacementRegion(np.array([0.40, -0.22]), np.array([0.65, 0.22
 
 def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False, *,
                     name: str | None = None, instruction: str | None = None,
-                    yaw_deg: float | None = None, embodiment_overrides: dict | None = None
-                    ) -> TaskSpec:
+                    yaw_deg: float | None = None, embodiment_overrides: dict | None = None,
+                    max_steps: int = 50) -> TaskSpec:
     """Put `obj_name` on or in `receptacle_name`. `yaw_deg` fixes the object's
     yaw (else it is drawn in +-45 deg); `embodiment_overrides` e.g. sets the
     step sizes the task is played with."""
@@ -149,7 +149,8 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False,
                            object_half_height=obj.half_height, target_surface=rec.surface,
                            target_rim=rec.rim,
                            grasp_axis=obj.grasp_axis, grasp_symmetry_deg=obj.grasp_symmetry_deg),
-        held_out=held_out, embodiment_overrides=dict(embodiment_overrides or {}))
+        held_out=held_out, embodiment_overrides=dict(embodiment_overrides or {}),
+        max_steps=max_steps)
 
 
 # The paper's cross-task set: five objects x {plate, bowl}; the teddy bear and
@@ -172,7 +173,8 @@ def _registry() -> dict[str, TaskSpec]:
     tasks["block_stacking"] = pick_place_task(
         "block", "blue_block", name="block_stacking",
         instruction="Stack the red block on top of the blue block.",
-        embodiment_overrides=FINE_STEP)
+        # With 1-2 cm steps the shortest sequence alone is 40-50 units.
+        embodiment_overrides=FINE_STEP, max_steps=80)
     # The carrot lies at 0, 45 or 90 degrees to the open fingers: the last two
     # need ROTATE units before the grasp.
     for angle in (0, 45, 90):

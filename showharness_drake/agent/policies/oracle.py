@@ -29,6 +29,8 @@ PAD_BELOW_TCP = 0.005        # finger pad centres sit this far past the tool cen
 FINGERTIP_BELOW_TCP = 0.02   # lowest finger point below the tool centre
 APPROACH_CLEARANCE = 0.01    # fingertips above the object top while moving sideways
 CARRY_CLEARANCE = 0.012      # held object's bottom above the receptacle rim
+PLACE_CLEARANCE = 0.01       # held object's bottom above the support surface at release
+PLACE_SLACK = 0.004          # ... give or take this much
 CLEAR_HEIGHT = 0.016         # tool centre above the released object top (success wants 0.015)
 EMPTY_GRASP_WIDTH = 0.01     # fingers closed this far: nothing between them
 MAX_GRASP_ATTEMPTS = 3
@@ -94,10 +96,17 @@ class OraclePolicy:
         approach_guard = self._cell_up(top + APPROACH_CLEARANCE + FINGERTIP_BELOW_TCP)
         hold = self._hold_offset if self._hold_offset is not None else (
             self._origin[2] + grasp_cell[2] * self._f - (centre[2] - g.object_half_height))
-        carry_z = p_tgt[2] + g.target_surface + g.target_rim + CARRY_CLEARANCE + hold
-        place_cell = list(self._cell([p_tgt[0], p_tgt[1], carry_z]))
-        place_cell[2] = self._cell_up(carry_z)
-        return tuple(grasp_cell), approach_guard, tuple(place_cell), place_cell[2], top
+        # Carry above the rim, then lower the object onto the support surface
+        # before letting go: dropped from the rim, tall or round objects topple
+        # or bounce out of place.
+        carry_guard = self._cell_up(
+            p_tgt[2] + g.target_surface + g.target_rim + CARRY_CLEARANCE + hold)
+        place_cell = list(self._cell([p_tgt[0], p_tgt[1], 0.0]))
+        # (The slack keeps a millimetre of tracking error in the measured hold
+        # from moving the release a whole cell up.)
+        place_cell[2] = min(self._cell_up(p_tgt[2] + g.target_surface + PLACE_CLEARANCE + hold
+                                          - PLACE_SLACK), carry_guard)
+        return tuple(grasp_cell), approach_guard, tuple(place_cell), carry_guard, top
 
     def _yaw_units(self, obs: Observation) -> int:
         """Signed number of ROTATE_CCW (about semantic z) to align the fingers'
