@@ -125,6 +125,20 @@ def look_at(eye, target, up=(0, 0, 1)):
     return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), eye)
 
 
+def add_lit_renderer(sg, name="vtk"):
+    """A VTK render engine with two sun lights and a camera light."""
+    params = RenderEngineVtkParams()
+    params.lights = [
+        LightParameter(type="directional", frame="world",
+                       direction=[-0.5, 0.3, -1.0], intensity=0.6),
+        LightParameter(type="directional", frame="world",
+                       direction=[0.3, -0.6, -0.4], intensity=0.3),
+        LightParameter(type="directional", frame="camera",
+                       direction=[0, 0, 1], intensity=0.7),
+    ]
+    sg.AddRenderer(name, MakeRenderEngineVtk(params))
+
+
 def render(png_path, block_xyz, plate_xyz, eye=(1.3, 0.0, 0.75),
            target=(0.4, 0.0, 0.25), fov_y_deg=65.0, size=(320, 240),
            q_panda=None):
@@ -135,16 +149,7 @@ def render(png_path, block_xyz, plate_xyz, eye=(1.3, 0.0, 0.75),
         builder)
     panda, table, block, plate = add_models(plant)
     plant.Finalize()
-    params = RenderEngineVtkParams()
-    params.lights = [
-        LightParameter(type="directional", frame="world",
-                       direction=[-0.5, 0.3, -1.0], intensity=0.6),
-        LightParameter(type="directional", frame="world",
-                       direction=[0.3, -0.6, -0.4], intensity=0.3),
-        LightParameter(type="directional", frame="camera",
-                       direction=[0, 0, 1], intensity=0.7),
-    ]
-    sg.AddRenderer("vtk", MakeRenderEngineVtk(params))
+    add_lit_renderer(sg)
     info = CameraInfo(width=size[0], height=size[1],
                       fov_y=np.radians(fov_y_deg))
     core = RenderCameraCore("vtk", info, ClippingRange(0.05, 10.0),

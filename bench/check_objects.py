@@ -25,14 +25,14 @@ from __future__ import annotations
 
 import argparse
 import platform
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import (
     ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
-    LightParameter, MakeRenderEngineVtk, RenderCameraCore,
-    RenderEngineVtkParams, Role,
+    RenderCameraCore, Role,
 )
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
@@ -40,6 +40,11 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from check_models import (  # noqa: E402  (a sibling bench script)
+    FINGER_OPEN, Q_HOME, PandaPdController, add_lit_renderer, full_q, grasp_lift_plan,
+    make_arm_plant)
 
 REPO = Path(__file__).resolve().parents[1]
 PKG_XML = REPO / "models" / "package.xml"
@@ -80,16 +85,7 @@ def build(names, time_step=TIME_STEP, renderer=False, panda=False):
         bodies.append(plant.GetBodyByName(name, model))
     plant.Finalize()
     if renderer:
-        params = RenderEngineVtkParams()
-        params.lights = [
-            LightParameter(type="directional", frame="world",
-                           direction=[-0.5, 0.3, -1.0], intensity=0.6),
-            LightParameter(type="directional", frame="world",
-                           direction=[0.3, -0.6, -0.4], intensity=0.3),
-            LightParameter(type="directional", frame="camera",
-                           direction=[0, 0, 1], intensity=0.7),
-        ]
-        sg.AddRenderer("vtk", MakeRenderEngineVtk(params))
+        add_lit_renderer(sg)
     return builder, plant, sg, bodies
 
 
@@ -269,10 +265,6 @@ CLOSE_AXIS = {"banana": "x", "teddy_bear": "y", "bowl": "x", "block": "x",
 
 
 def grasp_test(name, squeeze=30.0):
-    import sys
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from check_models import (
-        FINGER_OPEN, Q_HOME, PandaPdController, full_q, grasp_lift_plan, make_arm_plant)
 
     arm_plant = make_arm_plant()
     actx = arm_plant.CreateDefaultContext()

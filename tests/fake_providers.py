@@ -61,6 +61,19 @@ class RecordedRequest:
             return default
 
 
+def _last_user_text(request_json: dict) -> str:
+    """The last text part of the last user message (OpenAI and Anthropic share
+    this shape: a string, or a list of typed parts)."""
+    users = [m for m in request_json.get("messages", []) if m.get("role") == "user"]
+    if not users:
+        return ""
+    content = users[-1].get("content")
+    if isinstance(content, str):
+        return content
+    texts = [p.get("text", "") for p in content or [] if p.get("type") == "text"]
+    return texts[-1] if texts else ""
+
+
 class _QuietServer(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
@@ -316,14 +329,7 @@ class FakeOpenAIServer(FakeProviderServer):
 
     @staticmethod
     def request_text(request_json: dict) -> str:
-        users = [m for m in request_json.get("messages", []) if m.get("role") == "user"]
-        if not users:
-            return ""
-        content = users[-1].get("content")
-        if isinstance(content, str):
-            return content
-        texts = [p.get("text", "") for p in content or [] if p.get("type") == "text"]
-        return texts[-1] if texts else ""
+        return _last_user_text(request_json)
 
     @staticmethod
     def request_images(request_json: dict) -> list[bytes]:
@@ -469,14 +475,7 @@ class FakeAnthropicServer(FakeProviderServer):
 
     @staticmethod
     def request_text(request_json: dict) -> str:
-        users = [m for m in request_json.get("messages", []) if m.get("role") == "user"]
-        if not users:
-            return ""
-        content = users[-1].get("content")
-        if isinstance(content, str):
-            return content
-        texts = [b.get("text", "") for b in content or [] if b.get("type") == "text"]
-        return texts[-1] if texts else ""
+        return _last_user_text(request_json)
 
     @staticmethod
     def request_images(request_json: dict) -> list[bytes]:
