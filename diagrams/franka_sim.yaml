@@ -100,6 +100,8 @@ embodiment:
   max_tilt_deg: 75.0
   gripper_open_width: 0.08
   gripper_closed_width: 0.0
+  # MV_FWD+MV_LEFT style diagonals; the diagonal_moves condition turns them on.
+  composite_moves: false
 
 controller:
   type: cartesian_impedance   # or diff_ik_joint_pd

@@ -35,7 +35,9 @@ def cmd_sim(args) -> int:
     from showharness_drake.episode import UnknownPolicyError, make_policy, run_episode
     from showharness_drake.scenario import load_scenario
     from showharness_drake.station.sim_station import StationBuildError
+    from showharness_drake.eval.suites import check_condition
     from showharness_drake.tasks.spec import UnknownTaskError, get_task
+    from showharness_drake.tasks.variations import with_interface
 
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
@@ -50,7 +52,9 @@ def cmd_sim(args) -> int:
     try:
         scenario = load_scenario(args.scenario)
         task = get_task(args.task)
-        policy = make_policy(args.policy, scenario, task, args.seed, args.tokens, vlm)
+        check_condition(args.condition)
+        policy = make_policy(args.policy, with_interface(scenario, args.condition), task,
+                             args.seed, args.tokens, vlm)
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
             UnknownPluginError, BackendError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -65,12 +69,14 @@ def cmd_sim(args) -> int:
         from pydrake.geometry import StartMeshcat
         meshcat = StartMeshcat()
         print(f"meshcat: open {meshcat.web_url()} in a browser", flush=True)
-    max_steps = min(scenario.decision.max_steps, task.max_steps)
-    print(f"{task.name}: \"{task.instruction}\"  policy={policy.name} seed={args.seed} -> {out}",
-          flush=True)
+    max_steps = task.step_cap(scenario.decision.max_steps)
+    condition = "" if args.condition == "default" else f" condition={args.condition}"
+    print(f"{task.name}: \"{task.instruction}\"  policy={policy.name} seed={args.seed}{condition} "
+          f"-> {out}", flush=True)
     try:
         result = run_episode(scenario, task, policy, args.seed, out, scenario_path=str(args.scenario),
-                             meshcat=meshcat, progress=_progress_printer(max_steps))
+                             meshcat=meshcat, progress=_progress_printer(max_steps),
+                             condition=args.condition)
     except StationBuildError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -152,6 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--tokens", nargs="+", help="units for --policy scripted, e.g. MV_DOWN@coarse GRASP")
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--out", help="episode folder (default: runs/<task>_<policy>_seed<N>_<time>)")
+    sim.add_argument("--condition", default="default",
+                     help="an environment variation (background, lighting, viewpoint, distractors, "
+                          "shift_s1..s3) or interface condition (diagonal_moves)")
     sim.add_argument("--meshcat", action="store_true", help="open Drake's Meshcat 3D view")
     vlm = sim.add_argument_group("--policy vlm (zero-shot VLM agent)")
     vlm.add_argument("--backend", default="openai",

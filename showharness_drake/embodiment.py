@@ -49,6 +49,10 @@ class EmbodimentSpec:
     max_tilt_deg: float = 75.0
     gripper_open_width: float = 0.08
     gripper_closed_width: float = 0.0
+    # Composite diagonals (MV_FWD+MV_LEFT: two orthogonal translations in one
+    # unit). Off by default, as in the paper's interface; the Sec. 5.3
+    # action-composition study turns them on through the interpreter alone.
+    composite_moves: bool = False
 
     def __post_init__(self):
         self.validate()

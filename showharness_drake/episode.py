@@ -103,9 +103,9 @@ def make_policy(name: str, scenario: Scenario, task: TaskSpec, seed: int,
     """The named policy, set up with the embodiment the task is played with."""
     scenario = scenario_for_task(scenario, task)
     if name == "oracle":
-        if task.goal is None:
+        if not task.playable:
             raise UnknownPolicyError(f"task {task.name!r} has no goal an oracle can play")
-        return OraclePolicy(scenario.embodiment, task.goal)
+        return OraclePolicy.for_task(scenario.embodiment, task)
     if name == "scripted":
         if not tokens:
             raise UnknownPolicyError("the scripted policy needs --tokens, e.g. --tokens MV_FWD GRASP")
@@ -138,7 +138,7 @@ def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     if missing:
         raise ValueError(f"task {task.name!r} needs bodies {missing} that the scenario lacks")
     decision_config = dataclasses.replace(
-        scenario.decision, max_steps=min(scenario.decision.max_steps, task.max_steps))
+        scenario.decision, max_steps=task.step_cap(scenario.decision.max_steps))
 
     builder = DiagramBuilder()
     st = builder.AddNamedSystem("station", station.diagram)

@@ -10,7 +10,8 @@ the DecisionSystem issues a new command. Gripper units bypass the pose update.
 Pi_E here is: clip a translation longer than the per-step limit, clip a
 rotation larger than the per-step limit, and *block* (leave the setpoint
 unchanged) any unit that would take the setpoint out of the workspace box,
-below the table floor, or tilt the hand past max_tilt_deg. Every unit yields a
+below the table floor, or tilt the hand past max_tilt_deg, and a composite
+diagonal when the embodiment has them off. Every unit yields a
 StepResult saying what was commanded, what was applied, and why they differ.
 """
 
@@ -92,6 +93,11 @@ def ground(spec: EmbodimentSpec, setpoint: RigidTransform, action: Action, step:
 
     if action.is_move:
         dx_cmd = step * (R_E @ action.translation_direction())
+        if action.is_composite and not spec.composite_moves:
+            return setpoint, StepResult(
+                **base, commanded_translation=tuple(map(float, dx_cmd)), applied_translation=zero,
+                commanded_rotation_deg=0.0, applied_rotation_deg=0.0, status=STATUS_BLOCKED,
+                reason="composite moves are off for this embodiment (embodiment.composite_moves)")
         dx = dx_cmd
         norm = float(np.linalg.norm(dx))
         if norm > spec.max_translation_per_step + 1e-12:

@@ -51,6 +51,7 @@ def test_oracle_puts_the_block_on_the_plate_and_leaves_a_complete_folder(scenari
 def test_scripted_units_move_two_centimetres_and_floor_blocks(scenario, tmp_path):
     task = get_task("block_to_plate")
     tokens = ["MV_FWD", "MV_LEFT+MV_UP@coarse", "ROTATE_CW"] + ["MV_DOWN@0.06"] * 9
+    scenario.embodiment.composite_moves = True
     out = tmp_path / "scripted"
     result = run_episode(scenario, task, ScriptedPolicy(tokens), 0, out)
     assert not result.success and result.reason == "done"

@@ -60,6 +60,7 @@ def test_rows_seeds_and_episode_folders(base_run):
     assert rows[0]["seed"] == trial_seed(0, "block_to_plate", "default", 0) == 924025320
     # Visual conditions replay the default scenes; the others get their own.
     assert trial_seed(0, "block_to_plate", "lighting", 0) == 924025320
+    assert trial_seed(0, "block_to_plate", "diagonal_moves", 0) == 924025320
     assert trial_seed(0, "block_to_plate", "shift_s3", 0) != 924025320
     placements = [json.loads((out / r["episode"] / "metadata.json").read_text())["placement"]
                   for r in (rows[0], rows[2])]
@@ -186,11 +187,20 @@ def test_out_folder_and_input_checks(base_run, tmp_path):
 def test_suites():
     cross = suite_cells("cross_task")
     assert len(cross) == 10 and all(c.task in TASKS for c in cross)
-    assert {c.task for c in suite_cells("capability")} == {
-        "block_stacking", "carrot_grasp_0", "carrot_grasp_45", "carrot_grasp_90"}
+    capability = suite_cells("capability")
+    assert {c.task for c in capability} >= {
+        "block_stacking", "peg_insertion", "carrot_grasp_0", "carrot_grasp_45", "carrot_grasp_90",
+        "hidden_block", "spell_show", "put_away_in_order"}
+    assert all(c.task in TASKS for c in capability)
+    composition = suite_cells("composition")
+    assert len(composition) == 10 and set(composition) <= set(capability)
+    assert {c.condition for c in composition} == {"default", "diagonal_moves"}
+    assert all(c.task.endswith("_to_plate") for c in composition)
     assert suite_cells("smoke") == [Cell("block_to_plate", "default")]
     assert Cell("block_to_plate", "shift_s3") in suite_cells("cross_env")
-    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: capability, cross_env, cross_task, smoke"):
+    assert not any(c.condition == "diagonal_moves" for c in suite_cells("cross_env"))
+    check_condition("diagonal_moves")
+    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: capability, composition, cross_env, cross_task, smoke"):
         suite_cells("nope")
     assert set(SUITES) >= {"cross_task", "smoke"}
 

@@ -27,8 +27,16 @@ def test_move_maps_through_R_E(spec):
     X, r = ground(spec, start(), parse_action("MV_FWD"), 0.02, AXIS)
     np.testing.assert_allclose(X.translation(), [0.52, 0.0, 0.3])  # forward is +x
     assert r.status == "ok" and r.applied_translation == pytest.approx((0.02, 0, 0))
-    X, _ = ground(spec, start(), parse_action("MV_LEFT+MV_UP"), 0.04, AXIS)
+    diagonals = EmbodimentSpec(composite_moves=True)
+    X, _ = ground(diagonals, start(), parse_action("MV_LEFT+MV_UP"), 0.04, AXIS)
     np.testing.assert_allclose(X.translation(), [0.5, -0.04, 0.34])
+
+
+def test_composites_are_blocked_unless_the_embodiment_grounds_them(spec):
+    assert not spec.composite_moves
+    X, r = ground(spec, start(), parse_action("MV_FWD+MV_LEFT"), 0.02, AXIS)
+    assert r.blocked and "composite_moves" in r.reason
+    np.testing.assert_allclose(X.translation(), start().translation())
 
 
 def test_floor_and_workspace_block_without_moving(spec):

@@ -10,7 +10,7 @@ from showharness_drake.tasks import get_task
 from showharness_drake.tasks.variations import (
     SHIFT_LEVELS, SHIFT_REFERENCE, UnknownVariationError, VISUAL_VARIATIONS, apply_variation)
 
-TOKENS = ["MV_DOWN@coarse", "MV_FWD+MV_LEFT", "GRASP"]
+TOKENS = ["MV_DOWN@coarse", "MV_FWD", "MV_LEFT", "GRASP"]
 
 
 def run(scenario, tmp_path, condition):

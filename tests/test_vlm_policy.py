@@ -38,12 +38,12 @@ class Scripted:
         return self.controller.pop(0)
 
 
-def make_policy(server, **options):
+def make_policy(server, embodiment=None, **options):
     profile = BackendProfile(provider="openai", base_url=server.base_url, model="m", api_key_env=None,
                              image_size=None, max_retries=0, price_input_per_mtok=2.0,
                              price_output_per_mtok=8.0)
     calls, events = [], []
-    policy = VlmPolicy(make_backend(profile), EmbodimentSpec(), VlmOptions(**options),
+    policy = VlmPolicy(make_backend(profile), embodiment or EmbodimentSpec(), VlmOptions(**options),
                        call_log=calls.append, event_log=events.append)
     return policy, calls, events
 
@@ -169,3 +169,19 @@ def test_effort_reaches_the_wire():
         policy, _, _ = make_policy(server, plugins=frozenset(), effort="high")
         policy.decide(observation())
         assert server.requests[-1]["json"]["reasoning_effort"] == "high"
+
+
+@pytest.mark.parametrize("diagonals", [False, True])
+def test_diagonals_are_offered_only_when_the_embodiment_grounds_them(diagonals):
+    answers = Scripted(['{"decision":"MV_FWD+MV_LEFT","reasoning":"the plate is off to the front left"}',
+                        '{"decision":"MV_FWD","reasoning":"one axis at a time"}'])
+    with FakeOpenAIServer(answers) as server:
+        policy, calls, _ = make_policy(server, EmbodimentSpec(composite_moves=diagonals),
+                                       plugins=frozenset())
+        decision = policy.decide(observation())
+    prompt = calls[0]["request"]["prompt"]
+    assert ("MV_FWD+MV_LEFT" in prompt) == diagonals
+    assert ("go both ways in one step" in prompt) == diagonals
+    # Off, a diagonal is not in the alphabet: the harness asks for a repair.
+    assert decision.actions[0].token == ("MV_FWD+MV_LEFT" if diagonals else "MV_FWD")
+    assert len(calls) == (1 if diagonals else 2)

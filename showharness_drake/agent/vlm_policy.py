@@ -35,6 +35,10 @@ from showharness_drake.embodiment import EmbodimentSpec
 BASE_ALPHABET = ("MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN",
                  "GRASP", "RELEASE", "DONE")
 ROTATION_ALPHABET = ("ROTATE_CW", "ROTATE_CCW")
+# Offered only when the embodiment grounds composite diagonals.
+COMPOSITE_ALPHABET = tuple(f"{a}+{b}" for first, second in (
+    (("MV_FWD", "MV_BACK"), ("MV_LEFT", "MV_RIGHT")), (("MV_FWD", "MV_BACK"), ("MV_UP", "MV_DOWN")),
+    (("MV_LEFT", "MV_RIGHT"), ("MV_UP", "MV_DOWN"))) for a in first for b in second)
 # Every slot of controller.txt that a plugin (or the wrist check) may fill.
 PLUGIN_SLOTS = ("plan", "situated", "history", "recovery", "proprio", "visual_prompt",
                 "view_guidance", "history_rules", "adaptive_step", "action_chunk", "wrist_check")
@@ -89,7 +93,8 @@ class VlmPolicy:
                 self.plugins[name] = cls(options.visual_prompt_view)
             else:
                 self.plugins[name] = cls()
-        units = BASE_ALPHABET + (ROTATION_ALPHABET if options.rotation else ())
+        units = (BASE_ALPHABET + (ROTATION_ALPHABET if options.rotation else ())
+                 + (COMPOSITE_ALPHABET if embodiment.composite_moves else ()))
         self.representation = Representation(options.representation, units)
         self.reset("", 0)
 
@@ -210,6 +215,7 @@ class VlmPolicy:
             task=obs.task,
             gripper_state="closed" if obs.proprio.gripper_closed else "open",
             conventions=render(conventions, self.representation.symbol_values()),
+            diagonal=prompt_text("diagonal") if self.spec.composite_moves else "",
             rotation=(render(prompt_text("rotation"),
                              {"degrees": f"{self.spec.rotation_step_deg:.0f}"})
                       if self.options.rotation else ""),

@@ -30,7 +30,7 @@ import zlib
 from pathlib import Path
 
 from showharness_drake.eval.suites import Cell, check_condition
-from showharness_drake.tasks.variations import VISUAL_VARIATIONS
+from showharness_drake.tasks.variations import SAME_SCENE_CONDITIONS, with_interface
 
 RESULTS = "results.jsonl"
 RUN_FILE = "run.json"
@@ -114,10 +114,11 @@ def _make_policy(spec: PolicySpec, scenario, task, seed: int, vlm_settings):
 def trial_seed(seed: int, task: str, condition: str, trial: int) -> int:
     """The episode seed of one trial: the same for every policy, stable across runs.
 
-    A visual-only condition (background, lighting, viewpoint) takes the seed of
-    the default condition, so its trials show the very same scenes as the
-    default ones and differ only in what the cameras see."""
-    if condition in VISUAL_VARIATIONS:
+    A visual-only condition (background, lighting, viewpoint) or an interface
+    condition (diagonal_moves) takes the seed of the default condition, so its
+    trials play the very same scenes as the default ones and differ only in
+    what the cameras see or what the interpreter accepts."""
+    if condition in SAME_SCENE_CONDITIONS:
         condition = "default"
     return zlib.crc32(f"{seed}/{task}/{condition}/{trial}".encode()) & 0x7FFFFFFF
 
@@ -156,7 +157,8 @@ def run_trial(scenario, job: Job, out: Path, scenario_path: str, vlm_settings=No
     start = time.perf_counter()
     try:
         task = get_task(job.cell.task)
-        policy = _make_policy(job.policy, scenario, task, job.seed, vlm_settings)
+        policy = _make_policy(job.policy, with_interface(scenario, job.cell.condition), task,
+                              job.seed, vlm_settings)
         result = run_episode(scenario, task, policy, job.seed, folder,
                              scenario_path=scenario_path, condition=job.cell.condition)
     except Exception as e:

@@ -7,7 +7,8 @@ is one line:
 
 A condition other than "default" names an environment variation of
 tasks/variations.py (background, lighting, viewpoint, distractors, the
-workspace-shift levels), which run_episode applies to each trial.
+workspace-shift levels) or an interface condition (diagonal_moves), which
+run_episode applies to each trial.
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-from showharness_drake.tasks.spec import CAPABILITY_TASKS, CROSS_TASK_OBJECTS, TASKS
-from showharness_drake.tasks.variations import VARIATIONS
+from showharness_drake.tasks.spec import CAPABILITY_TASKS, CROSS_TASK_OBJECTS
+from showharness_drake.tasks.variations import CONDITIONS, INTERFACE_CONDITIONS, VARIATIONS
 
 DEFAULT_CONDITION = "default"
 
@@ -39,10 +40,19 @@ class UnknownConditionError(ValueError):
 
 # The environment suite runs block_to_plate under every variation.
 CROSS_ENV_TASKS = ("block_to_plate",)
+PLATE_TASKS = tuple(f"{o}_to_plate" for o in CROSS_TASK_OBJECTS)
+
+def _composition() -> list[Cell]:
+    """Sec. 5.3 action composition: the five Plate tasks with and without diagonals."""
+    return [Cell(t, c) for t in PLATE_TASKS for c in ("default", *INTERFACE_CONDITIONS)]
+
 
 SUITES: dict[str, Callable[[], list[Cell]]] = {
     "cross_task": lambda: [Cell(f"{o}_to_{r}") for o in CROSS_TASK_OBJECTS for r in ("plate", "bowl")],
-    "capability": lambda: [Cell(name) for name in CAPABILITY_TASKS],
+    # Every Sec. 5.3 scenario: fine-grained, rotation, reasoning, in-context
+    # order, and the composition cells.
+    "capability": lambda: [Cell(name) for name in CAPABILITY_TASKS] + _composition(),
+    "composition": _composition,
     "cross_env": lambda: [Cell(t, v) for t in CROSS_ENV_TASKS for v in VARIATIONS],
     "smoke": lambda: [Cell("block_to_plate")],
 }
@@ -58,7 +68,7 @@ def suite_cells(name: str) -> list[Cell]:
 
 
 def check_condition(condition: str) -> None:
-    """Raise UnknownConditionError unless `condition` is a known variation."""
-    if condition not in VARIATIONS:
+    """Raise UnknownConditionError unless `condition` is a known condition."""
+    if condition not in CONDITIONS:
         raise UnknownConditionError(
-            f"unknown condition {condition!r}; choose one of {', '.join(VARIATIONS)}")
+            f"unknown condition {condition!r}; choose one of {', '.join(CONDITIONS)}")

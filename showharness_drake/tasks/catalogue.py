@@ -13,17 +13,25 @@ import dataclasses
 
 
 class _OneBodyModel:
-    """A model file in models/objects/ whose single body shares its name."""
+    """A model file in models/objects/ whose single body shares the file's
+    name; `name` is the model instance (several instances of one file, e.g.
+    three cups, differ in `name` and share `model`)."""
 
     name: str
+    model: str
 
     @property
     def file(self) -> str:
-        return f"package://showharness_models/objects/{self.name}.sdf"
+        return f"package://showharness_models/objects/{self.model or self.name}.sdf"
 
     @property
     def body(self) -> str:
-        return f"{self.name}::{self.name}"
+        return f"{self.name}::{self.model or self.name}"
+
+    def instance(self, name: str, description: str | None = None):
+        """The same object under another model instance name."""
+        return dataclasses.replace(self, name=name, model=self.model or self.name,
+                                   description=description or self.description)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +45,12 @@ class ObjectInfo(_OneBodyModel):
     grasp_axis: str = "x"                   # object axis the fingers close along
     grasp_symmetry_deg: float = 90.0        # 0: round, any yaw grasps
     trait: str = ""                         # why the paper chose it
+    model: str = ""                         # model file stem, when it differs from name
+
+    @property
+    def top(self) -> float:
+        """Height of its top above the frame origin, standing upright."""
+        return self.centre[2] + self.half_height
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +62,14 @@ class ReceptacleInfo(_OneBodyModel):
     radius: float       # usable radius for a placed object's centre (m)
     footprint: float    # outer radius on the table (m)
     rest_height: float = 0.0  # frame origin above the table when it rests (m)
+    model: str = ""
+    # A rectangular receptacle: half-lengths (x, y) of the usable floor for an
+    # object's centre, in its own frame (replaces `radius`).
+    half_extent: tuple[float, float] | None = None
+
+    @property
+    def top(self) -> float:
+        return self.surface + self.rim
 
 
 # Grasp points from the models' `grasp` frames, less the 5 mm the finger pads
@@ -65,6 +87,16 @@ OBJECTS = {o.name: o for o in (
                footprint=0.08, grasp_axis="y", grasp_symmetry_deg=180.0, trait="elongated"),
     ObjectInfo("chess_piece", "the chess piece", (0.0, 0.0, 0.039), (0.0, 0.0, 0.025), 0.025,
                footprint=0.02, grasp_symmetry_deg=0.0, trait="small, needs precision"),
+    # Capability scenarios (Sec. 5.3).
+    ObjectInfo("peg", "the peg", (0.0, 0.0, 0.045), (0.0, 0.0, 0.03), 0.03,
+               footprint=0.015, grasp_symmetry_deg=0.0, trait="needs precision"),
+    ObjectInfo("small_block", "the red block", (0.0, 0.0, 0.015), (0.0, 0.0, 0.015), 0.015,
+               footprint=0.025, trait="hidden"),
+    ObjectInfo("cup", "the cup", (0.0, 0.0, 0.045), (0.0, 0.0, 0.03), 0.03,
+               footprint=0.03, grasp_symmetry_deg=0.0, trait="hides what is under it"),
+    *(ObjectInfo(f"letter_{c}", f"the letter block {c.upper()}", (0.0, 0.0, 0.025),
+                 (0.0, 0.0, 0.025), 0.025, footprint=0.036, trait="carries a letter")
+      for c in "show"),
 )}
 
 RECEPTACLES = {r.name: r for r in (
@@ -74,4 +106,10 @@ RECEPTACLES = {r.name: r for r in (
     # means the red block's centre within 1.2 cm of the blue one's.
     ReceptacleInfo("blue_block", "the blue block", surface=0.02, rim=0.0, radius=0.012,
                    footprint=0.03, rest_height=0.02),
+    # Peg insertion: the hole's floor is the support surface, 3 cm below the
+    # top face; "inside" is the 8 mm of play around the hole's centre.
+    ReceptacleInfo("tray", "the tray", surface=0.014, rim=0.034, radius=0.06, footprint=0.17,
+                   half_extent=(0.134, 0.064)),
+    ReceptacleInfo("peg_base", "the hole in the wooden base", surface=0.01, rim=0.03,
+                   radius=0.008, footprint=0.064),
 )}

@@ -1,7 +1,9 @@
 """TaskSuccessMonitor: evaluates a task's success predicate inside the diagram.
 
 It reads privileged ports (body poses and velocities) and is evaluated only
-when the DecisionSystem asks, i.e. once per decision.
+when the DecisionSystem asks, i.e. once per decision. For an order-sensitive
+task (TaskSpec.arrivals) it also keeps, in its Context, the order in which
+objects were first put away, sampled every ARRIVAL_PERIOD of simulated time.
 """
 
 from __future__ import annotations
@@ -10,10 +12,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialVelocity
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from showharness_drake.station import ports
 from showharness_drake.tasks.spec import TaskSpec, WorldState
+
+# Objects are put away many seconds apart; a coarse sample keeps it cheap.
+ARRIVAL_PERIOD = 0.1
 
 
 class TaskSuccessMonitor(LeafSystem):
@@ -29,17 +34,30 @@ class TaskSuccessMonitor(LeafSystem):
         self._tcp = self.DeclareAbstractInputPort(
             ports.arm_port(arm, "ee_pose_measured"), AbstractValue.Make(RigidTransform()))
         self._width = self.DeclareVectorInputPort(ports.arm_port(arm, "gripper_width_measured"), 1)
+        self._arrivals = None
+        if task.arrivals is not None:
+            self._arrivals = self.DeclareAbstractState(AbstractValue.Make(()))
+            self.DeclarePeriodicUnrestrictedUpdateEvent(ARRIVAL_PERIOD, 0.0, self._record_arrivals)
         self.DeclareVectorOutputPort("task_success", BasicVector(1), self._calc)
 
     def world_state(self, context) -> WorldState:
         poses = self._poses.Eval(context)
         velocities = self._velocities.Eval(context)
+        arrivals = () if self._arrivals is None else context.get_abstract_state(
+            self._arrivals).get_value()
         return WorldState(
             poses={n: poses[i] for n, i in self._bodies.items()},
             speeds={n: float(np.linalg.norm(velocities[i].translational()))
                     for n, i in self._bodies.items()},
             tcp=self._tcp.Eval(context), gripper_width=float(self._width.Eval(context)[0]),
-            gripper_open_width=self._open)
+            gripper_open_width=self._open, arrivals=arrivals)
+
+    def _record_arrivals(self, context, state):
+        seen = context.get_abstract_state(self._arrivals).get_value()
+        new = self._task.arrivals(self.world_state(context)) - set(seen)
+        if new:
+            state.get_mutable_abstract_state(self._arrivals).set_value(seen + tuple(sorted(new)))
+        return EventStatus.Succeeded()
 
     def _calc(self, context, output):
         output.SetAtIndex(0, 1.0 if self._task.success(self.world_state(context)) else 0.0)

@@ -9,7 +9,12 @@
                    out to 60 % (S@2), or the ring out to 90 %, near the boundary (S@3)
 
 The three visual ones change what the cameras see and nothing in the physics
-(tested). `apply_variation` returns the trial's scenario and placement.
+(tested). Besides these environment variations there is one interface
+condition, changed through the interpreter alone (Sec. 5.3):
+
+    diagonal_moves composite diagonals (MV_FWD+MV_LEFT) on
+
+`apply_variation` returns the trial's scenario and placement for any of them.
 """
 
 from __future__ import annotations
@@ -34,9 +39,17 @@ from showharness_drake.tasks.spec import PlacementRegion, TaskSpec
 VISUAL_VARIATIONS = ("background", "lighting", "viewpoint")
 SHIFT_LEVELS = {"shift_s1": (0.0, 0.5), "shift_s2": (0.5, 0.775), "shift_s3": (0.775, 0.95)}
 VARIATIONS = ("default",) + VISUAL_VARIATIONS + ("distractors",) + tuple(SHIFT_LEVELS)
+# Conditions that change the embodiment's interface, not the environment;
+# like the visual ones they replay the default scenes.
+INTERFACE_CONDITIONS = {"diagonal_moves": {"composite_moves": True}}
+CONDITIONS = VARIATIONS + tuple(INTERFACE_CONDITIONS)
+SAME_SCENE_CONDITIONS = VISUAL_VARIATIONS + tuple(INTERFACE_CONDITIONS)
 # The reference rectangle for the workspace-shift levels: the reachable table
 # area in front of the robot (x, y in metres).
 SHIFT_REFERENCE = (np.array([0.30, -0.30]), np.array([0.74, 0.30]))
+# Everyday objects only: the capability scenarios' pegs, cups and letters
+# would change what a distractor means.
+DISTRACTOR_OBJECTS = ("block", "banana", "tennis_ball", "teddy_bear", "carrot", "chess_piece")
 PALETTE = ((0.33, 0.52, 0.36), (0.55, 0.56, 0.60), (0.28, 0.38, 0.58), (0.62, 0.44, 0.30),
            (0.82, 0.80, 0.76), (0.20, 0.20, 0.22))
 
@@ -118,7 +131,7 @@ def _viewpoint(scenario: Scenario, rng) -> Scenario:
 
 
 def _distractors(scenario: Scenario, task: TaskSpec, placement: dict, rng):
-    candidates = [o for name, o in OBJECTS.items() if name not in task.models]
+    candidates = [OBJECTS[name] for name in DISTRACTOR_OBJECTS if name not in task.models]
     chosen = [candidates[i] for i in rng.choice(len(candidates), size=min(2, len(candidates)),
                                                 replace=False)]
     occupied = [(X.translation()[:2], 0.10) for X in placement.values()]
@@ -139,14 +152,24 @@ def _distractors(scenario: Scenario, task: TaskSpec, placement: dict, rng):
     return dataclasses.replace(scenario, directives=directives), extra
 
 
+def with_interface(scenario: Scenario, condition: str) -> Scenario:
+    """The scenario with an interface condition's embodiment (unchanged for
+    any other condition). Policies are made from this too, so that an oracle
+    plays the diagonals the interpreter now grounds."""
+    if condition not in INTERFACE_CONDITIONS:
+        return scenario
+    embodiment = dataclasses.replace(scenario.embodiment, **INTERFACE_CONDITIONS[condition])
+    return dataclasses.replace(scenario, embodiment=embodiment)
+
+
 def apply_variation(scenario: Scenario, task: TaskSpec, variation: str,
                     seed: int) -> tuple[Scenario, dict[str, RigidTransform]]:
     """The trial's scenario (with the task's scene) and object placement."""
     from showharness_drake.tasks.scene import scenario_for_task
-    if variation not in VARIATIONS:
+    if variation not in CONDITIONS:
         raise UnknownVariationError(
-            f"unknown condition {variation!r}; choose one of {', '.join(VARIATIONS)}")
-    scenario = scenario_for_task(scenario, task)
+            f"unknown condition {variation!r}; choose one of {', '.join(CONDITIONS)}")
+    scenario = scenario_for_task(with_interface(scenario, variation), task)
     # The placement always comes from the trial seed alone, so a visual
     # variation shows the very same scene.
     region = None
@@ -154,7 +177,7 @@ def apply_variation(scenario: Scenario, task: TaskSpec, variation: str,
         inner, outer = SHIFT_LEVELS[variation]
         region = PlacementRegion(*SHIFT_REFERENCE, inner=inner, outer=outer)
     placement = task.sample_placement(np.random.default_rng(seed), region)
-    rng = np.random.default_rng([seed, VARIATIONS.index(variation)])
+    rng = np.random.default_rng([seed, CONDITIONS.index(variation)])
     if variation == "background":
         scenario = _background(scenario, rng)
     elif variation == "lighting":

@@ -2,6 +2,8 @@
 """Writes the primitive-only pick-and-place objects in models/objects/:
 
     banana.sdf  tennis_ball.sdf  teddy_bear.sdf  chess_piece.sdf  bowl.sdf
+    and, for the Sec. 5.3 capability scenarios, peg.sdf  peg_base.sdf
+    small_block.sdf  cup.sdf  tray.sdf  letter_s.sdf  letter_h.sdf  letter_o.sdf  letter_w.sdf
 
     .venv/bin/python models/objects/tools/generate_objects.py
 
@@ -517,9 +519,217 @@ def bowl():
           "finger inside")
 
 
+# ---------------------------------------------------------------------------
+# Sec. 5.3 capability scenarios
+def peg():
+    r, length = 0.010, 0.060
+    E, mu = 5.0e6, 0.8
+    parts = [("cylinder", (r, length), (0, 0, length / 2), (0, 0, 0), 1.0)]
+    mass, com, I = composite(parts, 0.030)
+    vis = visual("body", "cylinder", (r, length), (0, 0, length / 2), (0.93, 0.72, 0.20, 1))
+    vis += visual("cap", "cylinder", (r + 0.0002, 0.004), (0, 0, length - 0.002),
+                  (0.55, 0.25, 0.10, 1))
+    col = collision("body", "cylinder", (r, length), (0, 0, length / 2), E, mu, 0.01,
+                    note="hint 0.01: ~6-gon prism, a few dozen tets")
+    header = f"""\
+  Peg: 30 g wooden cylinder, radius {r} m, {length} m long, standing on end,
+  amber with a brown cap so its top reads in both views.
+  Model frame (== link frame): at the centre of the bottom face, +z along the
+  axis. Place it at z = 0 to stand it on the table.
+  Grasp: across the upper part, TCP at z ~ 0.050 (pads 1.5 cm below the top).
+  Contact: compliant, modulus 5e6, mu 0.8."""
+    body = inertial_xml(mass, com, I, "uniform wood") + vis + col
+    write("peg", header, body, (0, 0, 0.050), "TCP target: close along any horizontal axis")
+
+
+def peg_base():
+    # A 9 cm square block with a 3.6 cm square hole, 3 cm deep: the 2 cm peg
+    # has 8 mm of play per axis, a little more than the 5 mm a 1 cm step
+    # can leave between the lattice and the hole's centre.
+    side, height, hole, floor_t = 0.09, 0.04, 0.036, 0.010
+    E, mu = 5.0e6, 0.8
+    wall_h = height - floor_t
+    zc = floor_t + wall_h / 2
+    long_w = (side - hole) / 2
+    boxes = [("floor", (side, side, floor_t), (0, 0, floor_t / 2))]
+    for sgn in (1, -1):
+        boxes.append((f"wall_y{'+' if sgn > 0 else '-'}", (side, long_w, wall_h),
+                      (0, sgn * (hole + long_w) / 2, zc)))
+        boxes.append((f"wall_x{'+' if sgn > 0 else '-'}", (long_w, hole, wall_h),
+                      (sgn * (hole + long_w) / 2, 0, zc)))
+    parts = [("box", d, xyz, (0, 0, 0), 1.0) for _, d, xyz in boxes]
+    mass, com, I = composite(parts, 0.60)
+    wood, hole_rgb = (0.42, 0.30, 0.20, 1), (0.12, 0.09, 0.07, 1)
+    vis, col = "", ""
+    for name, d, xyz in boxes:
+        vis += visual(name, "box", d, xyz, wood)
+        col += collision(name, "box", d, xyz, E, mu)
+    vis += visual("hole_floor", "box", (hole - 0.001, hole - 0.001, 0.0004),
+                  (0, 0, floor_t + 0.0002), hole_rgb)
+    header = f"""\
+  Peg base: 0.6 kg wooden block, {side} x {side} x {height} m, with a
+  {hole} m square hole {wall_h} m deep in the middle (a dark floor at z = {floor_t}).
+  Model frame (== link frame): at the centre of the bottom face, +z up.
+  Place it at z = 0 to set it on the table.
+  Insertion: the peg (r 0.01) stands on the hole floor with 8 mm of play per
+  axis; inserted to full depth its bottom is {wall_h} m below the top face.
+  Contact: compliant boxes, modulus 5e6, mu 0.8; heavy so a peg that lands
+  on the rim does not shove it."""
+    body = inertial_xml(mass, com, I, "uniform wood, floor + four walls") + vis + col
+    write("peg_base", header, body, (0, 0, floor_t + 0.05),
+          "TCP when a held peg's bottom touches the hole floor (peg grasp at 0.05)")
+
+
+def small_block():
+    a = 0.03
+    parts = [("box", (a, a, a), (0, 0, a / 2), (0, 0, 0), 1.0)]
+    mass, com, I = composite(parts, 0.025)
+    vis = visual("cube", "box", (a, a, a), (0, 0, a / 2), (0.85, 0.05, 0.05, 1))
+    col = collision("cube", "box", (a, a, a), (0, 0, a / 2), 2.0e6, 0.9)
+    header = f"""\
+  Small red block: a {a} m cube, 25 g, small enough to hide under a cup.
+  Model frame (== link frame): at the centre of the bottom face, +z up.
+  Place it at z = 0 to rest it on the table.
+  Grasp: at its centre, TCP at z ~ {a / 2 + 0.005:.3f}.
+  Contact: compliant box, modulus 2e6, mu 0.9 (as the 4 cm block)."""
+    body = inertial_xml(mass, com, I, "solid cube") + vis + col
+    write("small_block", header, body, (0, 0, a / 2 + 0.005), "TCP target: close along x or y")
+
+
+def cup():
+    # Upside down: open at the bottom, so it can cover the 3 cm block
+    # (half-diagonal 2.12 cm < the 2.25 cm inner apothem of the wall). Its
+    # upper part, where the fingers close, is solid: 30 N pads squeeze
+    # through a 3 mm compliant wall and stay stuck in it. Narrow enough
+    # (5.1 cm) for the 8 cm gripper to take it with 1 cm of lattice error
+    # along the closing axis and 4 mm to spare.
+    n, r_in, wall, height, solid_h = 8, 0.0225, 0.003, 0.060, 0.024
+    E, mu = 5.0e6, 0.9
+    r_out = r_in + wall
+    r_mid = r_in + wall / 2
+    seg = 2 * r_out * math.tan(math.pi / n)
+    wall_h = height - solid_h
+    clay = (0.80, 0.40, 0.22, 1)
+    solid_z = height - solid_h / 2
+    parts = [("cylinder", (r_out, solid_h), (0, 0, solid_z), (0, 0, 0), 1.0)]
+    col = collision("top", "cylinder", (r_out, solid_h), (0, 0, solid_z), E, mu, 0.01,
+                    note="hint 0.01: a ~16-gon prism; only the fingers touch it")
+    for i in range(n):
+        a = 2 * math.pi * i / n
+        xyz = (r_mid * math.cos(a), r_mid * math.sin(a), wall_h / 2)
+        parts.append(("box", (wall, seg, wall_h), xyz, (0, 0, a), 1.0))
+        col += collision(f"wall{i}", "box", (wall, seg, wall_h), xyz, E, mu, rpy=(0, 0, a))
+    mass, com, I = composite(parts, 0.040)
+    # Seen from outside the cup is a closed cylinder; nobody sees inside.
+    vis = visual("body", "cylinder", (r_out, height), (0, 0, height / 2), clay)
+    vis += visual("band", "cylinder", (r_out + 0.0004, 0.006), (0, 0, height - 0.012),
+                  (0.95, 0.90, 0.80, 1))
+    header = f"""\
+  Cup, upside down: 40 g, {height} m tall, radius {r_out} m, terracotta with a
+  cream band; open at the bottom. The lower {wall_h} m is an octagonal wall ({n}
+  boxes, {wall * 1000:.0f} mm thick, inner apothem {r_in} m) that can cover a 3 cm block;
+  the upper {solid_h} m is solid.
+  Model frame (== link frame): at the centre of the open rim, on the table
+  plane, +z up. Place it at z = 0 to stand it on the table (or over an object).
+  Grasp: the solid upper part, TCP at z ~ 0.050, close along any horizontal axis.
+  Contact: compliant, modulus 5e6, mu 0.9; only the wall's rim touches the table."""
+    body = inertial_xml(mass, com, I, "uniform clay, wall + solid top") + vis + col
+    write("cup", header, body, (0, 0, 0.050), "TCP target: close along any horizontal axis")
+
+
+def tray():
+    # Long and shallow: three objects set down in a line along its length
+    # (x) leave room for the open fingers, which spread along y.
+    length, width, height, wall, floor_t = 0.30, 0.16, 0.040, 0.006, 0.006
+    foot_r = 0.005
+    E, mu = 5.0e6, 0.8
+    wall_h = height - floor_t
+    zc = floor_t + wall_h / 2
+    floor_z = 2 * foot_r - 0.002 + floor_t / 2
+    lift = floor_z - floor_t / 2            # the floor rides on hidden feet
+    boxes = [("floor", (length, width, floor_t), (0, 0, floor_z))]
+    for sgn in (1, -1):
+        boxes.append((f"side{'+' if sgn > 0 else '-'}", (length, wall, wall_h),
+                      (0, sgn * (width - wall) / 2, zc + lift)))
+        boxes.append((f"end{'+' if sgn > 0 else '-'}", (wall, width - 2 * wall, wall_h),
+                      (sgn * (length - wall) / 2, 0, zc + lift)))
+    parts = [("box", d, xyz, (0, 0, 0), 1.0) for _, d, xyz in boxes]
+    mass, com, I = composite(parts, 0.40)
+    green, inside = (0.30, 0.55, 0.45, 1), (0.85, 0.90, 0.86, 1)
+    vis, col = "", ""
+    for name, d, xyz in boxes:
+        vis += visual(name, "box", d, xyz, green)
+        col += collision(name, "box", d, xyz, E, mu)
+    vis += visual("floor_inside", "box", (length - 2 * wall - 0.002, width - 2 * wall - 0.002, 0.0004),
+                  (0, 0, floor_z + floor_t / 2 + 0.0002), inside)
+    for k, (x, y) in enumerate((a * (length / 2 - 0.03), b * (width / 2 - 0.03))
+                               for a in (1, -1) for b in (1, -1)):
+        col += collision(f"foot{k}", "sphere", (foot_r,), (x, y, foot_r), E, mu, 0.02,
+                         note="hidden foot (8-tet octahedron): only the feet touch the table")
+    surface = floor_z + floor_t / 2
+    header = f"""\
+  Tray: 0.4 kg, {length} x {width} m, {height + lift:.3f} m tall, green with a pale floor;
+  {wall * 1000:.0f} mm walls, inner floor at z = {surface:.3f}, on four hidden feet.
+  Model frame (== link frame): at the centre of the bottom, on the table
+  plane, +z up; the long side along x. Place it at z = 0 to set it on the table.
+  Put objects in along x: with 9 cm between them the open fingers (along y)
+  clear the neighbours.
+  Contact: compliant boxes, modulus 5e6, mu 0.8."""
+    body = inertial_xml(mass, com, I, "uniform, floor + walls") + vis + col
+    write("tray", header, body, (0, 0, surface + 0.05),
+          "TCP for an object 5 cm tall set down at the centre")
+
+
+# Letter strokes on a 4 cm square, as (u, v) segments with u to the reader's
+# right and v up. On the block's top face u runs along +y and v along -x, so a
+# block at yaw 0 reads upright from the agent view (which faces the robot).
+LETTER_STROKES = {
+    "s": [((-0.014, 0.017), (0.014, 0.017)), ((-0.014, 0.0), (-0.014, 0.017)),
+          ((-0.014, 0.0), (0.014, 0.0)), ((0.014, -0.017), (0.014, 0.0)),
+          ((-0.014, -0.017), (0.014, -0.017))],
+    "h": [((-0.014, -0.017), (-0.014, 0.017)), ((0.014, -0.017), (0.014, 0.017)),
+          ((-0.014, 0.0), (0.014, 0.0))],
+    "o": [((-0.014, -0.017), (-0.014, 0.017)), ((0.014, -0.017), (0.014, 0.017)),
+          ((-0.014, 0.017), (0.014, 0.017)), ((-0.014, -0.017), (0.014, -0.017))],
+    "w": [((-0.014, -0.017), (-0.014, 0.017)), ((0.014, -0.017), (0.014, 0.017)),
+          ((0.0, -0.017), (0.0, 0.006)), ((-0.014, -0.017), (0.014, -0.017))],
+}
+
+
+def letter_block(letter):
+    # 5 cm: big enough to read from the agent view, small enough for the
+    # 8 cm gripper with 1 cm of lattice error.
+    a, t = 0.05, 0.006
+    parts = [("box", (a, a, a), (0, 0, a / 2), (0, 0, 0), 1.0)]
+    mass, com, I = composite(parts, 0.070)
+    vis = visual("cube", "box", (a, a, a), (0, 0, a / 2), (0.93, 0.84, 0.62, 1))
+    for k, ((u0, v0), (u1, v1)) in enumerate(LETTER_STROKES[letter]):
+        du, dv = abs(u1 - u0) + t, abs(v1 - v0) + t
+        centre = (-(v0 + v1) / 2, (u0 + u1) / 2, a + 0.0003)
+        vis += visual(f"stroke{k}", "box", (dv, du, 0.0006), centre, (0.10, 0.16, 0.45, 1))
+    col = collision("cube", "box", (a, a, a), (0, 0, a / 2), 2.0e6, 0.9)
+    header = f"""\
+  Letter block "{letter.upper()}": a {a} m wooden cube, 70 g, with the letter drawn in
+  dark blue strokes on its top face, upright when read from the agent view at
+  yaw 0 (the letter's up is -x, its right +y).
+  Model frame (== link frame): at the centre of the bottom face, +z up.
+  Place it at z = 0 to rest it on the table.
+  Grasp: at its centre, TCP at z ~ {a / 2 + 0.005:.3f}; faces every 90 degrees.
+  Contact: compliant box, modulus 2e6, mu 0.9 (as the red block)."""
+    body = inertial_xml(mass, com, I, "solid cube") + vis + col
+    write(f"letter_{letter}", header, body, (0, 0, a / 2 + 0.005), "TCP target: close along x or y")
+
+
 if __name__ == "__main__":
     banana()
     tennis_ball()
     teddy_bear()
     chess_piece()
     bowl()
+    peg()
+    peg_base()
+    small_block()
+    cup()
+    tray()
+    for letter in LETTER_STROKES:
+        letter_block(letter)

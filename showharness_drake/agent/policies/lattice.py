@@ -36,8 +36,11 @@ def _lattice_steps_sorted(a: int, b: int, c: int) -> int:
     return int(best)
 
 
-def lattice_steps(d) -> int:
-    """Fewest units to move by the integer cell displacement `d` (3 axes)."""
+def lattice_steps(d, composites: bool = True) -> int:
+    """Fewest units to move by the integer cell displacement `d` (3 axes),
+    with or without composite diagonals."""
+    if not composites:
+        return sum(vertical_steps(v) for v in d)
     return _lattice_steps_sorted(*sorted(abs(int(v)) for v in d))
 
 
@@ -45,7 +48,7 @@ def vertical_steps(dz: int) -> int:
     return (abs(int(dz)) + 1) // 2
 
 
-def guarded_leg_steps(p, target, guard: int) -> int:
+def guarded_leg_steps(p, target, guard: int, composites: bool = True) -> int:
     """Fewest units from cell `p` to `target` when sideways motion is allowed
     only at heights >= `guard` (both ends of the unit)."""
     dx, dy = target[0] - p[0], target[1] - p[1]
@@ -57,15 +60,15 @@ def guarded_leg_steps(p, target, guard: int) -> int:
         rise = vertical_steps(z_a - p[2])
         top = max(z_a, target[2], guard) + 2
         for z_w in range(guard, top + 1):
-            cost = (rise + lattice_steps((dx, dy, z_w - z_a))
+            cost = (rise + lattice_steps((dx, dy, z_w - z_a), composites)
                     + vertical_steps(z_w - target[2]))
             best = min(best, cost)
     return int(best)
 
 
-def candidate_moves():
+def candidate_moves(composites: bool = True):
     """Every translation unit as (cell displacement, size): singles, then
-    composites, coarse before fine within each."""
+    (if allowed) composites, coarse before fine within each."""
     moves = []
     for k in (2, 1):
         for axis in range(3):
@@ -73,6 +76,8 @@ def candidate_moves():
                 d = [0, 0, 0]
                 d[axis] = sign * k
                 moves.append((tuple(d), k))
+    if not composites:
+        return moves
     for k in (2, 1):
         for a, b in ((0, 1), (0, 2), (1, 2)):
             for sa in (1, -1):
@@ -83,23 +88,23 @@ def candidate_moves():
     return moves
 
 
-CANDIDATE_MOVES = candidate_moves()
+CANDIDATE_MOVES = {c: candidate_moves(c) for c in (True, False)}
 
 
-def next_move(p, target, guard: int, allowed=lambda cell: True):
+def next_move(p, target, guard: int, allowed=lambda cell: True, composites: bool = True):
     """A first unit of some shortest guarded sequence from `p`, as
     (displacement, size), or None when already there (or nothing helps)."""
     p = tuple(p)
-    remaining = guarded_leg_steps(p, target, guard)
+    remaining = guarded_leg_steps(p, target, guard, composites)
     if remaining == 0:
         return None
-    for d, k in CANDIDATE_MOVES:
+    for d, k in CANDIDATE_MOVES[composites]:
         q = (p[0] + d[0], p[1] + d[1], p[2] + d[2])
         sideways = d[0] != 0 or d[1] != 0
         if sideways and (p[2] < guard or q[2] < guard):
             continue
         if not allowed(q):
             continue
-        if guarded_leg_steps(q, target, guard) == remaining - 1:
+        if guarded_leg_steps(q, target, guard, composites) == remaining - 1:
             return d, k
     return None

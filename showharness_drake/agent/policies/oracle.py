@@ -2,13 +2,17 @@
 the same semantic units as any other policy.
 
 It is handed simulator ground truth explicitly (Observation.privileged) and a
-PickPlaceGoal, and it plays a shortest unit sequence on the step lattice (see
-lattice.py): turn the hand to the object's faces, move over the object and
-descend onto it, GRASP, lift to a carry height, move over the receptacle,
-RELEASE, rise clear. Coarse steps while far, fine steps for the last cell:
-adaptive step falls out of the shortest sequence. It re-plans from the
-current setpoint and object poses at every decision, so a block that moved
-is followed, and an empty grasp (fingers closed on nothing) is reopened and
+plan: one PickPlaceGoal, or a task's GoalPlan that names the next goal from
+the scene (lift the cups left to right until the block shows; lay the
+letters out in order). For each goal it plays a shortest unit sequence on
+the step lattice (see lattice.py): turn the hand to the object's faces, move
+over the object and descend onto it, GRASP, lift to a carry height, move over
+the spot, lower the object onto the support surface, RELEASE, rise clear.
+Sideways moves stay above everything else standing on the table (the goal's
+obstacles). Coarse steps while far, fine steps for the last cell: adaptive
+step falls out of the shortest sequence. It re-plans from the current
+setpoint and object poses at every decision, so an object that moved is
+followed, and an empty grasp (fingers closed on nothing) is reopened and
 retried.
 """
 
@@ -17,12 +21,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RigidTransform, RotationMatrix
 
 from showharness_drake.actions import MOVE_DIRECTIONS, Action, Unit, single
 from showharness_drake.agent.policies.lattice import guarded_leg_steps, next_move, vertical_steps
 from showharness_drake.agent.policy import Decision, Observation
 from showharness_drake.embodiment import EmbodimentSpec
-from showharness_drake.tasks.spec import PickPlaceGoal
+from showharness_drake.tasks.spec import GoalPlan, PickPlaceGoal
 
 # Geometry of the hand that the plan needs (Franka hand, panda_tcp frame).
 PAD_BELOW_TCP = 0.005        # finger pad centres sit this far past the tool centre
@@ -34,6 +40,7 @@ PLACE_SLACK = 0.004          # ... give or take this much
 CLEAR_HEIGHT = 0.016         # tool centre above the released object top (success wants 0.015)
 EMPTY_GRASP_WIDTH = 0.01     # fingers closed this far: nothing between them
 MAX_GRASP_ATTEMPTS = 3
+MAX_GOALS = 20               # a plan longer than this is a bug in the plan
 
 _SEMANTIC_UNIT = {d: u for u, d in MOVE_DIRECTIONS.items()}
 
@@ -52,24 +59,42 @@ class OraclePolicy:
     name = "oracle"
     privileged = True
 
-    def __init__(self, embodiment: EmbodimentSpec, goal: PickPlaceGoal):
+    def __init__(self, embodiment: EmbodimentSpec, goal: PickPlaceGoal | None = None, *,
+                 plan: GoalPlan | None = None):
         if abs(embodiment.coarse_step - 2 * embodiment.fine_step) > 1e-9:
             raise ValueError("the oracle plays on a lattice and needs coarse_step = 2 x fine_step")
         if not np.allclose(embodiment.R_E[:, 2], [0.0, 0.0, 1.0]):
             raise ValueError("the oracle needs semantic up to be motion-frame +z")
+        if (goal is None) == (plan is None):
+            raise ValueError("give the oracle one goal or a plan")
+        self._plan = plan or (lambda poses, done: None if done else goal)
         self._spec = embodiment
-        self._goal = goal
         self._R = embodiment.R_E
         self._f = embodiment.fine_step
+        self._composites = embodiment.composite_moves
         self.reset("", 0)
+
+    @classmethod
+    def for_task(cls, embodiment: EmbodimentSpec, task) -> "OraclePolicy":
+        if not task.playable:
+            raise ValueError(f"task {task.name!r} has no goal an oracle can play")
+        return cls(embodiment, plan=task.next_goal)
 
     def reset(self, task: str, seed: int) -> None:
         self._origin = None          # semantic position of lattice cell (0, 0, 0)
-        self._reference_axis = None
+        self._done: tuple[PickPlaceGoal, ...] = ()
+        self._goal: PickPlaceGoal | None = None
+        self._started = False
+        self._gave_up = False
+        self.shortest_steps: int | None = None
+        self._start_goal()
+
+    def _start_goal(self) -> None:
         self._phase = "approach"
         self._attempts = 0
         self._hold_offset = None     # tool-centre height above the held object's bottom
-        self.shortest_steps: int | None = None
+        self._held_xy = np.zeros(2)  # held object's centre minus the setpoint, horizontally
+        self._placed_top = None      # where the released object's top comes to rest
 
     # -- lattice helpers ---------------------------------------------------------------
     def _cell(self, x_motion) -> tuple[int, int, int]:
@@ -80,11 +105,8 @@ class OraclePolicy:
         """Lowest lattice height at or above `height` (semantic up is +z)."""
         return int(math.ceil((height - self._origin[2]) / self._f - 1e-9))
 
-    def _targets(self, obs: Observation):
-        g = self._goal
-        X_obj = obs.privileged[g.object_body]
-        X_tgt = obs.privileged[g.target_body]
-        p_tgt = X_tgt.translation()
+    def _targets(self, g: PickPlaceGoal, poses, hold_offset=None, held_xy=(0.0, 0.0)):
+        X_obj = poses[g.object_body]
         floor = self._spec.table_floor
         grasp = X_obj @ np.asarray(g.grasp_point, dtype=float)
         grasp[2] = max(grasp[2] + PAD_BELOW_TCP, floor)
@@ -93,40 +115,44 @@ class OraclePolicy:
         grasp_cell = list(self._cell(grasp))
         while self._origin[2] + grasp_cell[2] * self._f < floor - 1e-9:
             grasp_cell[2] += 1
-        approach_guard = self._cell_up(top + APPROACH_CLEARANCE + FINGERTIP_BELOW_TCP)
-        hold = self._hold_offset if self._hold_offset is not None else (
+        obstacle_tops = [poses[body].translation()[2] + height for body, height in g.obstacles]
+        highest = max([top] + obstacle_tops)
+        approach_guard = self._cell_up(highest + APPROACH_CLEARANCE + FINGERTIP_BELOW_TCP)
+        hold = hold_offset if hold_offset is not None else (
             self._origin[2] + grasp_cell[2] * self._f - (centre[2] - g.object_half_height))
-        # Carry above the rim, then lower the object onto the support surface
-        # before letting go: dropped from the rim, tall or round objects topple
-        # or bounce out of place.
-        carry_guard = self._cell_up(
-            p_tgt[2] + g.target_surface + g.target_rim + CARRY_CLEARANCE + hold)
-        place_cell = list(self._cell([p_tgt[0], p_tgt[1], 0.0]))
+        spot = g.spot(poses)
+        # Carry above the rim and the obstacles, then lower the object onto
+        # the support surface before letting go: dropped from the rim, tall
+        # or round objects topple or bounce out of place.
+        carry_guard = self._cell_up(max([spot[2] + g.target_rim] + obstacle_tops)
+                                    + CARRY_CLEARANCE + hold)
+        place_cell = list(self._cell([spot[0] - held_xy[0], spot[1] - held_xy[1], 0.0]))
         # (The slack keeps a millimetre of tracking error in the measured hold
         # from moving the release a whole cell up.)
-        place_cell[2] = min(self._cell_up(p_tgt[2] + g.target_surface + PLACE_CLEARANCE + hold
-                                          - PLACE_SLACK), carry_guard)
-        return tuple(grasp_cell), approach_guard, tuple(place_cell), carry_guard, top
+        place_cell[2] = min(self._cell_up(spot[2] + PLACE_CLEARANCE + hold - PLACE_SLACK),
+                            carry_guard)
+        return tuple(grasp_cell), approach_guard, tuple(place_cell), carry_guard
 
-    def _yaw_units(self, obs: Observation) -> int:
+    def _yaw_units(self, g: PickPlaceGoal, poses, hand: RotationMatrix) -> int:
         """Signed number of ROTATE_CCW (about semantic z) to align the fingers'
         closing direction with the object's grasp axis (negative: ROTATE_CW)."""
-        sym = self._goal.grasp_symmetry_deg
+        sym = g.grasp_symmetry_deg
         if sym <= 0:  # round objects: any yaw grasps
             return 0
-        X_obj = obs.privileged[self._goal.object_body]
-        fingers = obs.proprio.ee_setpoint.rotation().matrix()[:, 1]
-        faces = X_obj.rotation().matrix()[:, "xyz".index(self._goal.grasp_axis)]
+        fingers = hand.matrix()[:, 1]
+        faces = poses[g.object_body].rotation().matrix()[:, "xyz".index(g.grasp_axis)]
         error = math.degrees(math.atan2(faces[1], faces[0]) - math.atan2(fingers[1], fingers[0]))
         error = (error + sym / 2) % sym - sym / 2
-        ccw_sign = float(np.sign(self._R[:, 2] @ np.array([0.0, 0.0, 1.0])))
-        return int(round(error / self._spec.rotation_step_deg)) * int(ccw_sign)
+        return int(round(error / self._spec.rotation_step_deg))
 
     def _inside_workspace(self, cell) -> bool:
         """Pi_E would not block a move ending in `cell`."""
         x = self._R @ (self._origin + self._f * np.asarray(cell, dtype=float))
         lo, hi = self._spec.workspace_bounds()
         return bool(np.all(x >= lo - 1e-9) and np.all(x <= hi + 1e-9))
+
+    def _rise_cells(self, z: float, top: float) -> int:
+        return max(0, math.ceil((top + CLEAR_HEIGHT - z) / self._f - 1e-9))
 
     # -- the policy --------------------------------------------------------------------
     def decide(self, obs: Observation) -> Decision:
@@ -135,59 +161,100 @@ class OraclePolicy:
         setpoint = obs.proprio.ee_setpoint
         if self._origin is None:
             self._origin = self._R.T @ setpoint.translation()
-            self._reference_axis = setpoint.rotation().matrix()[:, 2].copy()
             self.shortest_steps = self._shortest_from_start(obs)
+        if not self._started:
+            self._started = True
+            self._goal = self._plan(obs.privileged, self._done)
+        while self._goal is not None and not self._gave_up:
+            decision = self._play(self._goal, obs)
+            if decision is not None:
+                return decision
+            # This goal is done: on to the next one the plan names.
+            self._done += (self._goal,)
+            self._start_goal()
+            self._goal = (self._plan(obs.privileged, self._done)
+                          if len(self._done) < MAX_GOALS else None)
+        return Decision((single(Unit.DONE),), "fine",
+                        "grasp failed repeatedly" if self._gave_up else "task complete")
+
+    def _play(self, g: PickPlaceGoal, obs: Observation) -> Decision | None:
+        """The next unit for goal `g`, or None once it is placed and the hand is clear."""
+        poses = obs.privileged
+        setpoint = obs.proprio.ee_setpoint
         p = self._cell(setpoint.translation())
-        grasp, approach_guard, place, carry_guard, top = self._targets(obs)
-        width = obs.proprio.gripper_width
+        grasp, approach_guard, place, carry_guard = self._targets(
+            g, poses, self._hold_offset, self._held_xy)
 
         if self._phase == "approach":
-            yaw = self._yaw_units(obs)
+            yaw = self._yaw_units(g, poses, setpoint.rotation())
             if yaw and p[2] >= approach_guard:
                 unit = Unit.ROTATE_CCW if yaw > 0 else Unit.ROTATE_CW
                 return Decision((single(unit, "z"),), "fine", "align the fingers with the faces")
-            move = next_move(p, grasp, approach_guard, self._inside_workspace)
+            move = next_move(p, grasp, approach_guard, self._inside_workspace, self._composites)
             if move is None:
                 self._phase = "grasping"
                 return Decision((single(Unit.GRASP),), "fine", "at the grasp pose")
             return self._move(move, "approach the object")
         if self._phase == "grasping":
-            if width < EMPTY_GRASP_WIDTH:
+            if obs.proprio.gripper_width < EMPTY_GRASP_WIDTH:
                 self._attempts += 1
-                self._phase = "approach" if self._attempts < MAX_GRASP_ATTEMPTS else "give_up"
+                self._phase = "approach"
+                self._gave_up = self._attempts >= MAX_GRASP_ATTEMPTS
                 return Decision((single(Unit.RELEASE),), "fine", "empty grasp: reopen and retry")
-            g = self._goal
-            centre = obs.privileged[g.object_body] @ np.asarray(g.object_centre, dtype=float)
+            centre = poses[g.object_body] @ np.asarray(g.object_centre, dtype=float)
             self._hold_offset = setpoint.translation()[2] - (centre[2] - g.object_half_height)
+            if g.align_held_object:
+                self._held_xy = centre[:2] - setpoint.translation()[:2]
             self._phase = "transport"
-            grasp, approach_guard, place, carry_guard, top = self._targets(obs)
+            grasp, approach_guard, place, carry_guard = self._targets(
+                g, poses, self._hold_offset, self._held_xy)
         if self._phase == "transport":
-            move = next_move(p, place, carry_guard, self._inside_workspace)
+            move = next_move(p, place, carry_guard, self._inside_workspace, self._composites)
             if move is None:
                 self._phase = "released"
-                return Decision((single(Unit.RELEASE),), "fine", "over the receptacle")
-            return self._move(move, "carry to the receptacle")
-        if self._phase == "released":
-            if setpoint.translation()[2] < top + CLEAR_HEIGHT - 1e-9:
-                return Decision((single(Unit.MV_UP),), "coarse", "rise clear of the object")
-        return Decision((single(Unit.DONE),), "fine", "task complete" if self._phase != "give_up"
-                        else "grasp failed repeatedly")
+                # Judged from where the object will rest, not where it is
+                # seen: an object that stays stuck to a finger must not
+                # send the hand up forever.
+                self._placed_top = g.spot(poses)[2] + 2 * g.object_half_height
+                return Decision((single(Unit.RELEASE),), "fine", "over the spot")
+            return self._move(move, "carry to the spot")
+        # Released: rise clear of the object before anything moves sideways.
+        rise = self._rise_cells(setpoint.translation()[2], self._placed_top)
+        if rise:
+            return Decision((single(Unit.MV_UP),), "coarse" if rise >= 2 else "fine",
+                            "rise clear of the object")
+        return None
 
     def _move(self, move, why: str) -> Decision:
         d, k = move
         return Decision((_unit_for(d),), "coarse" if k == 2 else "fine", why)
 
     def _shortest_from_start(self, obs: Observation) -> int:
-        """Units in a shortest sequence for this placement, from the start pose."""
+        """Units in a shortest sequence for this placement from the start pose:
+        the plan played out on predicted poses, each goal's object set down
+        at its spot."""
+        poses = dict(obs.privileged)
+        hand = obs.proprio.ee_setpoint.rotation()
         p = self._cell(obs.proprio.ee_setpoint.translation())
-        grasp, approach_guard, place, carry_guard, top = self._targets(obs)
-        rotations = abs(self._yaw_units(obs))
-        approach = guarded_leg_steps(p, grasp, approach_guard)
-        transport = guarded_leg_steps(grasp, place, carry_guard)
-        g = self._goal
-        placed_top = (obs.privileged[g.target_body].translation()[2] + g.target_surface
-                      + 2 * g.object_half_height)
-        place_z = self._origin[2] + place[2] * self._f
-        clear = vertical_steps(max(0, math.ceil((placed_top + CLEAR_HEIGHT - place_z) / self._f
-                                                - 1e-9)))
-        return rotations + approach + 1 + transport + 1 + clear
+        done: tuple[PickPlaceGoal, ...] = ()
+        total = 0
+        while len(done) < MAX_GOALS and (g := self._plan(poses, done)) is not None:
+            grasp, approach_guard, place, carry_guard = self._targets(g, poses)
+            yaw = self._yaw_units(g, poses, hand)
+            hand = RotationMatrix(AngleAxis(math.radians(yaw * self._spec.rotation_step_deg),
+                                            [0.0, 0.0, 1.0])) @ hand
+            total += (abs(yaw) + guarded_leg_steps(p, grasp, approach_guard, self._composites) + 1
+                      + guarded_leg_steps(grasp, place, carry_guard, self._composites) + 1)
+            # Where the object ends up: its centre over the spot, resting on the surface.
+            spot = g.spot(poses)
+            X = poses[g.object_body]
+            centre = X.rotation() @ np.asarray(g.object_centre, dtype=float)
+            poses[g.object_body] = RigidTransform(
+                X.rotation(), [spot[0] - centre[0], spot[1] - centre[1],
+                               spot[2] + g.object_half_height - centre[2]])
+            place_z = self._origin[2] + place[2] * self._f
+            rise = self._rise_cells(place_z, spot[2] + 2 * g.object_half_height)
+            total += vertical_steps(rise)
+            p = (place[0], place[1], place[2] + rise)
+            done += (g,)
+        return total

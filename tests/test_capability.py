@@ -1,0 +1,45 @@
+"""Sec. 5.3 capability scenarios played closed loop by the oracle, through
+the whole diagram: what the task predicates and plans promise holds in the
+simulated physics too."""
+
+import json
+
+import pytest
+
+from showharness_drake.episode import make_policy, run_episode
+from showharness_drake.tasks import get_task
+from showharness_drake.tasks.variations import with_interface
+
+
+def tokens_of(folder):
+    return [json.loads(line)["token"] for line in (folder / "steps.jsonl").read_text().splitlines()]
+
+
+def play(scenario, task_name, seed, out, condition="default"):
+    task = get_task(task_name)
+    policy = make_policy("oracle", with_interface(scenario, condition), task, seed)
+    return run_episode(scenario, task, policy, seed, out, condition=condition)
+
+
+def test_diagonals_shorten_the_same_episode(scenario, tmp_path):
+    axis = play(scenario, "block_to_plate", 5, tmp_path / "axis")
+    diagonal = play(scenario, "block_to_plate", 5, tmp_path / "diagonal", "diagonal_moves")
+    assert axis.success and diagonal.success
+    assert not any("+" in t for t in tokens_of(tmp_path / "axis"))
+    assert any("+" in t for t in tokens_of(tmp_path / "diagonal"))
+    assert diagonal.steps < axis.steps
+    assert diagonal.steps == diagonal.shortest_steps and axis.steps == axis.shortest_steps
+
+
+def test_peg_goes_into_the_hole_with_a_one_centimetre_step(scenario, tmp_path):
+    result = play(scenario, "peg_insertion", 0, tmp_path / "peg")
+    assert result.success, result.detail
+    moves = [json.loads(line) for line in (tmp_path / "peg" / "steps.jsonl").read_text().splitlines()]
+    assert {round(r["step_size"], 3) for r in moves if r["token"].startswith("MV_")} <= {0.01, 0.02}
+
+
+def test_objects_are_put_away_in_the_demonstrated_order(scenario, tmp_path):
+    result = play(scenario, "put_away_in_order", 2, tmp_path / "tidy")
+    assert result.success, result.detail
+    assert [t for t in tokens_of(tmp_path / "tidy") if t in ("GRASP", "RELEASE")] == \
+        ["GRASP", "RELEASE"] * 3
