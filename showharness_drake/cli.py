@@ -109,9 +109,14 @@ def cmd_eval(args) -> int:
         return 2
     out = Path(args.out) if args.out else Path("runs") / (
         f"eval_{args.suite}_{time.strftime('%Y%m%d-%H%M%S')}")
+    from showharness_drake.episode import VlmSettings
+    vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache,
+                      representation=args.representation, rotation=args.rotation,
+                      demo_video=args.demo_video)
     try:
         rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
-                         workers=args.workers, out=out, scenario_path=args.scenario)
+                         workers=args.workers, out=out, scenario_path=args.scenario,
+                         vlm_settings=vlm)
     except (EvalError, EvalRuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2 if isinstance(e, EvalError) else 1
@@ -121,6 +126,13 @@ def cmd_eval(args) -> int:
             again += ["--policy", policy]
         again += ["--trials", str(args.trials), "--seed", str(args.seed), "--workers",
                   str(args.workers), "--out", str(out), "--scenario", str(args.scenario)]
+        for flag in ("plugins", "effort", "cache", "demo_video"):
+            if getattr(args, flag):
+                again += [f"--{flag.replace('_', '-')}={getattr(args, flag)}"]
+        if args.representation != "names_conventions":
+            again += ["--representation", args.representation]
+        if args.rotation:
+            again += ["--rotation"]
         print(f"resume with: showharness {shlex.join(again)}", file=sys.stderr)
         return 130
     try:
@@ -147,6 +159,20 @@ def list_plugins(selection: str | None) -> int:
     return 0
 
 
+def _add_vlm_options(group) -> None:
+    """The harness options a VLM policy takes, in `sim` and in `eval`."""
+    group.add_argument("--plugins", help="'default', 'all', 'none', a list, or edits like "
+                                         "-action_chunking,+visual_prompt (write --plugins=-name)")
+    group.add_argument("--effort", choices=["low", "medium", "high"], help="thinking effort")
+    group.add_argument("--cache", help="cache model responses in this directory")
+    group.add_argument("--representation", default="names_conventions",
+                       choices=["names_conventions", "names_only", "symbols_conventions",
+                                "symbols_only"], help="how the action alphabet is shown")
+    group.add_argument("--rotation", action="store_true",
+                       help="offer ROTATE_CW / ROTATE_CCW (tasks that need them always do)")
+    group.add_argument("--demo-video", help="a demonstration video the planner learns the procedure from")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="showharness", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -168,17 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "openrouter, gemini, gemini_openai, anthropic) or a YAML path")
     vlm.add_argument("--model", help="override the profile's model")
     vlm.add_argument("--base-url", help="override the profile's base URL")
-    vlm.add_argument("--plugins", help="'default', 'all', 'none', a list, or edits like "
-                                       "-action_chunking,+visual_prompt (write --plugins=-name)")
+    _add_vlm_options(vlm)
     vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
-    vlm.add_argument("--effort", choices=["low", "medium", "high"], help="thinking effort")
-    vlm.add_argument("--cache", help="cache model responses in this directory")
     vlm.add_argument("--replay", help="replay an episode from this cache with no network calls")
-    vlm.add_argument("--representation", default="names_conventions",
-                     choices=["names_conventions", "names_only", "symbols_conventions",
-                              "symbols_only"], help="how the action alphabet is shown")
-    vlm.add_argument("--rotation", action="store_true", help="offer ROTATE_CW / ROTATE_CCW")
-    vlm.add_argument("--demo-video", help="a demonstration video the planner learns the procedure from")
     sim.set_defaults(func=cmd_sim)
 
     ev = sub.add_parser("eval", help="evaluate policies over a task suite: results, table, plots",
@@ -195,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", help="run folder (default: runs/eval_<suite>_<time>); "
                                   "an existing one is resumed")
     ev.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario YAML")
+    _add_vlm_options(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"))
     ev.set_defaults(func=cmd_eval)
     return parser
 

@@ -113,7 +113,10 @@ def make_policy(name: str, scenario: Scenario, task: TaskSpec, seed: int,
     if name == "random":
         return RandomPolicy(seed)
     if name == "vlm":
-        return make_vlm_policy(vlm or VlmSettings(), scenario)
+        vlm = vlm or VlmSettings()
+        if task.needs_rotation and not vlm.rotation:
+            vlm = dataclasses.replace(vlm, rotation=True)
+        return make_vlm_policy(vlm, scenario)
     raise UnknownPolicyError(f"unknown policy {name!r}; choose one of oracle, scripted, random, vlm")
 
 

@@ -213,6 +213,8 @@ def test_suites():
     (["--policy", "scripted:"], "name the units"),
     (["--trials", "0"], "--trials must be at least 1"),
     (["--scenario", "nope.yaml"], "scenario: file not found"),
+    (["--policy", "vlm:ollama", "--plugins=+telekinesis"], "telekinesis"),
+    (["--policy", "vlm:ollama", "--demo-video", "missing.mp4"], "cannot read a video from missing.mp4"),
 ])
 def test_cli_bad_input_is_one_error_line(args, message, tmp_path, capsys):
     assert main(["eval", "--out", str(tmp_path / "x"), *args]) == 2

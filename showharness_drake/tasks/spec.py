@@ -110,6 +110,8 @@ class TaskSpec:
     # For order-sensitive tasks: the bodies put away in this state; the
     # success monitor records the order they first appear in.
     arrivals: Callable[[WorldState], set[str]] | None = None
+    # The object has to be turned to: a VLM is offered ROTATE units.
+    needs_rotation: bool = False
 
     def step_cap(self, scenario_cap: int) -> int:
         return self.max_steps if self.max_steps is not None else scenario_cap
@@ -186,7 +188,8 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False,
                     name: str | None = None, instruction: str | None = None,
                     yaw_deg: float | None = None, embodiment_overrides: dict | None = None,
                     max_steps: int | None = None, align_held_object: bool = False,
-                    success: Callable[[WorldState], bool] | None = None) -> TaskSpec:
+                    success: Callable[[WorldState], bool] | None = None,
+                    needs_rotation: bool = False) -> TaskSpec:
     """Put `obj_name` on or in `receptacle_name`. `yaw_deg` fixes the object's
     yaw (else it is drawn in +-45 deg); `embodiment_overrides` e.g. sets the
     step sizes the task is played with; `success` replaces "resting on the
@@ -218,7 +221,7 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False,
         success=success or resting_on_it,
         goal=goal_for(obj, rec, align_held_object=align_held_object),
         held_out=held_out, embodiment_overrides=dict(embodiment_overrides or {}),
-        max_steps=max_steps)
+        max_steps=max_steps, needs_rotation=needs_rotation)
 
 
 # The paper's cross-task set: five objects x {plate, bowl}; the teddy bear and
@@ -437,7 +440,7 @@ def _registry() -> dict[str, TaskSpec]:
     for angle in (0, 45, 90):
         tasks[f"carrot_grasp_{angle}"] = pick_place_task(
             "carrot", "plate", name=f"carrot_grasp_{angle}", yaw_deg=float(angle),
-            instruction="Pick up the carrot and put it on the plate.")
+            instruction="Pick up the carrot and put it on the plate.", needs_rotation=True)
     for task in (hidden_block_task(), spell_show_task(), put_away_task()):
         tasks[task.name] = task
     return tasks
