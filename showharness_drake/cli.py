@@ -116,7 +116,7 @@ def cmd_eval(args) -> int:
     try:
         rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
                          workers=args.workers, out=out, scenario_path=args.scenario,
-                         vlm_settings=vlm)
+                         vlm_settings=vlm, retry_errors=args.retry_errors)
     except (EvalError, EvalRuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2 if isinstance(e, EvalError) else 1
@@ -213,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", help="run folder (default: runs/eval_<suite>_<time>); "
                                   "an existing one is resumed")
     ev.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario YAML")
+    ev.add_argument("--retry-errors", action="store_true",
+                    help="when resuming, run again the trials that raised (error rows)")
     _add_vlm_options(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"))
     ev.set_defaults(func=cmd_eval)
     return parser

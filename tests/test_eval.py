@@ -165,6 +165,28 @@ def test_a_failing_trial_is_an_error_row(tmp_path):
     assert "1 trial(s) ended in an error" in (out / "summary.md").read_text()
 
 
+def test_retry_errors_runs_the_error_rows_again(tmp_path):
+    # The fixture's model file is missing on the first run and written before the retry.
+    ghost_file = tmp_path / "ghost.sdf"
+    scenario = tmp_path / "ghostly.yaml"
+    scenario.write_text(DEFAULT_SCENARIO.read_text().replace("directives:\n", (
+        f"directives:\n- add_model:\n    name: ghost\n    file: file://{ghost_file}\n"
+        "- add_weld:\n    parent: world\n    child: ghost::ghost\n"), 1))
+    out = tmp_path / "run"
+    run = lambda **kw: run_suite(CELLS[:1], [UP], trials=1, seed=0, workers=1, out=out,
+                                 scenario_path=scenario, progress=False, **kw)
+    assert run()[0]["reason"] == "error"
+    ghost_file.write_text('<?xml version="1.0"?><sdf version="1.9"><model name="ghost">'
+                          '<link name="ghost"/></model></sdf>')
+    kept = run()
+    assert kept.ran == 0 and kept[0]["reason"] == "error"       # resuming alone keeps it
+    retried = run(retry_errors=True)
+    assert retried.ran == 1 and retried[0]["reason"] != "error"
+    later = run()
+    assert later.ran == 0 and later[0]["reason"] == retried[0]["reason"]
+    assert len(read_results(out / "results.jsonl")) == 2
+
+
 def test_out_folder_and_input_checks(base_run, tmp_path):
     other = tmp_path / "copy.yaml"
     shutil.copy(DEFAULT_SCENARIO, other)

@@ -140,6 +140,10 @@ def row_key(policy, task, condition, trial, seed) -> tuple:
     return (policy, task, condition, int(trial), int(seed))
 
 
+def _is_error(row: dict) -> bool:
+    return row.get("reason") == "error"
+
+
 def _key_of(row: dict) -> tuple:
     return row_key(row["policy"], row["task"], row["condition"], row["trial"], row["seed"])
 
@@ -490,10 +494,13 @@ def plan_jobs(cells: list[Cell], policies: list[PolicySpec], trials: int, seed: 
 
 
 def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, workers: int,
-              out: Path, scenario_path=None, progress: bool = True, vlm_settings=None) -> SuiteRows:
+              out: Path, scenario_path=None, progress: bool = True, vlm_settings=None,
+              retry_errors: bool = False) -> SuiteRows:
     """Run every (policy, cell, trial) not already in `out`/results.jsonl; return all
-    the rows of this request. Raises EvalError on bad input before anything runs;
-    on KeyboardInterrupt it stops the workers, keeps every finished row and re-raises."""
+    the rows of this request. A trial that raised counts as finished (an error
+    row) unless `retry_errors`, which runs it again; its new row supersedes the
+    error row. Raises EvalError on bad input before anything runs; on
+    KeyboardInterrupt it stops the workers, keeps every finished row and re-raises."""
     from showharness_drake.paths import DEFAULT_SCENARIO
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks.spec import TASKS
@@ -538,7 +545,11 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
         run = _prepare_out(out, scenario_path, seed)
         finished = {}
         for row in read_results(out / RESULTS, repair=True):
-            finished.setdefault(_key_of(row), row)
+            key = _key_of(row)
+            if key not in finished or _is_error(finished[key]):
+                finished[key] = row
+        if retry_errors:
+            finished = {k: row for k, row in finished.items() if not _is_error(row)}
         jobs = plan_jobs(cells, specs, trials, seed, run["seed"])
         todo = [job for job in jobs if job.key not in finished]
         run["invocations"].append({
