@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import cv2
@@ -16,6 +17,7 @@ import pytest
 from showharness_drake.cli import main
 from showharness_drake.eval import (Cell, EvalError, read_results, run_suite, suite_cells, summary,
                                     trial_seed, write_report)
+from showharness_drake.eval.runner import parse_policy
 from showharness_drake.eval.suites import SUITES, check_condition
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.tasks.spec import TASKS
@@ -185,6 +187,26 @@ def test_retry_errors_runs_the_error_rows_again(tmp_path):
     later = run()
     assert later.ran == 0 and later[0]["reason"] == retried[0]["reason"]
     assert len(read_results(out / "results.jsonl")) == 2
+
+
+def test_policies_that_would_share_a_folder_are_refused_across_runs(tmp_path):
+    profile = (Path(__file__).parents[1] / "diagrams" / "backends" / "ollama.yaml").read_text()
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "b.yaml").write_text(profile)
+    (tmp_path / "a_b.yaml").write_text(profile)
+    nested, flat = f"vlm:{tmp_path}/a/b.yaml", f"vlm:{tmp_path}/a_b.yaml"
+    assert parse_policy(nested).slug == parse_policy(flat).slug
+    out = tmp_path / "run"
+    with pytest.raises(EvalError, match="share one episode folder"):
+        run_suite(CELLS, [nested, flat], 1, 0, 1, out, progress=False)
+    run_suite(CELLS, [UP], 1, 0, 1, out, progress=False)
+    # Let the earlier run have played `nested` (playing it for real needs a model server).
+    run_json = out / "run.json"
+    data = json.loads(run_json.read_text())
+    data["invocations"][0]["policies"] = [nested]
+    run_json.write_text(json.dumps(data))
+    with pytest.raises(EvalError, match="from an earlier run"):
+        run_suite(CELLS, [flat], 1, 0, 1, out, progress=False)
 
 
 def test_out_folder_and_input_checks(base_run, tmp_path):

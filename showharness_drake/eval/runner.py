@@ -543,6 +543,12 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
     with _Lock(out):
         # run.json is read and written under the lock: two runs never interleave.
         run = _prepare_out(out, scenario_path, seed)
+        earlier = {parse_policy(text).slug: text
+                   for inv in run["invocations"] for text in inv["policies"]}
+        for spec in specs:
+            if earlier.get(spec.slug, spec.text) != spec.text:
+                raise EvalError(f"policy {spec.text!r} would share episode folders with "
+                                f"{earlier[spec.slug]!r} from an earlier run in {out}; name them apart")
         finished = {}
         for row in read_results(out / RESULTS, repair=True):
             key = _key_of(row)
