@@ -15,6 +15,7 @@ import email.utils
 import json
 import os
 import random
+import threading
 import time
 import urllib.parse
 from typing import TYPE_CHECKING, Callable
@@ -159,12 +160,14 @@ class HTTPBackend(abc.ABC):
         self._api_key = self._resolve_key(api_key)
         self._owns_client = client is None
         self._client = client   # made on first use: replay never needs one
+        self._client_lock = threading.Lock()
 
     @property
     def client(self) -> httpx.Client:
-        if self._client is None:
-            self._client = httpx.Client(timeout=httpx.Timeout(self.profile.timeout_s))
-        return self._client
+        with self._client_lock:   # a backend may be shared by threads: one client
+            if self._client is None:
+                self._client = httpx.Client(timeout=httpx.Timeout(self.profile.timeout_s))
+            return self._client
 
     # -- key ---------------------------------------------------------------
 
