@@ -1,17 +1,20 @@
 """Closed-loop figures for issue 2: unit accuracy, oracle success and step
-count against the shortest sequence, and speed. Prints a report; asserts nothing.
+count against the shortest sequence, and speed on one core. Prints a report;
+asserts nothing.
 
-    python bench/bench_closed_loop.py [--seeds 20] [--out runs/bench]
+    python bench/bench_closed_loop.py [--seeds 20] [--out runs/bench] [--all-cores]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import tempfile
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -55,33 +58,56 @@ def oracle_suite(seeds: int, out: Path) -> None:
     scenario = load_scenario(DEFAULT_SCENARIO)
     task = get_task("block_to_plate")
     print(f"\n== oracle on block_to_plate, {seeds} seeds ==")
-    print(f"{'seed':>4s} {'ok':>3s} {'steps':>5s} {'shortest':>8s} {'ratio':>5s} "
-          f"{'sim s':>6s} {'wall s':>6s} {'x real':>6s} {'dec/s':>6s}")
-    results = []
+    print("'all': everything run_episode costs (building the diagram, the renderer's first")
+    print("frame, the loop, writing the PNGs and video); 'loop': the closed loop alone")
+    print("(AdvanceTo less the recorder's share): policy, interpreter, control, physics,")
+    print("both 256x256 views rendered at every decision.")
+    print(f"{'seed':>4s} {'ok':>3s} {'steps':>5s} {'shortest':>8s} {'ratio':>5s} {'sim s':>6s} "
+          f"{'all s':>6s} {'loop s':>6s} {'x real':>6s} {'(loop)':>6s} {'dec/s':>6s} {'(loop)':>6s}")
+    results, totals = [], []
     for seed in range(seeds):
+        start = time.perf_counter()
         r = run_episode(scenario, task, OraclePolicy(scenario.embodiment, task.goal), seed,
                         out / f"oracle_{seed:02d}")
+        total = time.perf_counter() - start  # with closing the video
+        loop = r.timing["loop"] - r.timing["recording"]
         results.append(r)
+        totals.append(total)
         print(f"{seed:4d} {'yes' if r.success else 'NO':>3s} {r.steps:5d} {r.shortest_steps:8d} "
-              f"{r.steps / r.shortest_steps:5.2f} {r.sim_time:6.1f} {r.wall_time:6.1f} "
-              f"{r.sim_time / r.wall_time:6.2f} {r.steps / r.wall_time:6.1f}"
+              f"{r.steps / r.shortest_steps:5.2f} {r.sim_time:6.1f} {total:6.2f} {loop:6.2f} "
+              f"{r.sim_time / total:6.2f} {r.sim_time / loop:6.2f} {r.steps / total:6.1f} "
+              f"{r.steps / loop:6.1f}"
               + ("" if r.success else f"  {r.reason}: {r.detail}"), flush=True)
     ok = sum(r.success for r in results)
     ratios = [r.steps / r.shortest_steps for r in results if r.success]
-    wall = [r.wall_time for r in results]
+    sim = sum(r.sim_time for r in results)
+    steps = sum(r.steps for r in results)
+    loop = sum(r.timing["loop"] - r.timing["recording"] for r in results)
+    mean = lambda key: statistics.mean(r.timing[key] for r in results)
     print(f"success {ok}/{seeds}; steps/shortest max {max(ratios):.2f} mean "
-          f"{statistics.mean(ratios):.2f}; wall per episode mean {statistics.mean(wall):.1f}s "
-          f"max {max(wall):.1f}s; real-time factor {sum(r.sim_time for r in results) / sum(wall):.2f}; "
-          f"decisions per wall second {sum(r.steps for r in results) / sum(wall):.1f}")
+          f"{statistics.mean(ratios):.2f}; wall per episode mean {statistics.mean(totals):.2f}s "
+          f"max {max(totals):.2f}s")
+    print(f"real-time factor: {sim / sum(totals):.2f} all in, {sim / loop:.2f} closed loop alone; "
+          f"decisions per wall second: {steps / sum(totals):.1f} all in, {steps / loop:.1f} loop")
+    print(f"one-off per episode (mean): build {mean('build'):.2f}s, renderer's first frame "
+          f"{mean('first_frame'):.2f}s, recording {mean('recording'):.2f}s in the loop + "
+          f"{statistics.mean(t - r.wall_time for t, r in zip(totals, results)):.2f}s closing")
 
 
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--out", help="keep the episode folders here")
+    parser.add_argument("--all-cores", action="store_true",
+                        help="do not pin the process (and the renderer's threads) to one core")
     args = parser.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, "
-          f"{__import__('os').cpu_count()} cores, Python {platform.python_version()}")
+    cores = "all cores"
+    if not args.all_cores:
+        core = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {core})
+        cores = f"pinned to core {core}"
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
+          f"({cores}), Python {platform.python_version()}, Drake {version('drake')}")
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.out) if args.out else Path(tmp)
         start = time.perf_counter()

@@ -29,7 +29,9 @@ directives:
         translation: [0.55, -0.12, 0.0001]
 
 plant_config:
-  time_step: 0.004
+  # A third of the decision check period (20 ms). 8 ms and up, a block resting
+  # on the plate (both compliant) chatters at ~3 cm/s and never counts as still.
+  time_step: 0.006666666666666667
   contact_model: hydroelastic_with_fallback
   discrete_contact_approximation: lagged
 

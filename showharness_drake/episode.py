@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.framework import DiagramBuilder
 
 from showharness_drake.agent.decision import DecisionSystem, EpisodeListener, EpisodeOutcome
 from showharness_drake.agent.policies import OraclePolicy, RandomPolicy, ScriptedPolicy
@@ -196,6 +196,10 @@ class EpisodeResult:
     policy_stats: dict | None = None
     final_state: dict | None = None    # ground truth at the end: poses and speeds
     out_dir: str | None = None
+    # Wall seconds of the parts of wall_time: "build" (diagram, context, Simulator
+    # initialization), "first_frame" (the renderer's start-up, paid before the
+    # loop), "loop" (AdvanceTo) and "recording" (the listener's share of the loop).
+    timing: dict | None = None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -225,6 +229,7 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
         listener = recorder
     elif progress is not None:
         listener = _ProgressOnly(progress)
+    timed = _TimedListener(listener) if listener is not None else None
     if hasattr(policy, "attach_logs"):  # model policies log every call and plan change
         policy.attach_logs(*((recorder.log_call, recorder.log_event) if recorder
                              else (_discard, _discard)))
@@ -232,7 +237,7 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
     start = time.perf_counter()
     result = None
     try:
-        harness = build_harness(scenario, task, policy, listener, meshcat=meshcat)
+        harness = build_harness(scenario, task, policy, timed, meshcat=meshcat)
         context = harness.diagram.CreateDefaultContext()
         station = harness.station
         plant_context = station.plant.GetMyMutableContextFromRoot(context)
@@ -246,17 +251,15 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
         simulator = Simulator(harness.diagram, context)
         if meshcat is not None:
             simulator.set_target_realtime_rate(1.0)
-
-        def stop_when_over(root_context):
-            if harness.decision.outcome(harness.decision.GetMyContextFromRoot(root_context)):
-                return EventStatus.ReachedTermination(harness.decision, "episode over")
-            return EventStatus.Succeeded()
-
-        simulator.set_monitor(stop_when_over)
         simulator.Initialize()
+        built = time.perf_counter()
+        _render_views(station, context)
+        looping = time.perf_counter()
         cfg = scenario.decision
         horizon = (cfg.max_steps + 1) * max(cfg.move_time_budget, cfg.gripper_time_budget) + 1.0
+        # The DecisionSystem's last update reports termination, which ends AdvanceTo.
         simulator.AdvanceTo(horizon)
+        looped = time.perf_counter()
         outcome: EpisodeOutcome | None = harness.decision.outcome(
             harness.decision.GetMyContextFromRoot(context))
         if outcome is None:
@@ -277,7 +280,9 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
             shortest_steps=getattr(policy, "shortest_steps", None),
             policy_stats=policy.stats() if hasattr(policy, "stats") else None,
             final_state=final_state,
-            out_dir=str(out_dir) if out_dir else None)
+            out_dir=str(out_dir) if out_dir else None,
+            timing={"build": built - start, "first_frame": looping - built,
+                    "loop": looped - looping, "recording": timed.seconds if timed else 0.0})
         return result
     except BaseException as e:
         if recorder is not None:
@@ -289,8 +294,41 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
             recorder.close(result.to_dict())
 
 
+def _render_views(station: SimStation, context) -> None:
+    """Render every camera once at the start state: the renderer's first frame
+    (VTK sets up its pipelines) is paid here, outside the loop, and the first
+    decision reuses the cached image."""
+    station_context = station.diagram.GetMyContextFromRoot(context)
+    for camera in station.camera_names:
+        station.diagram.GetOutputPort(ports.camera_port(camera)).Eval(station_context)
+
+
 def _discard(record) -> None:
     pass
+
+
+class _TimedListener(EpisodeListener):
+    """Forwards to `inner` and adds up the wall time spent there."""
+
+    def __init__(self, inner: EpisodeListener):
+        self._inner = inner
+        self.seconds = 0.0
+
+    def _timed(self, call, *args) -> None:
+        start = time.perf_counter()
+        try:
+            call(*args)
+        finally:
+            self.seconds += time.perf_counter() - start
+
+    def on_decision(self, record, frames) -> None:
+        self._timed(self._inner.on_decision, record, frames)
+
+    def on_step_end(self, record) -> None:
+        self._timed(self._inner.on_step_end, record)
+
+    def on_episode_end(self, outcome, frames) -> None:
+        self._timed(self._inner.on_episode_end, outcome, frames)
 
 
 class _ProgressOnly(EpisodeListener):

@@ -65,7 +65,8 @@ class ControllerConfig:
         default_factory=lambda: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0])
     joint_kd: list[float] = dataclasses.field(
         default_factory=lambda: [50.0, 50.0, 50.0, 50.0, 15.0, 12.0, 5.0])
-    # Gripper: width servo with a grasp force limit (N, per finger).
+    # Gripper: width servo with a grasp force limit (N, per finger), run as the
+    # plant's implicit PD actuators on the coupled fingers; gains are on the width.
     gripper_force_limit: float = 40.0
     gripper_kp: float = 800.0
     gripper_kd: float = 10.0

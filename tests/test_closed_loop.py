@@ -125,6 +125,21 @@ def test_oracle_plays_capability_tasks_with_their_step_and_rotations(scenario, t
         assert sum(r["kind"] == "rotate" for r in rows) >= 5
 
 
+def test_the_decision_system_ends_the_simulation_itself(scenario):
+    from pydrake.systems.analysis import Simulator, SimulatorStatus
+    from showharness_drake.episode import build_harness
+    task = get_task("block_to_plate")
+    harness = build_harness(scenario, task, ScriptedPolicy(["MV_UP", "DONE"]))
+    root = harness.diagram.CreateDefaultContext()
+    harness.station.set_arm_home(root, "franka")
+    simulator = Simulator(harness.diagram, root)
+    status = simulator.AdvanceTo(100.0)
+    assert status.reason() == SimulatorStatus.ReturnReason.kReachedTerminationCondition
+    context = harness.decision.GetMyContextFromRoot(simulator.get_context())
+    outcome = harness.decision.outcome(context)
+    assert outcome.reason == "done" and simulator.get_context().get_time() == outcome.time
+
+
 def test_same_seed_same_placement_and_same_oracle_units(scenario, tmp_path):
     task = get_task("tennis_ball_to_plate")
     runs = []

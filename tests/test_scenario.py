@@ -29,7 +29,7 @@ def _with(old, new):
     ("  - [0.0, 0.0, 1.0]", "  - [0.0, 0.0, 2.0]", "embodiment.semantic_to_motion"),
     ("  - [1.0, 0.0, 0.0]", "  - [0.0, 1.0, 0.0]", "embodiment.semantic_to_motion"),
     ("reference_view: agentview", "reference_view: top", "scenario.reference_view"),
-    ("  time_step: 0.004", "  time_stp: 0.004", "scenario.plant_config"),
+    ("  time_step:", "  time_stp:", "scenario.plant_config"),
     ("  width: 256", "  width: wide", "scenario.cameras"),
 ])
 def test_broken_scenarios_name_the_field(old, new, field):

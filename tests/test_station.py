@@ -74,5 +74,43 @@ def test_controllers_convert_to_autodiff_for_linearization(station):
     assert D.shape == (7, 14) and np.all(np.isfinite(D))
     # At the setpoint the torque is gravity compensation, and it stiffens against motion.
     assert np.all(np.diag(D[:, :7]) < 0)
-    gripper = station.diagram.GetSubsystemByName("franka.gripper_controller").ToAutoDiffXd()
-    assert gripper.num_output_ports() == 1
+
+
+def test_gripper_is_a_force_limited_servo_on_coupled_fingers(station):
+    cfg = station.scenario.controller
+    plant = station.plant
+    fingers = [plant.get_joint_actuator(i) for i in plant.GetJointActuatorIndices()
+               if plant.get_joint_actuator(i).joint().name() in station.arms["franka"].config.finger_joints]
+    assert len(fingers) == 2
+    for actuator in fingers:
+        assert actuator.has_controller() and actuator.effort_limit() == cfg.gripper_force_limit
+    assert plant.num_constraints() == 1  # the finger coupler
+    # Closing on nothing: the fingers meet symmetrically and the width reaches zero.
+    d = station.diagram
+    ctx = d.CreateDefaultContext()
+    station.set_arm_home(ctx, "franka")
+    d.GetInputPort("franka.ee_pose_command").FixValue(
+        ctx, d.GetOutputPort("franka.ee_pose_measured").Eval(ctx))
+    d.GetInputPort("franka.gripper_command").FixValue(ctx, [0.0])
+    Simulator(d, ctx).AdvanceTo(0.5)
+    q = plant.GetPositions(station.plant_context(ctx))[station.arms["franka"].finger_q_indices]
+    assert q[0] == pytest.approx(q[1], abs=1e-6)
+    assert d.GetOutputPort("franka.gripper_width_measured").Eval(ctx)[0] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_cameras_have_their_own_scene_graph_that_follows_the_plant(station):
+    from showharness_drake.station.sim_station import RENDERER_NAME
+    # The plant's scene graph, updated every step for contact, moves no visuals.
+    assert not station.scene_graph.HasRenderer(RENDERER_NAME)
+    assert station.render_scene_graph.HasRenderer(RENDERER_NAME)
+    d = station.diagram
+    ctx = d.CreateDefaultContext()
+    station.set_arm_home(ctx, "franka")
+    wrist = d.GetOutputPort("wrist.rgb_image")
+    before = wrist.Eval(ctx).data.copy()
+    pc = station.plant_context(ctx)
+    q = station.plant.GetPositions(pc)
+    q[station.arms["franka"].arm_q_indices[0]] += 0.4  # swing the base joint
+    station.plant.SetPositions(pc, q)
+    assert np.abs(wrist.Eval(ctx).data.astype(int) - before).mean() > 5, \
+        "the wrist camera moves with the hand"

@@ -237,7 +237,7 @@ class DecisionSystem(LeafSystem):
             self._listener.on_episode_end(outcome, self._read_frames(context))
             state_out.get_mutable_abstract_state(self._state_index).set_value(
                 dataclasses.replace(state, history=history, in_flight=None, outcome=outcome))
-            return EventStatus.Succeeded()
+            return self._over(outcome)
 
         frames = self._read_frames(context)
         queue, step, info = state.queue, state.queue_step, {}
@@ -256,7 +256,7 @@ class DecisionSystem(LeafSystem):
                 state_out.get_mutable_abstract_state(self._state_index).set_value(
                     dataclasses.replace(state, history=history, in_flight=None, outcome=outcome,
                                         queue=()))
-                return EventStatus.Succeeded()
+                return self._over(outcome)
             wall = time.perf_counter() - start
             queue, step = decision.actions, self._spec.step_for(decision.step)
             source, reasoning, info = "policy", decision.reasoning, decision.info
@@ -273,6 +273,11 @@ class DecisionSystem(LeafSystem):
             seq=seq, command=ActionCommand(seq, action, step_value), issued_time=t,
             in_flight=record, queue=queue, queue_step=step, history=history, outcome=None))
         return EventStatus.Succeeded()
+
+    def _over(self, outcome: EpisodeOutcome) -> EventStatus:
+        # The Simulator applies this update and returns from AdvanceTo: no
+        # per-step monitor needed to notice the end.
+        return EventStatus.ReachedTermination(self, f"episode over: {outcome.reason}")
 
     def _check_end(self, context, state: _State, history) -> EpisodeOutcome | None:
         t = context.get_time()

@@ -12,22 +12,24 @@ import dataclasses
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import MakeRenderEngineVtk, MeshcatVisualizer, SceneGraph
+from pydrake.geometry import (
+    FramePoseVector, GeometryFrame, GeometryInstance, MakeRenderEngineVtk, MeshcatVisualizer,
+    PerceptionProperties, Role, SceneGraph)
 from pydrake.math import RigidTransform
 from pydrake.multibody.inverse_kinematics import (
     DifferentialInverseKinematicsIntegrator, DifferentialInverseKinematicsParameters)
 from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
-from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
+from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, PdControllerGains
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import MatrixGain, Multiplexer
+from pydrake.systems.primitives import MatrixGain
 from pydrake.systems.sensors import RgbdSensor
 
 from showharness_drake.paths import MODELS_DIR
 from showharness_drake.scenario import ArmConfig, Scenario
 from showharness_drake.station import ports
 from showharness_drake.station.controllers import (
-    CartesianImpedanceController, GripperWidthController, JointPdController)
+    CartesianImpedanceController, JointPdController)
 
 RENDERER_NAME = "default"
 
@@ -95,7 +97,10 @@ class PoseToVector(LeafSystem):
     def __init__(self):
         super().__init__()
         self.DeclareAbstractInputPort("pose", AbstractValue.Make(RigidTransform()))
-        self.DeclareVectorOutputPort("vector", BasicVector(7), self._calc)
+        # Only the input: the default (all sources, time included) would
+        # recompute it at every plant step.
+        self.DeclareVectorOutputPort("vector", BasicVector(7), self._calc,
+                                     prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def _calc(self, context, output):
         X = self.get_input_port(0).Eval(context)
@@ -117,6 +122,25 @@ class FramePoseOutput(LeafSystem):
     def _calc(self, context, output):
         poses = self.get_input_port(0).Eval(context)
         output.set_value(poses[int(self._body_index)] @ self._X_BF)
+
+
+class PoseMirror(LeafSystem):
+    """The plant's frame poses, re-keyed to the frame ids of the render scene graph."""
+
+    def __init__(self, frame_map: dict):
+        super().__init__()
+        self._frame_map = dict(frame_map)
+        self.DeclareAbstractInputPort("plant_poses", AbstractValue.Make(FramePoseVector()))
+        self.DeclareAbstractOutputPort(
+            "render_poses", lambda: AbstractValue.Make(FramePoseVector()), self._calc,
+            prerequisites_of_calc={self.all_input_ports_ticket()})
+
+    def _calc(self, context, output):
+        poses = self.get_input_port(0).Eval(context)
+        mirrored = output.get_mutable_value()
+        mirrored.clear()
+        for plant_id, render_id in self._frame_map.items():
+            mirrored.set_value(render_id, poses.value(plant_id))
 
 
 class WrenchEstimator(LeafSystem):
@@ -159,6 +183,7 @@ class SimStation:
     diagram: Diagram
     plant: MultibodyPlant
     scene_graph: SceneGraph
+    render_scene_graph: SceneGraph
     scenario: Scenario
     arms: dict[str, ArmHandles]
     camera_names: list[str]
@@ -193,14 +218,17 @@ def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
                                make_parser(plant))
     except Exception as e:
         raise StationBuildError(f"scenario.directives: {e}") from None
+    for arm in scenario.arms:
+        _couple_fingers(plant, scenario, arm)
     plant.Finalize()
-    scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(scenario.render_engine))
+    render_scene_graph, frame_map = _add_render_scene_graph(builder, plant, scene_graph)
+    render_scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(scenario.render_engine))
 
     arms = {}
     for arm in scenario.arms:
         arms[arm.name] = _add_arm(builder, scenario, plant, arm)
     for camera in scenario.cameras:
-        _add_camera(builder, plant, scene_graph, camera)
+        _add_camera(builder, plant, render_scene_graph, frame_map, camera)
 
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
     builder.ExportOutput(plant.get_body_spatial_velocities_output_port(), "body_spatial_velocities")
@@ -211,10 +239,33 @@ def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
 
     diagram = builder.Build()
     diagram.set_name("sim_station")
-    station = SimStation(diagram, plant, scene_graph, scenario, arms,
+    station = SimStation(diagram, plant, scene_graph, render_scene_graph, scenario, arms,
                          [c.name for c in scenario.cameras])
     ports.check_station_ports(diagram, list(arms), station.camera_names, hardware=False)
     return station
+
+
+def _couple_fingers(plant: MultibodyPlant, scenario: Scenario, arm: ArmConfig) -> None:
+    """The gripper as the plant's own implicit PD actuators: width w = q1 + q2
+    servoed with force kp (w_d - w) - kd dw/dt per finger, saturated at the grasp
+    force limit, and the fingers coupled (q1 = q2) as the Franka hand's
+    mechanism couples them, so closing on an off-centre object centres it.
+    Implicit in the contact solver, it stays stable at plant steps where an
+    explicit servo this stiff rings."""
+    try:
+        instance = plant.GetModelInstanceByName(arm.model_instance)
+        first, second = (plant.GetJointByName(j, instance) for j in arm.finger_joints)
+    except (RuntimeError, ValueError) as e:
+        raise StationBuildError(f"arm {arm.name!r} fingers: {e}") from None
+    plant.AddCouplerConstraint(first, second, gear_ratio=1.0)
+    cfg = scenario.controller
+    # Per finger, q_i = w / 2: gains on the width double on each finger.
+    gains = PdControllerGains(p=2 * cfg.gripper_kp, d=2 * cfg.gripper_kd)
+    for index in plant.GetJointActuatorIndices():  # per-instance lists need Finalize
+        actuator = plant.get_joint_actuator(index)
+        if actuator.model_instance() == instance and actuator.joint().name() in arm.finger_joints:
+            actuator.set_controller_gains(gains)
+            actuator.set_effort_limit(cfg.gripper_force_limit)
 
 
 def _position_indices(plant, instance, joint_names) -> list[int]:
@@ -283,32 +334,28 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
         builder.ExportInput(ik.GetInputPort("X_AE_desired"), ports.arm_port(name, "ee_pose_command"))
     builder.Connect(arm_state.get_output_port(), controller.GetInputPort("arm_state"))
 
-    gripper = builder.AddNamedSystem(f"{name}.gripper_controller", GripperWidthController(
-        cfg.gripper_kp, cfg.gripper_kd, cfg.gripper_force_limit))
-    builder.Connect(finger_state.get_output_port(), gripper.GetInputPort("finger_state"))
-    builder.ExportInput(gripper.GetInputPort("width_desired"),
-                        ports.arm_port(name, "gripper_command"))
-
-    # [arm torques; finger forces] -> the instance's actuation vector, whose
-    # order is the actuators' order in the model file.
-    joint_order = arm.arm_joints + arm.finger_joints
-    nu = plant.num_actuated_dofs(instance)
-    B = np.zeros((nu, len(joint_order)))
-    actuator_row = {}
-    row = 0
-    for index in plant.GetJointActuatorIndices(instance):
-        actuator_row[plant.get_joint_actuator(index).joint().name()] = row
-        row += 1
-    for col, joint in enumerate(joint_order):
+    # Rows of the instance's actuators (actuation and desired-state order).
+    actuator_row = {plant.get_joint_actuator(index).joint().name(): row
+                    for row, index in enumerate(plant.GetJointActuatorIndices(instance))}
+    for joint in arm.arm_joints + arm.finger_joints:
         if joint not in actuator_row:
             raise StationBuildError(f"arm {name!r}: joint {joint!r} has no actuator")
+    nu = len(actuator_row)
+    # Arm torques -> the actuation vector; the fingers' PD actuators get no feedforward.
+    B = np.zeros((nu, len(arm.arm_joints)))
+    for col, joint in enumerate(arm.arm_joints):
         B[actuator_row[joint], col] = 1.0
-    mux = builder.AddNamedSystem(f"{name}.actuation_mux", Multiplexer([len(arm.arm_joints), 2]))
     to_actuation = builder.AddNamedSystem(f"{name}.actuation", MatrixGain(B))
-    builder.Connect(controller.GetOutputPort("arm_torque"), mux.get_input_port(0))
-    builder.Connect(gripper.GetOutputPort("finger_force"), mux.get_input_port(1))
-    builder.Connect(mux.get_output_port(), to_actuation.get_input_port())
+    builder.Connect(controller.GetOutputPort("arm_torque"), to_actuation.get_input_port())
     builder.Connect(to_actuation.get_output_port(), plant.get_actuation_input_port(instance))
+    # Width command -> desired state [q_d; v_d = 0]: each finger at half the width.
+    # Only the fingers' entries are read (the arm's actuators have no PD gains).
+    D = np.zeros((2 * nu, 1))
+    for joint in arm.finger_joints:
+        D[actuator_row[joint], 0] = 0.5
+    gripper = builder.AddNamedSystem(f"{name}.gripper_setpoint", MatrixGain(D))
+    builder.Connect(gripper.get_output_port(), plant.get_desired_state_input_port(instance))
+    builder.ExportInput(gripper.get_input_port(), ports.arm_port(name, "gripper_command"))
 
     # Measured signals.
     tcp = plant.GetFrameByName(tool, instance)
@@ -336,7 +383,40 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
     return ArmHandles(arm, instance, control_plant, arm_q, finger_q)
 
 
-def _add_camera(builder, plant, scene_graph, config) -> None:
+def _add_render_scene_graph(builder, plant, scene_graph):
+    """A second SceneGraph with only the perception geometry, for the cameras.
+
+    A SceneGraph with a render engine moves every visual in the engine each
+    time its poses update, and the plant's scene graph updates at every step
+    for contact: with VTK that was a quarter of a 4 ms step. This one updates
+    only when a camera renders. Returns it and plant frame id -> its frame id."""
+    render_sg = builder.AddNamedSystem("render_scene_graph", SceneGraph())
+    source = render_sg.RegisterSource("station_visuals")
+    inspector = scene_graph.model_inspector()
+    world = inspector.world_frame_id()
+    frame_map = {world: world}
+    for index in range(1, plant.num_bodies()):
+        frame = plant.GetBodyFrameIdIfExists(BodyIndex(index))
+        if frame is not None and frame not in frame_map:
+            frame_map[frame] = render_sg.RegisterFrame(source, GeometryFrame(inspector.GetName(frame)))
+    for geometry in inspector.GetAllGeometryIds(Role.kPerception):
+        instance = GeometryInstance(inspector.GetPoseInFrame(geometry),
+                                    inspector.GetShape(geometry), inspector.GetName(geometry))
+        instance.set_perception_properties(
+            PerceptionProperties(inspector.GetPerceptionProperties(geometry)))
+        frame = inspector.GetFrameId(geometry)
+        if frame == world:
+            render_sg.RegisterAnchoredGeometry(source, instance)
+        else:
+            render_sg.RegisterGeometry(source, frame_map[frame], instance)
+    mirror = builder.AddNamedSystem("render_poses", PoseMirror(
+        {plant_id: render_id for plant_id, render_id in frame_map.items() if plant_id != world}))
+    builder.Connect(plant.get_geometry_pose_output_port(), mirror.get_input_port())
+    builder.Connect(mirror.get_output_port(), render_sg.get_source_pose_port(source))
+    return render_sg, frame_map
+
+
+def _add_camera(builder, plant, render_scene_graph, frame_map, config) -> None:
     color, depth = config.MakeCameras()
     base = config.X_PB.base_frame or "world"
     try:
@@ -345,8 +425,8 @@ def _add_camera(builder, plant, scene_graph, config) -> None:
         raise StationBuildError(f"camera {config.name!r}: base_frame {base!r}: {e}") from None
     X_BodyCamera = frame.GetFixedPoseInBodyFrame() @ config.X_PB.GetDeterministicValue()
     sensor = builder.AddNamedSystem(config.name, RgbdSensor(
-        plant.GetBodyFrameIdOrThrow(frame.body().index()), X_BodyCamera, color, depth))
-    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+        frame_map[plant.GetBodyFrameIdOrThrow(frame.body().index())], X_BodyCamera, color, depth))
+    builder.Connect(render_scene_graph.get_query_output_port(), sensor.query_object_input_port())
     builder.ExportOutput(sensor.color_image_output_port(), ports.camera_port(config.name))
 
 

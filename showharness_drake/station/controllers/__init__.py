@@ -1,4 +1,5 @@
-"""Arm and gripper controllers for the simulated station.
+"""Arm controllers for the simulated station (the gripper is the plant's own PD
+actuators, see sim_station).
 
 Each is a Drake LeafSystem templated on the scalar type (@TemplateSystem), so
 the closed loop can be linearized with AutoDiffXd for analysis.
@@ -6,13 +7,10 @@ the closed loop can be linearized with AutoDiffXd for analysis.
 
 from showharness_drake.station.controllers.cartesian_impedance import (
     CartesianImpedanceController, CartesianImpedanceController_)
-from showharness_drake.station.controllers.gripper import (
-    GripperWidthController, GripperWidthController_)
 from showharness_drake.station.controllers.joint_pd import (
     JointPdController, JointPdController_)
 
 __all__ = [
     "CartesianImpedanceController", "CartesianImpedanceController_",
-    "GripperWidthController", "GripperWidthController_",
     "JointPdController", "JointPdController_",
 ]

@@ -61,6 +61,7 @@ def CartesianImpedanceController_(T):
             self._home = np.asarray(home, dtype=float)
             n = plant.num_positions()
             self._n = n
+            self._origin = np.zeros(3)
             wt, wr, zeta = (config.translational_frequency, config.rotational_frequency,
                             config.damping_ratio)
             self._kp = np.array([wr**2] * 3 + [wt**2] * 3)
@@ -82,23 +83,21 @@ def CartesianImpedanceController_(T):
             world = plant.world_frame()
             X = self._frame.CalcPoseInWorld(ctx)
             J = plant.CalcJacobianSpatialVelocity(
-                ctx, JacobianWrtVariable.kV, self._frame, np.zeros(3), world, world)
+                ctx, JacobianWrtVariable.kV, self._frame, self._origin, world, world)
             M = plant.CalcMassMatrix(ctx)
             tau_g = plant.CalcGravityGeneralizedForces(ctx)
 
             q_actual = X.rotation().ToQuaternion().wxyz()
             e = np.concatenate([quaternion_error(pose[:4], q_actual),
                                 pose[4:] - X.translation()])
-            V = J @ v
-            M_inv = inv(M)
-            Lambda = inv(J @ M_inv @ J.T)
-            wrench = Lambda @ (self._kp * e - self._kd * V)
-            # Dynamically consistent null space: J_bar = M^-1 J^T Lambda.
-            J_bar = M_inv @ J.T @ Lambda
-            N_T = np.eye(n) - J.T @ J_bar.T
-            tau_null = N_T @ (self._config.nullspace_stiffness * (self._home - q)
-                              - self._config.nullspace_damping * v)
-            output.SetFromVector(J.T @ wrench - tau_g + tau_null)
+            JM_inv = J @ inv(M)
+            Lambda = inv(JM_inv @ J.T)
+            tau_0 = (self._config.nullspace_stiffness * (self._home - q)
+                     - self._config.nullspace_damping * v)
+            # J^T Lambda (Kp e - Kd V) + N^T tau_0 with the dynamically consistent
+            # null-space projector N^T = I - J^T Lambda J M^-1, in fewer products.
+            wrench = Lambda @ (self._kp * e - self._kd * (J @ v) - JM_inv @ tau_0)
+            output.SetFromVector(J.T @ wrench + tau_0 - tau_g)
 
     return Impl
 
