@@ -2,7 +2,8 @@
 
 A task names the models it needs, how to place them (a seeded sampler), the
 instruction a policy is given, a success predicate over simulator ground
-truth, a step cap, and the pick-and-place goal an oracle can play.
+truth, a step cap, and the pick-and-place goal an oracle can play, or for
+multi-object tasks a plan that names the next goal from the scene.
 """
 
 from __future__ import annotations
@@ -233,17 +234,16 @@ HELD_OUT_OBJECTS = ("teddy_bear", "chess_piece")
 # -- Sec. 5.3 capability scenarios ------------------------------------------------------
 FINE_STEP = {"fine_step": 0.01, "coarse_step": 0.02}
 PEG_INSERT_DEPTH = 0.02     # peg bottom at least this far below the base's top face
-PEG_PLAY = 0.008            # per axis, hole half-width less the peg radius
-PEG_BASE_TOP = 0.04
 
 
 def peg_inserted(state: WorldState, peg: ObjectInfo, base: ReceptacleInfo) -> bool:
-    """The peg stands in the hole, upright, at least PEG_INSERT_DEPTH deep, at rest."""
+    """The peg stands in the hole (within its play per axis, `base.radius`),
+    upright, at least PEG_INSERT_DEPTH deep, at rest; gripper clear."""
     X_peg, X_base = state.poses[peg.body], state.poses[base.body]
     bottom = X_base.inverse() @ X_peg.translation()   # the peg's frame is its bottom centre
     upright = X_peg.rotation().matrix()[2, 2] >= np.cos(np.radians(15))
-    inside = max(abs(bottom[0]), abs(bottom[1])) <= PEG_PLAY + 0.002
-    deep = PEG_BASE_TOP - bottom[2] >= PEG_INSERT_DEPTH
+    inside = max(abs(bottom[0]), abs(bottom[1])) <= base.radius + 0.002
+    deep = base.top - bottom[2] >= PEG_INSERT_DEPTH
     return (upright and inside and deep and state.speeds[peg.body] <= 0.03
             and gripper_released_and_clear(state, peg))
 
