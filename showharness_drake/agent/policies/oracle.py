@@ -12,8 +12,8 @@ Sideways moves stay above everything else standing on the table (the goal's
 obstacles). Coarse steps while far, fine steps for the last cell: adaptive
 step falls out of the shortest sequence. It re-plans from the current
 setpoint and object poses at every decision, so an object that moved is
-followed, and an empty grasp (fingers closed on nothing) is reopened and
-retried.
+followed, and an empty grasp (fingers closed on nothing) or an object that
+slipped out of the hand on the way is reopened and retried.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ PLACE_CLEARANCE = 0.01       # held object's bottom above the support surface at
 PLACE_SLACK = 0.004          # ... give or take this much
 CLEAR_HEIGHT = 0.016         # tool centre above the released object top (success wants 0.015)
 EMPTY_GRASP_WIDTH = 0.01     # fingers closed this far: nothing between them
+DROP_DISTANCE = 0.03         # held object this far from where it sat in the hand: dropped
 MAX_GRASP_ATTEMPTS = 3
 MAX_GOALS = 20               # a plan longer than this is a bug in the plan
 
@@ -95,6 +96,7 @@ class OraclePolicy:
         self._hold_offset = None     # tool-centre height above the held object's bottom
         self._held_xy = np.zeros(2)  # held object's centre minus the setpoint, horizontally
         self._placed_top = None      # where the released object's top comes to rest
+        self._in_hand = None         # held object's centre minus the measured tool centre
 
     # -- lattice helpers ---------------------------------------------------------------
     def _cell(self, x_motion) -> tuple[int, int, int]:
@@ -203,12 +205,21 @@ class OraclePolicy:
                 return Decision((single(Unit.RELEASE),), "fine", "empty grasp: reopen and retry")
             centre = poses[g.object_body] @ np.asarray(g.object_centre, dtype=float)
             self._hold_offset = setpoint.translation()[2] - (centre[2] - g.object_half_height)
+            self._in_hand = centre - obs.proprio.ee_pose.translation()
             if g.align_held_object:
                 self._held_xy = centre[:2] - setpoint.translation()[:2]
             self._phase = "transport"
             grasp, approach_guard, place, carry_guard = self._targets(
                 g, poses, self._hold_offset, self._held_xy)
         if self._phase == "transport":
+            centre = poses[g.object_body] @ np.asarray(g.object_centre, dtype=float)
+            slip = centre - obs.proprio.ee_pose.translation() - self._in_hand
+            if np.linalg.norm(slip) > DROP_DISTANCE:
+                self._attempts += 1
+                self._gave_up = self._attempts >= MAX_GRASP_ATTEMPTS
+                self._phase = "approach"
+                self._hold_offset, self._held_xy = None, np.zeros(2)
+                return Decision((single(Unit.RELEASE),), "fine", "the object slipped out: go back for it")
             move = next_move(p, place, carry_guard, self._inside_workspace, self._composites)
             if move is None:
                 self._phase = "released"
