@@ -3,6 +3,7 @@ count against the shortest sequence, and speed on one core. Prints a report;
 asserts nothing.
 
     python bench/bench_closed_loop.py [--seeds 20] [--out runs/bench] [--all-cores]
+                                      [--scenario diagrams/franka_sim.yaml]
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ def rows_of(folder: Path):
     return [json.loads(line) for line in (folder / "steps.jsonl").read_text().splitlines()]
 
 
-def unit_accuracy(out: Path) -> None:
-    scenario = load_scenario(DEFAULT_SCENARIO)
+def unit_accuracy(scenario_path: Path, out: Path) -> None:
+    scenario = load_scenario(scenario_path)
     moves = ["MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN"]
     rotations = ["ROTATE_CW", "ROTATE_CCW", "ROTATE_CW:x", "ROTATE_CCW:y"]
     print("\n== one unit (fine step 2 cm, rotation 15 deg), Cartesian impedance ==")
@@ -54,8 +55,8 @@ def unit_accuracy(out: Path) -> None:
         print(f"{r['token']:12s} {angle:8.2f} deg {shift * 1000:11.2f} {r['settle_time']:10.2f}")
 
 
-def oracle_suite(seeds: int, out: Path) -> None:
-    scenario = load_scenario(DEFAULT_SCENARIO)
+def oracle_suite(scenario_path: Path, seeds: int, out: Path) -> None:
+    scenario = load_scenario(scenario_path)
     task = get_task("block_to_plate")
     print(f"\n== oracle on block_to_plate, {seeds} seeds ==")
     print("'all': everything run_episode costs (building the diagram, the renderer's first")
@@ -98,6 +99,7 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--out", help="keep the episode folders here")
+    parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario YAML")
     parser.add_argument("--all-cores", action="store_true",
                         help="do not pin the process (and the renderer's threads) to one core")
     args = parser.parse_args()
@@ -111,8 +113,9 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.out) if args.out else Path(tmp)
         start = time.perf_counter()
-        unit_accuracy(out)
-        oracle_suite(args.seeds, out)
+        print(f"scenario: {args.scenario}")
+        unit_accuracy(args.scenario, out)
+        oracle_suite(args.scenario, args.seeds, out)
         print(f"\nbenchmark wall time {time.perf_counter() - start:.0f}s")
 
 

@@ -16,6 +16,8 @@ lie inside the geometry and the tensors are positive definite.
 
 import math
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
@@ -24,6 +26,9 @@ from pydrake.multibody.tree import SpatialInertia
 PI = math.pi
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(os.path.dirname(HERE), "panda_arm_hand.sdf")
+MESHES = Path(os.path.dirname(HERE)) / "meshes"
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(HERE)), "tools"))
+import lowpoly  # noqa: E402  (models/tools, shared with the object generator)
 
 WHITE = (0.92, 0.92, 0.92, 1.0)
 DARK = (0.15, 0.15, 0.15, 1.0)
@@ -273,6 +278,18 @@ def pose_str(X):
     return vec(list(X.translation()) + list(rpy))
 
 
+def visual_geom_str(p):
+    """Round visuals as low-polygon meshes: the renderer's own capsules and
+    spheres are several times the triangles, and the cost of every frame."""
+    if p["kind"] == "capsule":
+        return f"<mesh><uri>meshes/{lowpoly.capsule(MESHES, p['r'], p['L'])}</uri></mesh>"
+    if p["kind"] == "sphere":
+        return f"<mesh><uri>meshes/{lowpoly.ellipsoid(MESHES, *[p['r']] * 3)}</uri></mesh>"
+    if p["kind"] == "cylinder":
+        return f"<mesh><uri>meshes/{lowpoly.cylinder(MESHES, p['r'], p['L'])}</uri></mesh>"
+    return geom_str(p)
+
+
 def geom_str(p):
     if p["kind"] == "cylinder":
         return (f"<cylinder><radius>{fmt(p['r'])}</radius>"
@@ -315,7 +332,7 @@ def link_xml(name, spec, pose_rel):
         vname = p.get("name") or f"v{k}"
         out.append(f'      <visual name="{vname}_visual">')
         out.append(f"        <pose>{pose_str(p['X'])}</pose>")
-        out.append(f"        <geometry>{geom_str(p)}</geometry>")
+        out.append(f"        <geometry>{visual_geom_str(p)}</geometry>")
         out.append(f"        <material><diffuse>{vec(p['color'])}</diffuse>"
                    f"</material>")
         out.append("      </visual>")

@@ -23,6 +23,7 @@ tetrahedron near the table costs time at every step).
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,8 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.tree import SpatialInertia
 
 OUT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(OUT.parent / "tools"))
+import lowpoly  # noqa: E402  (models/tools, shared with the arm generator)
 
 
 # ---------------------------------------------------------------------------
@@ -57,10 +60,21 @@ def pose_xml(xyz, rpy=(0, 0, 0)):
             + "</pose>")
 
 
+def visual_geom_xml(kind, dims):
+    """Round visuals as low-polygon meshes (the renderer's own are several
+    times the triangles); collision geometry stays primitive."""
+    if kind == "capsule":
+        return f"<mesh><uri>meshes/{lowpoly.capsule(OUT / 'meshes', *dims)}</uri></mesh>"
+    if kind in ("sphere", "ellipsoid"):
+        radii = dims * 3 if kind == "sphere" else dims
+        return f"<mesh><uri>meshes/{lowpoly.ellipsoid(OUT / 'meshes', *radii)}</uri></mesh>"
+    return geom_xml(kind, dims)
+
+
 def visual(name, kind, dims, xyz, rgba, rpy=(0, 0, 0)):
     return (f'      <visual name="{name}_visual">\n'
             f"        {pose_xml(xyz, rpy)}\n"
-            f"        <geometry>{geom_xml(kind, dims)}</geometry>\n"
+            f"        <geometry>{visual_geom_xml(kind, dims)}</geometry>\n"
             f"        <material><diffuse>{' '.join(f'{c:.3g}' for c in rgba)}"
             f"</diffuse></material>\n"
             f"      </visual>\n")
