@@ -41,6 +41,10 @@ class PickPlaceGoal:
     # (body, height of its top above its frame origin): sideways moves keep
     # the fingertips, and any load, above these.
     obstacles: tuple[tuple[str, float], ...] = ()
+    # None: let go with the held object's bottom about 1 cm above the support
+    # surface. Given: set it down, letting go at the first lattice height
+    # below this clearance (the hand presses a few mm): a peg must not drop.
+    place_clearance: float | None = None
 
     def spot(self, poses: dict[str, RigidTransform]) -> np.ndarray:
         """Where the object goes: world (x, y) and the support surface's height."""
@@ -166,7 +170,8 @@ PLACEMENT_REGION = PlacementRegion(np.array([0.40, -0.22]), np.array([0.65, 0.22
 
 
 def goal_for(obj: ObjectInfo, target: ReceptacleInfo | None, *, spot=(0.0, 0.0),
-             align_held_object: bool = False, obstacles=()) -> PickPlaceGoal:
+             align_held_object: bool = False, obstacles=(),
+             place_clearance: float | None = None) -> PickPlaceGoal:
     """Put `obj` at `spot` on `target` (or on the table, spot in the world);
     `obstacles` are the other objects and receptacles standing around."""
     return PickPlaceGoal(
@@ -176,7 +181,7 @@ def goal_for(obj: ObjectInfo, target: ReceptacleInfo | None, *, spot=(0.0, 0.0),
         target_surface=target.surface if target else 0.0, target_rim=target.rim if target else 0.0,
         grasp_axis=obj.grasp_axis, grasp_symmetry_deg=obj.grasp_symmetry_deg,
         target_offset=tuple(map(float, spot)), align_held_object=align_held_object,
-        obstacles=tuple((o.body, o.top) for o in obstacles))
+        obstacles=tuple((o.body, o.top) for o in obstacles), place_clearance=place_clearance)
 
 
 def resting_pose(obj: ObjectInfo, xy, yaw: float = 0.0, support: float = 0.0) -> RigidTransform:
@@ -189,6 +194,7 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False,
                     name: str | None = None, instruction: str | None = None,
                     yaw_deg: float | None = None, embodiment_overrides: dict | None = None,
                     max_steps: int | None = None, align_held_object: bool = False,
+                    place_clearance: float | None = None,
                     success: Callable[[WorldState], bool] | None = None,
                     needs_rotation: bool = False) -> TaskSpec:
     """Put `obj_name` on or in `receptacle_name`. `yaw_deg` fixes the object's
@@ -220,7 +226,8 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False,
         models={obj.name: obj.file, rec.name: rec.file},
         bodies=(obj.body, rec.body), sample_placement=placement,
         success=success or resting_on_it,
-        goal=goal_for(obj, rec, align_held_object=align_held_object),
+        goal=goal_for(obj, rec, align_held_object=align_held_object,
+                      place_clearance=place_clearance),
         held_out=held_out, embodiment_overrides=dict(embodiment_overrides or {}),
         max_steps=max_steps, needs_rotation=needs_rotation)
 
@@ -433,8 +440,10 @@ def _registry() -> dict[str, TaskSpec]:
     tasks["peg_insertion"] = pick_place_task(
         "peg", "peg_base", name="peg_insertion",
         instruction="Pick up the peg and insert it into the hole in the wooden base.",
+        # Let go of the peg only just above the hole's floor: dropped from
+        # a centimetre near a wall, it lands leaning in the 8 mm of play.
         embodiment_overrides=FINE_STEP, max_steps=80, align_held_object=True,
-        success=lambda state: peg_inserted(state, peg, base))
+        place_clearance=0.004, success=lambda state: peg_inserted(state, peg, base))
     # The carrot lies at 0, 45 or 90 degrees to the open fingers: the last two
     # need ROTATE units before the grasp.
     for angle in (0, 45, 90):

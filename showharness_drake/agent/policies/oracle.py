@@ -131,8 +131,11 @@ class OraclePolicy:
         place_cell = list(self._cell([spot[0] - held_xy[0], spot[1] - held_xy[1], 0.0]))
         # (The slack keeps a millimetre of tracking error in the measured hold
         # from moving the release a whole cell up.)
-        place_cell[2] = min(self._cell_up(spot[2] + PLACE_CLEARANCE + hold - PLACE_SLACK),
-                            carry_guard)
+        if g.place_clearance is None:
+            place_cell[2] = self._cell_up(spot[2] + PLACE_CLEARANCE + hold - PLACE_SLACK)
+        else:   # set it down: the lattice height at or just below, pressing a little
+            place_cell[2] = self._cell_up(spot[2] + g.place_clearance + hold) - 1
+        place_cell[2] = min(place_cell[2], carry_guard)
         return tuple(grasp_cell), approach_guard, tuple(place_cell), carry_guard
 
     def _yaw_units(self, g: PickPlaceGoal, poses, hand: RotationMatrix) -> int:
