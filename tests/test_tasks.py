@@ -99,7 +99,8 @@ def test_peg_counts_only_when_inserted_deep_and_upright():
     assert not ok(in_hole(z=0.04))                                # standing on the top face
     assert not ok(in_hole(z=0.025))                               # only 1.5 cm in
     assert not ok(in_hole(xy=(0.03, 0.0), z=0.04))                # beside the hole
-    assert not ok(in_hole(rpy=(0.5, 0, 0)))                       # leaning
+    assert ok(in_hole(rpy=(0.35, 0, 0)))                          # seated, leaning on the rim
+    assert not ok(in_hole(rpy=(0.7, 0, 0)))                       # tipped further than the hole allows
     assert not ok(in_hole(), width=0.02)                          # still held
     assert not ok(in_hole(), tcp_xyz=(*X_base.translation()[:2], 0.07))  # fingers around it
 

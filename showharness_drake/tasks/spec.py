@@ -241,14 +241,18 @@ HELD_OUT_OBJECTS = ("teddy_bear", "chess_piece")
 # -- Sec. 5.3 capability scenarios ------------------------------------------------------
 FINE_STEP = {"fine_step": 0.01, "coarse_step": 0.02}
 PEG_INSERT_DEPTH = 0.02     # peg bottom at least this far below the base's top face
+# Seated on the hole's floor, the peg can lean on the rim by up to ~28 deg in
+# the 8 mm of play; lying across the base it cannot be deep in the hole.
+PEG_MAX_TILT_DEG = 30.0
 
 
 def peg_inserted(state: WorldState, peg: ObjectInfo, base: ReceptacleInfo) -> bool:
-    """The peg stands in the hole (within its play per axis, `base.radius`),
-    upright, at least PEG_INSERT_DEPTH deep, at rest; gripper clear."""
+    """The peg stands in the hole (its bottom within the play per axis,
+    `base.radius`), at least PEG_INSERT_DEPTH deep, leaning no more than the
+    hole allows, at rest; gripper clear."""
     X_peg, X_base = state.poses[peg.body], state.poses[base.body]
     bottom = X_base.inverse() @ X_peg.translation()   # the peg's frame is its bottom centre
-    upright = X_peg.rotation().matrix()[2, 2] >= np.cos(np.radians(15))
+    upright = X_peg.rotation().matrix()[2, 2] >= np.cos(np.radians(PEG_MAX_TILT_DEG))
     inside = max(abs(bottom[0]), abs(bottom[1])) <= base.radius + 0.002
     deep = base.top - bottom[2] >= PEG_INSERT_DEPTH
     return (upright and inside and deep and state.speeds[peg.body] <= 0.03
