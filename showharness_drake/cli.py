@@ -52,7 +52,7 @@ def cmd_sim(args) -> int:
     try:
         scenario = load_scenario(args.scenario)
         task = get_task(args.task)
-        check_condition(args.condition)
+        check_condition(args.condition, task.name)
         policy = make_policy(args.policy, with_interface(scenario, args.condition), task,
                              args.seed, args.tokens, vlm)
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,

@@ -25,6 +25,8 @@ def test_cli_runs_an_episode_and_prints_a_final_line(tmp_path, capsys):
     (["--policy", "telepathy"], "unknown policy 'telepathy'"),
     (["--policy", "scripted", "--tokens", "MV_FWD", "JUMP"], "unknown action 'JUMP'"),
     (["--scenario", "nope.yaml"], "scenario: file not found"),
+    (["--condition", "fog"], "unknown condition 'fog'"),
+    (["--task", "hidden_block", "--condition", "shift_s2"], "fixed layout"),
 ])
 def test_cli_bad_input_gets_one_clear_line(args, message, capsys, tmp_path):
     assert main(["sim", "--out", str(tmp_path / "x"), *args]) == 2

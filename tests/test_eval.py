@@ -221,6 +221,8 @@ def test_out_folder_and_input_checks(base_run, tmp_path):
         _run(not_eval)
     with pytest.raises(EvalError, match="unknown task 'juggle'"):
         run_suite([Cell("juggle")], [UP], 1, 0, 1, tmp_path / "x", progress=False)
+    with pytest.raises(EvalError, match="fixed layout"):
+        run_suite([Cell("spell_show", "shift_s1")], [UP], 1, 0, 1, tmp_path / "x", progress=False)
     with pytest.raises(EvalError, match="unknown condition 'fog'"):
         run_suite([Cell("block_to_plate", "fog")], [UP], 1, 0, 1, tmp_path / "x", progress=False)
     assert not (tmp_path / "x").exists()

@@ -530,9 +530,9 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
         scenario = load_scenario(scenario_path)
     except ValueError as e:
         raise EvalError(str(e)) from None
-    for condition in dict.fromkeys(c.condition for c in cells):
+    for cell in dict.fromkeys(cells):
         try:
-            check_condition(condition)
+            check_condition(cell.condition, cell.task)
         except ValueError as e:
             raise EvalError(str(e)) from None
     for spec in specs:

@@ -16,8 +16,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-from showharness_drake.tasks.spec import CAPABILITY_TASKS, CROSS_TASK_OBJECTS
-from showharness_drake.tasks.variations import CONDITIONS, INTERFACE_CONDITIONS, VARIATIONS
+from showharness_drake.tasks.spec import CAPABILITY_TASKS, CROSS_TASK_OBJECTS, get_task
+from showharness_drake.tasks.variations import (
+    CONDITIONS, INTERFACE_CONDITIONS, SHIFT_LEVELS, VARIATIONS)
 
 DEFAULT_CONDITION = "default"
 
@@ -41,6 +42,7 @@ class UnknownConditionError(ValueError):
 # The environment suite runs block_to_plate under every variation.
 CROSS_ENV_TASKS = ("block_to_plate",)
 PLATE_TASKS = tuple(f"{o}_to_plate" for o in CROSS_TASK_OBJECTS)
+
 
 def _composition() -> list[Cell]:
     """Sec. 5.3 action composition: the five Plate tasks with and without diagonals."""
@@ -67,8 +69,12 @@ def suite_cells(name: str) -> list[Cell]:
     return list(make())
 
 
-def check_condition(condition: str) -> None:
-    """Raise UnknownConditionError unless `condition` is a known condition."""
+def check_condition(condition: str, task: str | None = None) -> None:
+    """Raise UnknownConditionError unless `condition` is a known condition
+    (that `task`, if named, can be played under)."""
     if condition not in CONDITIONS:
         raise UnknownConditionError(
             f"unknown condition {condition!r}; choose one of {', '.join(CONDITIONS)}")
+    if task is not None and condition in SHIFT_LEVELS and get_task(task).fixed_layout:
+        raise UnknownConditionError(
+            f"task {task!r} has a fixed layout: it has no workspace-shift condition {condition!r}")

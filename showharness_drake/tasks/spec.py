@@ -117,6 +117,8 @@ class TaskSpec:
     arrivals: Callable[[WorldState], set[str]] | None = None
     # The object has to be turned to: a VLM is offered ROTATE units.
     needs_rotation: bool = False
+    # Laid out by its own rule: no workspace-shift conditions.
+    fixed_layout: bool = False
 
     def step_cap(self, scenario_cap: int) -> int:
         return self.max_steps if self.max_steps is not None else scenario_cap
@@ -330,7 +332,7 @@ def hidden_block_task() -> TaskSpec:
         instruction="A red block is hidden under one of the three cups. Find it and put it on the plate.",
         models={**{c.name: c.file for c in CUPS}, block.name: block.file, plate.name: plate.file},
         bodies=(block.body, plate.body, *(c.body for c in CUPS)),
-        sample_placement=placement, success=success, plan=plan, max_steps=150)
+        sample_placement=placement, success=success, plan=plan, max_steps=150, fixed_layout=True)
 
 
 # Letter blocks: spell SHOW left to right (in the agent view: along +y) in a row.
@@ -376,7 +378,7 @@ def spell_show_task() -> TaskSpec:
         instruction="Arrange the letter blocks in a row so that they spell SHOW from left to right.",
         models={o.name: o.file for o in LETTERS}, bodies=tuple(o.body for o in LETTERS),
         sample_placement=placement, success=spells_show, plan=fixed_sequence(goals),
-        max_steps=160)
+        max_steps=160, fixed_layout=True)
 
 
 # Put away three objects in a tray in a fixed order that only a demonstration shows.
@@ -422,7 +424,8 @@ def put_away_task() -> TaskSpec:
                     "in the order the demonstration shows.",
         models={**{o.name: o.file for o in objs}, tray.name: tray.file},
         bodies=(*(o.body for o in objs), tray.body), sample_placement=placement,
-        success=success, plan=fixed_sequence(goals), arrivals=put_away, max_steps=130)
+        success=success, plan=fixed_sequence(goals), arrivals=put_away, max_steps=130,
+        fixed_layout=True)
 
 
 CAPABILITY_TASKS = ("block_stacking", "peg_insertion", "carrot_grasp_0", "carrot_grasp_45",
