@@ -138,6 +138,18 @@ def composite(parts, mass):
     return mass, com, I
 
 
+def box_assembly(boxes, mass, rgba, modulus, mu):
+    """A body built from boxes [(name, size, xyz)], uniform density: its
+    mass, CoM and inertia, and one visual and one compliant collision per box."""
+    parts = [("box", d, xyz, (0, 0, 0), 1.0) for _, d, xyz in boxes]
+    mass, com, I = composite(parts, mass)
+    vis, col = "", ""
+    for name, d, xyz in boxes:
+        vis += visual(name, "box", d, xyz, rgba)
+        col += collision(name, "box", d, xyz, modulus, mu)
+    return mass, com, I, vis, col
+
+
 def inertial_xml(mass, com, I, note):
     return (f"      <inertial>\n"
             f"        <!-- {note} -->\n"
@@ -571,13 +583,8 @@ def peg_base():
                       (0, sgn * (hole + long_w) / 2, zc)))
         boxes.append((f"wall_x{'+' if sgn > 0 else '-'}", (long_w, hole, wall_h),
                       (sgn * (hole + long_w) / 2, 0, zc)))
-    parts = [("box", d, xyz, (0, 0, 0), 1.0) for _, d, xyz in boxes]
-    mass, com, I = composite(parts, 0.60)
     wood, hole_rgb = (0.42, 0.30, 0.20, 1), (0.12, 0.09, 0.07, 1)
-    vis, col = "", ""
-    for name, d, xyz in boxes:
-        vis += visual(name, "box", d, xyz, wood)
-        col += collision(name, "box", d, xyz, E, mu)
+    mass, com, I, vis, col = box_assembly(boxes, 0.60, wood, E, mu)
     vis += visual("hole_floor", "box", (hole - 0.001, hole - 0.001, 0.0004),
                   (0, 0, floor_t + 0.0002), hole_rgb)
     header = f"""\
@@ -596,10 +603,8 @@ def peg_base():
 
 def small_block():
     a = 0.03
-    parts = [("box", (a, a, a), (0, 0, a / 2), (0, 0, 0), 1.0)]
-    mass, com, I = composite(parts, 0.025)
-    vis = visual("cube", "box", (a, a, a), (0, 0, a / 2), (0.85, 0.05, 0.05, 1))
-    col = collision("cube", "box", (a, a, a), (0, 0, a / 2), 2.0e6, 0.9)
+    mass, com, I, vis, col = box_assembly([("cube", (a, a, a), (0, 0, a / 2))], 0.025,
+                                          (0.85, 0.05, 0.05, 1), 2.0e6, 0.9)
     header = f"""\
   Small red block: a {a} m cube, 25 g, small enough to hide under a cup.
   Model frame (== link frame): at the centre of the bottom face, +z up.
@@ -667,13 +672,8 @@ def tray():
                       (0, sgn * (width - wall) / 2, zc + lift)))
         boxes.append((f"end{'+' if sgn > 0 else '-'}", (wall, width - 2 * wall, wall_h),
                       (sgn * (length - wall) / 2, 0, zc + lift)))
-    parts = [("box", d, xyz, (0, 0, 0), 1.0) for _, d, xyz in boxes]
-    mass, com, I = composite(parts, 0.40)
     green, inside = (0.30, 0.55, 0.45, 1), (0.85, 0.90, 0.86, 1)
-    vis, col = "", ""
-    for name, d, xyz in boxes:
-        vis += visual(name, "box", d, xyz, green)
-        col += collision(name, "box", d, xyz, E, mu)
+    mass, com, I, vis, col = box_assembly(boxes, 0.40, green, E, mu)
     vis += visual("floor_inside", "box", (length - 2 * wall - 0.002, width - 2 * wall - 0.002, 0.0004),
                   (0, 0, floor_z + floor_t / 2 + 0.0002), inside)
     for k, (x, y) in enumerate((a * (length / 2 - 0.03), b * (width / 2 - 0.03))
@@ -714,14 +714,12 @@ def letter_block(letter):
     # 5 cm: big enough to read from the agent view, small enough for the
     # 8 cm gripper with 1 cm of lattice error.
     a, t = 0.05, 0.006
-    parts = [("box", (a, a, a), (0, 0, a / 2), (0, 0, 0), 1.0)]
-    mass, com, I = composite(parts, 0.070)
-    vis = visual("cube", "box", (a, a, a), (0, 0, a / 2), (0.93, 0.84, 0.62, 1))
+    mass, com, I, vis, col = box_assembly([("cube", (a, a, a), (0, 0, a / 2))], 0.070,
+                                          (0.93, 0.84, 0.62, 1), 2.0e6, 0.9)
     for k, ((u0, v0), (u1, v1)) in enumerate(LETTER_STROKES[letter]):
         du, dv = abs(u1 - u0) + t, abs(v1 - v0) + t
         centre = (-(v0 + v1) / 2, (u0 + u1) / 2, a + 0.0003)
         vis += visual(f"stroke{k}", "box", (dv, du, 0.0006), centre, (0.10, 0.16, 0.45, 1))
-    col = collision("cube", "box", (a, a, a), (0, 0, a / 2), 2.0e6, 0.9)
     header = f"""\
   Letter block "{letter.upper()}": a {a} m wooden cube, 70 g, with the letter drawn in
   dark blue strokes on its top face, upright when read from the agent view at
