@@ -43,7 +43,7 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from check_models import (  # noqa: E402  (a sibling bench script)
-    FINGER_OPEN, Q_HOME, PandaPdController, add_lit_renderer, full_q, grasp_lift_plan,
+    FINGER_OPEN, Q_HOME, PandaPdController, add_lit_renderer, full_q, grasp_lift_plan, look_at,
     make_arm_plant)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -336,16 +336,6 @@ def grasp_test(name, squeeze=30.0):
 
 
 # ---------------------------------------------------------------------------
-def look_at(eye, target, up=(0, 0, 1)):
-    eye, target, up = (np.asarray(v, float) for v in (eye, target, up))
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return RigidTransform(RotationMatrix(np.column_stack([x, y, z])), eye)
-
-
 LAYOUT = {  # name: (x, y, yaw) on the table, left to right in the image
     "bowl": (0.50, -0.30, 0.0),
     "chess_piece": (0.52, -0.15, 0.0),
