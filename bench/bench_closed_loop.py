@@ -85,6 +85,7 @@ def oracle_suite(scenario_path: Path, seeds: int, out: Path) -> None:
     steps = sum(r.steps for r in results)
     loop = sum(r.timing["loop"] - r.timing["recording"] for r in results)
     mean = lambda key: statistics.mean(r.timing[key] for r in results)
+    print(f"renderer: {results[0].renderer}")
     print(f"success {ok}/{seeds}; steps/shortest max {max(ratios):.2f} mean "
           f"{statistics.mean(ratios):.2f}; wall per episode mean {statistics.mean(totals):.2f}s "
           f"max {max(totals):.2f}s")

@@ -28,6 +28,13 @@ directives:
       plate:
         translation: [0.55, -0.12, 0.0001]
 
+# The table top's contact geometry: a half-space at the top's height (the
+# table model itself has visuals only).
+support_surface:
+  height: 0.0
+  friction: 0.7
+  hunt_crossley_dissipation: 3.0
+
 plant_config:
   # A third of the decision check period (20 ms). 8 ms and up, a block resting
   # on the plate (both compliant) chatters at ~3 cm/s and never counts as still.
@@ -71,6 +78,11 @@ cameras:
   background: { rgba: [0.82, 0.86, 0.90, 1.0] }
 
 reference_view: agentview
+
+# Which engine draws the cameras (station/renderers.py): vtk needs no display;
+# gl needs an X display (or `xvfb-run -a`) and takes half the time per frame;
+# auto takes gl where a display opens, vtk elsewhere. Both use these lights.
+renderer: auto
 
 render_engine:
   default_clear_color: [0.82, 0.86, 0.90]

@@ -196,6 +196,7 @@ class EpisodeResult:
     policy_stats: dict | None = None
     final_state: dict | None = None    # ground truth at the end: poses and speeds
     out_dir: str | None = None
+    renderer: str | None = None        # the engine that drew the cameras: vtk | gl
     # Wall seconds of the parts of wall_time: "build" (diagram, context, Simulator
     # initialization), "first_frame" (the renderer's start-up, paid before the
     # loop), "loop" (AdvanceTo) and "recording" (the listener's share of the loop).
@@ -281,6 +282,7 @@ def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
             policy_stats=policy.stats() if hasattr(policy, "stats") else None,
             final_state=final_state,
             out_dir=str(out_dir) if out_dir else None,
+            renderer=station.renderer,
             timing={"build": built - start, "first_frame": looping - built,
                     "loop": looped - looping, "recording": timed.seconds if timed else 0.0})
         return result

@@ -20,6 +20,7 @@ from showharness_drake.config_errors import ConfigError, load_typed
 from showharness_drake.embodiment import EmbodimentSpec
 
 CONTROLLER_TYPES = ("cartesian_impedance", "diff_ik_joint_pd")
+RENDERERS = ("auto", "vtk", "gl")  # see station/renderers.py
 
 
 @dataclasses.dataclass
@@ -102,14 +103,39 @@ class DecisionConfig:
 
 
 @dataclasses.dataclass
+class SupportSurface:
+    """The table top as contact geometry: a half-space on the world body whose
+    boundary is the plane z = height. Objects resting on it cost a plane cut
+    per step; the same top as a box on the welded table body was tested as a
+    moving mesh against each of them, a third of a step with two objects down.
+    (Drake keeps geometry on a body welded to the world in its dynamic tree,
+    where a half-space cannot go, so it is registered here rather than in the
+    table's SDFormat.)"""
+
+    height: float = 0.0
+    friction: float = 0.7
+    hunt_crossley_dissipation: float = 3.0
+
+    def validate(self):
+        if self.friction < 0 or self.hunt_crossley_dissipation < 0:
+            raise ConfigError("support_surface",
+                              "friction and hunt_crossley_dissipation must be >= 0")
+
+
+@dataclasses.dataclass
 class Scenario:
     directives: list[ModelDirective] = dataclasses.field(default_factory=list)
+    # Contact for the table top (None: the models' own collision geometry only).
+    support_surface: SupportSurface | None = None
     plant_config: MultibodyPlantConfig = dataclasses.field(default_factory=MultibodyPlantConfig)
     arms: list[ArmConfig] = dataclasses.field(default_factory=lambda: [ArmConfig()])
     cameras: list[CameraConfig] = dataclasses.field(default_factory=list)
     # The camera whose frame defines forward/left/up for the semantic units.
     reference_view: str = "agentview"
-    # The VTK render engine every camera uses (named "default"); lights here.
+    # Which engine draws the cameras: auto | vtk | gl (see station/renderers.py).
+    renderer: str = "auto"
+    # Lights and clear colour of the render engine (named "default"), whichever
+    # engine draws; the VTK-only settings (shadows, SSAO, ...) bind VTK alone.
     render_engine: RenderEngineVtkParams = dataclasses.field(
         default_factory=RenderEngineVtkParams)
     embodiment: EmbodimentSpec = dataclasses.field(default_factory=EmbodimentSpec)
@@ -123,6 +149,9 @@ class Scenario:
         if self.cameras and self.reference_view not in names:
             raise ConfigError("scenario.reference_view",
                               f"{self.reference_view!r} is not one of the cameras {names}")
+        if self.renderer not in RENDERERS:
+            raise ConfigError("scenario.renderer",
+                              f"unknown renderer {self.renderer!r}; choose one of {RENDERERS}")
         arm_names = [a.name for a in self.arms]
         if sorted(arm_names) != sorted(self.embodiment.arms):
             raise ConfigError("scenario.arms",

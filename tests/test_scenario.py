@@ -31,6 +31,9 @@ def _with(old, new):
     ("reference_view: agentview", "reference_view: top", "scenario.reference_view"),
     ("  time_step:", "  time_stp:", "scenario.plant_config"),
     ("  width: 256", "  width: wide", "scenario.cameras"),
+    ("  friction: 0.7", "  friction: -0.7", "support_surface"),
+    ("  friction: 0.7", "  fricton: 0.7", "scenario.support_surface"),
+    ("renderer: auto", "renderer: opengl", "scenario.renderer"),
 ])
 def test_broken_scenarios_name_the_field(old, new, field):
     with pytest.raises(ConfigError) as e:

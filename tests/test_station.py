@@ -114,3 +114,137 @@ def test_cameras_have_their_own_scene_graph_that_follows_the_plant(station):
     station.plant.SetPositions(pc, q)
     assert np.abs(wrist.Eval(ctx).data.astype(int) - before).mean() > 5, \
         "the wrist camera moves with the hand"
+
+
+def _scenario(**changes):
+    import dataclasses
+
+    from showharness_drake.paths import DEFAULT_SCENARIO
+    from showharness_drake.scenario import load_scenario
+    return dataclasses.replace(load_scenario(DEFAULT_SCENARIO), **changes)
+
+
+def _block_height_after(station, seconds):
+    d = station.diagram
+    ctx = d.CreateDefaultContext()
+    station.set_arm_home(ctx, "franka")
+    d.GetInputPort("franka.ee_pose_command").FixValue(
+        ctx, d.GetOutputPort("franka.ee_pose_measured").Eval(ctx))
+    d.GetInputPort("franka.gripper_command").FixValue(ctx, [0.08])
+    Simulator(d, ctx).AdvanceTo(seconds)
+    poses = d.GetOutputPort("body_poses").Eval(ctx)
+    return poses[station.body_indices()["block::block"]].translation()[2]
+
+
+def test_the_table_top_is_a_half_space_on_the_world(station):
+    from pydrake.geometry import HalfSpace, Role
+    inspector = station.scene_graph.model_inspector()
+    world = inspector.world_frame_id()
+    planes = [g for g in inspector.GetAllGeometryIds(Role.kProximity)
+              if isinstance(inspector.GetShape(g), HalfSpace)]
+    assert [inspector.GetName(g) for g in planes] == ["support_surface"]
+    assert inspector.GetFrameId(planes[0]) == world
+    # The block rests on it (its centre 2 cm up) ...
+    assert _block_height_after(station, 0.5) == pytest.approx(0.02, abs=1e-3)
+    # ... and without it nothing holds the block up: the table model draws only.
+    fall = _block_height_after(build_sim_station(_scenario(support_surface=None)), 0.5)
+    assert fall < -0.5
+
+
+RENDERER_CHOICE = """
+import dataclasses, os
+from showharness_drake.paths import DEFAULT_SCENARIO
+from showharness_drake.scenario import load_scenario
+from showharness_drake.station.sim_station import StationBuildError, build_sim_station
+def build(renderer):
+    try:
+        return build_sim_station(dataclasses.replace(load_scenario(DEFAULT_SCENARIO),
+                                                     renderer=renderer)).renderer
+    except StationBuildError as e:
+        return str(e)
+os.environ["DISPLAY"] = ":987"  # nothing listens there
+print(build("gl"))
+print(build("auto"))
+print(build("gl"))  # VTK has drawn through EGL now
+os.environ.pop("DISPLAY")
+print(build("auto"))
+"""
+
+
+def test_renderer_choice():
+    # A fresh process: which engines it can make depends on what it made before.
+    import os
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    run = subprocess.run([sys.executable, "-c", RENDERER_CHOICE], capture_output=True,
+                         text=True, env=env, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    no_display, auto, refused, headless = run.stdout.strip().splitlines()
+    assert no_display.startswith("scenario.renderer: renderer 'gl' needs an X display")
+    assert "DISPLAY=:987" in no_display and "xvfb-run -a" in no_display
+    assert auto == "vtk" and headless == "vtk"
+    # GLX after EGL would end the process inside Xlib: refused with a reason instead.
+    assert "already drew through EGL" in refused
+
+
+GL_AND_VTK = """
+import dataclasses, json, sys
+from showharness_drake.paths import DEFAULT_SCENARIO
+from showharness_drake.scenario import load_scenario
+from showharness_drake.station.sim_station import build_sim_station
+out = {}
+for renderer in ("gl", "vtk", "auto"):
+    station = build_sim_station(dataclasses.replace(load_scenario(DEFAULT_SCENARIO),
+                                                    renderer=renderer))
+    ctx = station.diagram.CreateDefaultContext()
+    station.set_arm_home(ctx, "franka")
+    image = station.diagram.GetOutputPort("agentview.rgb_image").Eval(ctx).data[:, :, :3]
+    out[renderer] = {"engine": station.renderer, "pixels": image.tolist()}
+json.dump(out, sys.stdout)
+"""
+
+
+@pytest.fixture(scope="module")
+def x_display():
+    """A private Xvfb server for the GL engine, or a skip where none is installed."""
+    import os
+    import shutil
+    import subprocess
+    import time
+    if shutil.which("Xvfb") is None:
+        pytest.skip("Xvfb is not installed (apt-get install xvfb): the GL renderer needs X")
+    number = next(n for n in range(180, 400) if not os.path.exists(f"/tmp/.X11-unix/X{n}"))
+    server = subprocess.Popen(["Xvfb", f":{number}", "-nolisten", "tcp", "-screen", "0", "640x480x24"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 10
+        while not os.path.exists(f"/tmp/.X11-unix/X{number}"):
+            if server.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"Xvfb :{number} did not start")
+            time.sleep(0.05)
+        yield f":{number}"
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+
+
+def test_gl_and_vtk_draw_the_same_scene(x_display):
+    # A process of its own: this one has drawn through EGL already.
+    import json
+    import os
+    import subprocess
+    import sys
+    run = subprocess.run([sys.executable, "-c", GL_AND_VTK], capture_output=True, text=True,
+                         env=dict(os.environ, DISPLAY=x_display), timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    out = json.loads(run.stdout)
+    # After GL, VTK draws through GLX as well; `auto` takes GL where a display opens.
+    assert [out[k]["engine"] for k in ("gl", "vtk", "auto")] == ["gl", "vtk", "gl"]
+    images = {k: np.array(out[k]["pixels"], dtype=int) for k in ("gl", "vtk")}
+    red = {k: (v[:, :, 0] > 150) & (v[:, :, 1] < 80) & (v[:, :, 2] < 80) for k, v in images.items()}
+    assert red["gl"].sum() > 10
+    # The block lands on the same pixels, and the images differ only in
+    # shading and edges (a moved camera or object would be far larger).
+    assert (red["gl"] & red["vtk"]).sum() >= 0.7 * red["vtk"].sum()
+    assert np.abs(images["gl"] - images["vtk"]).mean() < 2  # 0.5 measured; 3.7 at 3 px off

@@ -13,23 +13,25 @@ import dataclasses
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
-    FramePoseVector, GeometryFrame, GeometryInstance, MakeRenderEngineVtk, MeshcatVisualizer,
-    PerceptionProperties, Role, SceneGraph)
+    AddContactMaterial, AddRigidHydroelasticProperties, FramePoseVector, GeometryFrame,
+    GeometryInstance, HalfSpace, MeshcatVisualizer, PerceptionProperties,
+    ProximityProperties, Role, SceneGraph)
 from pydrake.math import RigidTransform
 from pydrake.multibody.inverse_kinematics import (
     DifferentialInverseKinematicsIntegrator, DifferentialInverseKinematicsParameters)
 from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, PdControllerGains
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import MatrixGain
 from pydrake.systems.sensors import RgbdSensor
 
 from showharness_drake.paths import MODELS_DIR
-from showharness_drake.scenario import ArmConfig, Scenario
+from showharness_drake.scenario import ArmConfig, Scenario, SupportSurface
 from showharness_drake.station import ports
 from showharness_drake.station.controllers import (
     CartesianImpedanceController, JointPdController)
+from showharness_drake.station.renderers import RendererUnavailable, make_render_engine
 
 RENDERER_NAME = "default"
 
@@ -187,6 +189,7 @@ class SimStation:
     scenario: Scenario
     arms: dict[str, ArmHandles]
     camera_names: list[str]
+    renderer: str          # the engine drawing the cameras: "vtk" or "gl"
 
     def plant_context(self, root_context):
         return self.plant.GetMyMutableContextFromRoot(root_context)
@@ -218,11 +221,17 @@ def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
                                make_parser(plant))
     except Exception as e:
         raise StationBuildError(f"scenario.directives: {e}") from None
+    if scenario.support_surface is not None:
+        _add_support_surface(plant, scenario.support_surface)
     for arm in scenario.arms:
         _couple_fingers(plant, scenario, arm)
     plant.Finalize()
     render_scene_graph, frame_map = _add_render_scene_graph(builder, plant, scene_graph)
-    render_scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(scenario.render_engine))
+    try:
+        engine, renderer = make_render_engine(scenario.renderer, scenario.render_engine)
+    except RendererUnavailable as e:
+        raise StationBuildError(f"scenario.renderer: {e}") from None
+    render_scene_graph.AddRenderer(RENDERER_NAME, engine)
 
     arms = {}
     for arm in scenario.arms:
@@ -240,9 +249,20 @@ def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     diagram = builder.Build()
     diagram.set_name("sim_station")
     station = SimStation(diagram, plant, scene_graph, render_scene_graph, scenario, arms,
-                         [c.name for c in scenario.cameras])
+                         [c.name for c in scenario.cameras], renderer)
     ports.check_station_ports(diagram, list(arms), station.camera_names, hardware=False)
     return station
+
+
+def _add_support_surface(plant: MultibodyPlant, surface: SupportSurface) -> None:
+    properties = ProximityProperties()
+    AddRigidHydroelasticProperties(properties)
+    AddContactMaterial(dissipation=surface.hunt_crossley_dissipation,
+                       friction=CoulombFriction(surface.friction, surface.friction),
+                       properties=properties)
+    plant.RegisterCollisionGeometry(
+        plant.world_body(), RigidTransform([0.0, 0.0, surface.height]), HalfSpace(),
+        "support_surface", properties)
 
 
 def _couple_fingers(plant: MultibodyPlant, scenario: Scenario, arm: ArmConfig) -> None:

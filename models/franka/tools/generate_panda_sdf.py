@@ -302,9 +302,12 @@ def geom_str(p):
     return f"<box><size>{vec(p['size'])}</size></box>"
 
 
+# Rigid: every object is compliant, so a grasp is a rigid-compliant pair, which
+# Drake computes by clipping the object's tetrahedra with the pad's 12 triangles
+# (compliant pads made it a tetrahedron-tetrahedron intersection, a seventh of
+# the whole closed loop while an object was held).
 PAD_PROPS = """          <drake:proximity_properties>
-            <drake:compliant_hydroelastic/>
-            <drake:hydroelastic_modulus>2.0e6</drake:hydroelastic_modulus>
+            <drake:rigid_hydroelastic/>
             <drake:hunt_crossley_dissipation>4.0</drake:hunt_crossley_dissipation>
             <drake:relaxation_time>0.01</drake:relaxation_time>
             <drake:mu_dynamic>1.0</drake:mu_dynamic>
@@ -410,7 +413,7 @@ HEADER = f"""<?xml version="1.0"?>
 
   Contact: all links are in the self-ignoring collision filter group
   "panda_self" (no arm/hand/finger self-contact, pad vs pad included).
-  Only the finger pads carry hydroelastic properties (compliant boxes);
+  Only the finger pads carry hydroelastic properties (rigid boxes);
   every other arm geometry falls back to point contact.
 -->
 <sdf version="1.9">
