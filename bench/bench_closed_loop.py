@@ -3,12 +3,16 @@ count against the shortest sequence, and speed on one core. Prints a report;
 asserts nothing.
 
     python bench/bench_closed_loop.py [--seeds 20] [--out runs/bench] [--all-cores]
-                                      [--scenario diagrams/franka_sim.yaml]
+                                      [--scenario diagrams/franka_sim.yaml] [--renderer gl]
+
+The GL renderer needs an X display: on a headless machine run it under
+`xvfb-run -a` (`make bench` does where xvfb-run is installed).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -23,7 +27,7 @@ import numpy as np
 from showharness_drake.agent.policies import OraclePolicy, ScriptedPolicy
 from showharness_drake.episode import run_episode
 from showharness_drake.paths import DEFAULT_SCENARIO
-from showharness_drake.scenario import load_scenario
+from showharness_drake.scenario import RENDERERS, load_scenario
 from showharness_drake.tasks import get_task
 
 
@@ -31,8 +35,7 @@ def rows_of(folder: Path):
     return [json.loads(line) for line in (folder / "steps.jsonl").read_text().splitlines()]
 
 
-def unit_accuracy(scenario_path: Path, out: Path) -> None:
-    scenario = load_scenario(scenario_path)
+def unit_accuracy(scenario, out: Path) -> None:
     moves = ["MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN"]
     rotations = ["ROTATE_CW", "ROTATE_CCW", "ROTATE_CW:x", "ROTATE_CCW:y"]
     print("\n== one unit (fine step 2 cm, rotation 15 deg), Cartesian impedance ==")
@@ -55,8 +58,7 @@ def unit_accuracy(scenario_path: Path, out: Path) -> None:
         print(f"{r['token']:12s} {angle:8.2f} deg {shift * 1000:11.2f} {r['settle_time']:10.2f}")
 
 
-def oracle_suite(scenario_path: Path, seeds: int, out: Path) -> None:
-    scenario = load_scenario(scenario_path)
+def oracle_suite(scenario, seeds: int, out: Path) -> None:
     task = get_task("block_to_plate")
     print(f"\n== oracle on block_to_plate, {seeds} seeds ==")
     print("'all': everything run_episode costs (building the diagram, the renderer's first")
@@ -101,6 +103,8 @@ def main():
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--out", help="keep the episode folders here")
     parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario YAML")
+    parser.add_argument("--renderer", choices=RENDERERS,
+                        help="override the scenario's renderer (auto | vtk | gl)")
     parser.add_argument("--all-cores", action="store_true",
                         help="do not pin the process (and the renderer's threads) to one core")
     args = parser.parse_args()
@@ -114,9 +118,12 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.out) if args.out else Path(tmp)
         start = time.perf_counter()
-        print(f"scenario: {args.scenario}")
-        unit_accuracy(args.scenario, out)
-        oracle_suite(args.scenario, args.seeds, out)
+        scenario = load_scenario(args.scenario)
+        if args.renderer:
+            scenario = dataclasses.replace(scenario, renderer=args.renderer)
+        print(f"scenario: {args.scenario}, renderer choice: {scenario.renderer}")
+        unit_accuracy(scenario, out)
+        oracle_suite(scenario, args.seeds, out)
         print(f"\nbenchmark wall time {time.perf_counter() - start:.0f}s")
 
 

@@ -136,7 +136,7 @@ def _block_height_after(station, seconds):
     return poses[station.body_indices()["block::block"]].translation()[2]
 
 
-def test_the_table_top_is_a_half_space_on_the_world(station):
+def test_the_table_top_is_a_half_space_on_the_world(station, caplog):
     from pydrake.geometry import HalfSpace, Role
     inspector = station.scene_graph.model_inspector()
     world = inspector.world_frame_id()
@@ -149,6 +149,9 @@ def test_the_table_top_is_a_half_space_on_the_world(station):
     # ... and without it nothing holds the block up: the table model draws only.
     fall = _block_height_after(build_sim_station(_scenario(support_surface=None)), 0.5)
     assert fall < -0.5
+    # Drake's warning that deformables ignore rigid half-spaces (there are none)
+    # would print at every context made; it is filtered out, and only it.
+    assert not [r for r in caplog.records if "half spaces" in r.getMessage()]
 
 
 RENDERER_CHOICE = """

@@ -9,6 +9,7 @@ contract of station/ports.py as the Diagram's exported ports.
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -263,6 +264,18 @@ def _add_support_surface(plant: MultibodyPlant, surface: SupportSurface) -> None
     plant.RegisterCollisionGeometry(
         plant.world_body(), RigidTransform([0.0, 0.0, surface.height]), HalfSpace(),
         "support_surface", properties)
+    drake_log = logging.getLogger("drake")
+    if not any(isinstance(f, _NoDeformableHalfSpaceWarning) for f in drake_log.filters):
+        drake_log.addFilter(_NoDeformableHalfSpaceWarning())
+
+
+class _NoDeformableHalfSpaceWarning(logging.Filter):
+    """SceneGraph warns, at the registration of a rigid half-space and again
+    at every context it makes, that deformable bodies would not touch it.
+    These stations have no deformable bodies; the rest of Drake's log stays."""
+
+    def filter(self, record) -> bool:
+        return "half spaces are not currently supported for deformable" not in record.getMessage()
 
 
 def _couple_fingers(plant: MultibodyPlant, scenario: Scenario, arm: ArmConfig) -> None:
