@@ -9,6 +9,7 @@ contract of station/ports.py as the Diagram's exported ports.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 
 import numpy as np
@@ -64,20 +65,30 @@ def _arm_base_weld(scenario: Scenario, arm: ArmConfig):
 
 def make_control_plant(scenario: Scenario, arm: ArmConfig) -> MultibodyPlant:
     """A continuous plant of the arm alone (fingers welded open): the model the
-    controllers compute kinematics, inertia and gravity from."""
+    controllers compute kinematics, inertia and gravity from. Finalized and
+    never changed, so every station of a process with the same arm shares one
+    (each controller keeps its own context): parsing the arm again cost about
+    a quarter of building a station."""
     model = _arm_model_directive(scenario, arm)
     weld = _arm_base_weld(scenario, arm)
-    plant = MultibodyPlant(time_step=0.0)
-    parser = make_parser(plant)
-    parser.SetAutoRenaming(True)
-    (instance,) = (parser.AddModels(url=model.file) if "://" in model.file
-                   else parser.AddModels(model.file))
     if weld.parent != "world":
         raise StationBuildError(f"arm {arm.name!r}: the base must be welded to world")
     X_PC = weld.X_PC.GetDeterministicValue() if weld.X_PC else RigidTransform()
-    plant.WeldFrames(plant.world_frame(),
-                     plant.GetFrameByName(weld.child.split("::", 1)[1], instance), X_PC)
-    for name in arm.finger_joints:
+    return _control_plant(model.file, weld.child.split("::", 1)[1],
+                          tuple(X_PC.GetAsMatrix4().ravel()), arm.name,
+                          tuple(arm.arm_joints), tuple(arm.finger_joints))
+
+
+@functools.lru_cache(maxsize=8)
+def _control_plant(file: str, base_frame: str, X_PC: tuple, arm_name: str,
+                   arm_joints: tuple, finger_joints: tuple) -> MultibodyPlant:
+    plant = MultibodyPlant(time_step=0.0)
+    parser = make_parser(plant)
+    parser.SetAutoRenaming(True)
+    (instance,) = parser.AddModels(url=file) if "://" in file else parser.AddModels(file)
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(base_frame, instance),
+                     RigidTransform(np.reshape(X_PC, (4, 4))))
+    for name in finger_joints:
         joint = plant.GetJointByName(name, instance)
         parent, child = joint.frame_on_parent(), joint.frame_on_child()
         for index in plant.GetJointActuatorIndices():  # per-instance lists need Finalize
@@ -87,10 +98,10 @@ def make_control_plant(scenario: Scenario, arm: ArmConfig) -> MultibodyPlant:
         plant.RemoveJoint(joint)
         plant.WeldFrames(parent, child, RigidTransform())
     plant.Finalize()
-    if plant.num_positions() != len(arm.arm_joints):
+    if plant.num_positions() != len(arm_joints):
         raise StationBuildError(
-            f"arm {arm.name!r}: control plant has {plant.num_positions()} positions, "
-            f"expected {len(arm.arm_joints)} arm joints")
+            f"arm {arm_name!r}: control plant has {plant.num_positions()} positions, "
+            f"expected {len(arm_joints)} arm joints")
     return plant
 
 
