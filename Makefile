@@ -24,9 +24,8 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q
 
-# Under Xvfb where it is installed, so the cameras can use the GL renderer.
 bench: $(VENV)/.installed
-	$(if $(shell command -v xvfb-run),xvfb-run -a) $(BIN)/python bench/bench_closed_loop.py --seeds 20
+	$(BIN)/python bench/bench_closed_loop.py --seeds 20
 
 clean:
 	rm -rf $(VENV) runs

@@ -5,8 +5,8 @@ asserts nothing.
     python bench/bench_closed_loop.py [--seeds 20] [--out runs/bench] [--all-cores]
                                       [--scenario diagrams/franka_sim.yaml] [--renderer gl]
 
-The GL renderer needs an X display: on a headless machine run it under
-`xvfb-run -a` (`make bench` does where xvfb-run is installed).
+The GL renderer needs an X display: $DISPLAY, or Xvfb installed (the
+renderer then starts one for the process); the report says which drew.
 """
 
 from __future__ import annotations

@@ -80,8 +80,9 @@ cameras:
 reference_view: agentview
 
 # Which engine draws the cameras (station/renderers.py): vtk needs no display;
-# gl needs an X display (or `xvfb-run -a`) and takes half the time per frame;
-# auto takes gl where a display opens, vtk elsewhere. Both use these lights.
+# gl needs an X display ($DISPLAY, or a private Xvfb it starts where Xvfb is
+# installed) and takes half the time per frame; auto takes gl where it can,
+# vtk elsewhere. Both use these lights.
 renderer: auto
 
 render_engine:

@@ -154,6 +154,20 @@ def test_the_table_top_is_a_half_space_on_the_world(station, caplog):
     assert not [r for r in caplog.records if "half spaces" in r.getMessage()]
 
 
+def _python(script: str, env_changes: dict, timeout: float = 120):
+    """Run `script` in a fresh interpreter: which engines a process can make
+    depends on what it made before (see station/renderers.py)."""
+    import os
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    env.update(env_changes)
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         env=env, timeout=timeout)
+    assert run.returncode == 0, run.stderr[-2000:]
+    return run.stdout
+
+
 RENDERER_CHOICE = """
 import dataclasses, os
 from showharness_drake.paths import DEFAULT_SCENARIO
@@ -161,89 +175,67 @@ from showharness_drake.scenario import load_scenario
 from showharness_drake.station.sim_station import StationBuildError, build_sim_station
 def build(renderer):
     try:
-        return build_sim_station(dataclasses.replace(load_scenario(DEFAULT_SCENARIO),
-                                                     renderer=renderer)).renderer
+        station = build_sim_station(dataclasses.replace(load_scenario(DEFAULT_SCENARIO),
+                                                        renderer=renderer))
     except StationBuildError as e:
         return str(e)
-os.environ["DISPLAY"] = ":987"  # nothing listens there
+    image = station.diagram.GetOutputPort("agentview.rgb_image").Eval(
+        station.diagram.CreateDefaultContext()).data
+    red = (image[:, :, 0] > 150) & (image[:, :, 1] < 80) & (image[:, :, 2] < 80)
+    return f"{station.renderer} {int(red.sum())}"
 print(build("gl"))
 print(build("auto"))
 print(build("gl"))  # VTK has drawn through EGL now
-os.environ.pop("DISPLAY")
-print(build("auto"))
 """
 
 
-def test_renderer_choice():
-    # A fresh process: which engines it can make depends on what it made before.
-    import os
-    import subprocess
-    import sys
-    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-    run = subprocess.run([sys.executable, "-c", RENDERER_CHOICE], capture_output=True,
-                         text=True, env=env, timeout=120)
-    assert run.returncode == 0, run.stderr[-2000:]
-    no_display, auto, refused, headless = run.stdout.strip().splitlines()
-    assert no_display.startswith("scenario.renderer: renderer 'gl' needs an X display")
-    assert "DISPLAY=:987" in no_display and "xvfb-run -a" in no_display
-    assert auto == "vtk" and headless == "vtk"
+def test_renderer_choice_without_a_display():
+    # An X display that does not answer: no GL, and no private Xvfb either.
+    refused, auto, after_egl = _python(RENDERER_CHOICE, {"DISPLAY": ":987"}).splitlines()
+    assert refused.startswith("scenario.renderer: renderer 'gl' needs an X display")
+    assert "DISPLAY=:987" in refused and "Install Xvfb" in refused
+    engine, red = auto.split()
+    assert engine == "vtk" and int(red) > 10, "VTK through EGL draws the red block"
     # GLX after EGL would end the process inside Xlib: refused with a reason instead.
-    assert "already drew through EGL" in refused
+    assert "already drew through EGL" in after_egl
+    # No DISPLAY and no Xvfb on the PATH: auto falls back to VTK.
+    assert _python(RENDERER_CHOICE, {"PATH": "/nonexistent"}).splitlines()[1].split()[0] == "vtk"
 
 
 GL_AND_VTK = """
-import dataclasses, json, sys
+import dataclasses, json, os, sys
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.scenario import load_scenario
 from showharness_drake.station.sim_station import build_sim_station
 out = {}
-for renderer in ("gl", "vtk", "auto"):
+for renderer in ("auto", "vtk", "gl"):
     station = build_sim_station(dataclasses.replace(load_scenario(DEFAULT_SCENARIO),
                                                     renderer=renderer))
     ctx = station.diagram.CreateDefaultContext()
     station.set_arm_home(ctx, "franka")
     image = station.diagram.GetOutputPort("agentview.rgb_image").Eval(ctx).data[:, :, :3]
     out[renderer] = {"engine": station.renderer, "pixels": image.tolist()}
+out["display"] = os.environ.get("DISPLAY")
 json.dump(out, sys.stdout)
 """
 
 
-@pytest.fixture(scope="module")
-def x_display():
-    """A private Xvfb server for the GL engine, or a skip where none is installed."""
+def test_a_private_xvfb_gives_gl_and_vtk_the_same_scene():
+    import json
     import os
     import shutil
-    import subprocess
     import time
     if shutil.which("Xvfb") is None:
         pytest.skip("Xvfb is not installed (apt-get install xvfb): the GL renderer needs X")
-    number = next(n for n in range(180, 400) if not os.path.exists(f"/tmp/.X11-unix/X{n}"))
-    server = subprocess.Popen(["Xvfb", f":{number}", "-nolisten", "tcp", "-screen", "0", "640x480x24"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 10
-        while not os.path.exists(f"/tmp/.X11-unix/X{number}"):
-            if server.poll() is not None or time.monotonic() > deadline:
-                pytest.fail(f"Xvfb :{number} did not start")
-            time.sleep(0.05)
-        yield f":{number}"
-    finally:
-        server.terminate()
-        server.wait(timeout=10)
-
-
-def test_gl_and_vtk_draw_the_same_scene(x_display):
-    # A process of its own: this one has drawn through EGL already.
-    import json
-    import os
-    import subprocess
-    import sys
-    run = subprocess.run([sys.executable, "-c", GL_AND_VTK], capture_output=True, text=True,
-                         env=dict(os.environ, DISPLAY=x_display), timeout=120)
-    assert run.returncode == 0, run.stderr[-2000:]
-    out = json.loads(run.stdout)
-    # After GL, VTK draws through GLX as well; `auto` takes GL where a display opens.
-    assert [out[k]["engine"] for k in ("gl", "vtk", "auto")] == ["gl", "vtk", "gl"]
+    out = json.loads(_python(GL_AND_VTK, {}))
+    # No DISPLAY: `auto` started an Xvfb for the process and drew with GL;
+    # after GL, VTK draws through GLX on the same display.
+    assert [out[k]["engine"] for k in ("auto", "vtk", "gl")] == ["gl", "vtk", "gl"]
+    socket = f"/tmp/.X11-unix/X{out['display'].lstrip(':')}"
+    deadline = time.monotonic() + 10
+    while os.path.exists(socket) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not os.path.exists(socket), "the private Xvfb ends with its process"
     images = {k: np.array(out[k]["pixels"], dtype=int) for k in ("gl", "vtk")}
     red = {k: (v[:, :, 0] > 150) & (v[:, :, 1] < 80) & (v[:, :, 2] < 80) for k, v in images.items()}
     assert red["gl"].sum() > 10

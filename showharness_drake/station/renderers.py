@@ -5,9 +5,15 @@ scenario's `render_engine` block). They differ in what they need and cost:
 
   vtk   works without any display (EGL). On the CPU renderer (Mesa llvmpipe)
         it also pays a full-screen anti-aliasing pass on every frame.
-  gl    needs an X display (a desktop, or Xvfb on a headless machine: run
-        under `xvfb-run -a`). About half the time per 256x256 frame here.
-  auto  gl where an X display opens, vtk otherwise.
+  gl    needs an X display: $DISPLAY, or else a private Xvfb that this
+        module starts for the process where Xvfb is installed. About half
+        the time per 256x256 frame here.
+  auto  gl where an X display opens that way, vtk otherwise.
+
+The private Xvfb picks a free display itself (-displayfd), runs in a session
+of its own (a Ctrl-C meant for the run does not take it away mid-episode),
+and ends when the last client disconnects (-terminate), so it goes with the
+process however that ends.
 
 Mesa will not make an EGL context and a GLX context current in one process
 (Xlib then ends the process on the spot), so the first engine made fixes
@@ -19,6 +25,9 @@ from __future__ import annotations
 
 import copy
 import os
+import select
+import shutil
+import subprocess
 
 from pydrake.geometry import (
     MakeRenderEngineGl, MakeRenderEngineVtk, RenderEngineGlParams, RenderEngineVtkParams, Rgba)
@@ -26,6 +35,7 @@ from pydrake.geometry import (
 from showharness_drake.scenario import RENDERERS
 
 _graphics_api: str | None = None   # "EGL" or "GLX", once this process has drawn
+_private_xvfb: subprocess.Popen | None = None
 
 
 class RendererUnavailable(RuntimeError):
@@ -55,26 +65,63 @@ def _make_vtk(params: RenderEngineVtkParams):
     return engine, "vtk"
 
 
+def private_display(timeout: float = 10.0) -> str | None:
+    """Start an Xvfb for this process (once) and return its display name, or
+    None where Xvfb is not installed or does not come up."""
+    global _private_xvfb
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        return None
+    read_end, write_end = os.pipe()
+    try:
+        server = subprocess.Popen(
+            [exe, "-displayfd", str(write_end), "-nolisten", "tcp", "-terminate",
+             "-screen", "0", "64x64x24"],
+            pass_fds=(write_end,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL, start_new_session=True)
+    finally:
+        os.close(write_end)
+    try:
+        number = b""
+        while not number.endswith(b"\n"):
+            ready, _, _ = select.select([read_end], [], [], timeout)
+            chunk = os.read(read_end, 16) if ready else b""
+            if not chunk:
+                server.kill()
+                return None
+            number += chunk
+    finally:
+        os.close(read_end)
+    _private_xvfb = server
+    return f":{number.decode().strip()}"
+
+
 def make_render_engine(choice: str, params: RenderEngineVtkParams):
     """(engine, "vtk" or "gl") for the scenario's `renderer` choice."""
     global _graphics_api
     if choice not in RENDERERS:
         raise ValueError(f"renderer {choice!r}: choose one of {RENDERERS}")
-    if choice == "vtk" or (choice == "auto" and (
-            not os.environ.get("DISPLAY") or _graphics_api == "EGL")):
+    if choice == "vtk" or (choice == "auto" and _graphics_api == "EGL"):
         return _make_vtk(params)
     if _graphics_api == "EGL":
         raise RendererUnavailable(
             "renderer 'gl' draws through GLX, but this process already drew through EGL "
             "(a VTK camera); use one renderer per process, or give the VTK cameras "
             "render_engine.backend: GLX")
+    started = None
+    if not os.environ.get("DISPLAY") and _graphics_api is None and _private_xvfb is None:
+        started = private_display()
+        if started is not None:
+            os.environ["DISPLAY"] = started  # where Drake's GL engine looks
     try:
         engine = MakeRenderEngineGl(gl_params(params))
     except RuntimeError as e:  # no X display (Drake says which DISPLAY it tried)
+        if started is not None:
+            os.environ.pop("DISPLAY", None)
         if choice == "auto":
             return _make_vtk(params)
         raise RendererUnavailable(
-            f"renderer 'gl' needs an X display: {e} Run under `xvfb-run -a` on a headless "
-            f"machine, or set renderer: vtk.") from None
+            f"renderer 'gl' needs an X display: {e} Install Xvfb (it is then started "
+            f"for the process) or set renderer: vtk.") from None
     _graphics_api = "GLX"
     return engine, "gl"
