@@ -13,6 +13,18 @@ def station():
     return build_sim_station(load_scenario(DEFAULT_SCENARIO))
 
 
+def _hold_home(station, gripper_width, seconds):
+    """Simulate the arm held at home with the gripper commanded to a width."""
+    d = station.diagram
+    ctx = d.CreateDefaultContext()
+    station.set_arm_home(ctx, "franka")
+    d.GetInputPort("franka.ee_pose_command").FixValue(
+        ctx, d.GetOutputPort("franka.ee_pose_measured").Eval(ctx))
+    d.GetInputPort("franka.gripper_command").FixValue(ctx, [gripper_width])
+    Simulator(d, ctx).AdvanceTo(seconds)
+    return d, ctx
+
+
 def test_station_exposes_the_contract(station):
     check_station_ports(station.diagram, ["franka"], ["agentview", "wrist"], hardware=False)
     _, outputs = expected_ports(["franka"], ["agentview", "wrist"], privileged=False)
@@ -86,13 +98,7 @@ def test_gripper_is_a_force_limited_servo_on_coupled_fingers(station):
         assert actuator.has_controller() and actuator.effort_limit() == cfg.gripper_force_limit
     assert plant.num_constraints() == 1  # the finger coupler
     # Closing on nothing: the fingers meet symmetrically and the width reaches zero.
-    d = station.diagram
-    ctx = d.CreateDefaultContext()
-    station.set_arm_home(ctx, "franka")
-    d.GetInputPort("franka.ee_pose_command").FixValue(
-        ctx, d.GetOutputPort("franka.ee_pose_measured").Eval(ctx))
-    d.GetInputPort("franka.gripper_command").FixValue(ctx, [0.0])
-    Simulator(d, ctx).AdvanceTo(0.5)
+    d, ctx = _hold_home(station, gripper_width=0.0, seconds=0.5)
     q = plant.GetPositions(station.plant_context(ctx))[station.arms["franka"].finger_q_indices]
     assert q[0] == pytest.approx(q[1], abs=1e-6)
     assert d.GetOutputPort("franka.gripper_width_measured").Eval(ctx)[0] == pytest.approx(0.0, abs=1e-3)
@@ -125,13 +131,7 @@ def _scenario(**changes):
 
 
 def _block_height_after(station, seconds):
-    d = station.diagram
-    ctx = d.CreateDefaultContext()
-    station.set_arm_home(ctx, "franka")
-    d.GetInputPort("franka.ee_pose_command").FixValue(
-        ctx, d.GetOutputPort("franka.ee_pose_measured").Eval(ctx))
-    d.GetInputPort("franka.gripper_command").FixValue(ctx, [0.08])
-    Simulator(d, ctx).AdvanceTo(seconds)
+    d, ctx = _hold_home(station, gripper_width=0.08, seconds=seconds)
     poses = d.GetOutputPort("body_poses").Eval(ctx)
     return poses[station.body_indices()["block::block"]].translation()[2]
 
