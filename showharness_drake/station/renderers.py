@@ -35,7 +35,7 @@ from pydrake.geometry import (
 from showharness_drake.scenario import RENDERERS
 
 _graphics_api: str | None = None   # "EGL" or "GLX", once this process has drawn
-_private_xvfb: subprocess.Popen | None = None
+_private_xvfb: tuple[subprocess.Popen, str] | None = None   # (server, ":N")
 
 
 class RendererUnavailable(RuntimeError):
@@ -58,6 +58,8 @@ def _make_vtk(params: RenderEngineVtkParams):
         raise RendererUnavailable(
             f"render_engine.backend {api!r}: this process already draws through "
             f"{_graphics_api}, and Mesa cannot use EGL and GLX in one process")
+    if api == "GLX":
+        _ensure_display()
     params = copy.copy(params)
     params.backend = api
     engine = MakeRenderEngineVtk(params)
@@ -66,9 +68,11 @@ def _make_vtk(params: RenderEngineVtkParams):
 
 
 def private_display(timeout: float = 10.0) -> str | None:
-    """Start an Xvfb for this process (once) and return its display name, or
+    """The display of this process's own Xvfb, started on the first call;
     None where Xvfb is not installed or does not come up."""
     global _private_xvfb
+    if _private_xvfb is not None and _private_xvfb[0].poll() is None:
+        return _private_xvfb[1]
     exe = shutil.which("Xvfb")
     if exe is None:
         return None
@@ -92,8 +96,19 @@ def private_display(timeout: float = 10.0) -> str | None:
             number += chunk
     finally:
         os.close(read_end)
-    _private_xvfb = server
-    return f":{number.decode().strip()}"
+    _private_xvfb = (server, f":{number.decode().strip()}")
+    return _private_xvfb[1]
+
+
+def _ensure_display() -> str | None:
+    """$DISPLAY, or the private Xvfb's (then set as $DISPLAY, where Drake's
+    engines look); None where neither exists."""
+    if not os.environ.get("DISPLAY"):
+        display = private_display()
+        if display is None:
+            return None
+        os.environ["DISPLAY"] = display
+    return os.environ["DISPLAY"]
 
 
 def make_render_engine(choice: str, params: RenderEngineVtkParams):
@@ -108,16 +123,10 @@ def make_render_engine(choice: str, params: RenderEngineVtkParams):
             "renderer 'gl' draws through GLX, but this process already drew through EGL "
             "(a VTK camera); use one renderer per process, or give the VTK cameras "
             "render_engine.backend: GLX")
-    started = None
-    if not os.environ.get("DISPLAY") and _graphics_api is None and _private_xvfb is None:
-        started = private_display()
-        if started is not None:
-            os.environ["DISPLAY"] = started  # where Drake's GL engine looks
+    _ensure_display()
     try:
         engine = MakeRenderEngineGl(gl_params(params))
     except RuntimeError as e:  # no X display (Drake says which DISPLAY it tried)
-        if started is not None:
-            os.environ.pop("DISPLAY", None)
         if choice == "auto":
             return _make_vtk(params)
         raise RendererUnavailable(
