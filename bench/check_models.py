@@ -36,6 +36,9 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from pydrake.trajectories import PiecewisePolynomial
 
+from showharness_drake.scenario import SupportSurface
+from showharness_drake.station.sim_station import add_support_surface
+
 REPO = Path(__file__).resolve().parents[1]
 PKG_XML = REPO / "models" / "package.xml"
 PANDA_URL = "package://showharness_models/franka/panda_arm_hand.sdf"
@@ -57,6 +60,8 @@ def add_models(plant):
                      plant.GetFrameByName("panda_link0", panda))
     plant.WeldFrames(plant.world_frame(),
                      plant.GetFrameByName("table_top", table))
+    if plant.geometry_source_is_registered():  # the table model only draws
+        add_support_surface(plant, SupportSurface())
     return panda, table, block, plate
 
 

@@ -41,6 +41,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
+from showharness_drake.scenario import SupportSurface
+from showharness_drake.station.sim_station import add_support_surface
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from check_models import (  # noqa: E402  (a sibling bench script)
     FINGER_OPEN, Q_HOME, PandaPdController, add_lit_renderer, full_q, grasp_lift_plan, look_at,
@@ -75,6 +78,7 @@ def build(names, time_step=TIME_STEP, renderer=False, panda=False):
     table = parser.AddModelsFromUrl(URL.format("table"))[0]
     plant.WeldFrames(plant.world_frame(),
                      plant.GetFrameByName("table_top", table))
+    add_support_surface(plant, SupportSurface())  # the table model only draws
     if panda:
         model = parser.AddModelsFromUrl(PANDA_URL)[0]
         plant.WeldFrames(plant.world_frame(),

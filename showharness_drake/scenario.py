@@ -9,6 +9,7 @@ ConfigError naming the field.
 
 
 import dataclasses
+import math
 from pathlib import Path
 
 from pydrake.geometry import RenderEngineVtkParams
@@ -117,16 +118,20 @@ class SupportSurface:
     hunt_crossley_dissipation: float = 3.0
 
     def validate(self):
-        if self.friction < 0 or self.hunt_crossley_dissipation < 0:
-            raise ConfigError("support_surface",
-                              "friction and hunt_crossley_dissipation must be >= 0")
+        if not math.isfinite(self.height):
+            raise ConfigError("scenario.support_surface.height", f"must be finite, got {self.height}")
+        for name in ("friction", "hunt_crossley_dissipation"):
+            value = getattr(self, name)
+            if not value >= 0:  # NaN fails too
+                raise ConfigError(f"scenario.support_surface.{name}", f"must be >= 0, got {value}")
 
 
 @dataclasses.dataclass
 class Scenario:
     directives: list[ModelDirective] = dataclasses.field(default_factory=list)
-    # Contact for the table top (None: the models' own collision geometry only).
-    support_surface: SupportSurface | None = None
+    # Contact for the table top; null: the models' own collision geometry only
+    # (the table model has none).
+    support_surface: SupportSurface | None = dataclasses.field(default_factory=SupportSurface)
     plant_config: MultibodyPlantConfig = dataclasses.field(default_factory=MultibodyPlantConfig)
     arms: list[ArmConfig] = dataclasses.field(default_factory=lambda: [ArmConfig()])
     cameras: list[CameraConfig] = dataclasses.field(default_factory=list)

@@ -42,8 +42,7 @@ def test_oracle_puts_the_block_on_the_plate_and_leaves_a_complete_folder(scenari
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["status"] == "finished" and meta["result"]["success"] is True
     assert meta["seed"] == 3 and meta["task"] == "block_to_plate" and "drake" in meta["versions"]
-    from showharness_drake.station import renderers
-    assert meta["result"]["renderer"] == ("gl" if renderers._graphics_api == "GLX" else "vtk")
+    assert meta["result"]["renderer"] in ("vtk", "gl")  # the choice: tests/test_station.py
     video = cv2.VideoCapture(str(out / "video.mp4"))
     assert video.isOpened() and int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == len(rows) + 1
     ok, frame = video.read()

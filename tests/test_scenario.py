@@ -31,7 +31,8 @@ def _with(old, new):
     ("reference_view: agentview", "reference_view: top", "scenario.reference_view"),
     ("  time_step:", "  time_stp:", "scenario.plant_config"),
     ("  width: 256", "  width: wide", "scenario.cameras"),
-    ("  friction: 0.7", "  friction: -0.7", "support_surface"),
+    ("  friction: 0.7", "  friction: -0.7", "scenario.support_surface.friction"),
+    ("  height: 0.0", "  height: .nan", "scenario.support_surface.height"),
     ("  friction: 0.7", "  fricton: 0.7", "scenario.support_surface"),
     ("renderer: auto", "renderer: opengl", "scenario.renderer"),
 ])
@@ -58,3 +59,11 @@ def test_embodiment_loads_alone(tmp_path):
     path.write_text("fine_step: -1\n")
     with pytest.raises(ConfigError, match="fine_step"):
         load_embodiment(path)
+
+
+def test_support_surface_defaults_to_the_table_top_and_can_be_switched_off():
+    text = DEFAULT_SCENARIO.read_text()
+    start, end = text.index("support_surface:"), text.index("plant_config:")
+    assert load_scenario_text(text[:start] + text[end:]).support_surface.height == 0.0
+    off = load_scenario_text(text[:start] + "support_surface: null\n\n" + text[end:])
+    assert off.support_surface is None

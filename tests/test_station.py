@@ -136,7 +136,7 @@ def _block_height_after(station, seconds):
     return poses[station.body_indices()["block::block"]].translation()[2]
 
 
-def test_the_table_top_is_a_half_space_on_the_world(station, caplog):
+def test_the_table_top_is_a_half_space_on_the_world(station):
     from pydrake.geometry import HalfSpace, Role
     inspector = station.scene_graph.model_inspector()
     world = inspector.world_frame_id()
@@ -149,57 +149,80 @@ def test_the_table_top_is_a_half_space_on_the_world(station, caplog):
     # ... and without it nothing holds the block up: the table model draws only.
     fall = _block_height_after(build_sim_station(_scenario(support_surface=None)), 0.5)
     assert fall < -0.5
-    # Drake's warning that deformables ignore rigid half-spaces (there are none)
-    # would print at every context made; it is filtered out, and only it.
-    assert not [r for r in caplog.records if "half spaces" in r.getMessage()]
+    # Drake warns, at a process's first context with a rigid half-space, that
+    # deformables would ignore it (there are none): filtered out, and only it.
+    _, err = _python(QUIET_HALF_SPACE, {})
+    assert "half spaces" not in err and "drake_log_check" in err
 
 
-def _python(script: str, env_changes: dict, timeout: float = 120):
+QUIET_HALF_SPACE = """
+import logging
+from showharness_drake.paths import DEFAULT_SCENARIO
+from showharness_drake.scenario import load_scenario
+from showharness_drake.station.sim_station import build_sim_station
+build_sim_station(load_scenario(DEFAULT_SCENARIO)).diagram.CreateDefaultContext()
+logging.getLogger("drake").warning("drake_log_check")  # the rest still gets through
+"""
+
+
+def test_stations_share_the_arms_control_plant():
+    a, b = build_sim_station(_scenario()), build_sim_station(_scenario(renderer="vtk"))
+    assert a.arms["franka"].control_plant is b.arms["franka"].control_plant
+
+
+def _python(script: str, env_changes: dict, *args: str, timeout: float = 120):
     """Run `script` in a fresh interpreter: which engines a process can make
-    depends on what it made before (see station/renderers.py)."""
+    depends on what it made before (see station/renderers.py). Returns
+    (stdout, stderr)."""
     import os
     import subprocess
     import sys
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
     env.update(env_changes)
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         env=env, timeout=timeout)
+    run = subprocess.run([sys.executable, "-c", script, *args], capture_output=True,
+                         text=True, env=env, timeout=timeout)
     assert run.returncode == 0, run.stderr[-2000:]
-    return run.stdout
+    return run.stdout, run.stderr
 
 
 RENDERER_CHOICE = """
-import dataclasses, os
+import dataclasses, sys
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.scenario import load_scenario
 from showharness_drake.station.sim_station import StationBuildError, build_sim_station
-def build(renderer):
+for spec in sys.argv[1:]:
+    renderer, _, backend = spec.partition(":")
+    scenario = load_scenario(DEFAULT_SCENARIO)
+    scenario.render_engine.backend = backend
     try:
-        station = build_sim_station(dataclasses.replace(load_scenario(DEFAULT_SCENARIO),
-                                                        renderer=renderer))
+        station = build_sim_station(dataclasses.replace(scenario, renderer=renderer))
     except StationBuildError as e:
-        return str(e)
+        print(e)
+        continue
     image = station.diagram.GetOutputPort("agentview.rgb_image").Eval(
         station.diagram.CreateDefaultContext()).data
     red = (image[:, :, 0] > 150) & (image[:, :, 1] < 80) & (image[:, :, 2] < 80)
-    return f"{station.renderer} {int(red.sum())}"
-print(build("gl"))
-print(build("auto"))
-print(build("gl"))  # VTK has drawn through EGL now
+    print(station.renderer, int(red.sum()))
 """
 
 
 def test_renderer_choice_without_a_display():
-    # An X display that does not answer: no GL, and no private Xvfb either.
-    refused, auto, after_egl = _python(RENDERER_CHOICE, {"DISPLAY": ":987"}).splitlines()
-    assert refused.startswith("scenario.renderer: renderer 'gl' needs an X display")
-    assert "DISPLAY=:987" in refused and "Install Xvfb" in refused
+    # $DISPLAY names a display that does not answer: no GL, and no private Xvfb.
+    out, _ = _python(RENDERER_CHOICE, {"DISPLAY": ":987"}, "gl", "auto", "gl")
+    refused, auto, after_egl = out.splitlines()
+    assert refused.startswith("scenario.renderer: renderer 'gl' could not open X display :987")
+    assert "Unset DISPLAY" in refused
     engine, red = auto.split()
     assert engine == "vtk" and int(red) > 10, "VTK through EGL draws the red block"
     # GLX after EGL would end the process inside Xlib: refused with a reason instead.
     assert "already drew through EGL" in after_egl
-    # No DISPLAY and no Xvfb on the PATH: auto falls back to VTK.
-    assert _python(RENDERER_CHOICE, {"PATH": "/nonexistent"}).splitlines()[1].split()[0] == "vtk"
+    # No DISPLAY and no Xvfb on the PATH: gl says so, auto falls back to VTK.
+    out, _ = _python(RENDERER_CHOICE, {"PATH": "/nonexistent"}, "vtk:GLX", "gl", "auto")
+    glx, gl, auto = out.splitlines()
+    assert glx == ("scenario.renderer: render_engine.backend 'GLX' needs an X display: "
+                   "no DISPLAY is set and Xvfb is not installed (apt-get install xvfb)")
+    assert gl.startswith("scenario.renderer: renderer 'gl' needs an X display: no DISPLAY")
+    assert auto.split()[0] == "vtk"
 
 
 GL_AND_VTK = """
@@ -227,7 +250,7 @@ def test_a_private_xvfb_gives_gl_and_vtk_the_same_scene():
     import time
     if shutil.which("Xvfb") is None:
         pytest.skip("Xvfb is not installed (apt-get install xvfb): the GL renderer needs X")
-    out = json.loads(_python(GL_AND_VTK, {}))
+    out = json.loads(_python(GL_AND_VTK, {})[0])
     # No DISPLAY: `auto` started an Xvfb for the process and drew with GL;
     # after GL, VTK draws through GLX on the same display.
     assert [out[k]["engine"] for k in ("auto", "vtk", "gl")] == ["gl", "vtk", "gl"]

@@ -35,7 +35,8 @@ from pydrake.geometry import (
 from showharness_drake.scenario import RENDERERS
 
 _graphics_api: str | None = None   # "EGL" or "GLX", once this process has drawn
-_private_xvfb: tuple[subprocess.Popen, str] | None = None   # (server, ":N")
+_private_xvfb: subprocess.Popen | None = None   # this process's own X server
+_xvfb_failure = ""                               # why it could not be started
 
 
 class RendererUnavailable(RuntimeError):
@@ -58,8 +59,9 @@ def _make_vtk(params: RenderEngineVtkParams):
         raise RendererUnavailable(
             f"render_engine.backend {api!r}: this process already draws through "
             f"{_graphics_api}, and Mesa cannot use EGL and GLX in one process")
-    if api == "GLX":
-        _ensure_display()
+    if api == "GLX" and _display() is None:
+        raise RendererUnavailable(
+            f"render_engine.backend 'GLX' needs an X display: {_no_display_reason()}")
     params = copy.copy(params)
     params.backend = api
     engine = MakeRenderEngineVtk(params)
@@ -67,48 +69,53 @@ def _make_vtk(params: RenderEngineVtkParams):
     return engine, "vtk"
 
 
-def private_display(timeout: float = 10.0) -> str | None:
-    """The display of this process's own Xvfb, started on the first call;
-    None where Xvfb is not installed or does not come up."""
-    global _private_xvfb
-    if _private_xvfb is not None and _private_xvfb[0].poll() is None:
-        return _private_xvfb[1]
+def _start_xvfb(timeout: float = 10.0) -> tuple[str | None, str]:
+    """(":N", "") for a freshly started Xvfb, or (None, why not)."""
     exe = shutil.which("Xvfb")
     if exe is None:
-        return None
+        return None, "no DISPLAY is set and Xvfb is not installed (apt-get install xvfb)"
     read_end, write_end = os.pipe()
     try:
-        server = subprocess.Popen(
-            [exe, "-displayfd", str(write_end), "-nolisten", "tcp", "-terminate",
-             "-screen", "0", "64x64x24"],
-            pass_fds=(write_end,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL, start_new_session=True)
-    finally:
-        os.close(write_end)
-    try:
+        try:
+            server = subprocess.Popen(
+                [exe, "-displayfd", str(write_end), "-nolisten", "tcp", "-terminate",
+                 "-screen", "0", "64x64x24"],
+                pass_fds=(write_end,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            os.close(write_end)
         number = b""
         while not number.endswith(b"\n"):
             ready, _, _ = select.select([read_end], [], [], timeout)
             chunk = os.read(read_end, 16) if ready else b""
             if not chunk:
                 server.kill()
-                return None
+                server.wait()
+                return None, f"{exe} did not come up within {timeout:g} s"
             number += chunk
+    except OSError as e:
+        return None, f"{exe} could not be started: {e}"
     finally:
         os.close(read_end)
-    _private_xvfb = (server, f":{number.decode().strip()}")
-    return _private_xvfb[1]
+    global _private_xvfb
+    _private_xvfb = server
+    return f":{number.decode().strip()}", ""
 
 
-def _ensure_display() -> str | None:
-    """$DISPLAY, or the private Xvfb's (then set as $DISPLAY, where Drake's
-    engines look); None where neither exists."""
-    if not os.environ.get("DISPLAY"):
-        display = private_display()
-        if display is None:
-            return None
-        os.environ["DISPLAY"] = display
-    return os.environ["DISPLAY"]
+def _display() -> str | None:
+    """$DISPLAY; where none is set, this process's own Xvfb, started the first
+    time and then exported as $DISPLAY (where Drake's engines look, and
+    which the processes this one starts inherit). None where neither exists."""
+    global _xvfb_failure
+    if not os.environ.get("DISPLAY") and _private_xvfb is None and not _xvfb_failure:
+        display, _xvfb_failure = _start_xvfb()
+        if display is not None:
+            os.environ["DISPLAY"] = display
+    return os.environ.get("DISPLAY") or None
+
+
+def _no_display_reason() -> str:
+    return _xvfb_failure or "no X display"
 
 
 def make_render_engine(choice: str, params: RenderEngineVtkParams):
@@ -123,14 +130,23 @@ def make_render_engine(choice: str, params: RenderEngineVtkParams):
             "renderer 'gl' draws through GLX, but this process already drew through EGL "
             "(a VTK camera); use one renderer per process, or give the VTK cameras "
             "render_engine.backend: GLX")
-    _ensure_display()
-    try:
-        engine = MakeRenderEngineGl(gl_params(params))
-    except RuntimeError as e:  # no X display (Drake says which DISPLAY it tried)
+    display = _display()
+    if display is None:
         if choice == "auto":
             return _make_vtk(params)
         raise RendererUnavailable(
-            f"renderer 'gl' needs an X display: {e} Install Xvfb (it is then started "
-            f"for the process) or set renderer: vtk.") from None
+            f"renderer 'gl' needs an X display: {_no_display_reason()}; "
+            f"or set renderer: vtk")
+    try:
+        engine = MakeRenderEngineGl(gl_params(params))
+    except RuntimeError as e:  # the display does not answer (or has no GLX)
+        if choice == "auto":
+            return _make_vtk(params)
+        hint = ("" if _private_xvfb is not None else
+                " Unset DISPLAY to have an Xvfb started for the process, or point it "
+                "at a running X server;")
+        raise RendererUnavailable(
+            f"renderer 'gl' could not open X display {display}: {e}{hint} "
+            f"or set renderer: vtk") from None
     _graphics_api = "GLX"
     return engine, "gl"

@@ -234,7 +234,7 @@ def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     except Exception as e:
         raise StationBuildError(f"scenario.directives: {e}") from None
     if scenario.support_surface is not None:
-        _add_support_surface(plant, scenario.support_surface)
+        add_support_surface(plant, scenario.support_surface)
     for arm in scenario.arms:
         _couple_fingers(plant, scenario, arm)
     plant.Finalize()
@@ -266,7 +266,8 @@ def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     return station
 
 
-def _add_support_surface(plant: MultibodyPlant, surface: SupportSurface) -> None:
+def add_support_surface(plant: MultibodyPlant, surface: SupportSurface) -> None:
+    """The table top's contact: a rigid half-space on the world body (before Finalize)."""
     properties = ProximityProperties()
     AddRigidHydroelasticProperties(properties)
     AddContactMaterial(dissipation=surface.hunt_crossley_dissipation,
@@ -281,9 +282,9 @@ def _add_support_surface(plant: MultibodyPlant, surface: SupportSurface) -> None
 
 
 class _NoDeformableHalfSpaceWarning(logging.Filter):
-    """SceneGraph warns, at the registration of a rigid half-space and again
-    at every context it makes, that deformable bodies would not touch it.
-    These stations have no deformable bodies; the rest of Drake's log stays."""
+    """SceneGraph warns, at a process's first context with a rigid half-space,
+    that deformable bodies would not touch it. These stations have no
+    deformable bodies; the rest of Drake's log stays."""
 
     def filter(self, record) -> bool:
         return "half spaces are not currently supported for deformable" not in record.getMessage()
