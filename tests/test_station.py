@@ -6,11 +6,23 @@ from showharness_drake.station.ports import PortContractError, check_station_por
 from showharness_drake.station.sim_station import build_sim_station
 
 
-@pytest.fixture(scope="module")
-def station():
+def _scenario(**changes):
+    """The default scenario with some fields replaced."""
+    import dataclasses
+
     from showharness_drake.paths import DEFAULT_SCENARIO
     from showharness_drake.scenario import load_scenario
-    return build_sim_station(load_scenario(DEFAULT_SCENARIO))
+    return dataclasses.replace(load_scenario(DEFAULT_SCENARIO), **changes)
+
+
+def _red(image):
+    """Where an RGB(A) image shows the red block."""
+    return (image[:, :, 0] > 150) & (image[:, :, 1] < 80) & (image[:, :, 2] < 80)
+
+
+@pytest.fixture(scope="module")
+def station():
+    return build_sim_station(_scenario())
 
 
 def _hold_home(station, gripper_width, seconds):
@@ -44,8 +56,7 @@ def test_cameras_render_the_scene(station):
     agent = station.diagram.GetOutputPort("agentview.rgb_image").Eval(ctx).data[:, :, :3]
     wrist = station.diagram.GetOutputPort("wrist.rgb_image").Eval(ctx).data[:, :, :3]
     assert agent.shape == (256, 256, 3) and wrist.shape == (256, 256, 3)
-    red = (agent[:, :, 0] > 150) & (agent[:, :, 1] < 80) & (agent[:, :, 2] < 80)
-    assert red.sum() > 10, "the red block is visible from the agent view"
+    assert _red(agent).sum() > 10, "the red block is visible from the agent view"
     assert agent.std() > 20 and wrist.std() > 20
 
 
@@ -120,14 +131,6 @@ def test_cameras_have_their_own_scene_graph_that_follows_the_plant(station):
     station.plant.SetPositions(pc, q)
     assert np.abs(wrist.Eval(ctx).data.astype(int) - before).mean() > 5, \
         "the wrist camera moves with the hand"
-
-
-def _scenario(**changes):
-    import dataclasses
-
-    from showharness_drake.paths import DEFAULT_SCENARIO
-    from showharness_drake.scenario import load_scenario
-    return dataclasses.replace(load_scenario(DEFAULT_SCENARIO), **changes)
 
 
 def _block_height_after(station, seconds):
@@ -260,7 +263,7 @@ def test_a_private_xvfb_gives_gl_and_vtk_the_same_scene():
         time.sleep(0.1)
     assert not os.path.exists(socket), "the private Xvfb ends with its process"
     images = {k: np.array(out[k]["pixels"], dtype=int) for k in ("gl", "vtk")}
-    red = {k: (v[:, :, 0] > 150) & (v[:, :, 1] < 80) & (v[:, :, 2] < 80) for k, v in images.items()}
+    red = {k: _red(v) for k, v in images.items()}
     assert red["gl"].sum() > 10
     # The block lands on the same pixels, and the images differ only in
     # shading and edges (a moved camera or object would be far larger).
