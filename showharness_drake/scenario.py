@@ -22,6 +22,7 @@ from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.config_errors import ConfigError, check_range, load_typed
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.paths import resolve_scenario
+from showharness_drake.station.hardware.config import ArmDriverConfig, CameraDriverConfig
 
 RENDERERS = ("auto", "vtk", "gl")  # see station/renderers.py
 
@@ -126,6 +127,9 @@ class ArmConfig:
     # The cameras this arm's own agent looks at (a two-arm rig: the shared
     # view and its wrist view), reference view first; empty: every camera.
     views: list[str] = dataclasses.field(default_factory=list)
+    # A hardware scenario names the arm's driver (station/hardware/config.py);
+    # none: the arm is simulated.
+    driver: ArmDriverConfig | None = None
 
     def validate(self):
         where = "arm"   # the loader names the arm's place in the file
@@ -214,6 +218,8 @@ class Scenario:
     # One or more arms, each with its embodiment, controller and gripper.
     arms: list[ArmConfig] = dataclasses.field(default_factory=list)
     cameras: list[CameraConfig] = dataclasses.field(default_factory=list)
+    # A hardware scenario: the driver of each camera, by camera name.
+    camera_drivers: dict[str, CameraDriverConfig] = dataclasses.field(default_factory=dict)
     # The camera whose frame defines forward/left/up for the semantic units.
     reference_view: str = "agentview"
     # Which engine draws the cameras: auto | vtk | gl (see station/renderers.py).
@@ -256,6 +262,29 @@ class Scenario:
             if unknown:
                 raise ConfigError(f"scenario.arms.{arm.name}.views",
                                   f"{unknown} are not cameras of this scenario {names}")
+        self._check_hardware(names)
+
+    def _check_hardware(self, camera_names: list[str]) -> None:
+        """All real or all simulated: a station is one or the other."""
+        if unknown := sorted(set(self.camera_drivers) - set(camera_names)):
+            raise ConfigError("scenario.camera_drivers",
+                              f"{unknown} are not cameras of this scenario {camera_names}")
+        if not self.is_hardware:
+            return
+        for i, arm in enumerate(self.arms):
+            if arm.driver is None:
+                raise ConfigError(f"scenario.arms[{i}].driver",
+                                  "is required: the other arms or cameras of this scenario have "
+                                  "hardware drivers, and a station is all real or all simulated")
+        if missing := [c for c in camera_names if c not in self.camera_drivers]:
+            raise ConfigError("scenario.camera_drivers",
+                              f"cameras {missing} have no driver: a hardware scenario names one "
+                              "for every camera")
+
+    @property
+    def is_hardware(self) -> bool:
+        """Does this scenario run on devices (drivers named) rather than in simulation?"""
+        return bool(self.camera_drivers) or any(a.driver is not None for a in self.arms)
 
     @property
     def arm_names(self) -> list[str]:
