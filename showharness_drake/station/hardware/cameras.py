@@ -16,6 +16,7 @@ Relative paths are taken from the working directory.
 
 from __future__ import annotations
 
+import abc
 import threading
 import time
 from pathlib import Path
@@ -166,15 +167,17 @@ class _CaptureCamera(CameraDriver):
             # daemon, so a wedged driver cannot keep the process alive.
             thread.join(timeout=max(2.0, self.config.timeout))
 
-    # What a subclass provides.
+    @abc.abstractmethod
     def _open(self) -> None:
-        raise NotImplementedError
+        """Open the source; DriverFault naming what is missing when it cannot."""
 
+    @abc.abstractmethod
     def _frames(self):
-        raise NotImplementedError
+        """Yield RGB frames as they arrive (in the capture thread)."""
 
+    @abc.abstractmethod
     def _release(self) -> None:
-        raise NotImplementedError
+        """Release whatever `_open` opened; safe when it opened nothing."""
 
 
 class OpenCvCapture(_CaptureCamera):
