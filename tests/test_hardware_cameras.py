@@ -32,16 +32,19 @@ def write_png(path, rgb):
     assert cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
-def frames_until_stall(driver, limit_s=5.0):
-    """Every distinct frame latest() returned, in order, and the stall that ended them."""
+def frames_until_stall(driver, limit_s=5.0, stamps=None):
+    """Every distinct frame latest() returned, in order, and the stall that
+    ended them; their arrival times go to `stamps` if given."""
     seen, deadline = [], time.monotonic() + limit_s
     while time.monotonic() < deadline:
         try:
-            frame = driver.latest()
+            frame, stamp = driver.latest_stamped()
         except CameraStalled as stall:
             return seen, stall
         if not seen or frame is not seen[-1]:
             seen.append(frame)
+            if stamps is not None:
+                stamps.append(stamp)
         time.sleep(0.005)
     raise AssertionError(f"no CameraStalled within {limit_s} s")
 
@@ -130,9 +133,12 @@ def test_image_folder_plays_its_files_in_name_order_with_exact_pixels(tmp_path, 
     (tmp_path / "notes.txt").write_text("not an image")
     driver = started(ImageFolder(camera(8, 6), ImageFolderCamera(
         folder=str(tmp_path), pattern="frame_*.png", fps=5, timeout=0.5)))
-    seen, stall = frames_until_stall(driver)
+    stamps = []
+    seen, stall = frames_until_stall(driver, stamps=stamps)
     assert indices_in(seen, written) == [0, 1, 2, 3]
     assert "the 4 images" in str(stall) and "loop: false" in str(stall)
+    # One per 1/fps = 0.2 s (the schedule may catch up by at most one period).
+    assert stamps == sorted(stamps) and stamps[-1] - stamps[0] >= 0.35
 
 
 def test_image_folder_frames_are_cropped_and_resized_to_the_camera(tmp_path, started):

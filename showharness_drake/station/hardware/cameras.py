@@ -144,6 +144,10 @@ class _CaptureCamera(CameraDriver):
                 self._first.set()
 
     def latest(self) -> np.ndarray:
+        return self.latest_stamped()[0]
+
+    def latest_stamped(self) -> tuple[np.ndarray, float]:
+        """latest() and the time.monotonic() at which that frame arrived."""
         with self._lock:
             frame, stamp, error, ended = self._frame, self._stamp, self._error, self._ended
         if error is not None:
@@ -157,7 +161,7 @@ class _CaptureCamera(CameraDriver):
             why = f"; {ended}" if ended else ""
             raise CameraStalled(self._device, f"no new frame for {age:.2f} s "
                                               f"(timeout {self.config.timeout:g} s){why}")
-        return frame
+        return frame, stamp
 
     def close(self) -> None:
         self._stop.set()
