@@ -197,7 +197,10 @@ def test_an_unreadable_image_is_a_driver_fault(tmp_path, started):
 
 def test_a_timeout_shorter_than_the_frame_period_is_refused():
     with pytest.raises(ConfigError, match="camera.timeout"):
-        ImageFolder(camera(4, 4), ImageFolderCamera(folder=".", fps=2, timeout=0.4))
+        ImageFolderCamera(folder=".", fps=2, timeout=0.4).validate()
+    with pytest.raises(ConfigError, match="camera.timeout"):
+        RealSenseCamera(serial="1", fps=30, timeout=0.02).validate()
+    RealSenseCamera(playback="take.db3", fps=30, timeout=0.02).validate()   # its own rate
 
 
 # -- missing sources ---------------------------------------------------------------------------

@@ -24,7 +24,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from showharness_drake.config_errors import ConfigError
 from showharness_drake.station.hardware.drivers import CameraDriver, CameraStalled, DriverFault
 
 # A device takes a moment to stream after it opens (USB negotiation, auto
@@ -94,12 +93,6 @@ class _CaptureCamera(CameraDriver):
         self._first = threading.Event()     # the first frame arrived, or the thread ended
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-
-    def _check_timeout_covers(self, fps: float) -> None:
-        if self.config.timeout <= 1.0 / fps:
-            raise ConfigError("camera.timeout", f"{self.name}: {self.config.timeout:g} s must be "
-                                                f"longer than the frame period 1/fps = "
-                                                f"{1.0 / fps:g} s, or every frame counts as a stall")
 
     def start(self) -> None:
         if self._thread is not None:
@@ -255,7 +248,6 @@ class ImageFolder(_CaptureCamera):
 
     def __init__(self, camera, config):
         super().__init__(camera, config)
-        self._check_timeout_covers(config.fps)
         self._files: list[Path] = []
 
     def _open(self) -> None:
@@ -314,8 +306,7 @@ class RealSenseColor(_CaptureCamera):
     def __init__(self, camera, config):
         super().__init__(camera, config)
         if not config.playback:         # a recording's rate is known once it is open
-            self._check_timeout_covers(config.fps)
-        self._rs = None                 # pyrealsense2, imported by start()
+            self._rs = None                 # pyrealsense2, imported by start()
         self._pipeline = None
         self._period = 0.0
         self._info: dict[str, str] = {}
