@@ -60,8 +60,8 @@ class FrankyDriver:
     def validate(self) -> None:
         if not self.host:
             raise ConfigError("driver.host", "is required (the robot's address)")
-        check_range(f"driver.dynamics_factor", self.dynamics_factor, above=0, at_most=1)
-        check_range(f"driver.gripper_speed", self.gripper_speed, above=0)
+        check_range("driver.dynamics_factor", self.dynamics_factor, above=0, at_most=1)
+        check_range("driver.gripper_speed", self.gripper_speed, above=0)
 
 
 @dataclasses.dataclass
@@ -79,8 +79,8 @@ class PiperCanDriver:
         for field in ("interface", "channel"):
             if not getattr(self, field):
                 raise ConfigError(f"driver.{field}", "is required")
-        check_range(f"driver.stream_rate", self.stream_rate, above=0, at_most=1000)
-        check_range(f"driver.gripper_effort", self.gripper_effort, at_least=0, at_most=5)
+        check_range("driver.stream_rate", self.stream_rate, above=0, at_most=1000)
+        check_range("driver.gripper_effort", self.gripper_effort, at_least=0, at_most=5)
 
 
 ArmDriverConfig = FrankyDriver | PiperCanDriver
@@ -99,8 +99,10 @@ class RealSenseCamera:
     def validate(self) -> None:
         if not (self.serial or self.playback):
             raise ConfigError("camera", "!RealSenseCamera needs a serial or a playback file")
-        check_range(f"camera.fps", self.fps, above=0)
-        check_range(f"camera.timeout", self.timeout, above=0)
+        check_range("camera.fps", self.fps, above=0)
+        check_range("camera.timeout", self.timeout, above=0)
+        if not self.playback:           # a recording's rate is known once it is open
+            _check_timeout_covers_a_frame(self.timeout, self.fps)
 
 
 @dataclasses.dataclass
@@ -115,7 +117,7 @@ class OpenCvCamera:
     def validate(self) -> None:
         if (self.device >= 0) == bool(self.file):
             raise ConfigError("camera", "!OpenCvCamera needs exactly one of device (>= 0) or file")
-        check_range(f"camera.timeout", self.timeout, above=0)
+        check_range("camera.timeout", self.timeout, above=0)
 
 
 @dataclasses.dataclass
@@ -132,8 +134,16 @@ class ImageFolderCamera:
     def validate(self) -> None:
         if not self.folder:
             raise ConfigError("camera.folder", "is required")
-        check_range(f"camera.fps", self.fps, above=0)
-        check_range(f"camera.timeout", self.timeout, above=0)
+        check_range("camera.fps", self.fps, above=0)
+        check_range("camera.timeout", self.timeout, above=0)
+        _check_timeout_covers_a_frame(self.timeout, self.fps)
+
+
+def _check_timeout_covers_a_frame(timeout: float, fps: float) -> None:
+    if timeout <= 1.0 / fps:
+        raise ConfigError("camera.timeout", f"{timeout:g} s must be longer than the frame period "
+                                            f"1/fps = {1.0 / fps:g} s, or every frame counts as "
+                                            "a stall")
 
 
 CameraDriverConfig = RealSenseCamera | OpenCvCamera | ImageFolderCamera
