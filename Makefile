@@ -21,7 +21,7 @@ $(VENV)/.installed: pyproject.toml setup.py | $(BIN)/python
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml setup.py | $(BIN)/python
-	$(BIN)/pip install -q -e ".[test,data,gumi,gym,ft]"
+	$(BIN)/pip install -q -e ".[test,data,gumi,gym,ft,scale]"
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed

@@ -30,6 +30,8 @@ class VlmSettings:
     # On a rig of several arms: "joint", one model call naming a unit per arm
     # (agent/joint_vlm_policy.py), or "independent", one single-arm agent per arm.
     arms: str = "joint"
+    # A cap on concurrent calls per endpoint (None: the profile's max_concurrent_calls).
+    max_concurrent_calls: int | None = None
 
 
 ARMS_FORMS = ("joint", "independent")
@@ -42,7 +44,9 @@ def _backend(settings: VlmSettings):
 
     profile = load_profile(settings.backend)
     overrides = {k: v for k, v in (("model", settings.model), ("base_url", settings.base_url),
-                                   ("effort", settings.effort)) if v is not None}
+                                   ("effort", settings.effort),
+                                   ("max_concurrent_calls", settings.max_concurrent_calls))
+                 if v is not None}
     profile = dataclasses.replace(profile, **overrides)
     profile.validate()
     cache = None

@@ -7,8 +7,10 @@
 A trial's seed depends on (seed, task, condition, trial index) only, so every
 policy meets the same object placements. A finished trial (its row is in
 results.jsonl) is never run again; a trial whose folder exists without a row
-was interrupted, and its folder is deleted and the trial rerun. Trials run in
-`workers` spawned processes that each load the scenario once.
+was interrupted, and its folder is deleted and the trial rerun. Trials run on
+an engine (engines.py): by default `workers` spawned processes that each load
+the scenario once, or tasks on a Ray cluster; this process alone writes the
+out folder's results.jsonl and run.json.
 """
 
 from __future__ import annotations
@@ -566,14 +568,16 @@ def plan_jobs(cells: list[Cell], policies: list[PolicySpec], trials: int, seed: 
     return jobs
 
 
-def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, workers: int,
+def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, workers: int | None,
               out: Path, scenario_path=None, progress: bool = True, vlm_settings=None,
-              retry_errors: bool = False) -> SuiteRows:
+              retry_errors: bool = False, engine=None) -> SuiteRows:
     """Run every (policy, cell, trial) not already in `out`/results.jsonl; return all
     the rows of this request. A trial that raised counts as finished (an error
     row) unless `retry_errors`, which runs it again; its new row supersedes the
     error row. Raises EvalError on bad input before anything runs; on
-    KeyboardInterrupt it stops the workers, keeps every finished row and re-raises."""
+    KeyboardInterrupt it stops the workers, keeps every finished row and re-raises.
+    `engine` (engines.py) runs the trials, LocalEngine by default; `workers`
+    None is the engine's default (1 here, the cluster's CPUs on Ray)."""
     from showharness_drake.paths import DEFAULT_SCENARIO, resolve_scenario
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks.spec import TASKS
@@ -581,7 +585,7 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
     out = Path(out)
     if trials < 1:
         raise EvalError(f"--trials must be at least 1, got {trials}")
-    if workers < 1:
+    if workers is not None and workers < 1:
         raise EvalError(f"--workers must be at least 1, got {workers}")
     if not cells:
         raise EvalError("the suite has no cells")
@@ -620,63 +624,79 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
     if out.exists() and not out.is_dir():
         raise EvalError(f"--out {out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
+    if engine is None:
+        from showharness_drake.eval.engines import LocalEngine
+        engine = LocalEngine()
     with _Lock(out):
-        # run.json is read and written under the lock: two runs never interleave.
-        run = _prepare_out(out, scenario_path, seed)
-        earlier = {parse_policy(text).slug: text
-                   for inv in run["invocations"] for text in inv["policies"]}
-        for spec in specs:
-            if earlier.get(spec.slug, spec.text) != spec.text:
-                raise EvalError(f"policy {spec.text!r} would share episode folders with "
-                                f"{earlier[spec.slug]!r} from an earlier run in {out}; name them apart")
-        finished = {}
-        for row in read_results(out / RESULTS, repair=True):
-            key = _key_of(row)
-            if key not in finished or _is_error(finished[key]):
-                finished[key] = row
-        if retry_errors:
-            finished = {k: row for k, row in finished.items() if not _is_error(row)}
-        jobs = plan_jobs(cells, specs, trials, seed, run["seed"])
-        todo = [job for job in jobs if job.key not in finished]
-        run["invocations"].append({
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "cells": [dataclasses.asdict(c) for c in cells],
-            "policies": [s.text for s in specs], "trials": trials, "seed": seed, "workers": workers,
-            "argv": sys.argv})
-        write_json_atomic(out / RUN_FILE, run)
-
-        reused = [finished[job.key] for job in jobs if job.key in finished]
-        bar = _Progress(len(jobs), len(reused), sum(bool(r.get("success")) for r in reused), progress)
-        if progress:
-            again = f", {len(reused)} already done" if reused else ""
-            print(f"eval: {len(specs)} policies x {len(cells)} cells x {trials} trials = {len(jobs)} "
-                  f"trials{again}; {min(workers, max(len(todo), 1))} worker(s) -> {out}",
-                  file=sys.stderr, flush=True)
-        results = DurableLog(out / RESULTS)
-        new_rows = {}
-
-        def on_row(row):
-            results.append(row)
-            new_rows[_key_of(row)] = row
-            bar.add(row)
-
         try:
-            bar.show(force=True)
-            if todo:
-                if workers == 1 or len(todo) == 1:
-                    _run_in_process(todo, scenario_path, vlm_settings, out, on_row)
-                else:
-                    _run_in_workers(todo, workers, scenario_path, vlm_settings, out, on_row, bar.show)
-        except BaseException as e:
-            bar.finish()  # the error line below starts a line of its own
-            # Ctrl-C, or a signal turned into an exit
-            if progress and isinstance(e, (KeyboardInterrupt, SystemExit)):
-                print(f"interrupted: {bar.done} of {bar.total} trials are finished and kept in "
-                      f"{out / RESULTS}; run the same command again (same --out) to resume",
-                      file=sys.stderr, flush=True)
-            raise
+            rows = _run_locked(cells, specs, trials, seed, workers, out, scenario_path,
+                               progress, vlm_settings, retry_errors, engine)
         finally:
-            results.close()
-        bar.finish()
+            engine.stop()
+    return rows
+
+
+def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progress, vlm_settings,
+                retry_errors, engine) -> SuiteRows:
+    """run_suite's part under the out folder's lock; it starts the engine (run_suite stops it)."""
+    # run.json is read and written under the lock: two runs never interleave.
+    run = _prepare_out(out, scenario_path, seed)
+    earlier = {parse_policy(text).slug: text
+               for inv in run["invocations"] for text in inv["policies"]}
+    for spec in specs:
+        if earlier.get(spec.slug, spec.text) != spec.text:
+            raise EvalError(f"policy {spec.text!r} would share episode folders with "
+                            f"{earlier[spec.slug]!r} from an earlier run in {out}; name them apart")
+    finished = {}
+    for row in read_results(out / RESULTS, repair=True):
+        key = _key_of(row)
+        if key not in finished or _is_error(finished[key]):
+            finished[key] = row
+    if retry_errors:
+        finished = {k: row for k, row in finished.items() if not _is_error(row)}
+    jobs = plan_jobs(cells, specs, trials, seed, run["seed"])
+    todo = [job for job in jobs if job.key not in finished]
+    if todo:                     # a finished run starts no cluster
+        engine.start()
+    if workers is None:
+        workers = engine.default_workers() if todo else 1
+    run["invocations"].append({
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "cells": [dataclasses.asdict(c) for c in cells],
+        "policies": [s.text for s in specs], "trials": trials, "seed": seed, "workers": workers,
+        **engine.describe(), "argv": sys.argv})
+    write_json_atomic(out / RUN_FILE, run)
+
+    reused = [finished[job.key] for job in jobs if job.key in finished]
+    bar = _Progress(len(jobs), len(reused), sum(bool(r.get("success")) for r in reused), progress)
+    if progress:
+        again = f", {len(reused)} already done" if reused else ""
+        print(f"eval: {len(specs)} policies x {len(cells)} cells x {trials} trials = {len(jobs)} "
+              f"trials{again}; {min(workers, max(len(todo), 1))} worker(s) on the "
+              f"{engine.name} engine -> {out}",
+              file=sys.stderr, flush=True)
+    results = DurableLog(out / RESULTS)
+    new_rows = {}
+
+    def on_row(row):
+        results.append(row)
+        new_rows[_key_of(row)] = row
+        bar.add(row)
+
+    try:
+        bar.show(force=True)
+        if todo:
+            engine.run(todo, workers, scenario_path, vlm_settings, out, on_row, bar.show)
+    except BaseException as e:
+        bar.finish()  # the error line below starts a line of its own
+        # Ctrl-C, or a signal turned into an exit
+        if progress and isinstance(e, (KeyboardInterrupt, SystemExit)):
+            print(f"interrupted: {bar.done} of {bar.total} trials are finished and kept in "
+                  f"{out / RESULTS}; run the same command again (same --out) to resume",
+                  file=sys.stderr, flush=True)
+        raise
+    finally:
+        results.close()
+    bar.finish()
 
     rows = SuiteRows(finished.get(job.key) or new_rows[job.key] for job in jobs)
     rows.ran, rows.reused, rows.elapsed_s = bar.ran, len(reused), bar.elapsed()

@@ -48,6 +48,7 @@ from showharness_drake.agent.backends.base import (
 )
 from showharness_drake.agent.backends.cache import ResponseCache, request_hash
 from showharness_drake.agent.backends.deadline import Deadlines, DeadlineTransport
+from showharness_drake.agent.backends.endpoints import shared_pool
 from showharness_drake.agent.backends.images import EncodedImage, encode_image
 from showharness_drake.agent.backends.usage import cost_usd
 
@@ -193,7 +194,10 @@ class HTTPBackend(abc.ABC):
         self.profile = profile
         self.provider = profile.provider
         self.model = profile.model
-        self.base_url = profile.resolved_base_url().rstrip("/")
+        # The first endpoint names the server in records and cache keys: the
+        # replicas serve one model, so an answer does not depend on which one gave it.
+        self.base_url = profile.resolved_base_url()
+        self.endpoints = shared_pool(profile.resolved_base_urls(), profile.max_concurrent_calls)
         self.api_key_env = profile.api_key_env
         self.cache = cache
         self.sleep = sleep
@@ -322,10 +326,11 @@ class HTTPBackend(abc.ABC):
                     f"(prompt, images, model or parameters changed?); record it again with "
                     f"cache mode 'readwrite'.", request_hash=key, provider=self.provider)
 
-        raw, attempts = self._post(self.url(request), body)
+        raw, attempts, endpoint = self._post(self._path(request), body)
         latency = time.perf_counter() - t0
         text, usage, finish = self._parse_checked(raw)
         record["attempts"] = attempts
+        record["endpoint"] = redact_url(endpoint)
         response = ModelResponse(
             text=text, usage=usage,
             cost_usd=cost_usd(usage, self.profile.price_input_per_mtok,
@@ -383,15 +388,20 @@ class HTTPBackend(abc.ABC):
             delay = max(delay, retry_after)
         return min(delay, self.profile.max_wait_s)
 
-    def _post(self, url: str, body: dict) -> tuple[dict, int]:
+    def _post(self, path: str, body: dict) -> tuple[dict, int, str]:
+        """(the answer's JSON, attempts made, the base URL that answered). Each
+        attempt takes an endpoint of the pool (and its slot) for its own duration."""
         content = json.dumps(body, ensure_ascii=False).encode("utf-8")
         headers = self._headers()
         attempts = int(self.profile.max_retries) + 1
         last: tuple[str, object] = ("none", None)
+        url = self.base_url + path
         for attempt in range(attempts):
             retry_after = None
             try:
-                resp = self._attempt(url, content, headers)
+                with self.endpoints.endpoint() as base:
+                    url = base + path
+                    resp = self._attempt(url, content, headers)
             except httpx.UnsupportedProtocol as e:
                 raise BackendUnavailableError(
                     f"cannot call {redact_url(url)}: {e}. base_url in the {self.provider} profile must start "
@@ -405,7 +415,7 @@ class HTTPBackend(abc.ABC):
             else:
                 status = resp.status_code
                 if 200 <= status < 300:
-                    return self._decode(resp), attempt + 1
+                    return self._decode(resp), attempt + 1, base
                 if status in RETRYABLE_STATUS or status >= 500:
                     last = ("status", resp)
                     retry_after = parse_retry_after(resp.headers)

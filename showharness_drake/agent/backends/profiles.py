@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from showharness_drake.agent.backends.base import EFFORTS
+from showharness_drake.agent.backends.endpoints import split_base_urls
 from showharness_drake.config_errors import ConfigError, load_typed
 from showharness_drake.paths import BACKENDS_DIR
 
@@ -43,13 +44,15 @@ _LOOKS_LIKE_A_KEY = re.compile(r"^(sk-|sk_|AIza|xai-|gsk_|hf_)")
 @dataclasses.dataclass
 class BackendProfile:
     provider: str = ""
-    base_url: str = ""                 # empty: the provider's usual endpoint
+    base_url: str = ""                 # empty: the provider's usual endpoint; several,
+                                       # comma-separated: replicas of one server (endpoints.py)
     model: str = ""
     api_key_env: str | None = None     # the NAME of the variable holding the key
     image_size: int | None = 512       # longest side in pixels; None keeps the frames' size
     jpeg_quality: int = 90
     timeout_s: float = 120.0           # the most one attempt may take, connect to last byte
     max_retries: int = 4
+    max_concurrent_calls: int | None = None   # per endpoint, on one machine; None: no cap
     max_wait_s: float = 60.0           # the longest wait between attempts (cuts Retry-After)
     max_response_bytes: int = 4_000_000   # a longer answer body fails the call
     effort: str | None = "medium"      # None | "none" | "low" | "medium" | "high"
@@ -65,9 +68,15 @@ class BackendProfile:
                               f"{', '.join(PROVIDERS)}")
         if not self.model.strip():
             raise ConfigError(f"{root}.model", "empty; name the model to call")
-        if self.base_url and not self.base_url.startswith(("http://", "https://")):
-            raise ConfigError(f"{root}.base_url",
-                              f"{self.base_url!r} must start with http:// or https://")
+        if self.base_url and not split_base_urls(self.base_url):
+            raise ConfigError(f"{root}.base_url", f"{self.base_url!r} names no URL")
+        for url in split_base_urls(self.base_url):
+            if not url.startswith(("http://", "https://")):
+                raise ConfigError(f"{root}.base_url",
+                                  f"{url!r} must start with http:// or https://")
+        if self.max_concurrent_calls is not None and self.max_concurrent_calls < 1:
+            raise ConfigError(f"{root}.max_concurrent_calls",
+                              f"{self.max_concurrent_calls} must be >= 1 (or null: no cap)")
         if self.api_key_env is not None:
             if _LOOKS_LIKE_A_KEY.match(self.api_key_env) or not _ENV_NAME.match(self.api_key_env):
                 # Never echo the value: it may be the secret itself.
@@ -100,8 +109,13 @@ class BackendProfile:
             if value is not None and value < 0:
                 raise ConfigError(f"{root}.{name}", f"{value} must be >= 0")
 
+    def resolved_base_urls(self) -> list[str]:
+        """Every endpoint, in the profile's order."""
+        return split_base_urls(self.base_url) or [DEFAULT_BASE_URLS[self.provider].rstrip("/")]
+
     def resolved_base_url(self) -> str:
-        return (self.base_url or DEFAULT_BASE_URLS[self.provider]).rstrip("/")
+        """The first endpoint: the one that names the server in records and cache keys."""
+        return self.resolved_base_urls()[0]
 
 
 def available_profiles() -> list[str]:

@@ -1,0 +1,73 @@
+"""Who runs an evaluation's trials: the engine interface and its two kinds.
+
+    local   this machine's process pool (runner.py): the default
+    ray     each trial a Ray task on a cluster (ray_engine.py, the `scale` extra)
+
+Whatever the engine, run_suite's driver process stays the only writer of
+results.jsonl and run.json: an engine runs jobs and hands each finished row
+to `on_row`, once, so resume, --retry-errors and the reports do not depend on
+where the trials ran.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Sequence
+
+ENGINES = ("local", "ray")
+
+
+class Engine:
+    """start(), then run() any number of times, then stop() (run_suite does this)."""
+
+    name: str = ""
+
+    def start(self) -> None:
+        """Connect to what runs the trials; raise EvalError when that is impossible."""
+
+    def default_workers(self) -> int:
+        """Trials at once when the user names no --workers."""
+        return 1
+
+    def run(self, jobs: Sequence, workers: int, scenario_path: Path, vlm_settings, out: Path,
+            on_row: Callable[[dict], None], tick: Callable[[], None]) -> None:
+        """Run every job, calling on_row(row) once per job, in the order they finish.
+        A KeyboardInterrupt stops the outstanding trials and propagates."""
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        """Let go of what start() took."""
+
+    def describe(self) -> dict:
+        """How this invocation ran, for run.json."""
+        return {"engine": self.name}
+
+
+class LocalEngine(Engine):
+    """Spawned worker processes on this machine, each loading the scenario once;
+    workers=1 runs the trials in this process."""
+
+    name = "local"
+
+    def run(self, jobs, workers, scenario_path, vlm_settings, out, on_row, tick):
+        from showharness_drake.eval.runner import _run_in_process, _run_in_workers
+        if workers == 1 or len(jobs) == 1:
+            _run_in_process(jobs, scenario_path, vlm_settings, out, on_row)
+        else:
+            _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick)
+
+
+def make_engine(name: str = "local", address: str | None = None,
+                episode_transfer: str | None = None) -> Engine:
+    """The engine a command line names; EvalError for a bad combination."""
+    from showharness_drake.eval.runner import EvalError
+    if name not in ENGINES:
+        raise EvalError(f"--engine {name!r} is not one of {', '.join(ENGINES)}")
+    if name == "local":
+        if address is not None:
+            raise EvalError("--address names a Ray cluster: it needs --engine ray")
+        if episode_transfer is not None:
+            raise EvalError("--episode-transfer applies to --engine ray only")
+        return LocalEngine()
+    from showharness_drake.eval.ray_engine import DEFAULT_TRANSFER, RayEngine
+    return RayEngine(address=address, episode_transfer=episode_transfer or DEFAULT_TRANSFER)

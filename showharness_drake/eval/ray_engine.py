@@ -1,0 +1,209 @@
+"""The Ray engine: each trial one Ray task (num_cpus=1) on a cluster.
+
+The driver (the process running run_suite) submits at most `workers` trials at
+a time, collects each row as its task finishes and hands it to on_row: it stays
+the only writer of results.jsonl and run.json. A Ray worker process keeps the
+scenarios it loaded for the tasks that follow, as a local worker does.
+
+A trial whose worker process or node dies is rerun by Ray (max_retries); a
+task yields one result however often it ran, so a row is never written twice.
+Past the retries the trial gets an error row (error_kind worker_died), which
+--retry-errors runs again.
+
+Episode folders travel one of two ways (--episode-transfer):
+
+    archive   the trial records into a temporary folder on its worker and
+              returns it as tar bytes with the row; the driver unpacks it under
+              --out. Needs no shared filesystem (the default).
+    shared    the trial records straight into --out, which must be the same
+              path on every node (NFS, a cluster filesystem).
+
+Ray is the optional `scale` extra, imported only when this engine starts.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import shutil
+import tarfile
+import tempfile
+import uuid
+from pathlib import Path
+
+from showharness_drake.data.durable import RecordingError, write_json_atomic
+from showharness_drake.eval.engines import Engine
+
+EPISODE_TRANSFERS = ("archive", "shared")
+DEFAULT_TRANSFER = "archive"
+# How often Ray reruns a trial whose worker process or node died.
+TASK_RETRIES = 3
+# How long the driver waits for a result before it redraws the progress line.
+POLL_S = 0.5
+# Where the driver unpacks archives before moving them into place (under --out).
+STAGING = ".incoming"
+TASK_NAME = "showharness_trial"
+
+
+def _import_ray():
+    from showharness_drake.eval.runner import EvalError
+    try:
+        import ray
+    except ImportError:
+        raise EvalError("--engine ray needs Ray, which is not installed: pip install "
+                        "'showharness-drake[scale]'") from None
+    return ray
+
+
+# -- on the worker -----------------------------------------------------------------------
+
+_SCENARIOS: dict = {}     # scenario path -> runner._Scenarios, kept for this process's next tasks
+
+
+def _scenarios(path: str):
+    from showharness_drake.eval.runner import _Scenarios
+    if path not in _SCENARIOS:
+        _SCENARIOS[path] = _Scenarios(path)
+    return _SCENARIOS[path]
+
+
+def _pack(folder: Path) -> bytes | None:
+    if not folder.is_dir():
+        return None
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w") as tar:
+        tar.add(folder, arcname=".")
+    return buffer.getvalue()
+
+
+def run_trial_task(job, scenario_path: str, vlm_settings, out: str, transfer: str):
+    """One trial on a Ray worker: ("row", row, archive or None) or, when a file of
+    the record could not be written, ("write_error", path, reason) (a
+    RecordingError does not survive pickling, and the run must stop on it)."""
+    from showharness_drake.eval.runner import run_trial
+    try:
+        scenarios = _scenarios(scenario_path)
+        if transfer == "shared":
+            return "row", run_trial(scenarios, job, Path(out), vlm_settings), None
+        with tempfile.TemporaryDirectory(prefix="showharness-trial-") as tmp:
+            row = run_trial(scenarios, job, Path(tmp), vlm_settings)
+            return "row", row, _pack(Path(tmp) / job.episode)
+    except RecordingError as e:
+        return "write_error", e.path, e.reason
+
+
+# -- on the driver -----------------------------------------------------------------------
+
+def _unpack(archive: bytes, out: Path, episode: str) -> None:
+    """Put the episode folder sent by a worker at out/episode, replacing a folder
+    an interrupted run left there, and point its metadata at where it now lives."""
+    target = out / episode
+    staging = out / STAGING / uuid.uuid4().hex
+    try:
+        staging.mkdir(parents=True)
+        with tarfile.open(fileobj=io.BytesIO(archive), mode="r:") as tar:
+            tar.extractall(staging, filter="data")
+        meta = staging / "metadata.json"
+        if meta.is_file():
+            metadata = json.loads(meta.read_text())
+            if isinstance(metadata.get("result"), dict) and metadata["result"].get("out_dir"):
+                metadata["result"]["out_dir"] = str(target)   # not the worker's temporary folder
+                write_json_atomic(meta, metadata)
+        if target.exists():
+            shutil.rmtree(target)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(staging, target)
+    except OSError as e:
+        raise RecordingError(target, e) from None
+
+
+class RayEngine(Engine):
+    name = "ray"
+
+    def __init__(self, address: str | None = None, episode_transfer: str = DEFAULT_TRANSFER):
+        from showharness_drake.eval.runner import EvalError
+        if episode_transfer not in EPISODE_TRANSFERS:
+            raise EvalError(f"--episode-transfer {episode_transfer!r} is not one of "
+                            f"{', '.join(EPISODE_TRANSFERS)}")
+        self.address = address
+        self.transfer = episode_transfer
+        self._ray = None
+        self._started_ray = False
+
+    def start(self) -> None:
+        from showharness_drake.eval.runner import EvalError
+        ray = _import_ray()
+        self._ray = ray
+        if ray.is_initialized():           # a script or a test connected already
+            return
+        try:
+            if self.address is None:       # a Ray of this machine, for this run only
+                ray.init(include_dashboard=False, logging_level=logging.WARNING)
+            else:
+                ray.init(address=self.address, logging_level=logging.WARNING)
+        except (ConnectionError, ValueError, RuntimeError) as e:
+            raise EvalError(f"--address {self.address}: cannot connect to a Ray cluster: "
+                            f"{e}") from None
+        self._started_ray = True
+
+    def default_workers(self) -> int:
+        return max(1, int(self._ray.cluster_resources().get("CPU", 1)))
+
+    def stop(self) -> None:
+        if self._started_ray:
+            self._ray.shutdown()
+            self._started_ray = False
+
+    def describe(self) -> dict:
+        return {"engine": self.name, "address": self.address or "local",
+                "episode_transfer": self.transfer}
+
+    def run(self, jobs, workers, scenario_path, vlm_settings, out, on_row, tick):
+        ray = self._ray
+        out = Path(out).resolve()          # the workers' working folder may be another
+        shutil.rmtree(out / STAGING, ignore_errors=True)   # left by a run that was killed
+        task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(run_trial_task).options(
+            name=TASK_NAME)
+        scenario = str(Path(scenario_path).resolve())
+        pending = list(reversed(jobs))
+        inflight: dict = {}                # ObjectRef -> Job
+        try:
+            while pending or inflight:
+                while pending and len(inflight) < workers:
+                    job = pending.pop()
+                    inflight[task.remote(job, scenario, vlm_settings, str(out), self.transfer)] = job
+                ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S)
+                if ready:   # and any others done by now
+                    ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=0)
+                for ref in ready:
+                    on_row(self._row(ref, inflight.pop(ref), out))
+                tick()
+        finally:
+            # KeyboardInterrupt inside each trial: it closes its episode as
+            # interrupted; a resume reruns it. Cancelled tasks are not retried.
+            for ref in inflight:
+                ray.cancel(ref)
+        shutil.rmtree(out / STAGING, ignore_errors=True)
+
+    def _row(self, ref, job, out: Path) -> dict:
+        from showharness_drake.eval.runner import EvalRuntimeError, _died_row
+        ray = self._ray
+        try:
+            kind, *payload = ray.get(ref)
+        except ray.exceptions.RayTaskError as e:
+            # run_trial turns a failing trial into an error row, so this is the
+            # engine's own failure (e.g. the package missing on a node): stop.
+            raise EvalRuntimeError(f"a Ray task failed outside its trial "
+                                   f"({job.cell.task}, trial {job.trial}): {e}") from None
+        except ray.exceptions.RayError as e:     # the worker or node died, past the retries
+            return {**_died_row(job, None),
+                    "detail": f"Ray lost this trial {TASK_RETRIES + 1} times: "
+                              f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"}
+        if kind == "write_error":
+            raise RecordingError(*payload)
+        row, archive = payload
+        if archive is not None:
+            _unpack(archive, out, job.episode)
+        return row
