@@ -148,11 +148,12 @@ def cmd_eval(args) -> int:
     from showharness_drake.agent.vlm_settings import VlmSettings
     vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache,
                       representation=args.representation, rotation=args.rotation,
-                      demo_video=args.demo_video, arms=args.arms)
+                      demo_video=args.demo_video, arms=args.arms,
+                      max_concurrent_calls=args.max_concurrent_model_calls)
     try:
         rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
                          workers=args.workers, out=out, scenario_path=args.scenario,
-                         vlm_settings=vlm, retry_errors=args.retry_errors)
+                         vlm_settings=vlm, retry_errors=args.retry_errors, engine=_engine(args))
     except (EvalError, EvalRuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2 if isinstance(e, EvalError) else 1
@@ -164,8 +165,10 @@ def cmd_eval(args) -> int:
         again = ["eval", "--suite", args.suite]
         for policy in args.policy or ["oracle"]:
             again += ["--policy", policy]
-        again += ["--trials", str(args.trials), "--seed", str(args.seed), "--workers",
-                  str(args.workers), "--out", str(out), "--scenario", str(args.scenario)]
+        again += ["--trials", str(args.trials), "--seed", str(args.seed)]
+        if args.workers is not None:
+            again += ["--workers", str(args.workers)]
+        again += ["--out", str(out), "--scenario", str(args.scenario), *_engine_flags(args)]
         for flag in ("plugins", "effort", "cache", "demo_video"):
             if getattr(args, flag):
                 again += [f"--{flag.replace('_', '-')}={getattr(args, flag)}"]
@@ -325,6 +328,46 @@ def _add_vlm_options(group) -> None:
                             "or one single-arm agent per arm (independent)")
 
 
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
+
+
+def _add_engine_options(parser) -> None:
+    """Where `eval` and `dataset collect` run their trials (docs/scale.md)."""
+    group = parser.add_argument_group("engine (docs/scale.md)")
+    group.add_argument("--engine", choices=["local", "ray"], default="local",
+                       help="local: worker processes on this machine; ray: Ray tasks on a cluster "
+                            "(pip install 'showharness-drake[scale]')")
+    group.add_argument("--address", help="--engine ray: the cluster for ray.init (auto, "
+                                         "ray://host:10001, host:6379); default: a Ray of this "
+                                         "machine, for this run")
+    group.add_argument("--episode-transfer", choices=["archive", "shared"],
+                       help="--engine ray: return each episode folder to this machine as an "
+                            "archive (default) or write it straight into --out, a filesystem "
+                            "every node shares")
+    group.add_argument("--max-concurrent-model-calls", type=_positive_int,
+                       help="vlm policies: at most this many calls in flight per model endpoint "
+                            "from one machine (default: the profile's max_concurrent_calls)")
+
+
+def _engine(args):
+    from showharness_drake.eval.engines import make_engine
+    return make_engine(args.engine, args.address, args.episode_transfer)
+
+
+def _engine_flags(args) -> list[str]:
+    """The engine options as typed, for a resume command line."""
+    flags = []
+    for name in ("engine", "address", "episode_transfer", "max_concurrent_model_calls"):
+        value = getattr(args, name)
+        if value is not None and not (name == "engine" and value == "local"):
+            flags += [f"--{name.replace('_', '-')}", str(value)]
+    return flags
+
+
 def _policy_names() -> list[str]:
     from showharness_drake.policy_registry import policy_names
     return policy_names()
@@ -373,7 +416,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: oracle)")
     ev.add_argument("--trials", type=int, default=10, help="trials per task and policy")
     ev.add_argument("--seed", type=int, default=0, help="base seed of the trial placements")
-    ev.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    ev.add_argument("--workers", type=int, help="trials at once: worker processes (default 1) "
+                                                "or Ray tasks (default: the cluster's CPUs)")
     ev.add_argument("--out", help="run folder (default: runs/eval_<suite>_<time>); "
                                   "an existing one is resumed")
     ev.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
@@ -381,6 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--retry-errors", action="store_true",
                     help="when resuming, run again the trials that raised (error rows)")
     _add_vlm_options(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"))
+    _add_engine_options(ev)
     ev.set_defaults(func=cmd_eval)
     _add_gumi_parser(sub)
     _add_dataset_parser(sub)
@@ -561,10 +606,12 @@ def _dataset_collect(args) -> int:
     if args.episodes < 1:
         print(f"error: --episodes must be at least 1, got {args.episodes}", file=sys.stderr)
         return 2
-    vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache)
+    vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache,
+                      max_concurrent_calls=args.max_concurrent_model_calls)
     result = collect(args.task or ["block_to_plate"], args.condition or ["default"], args.policy,
                      args.episodes, args.seed, args.workers, Path(args.out),
-                     scenario_path=args.scenario, keep_failed=args.keep_failed, vlm_settings=vlm)
+                     scenario_path=args.scenario, keep_failed=args.keep_failed, vlm_settings=vlm,
+                     engine=_engine(args))
     rows = result.rows
     successes = sum(bool(r.get("success")) for r in rows)
     rate = rows.ran / rows.elapsed_s * 60 if rows.elapsed_s > 0 and rows.ran else 0.0
@@ -624,7 +671,8 @@ def _add_dataset_parser(sub) -> None:
     co.add_argument("--condition", action="append", help="repeatable (default: default)")
     co.add_argument("--policy", default="oracle", help="oracle, random, scripted:..., vlm:<profile>")
     co.add_argument("--episodes", type=int, default=10, help="episodes per task and condition")
-    co.add_argument("--workers", type=int, default=1)
+    co.add_argument("--workers", type=int, help="episodes at once (default: 1 local, the "
+                                                "cluster's CPUs on Ray)")
     co.add_argument("--seed", type=int, default=0, help="base seed of the placements")
     co.add_argument("--out", required=True, help="dataset folder (an existing one is resumed)")
     co.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
@@ -633,6 +681,7 @@ def _add_dataset_parser(sub) -> None:
     co.add_argument("--plugins", help="for vlm policies, as in eval")
     co.add_argument("--effort", choices=["low", "medium", "high"])
     co.add_argument("--cache", help="cache model responses in this directory")
+    _add_engine_options(co)
     ex = actions.add_parser("export", help="export episode folders to another format")
     ex.add_argument("source", help="a folder of episode folders (or one episode)")
     ex.add_argument("--format", required=True, choices=["lerobot", "sft", "showharness-rollouts"])

@@ -1,5 +1,5 @@
 """`dataset collect`: many recorded episodes of one policy over tasks and
-conditions, run by the eval runner (its worker pool, progress, resume and
+conditions, run by the eval runner (its engines, progress, resume and
 per-trial seeds), keeping only the successful episodes unless asked."""
 
 from __future__ import annotations
@@ -20,14 +20,17 @@ class Collection:
 
 
 def collect(tasks: list[str], conditions: list[str], policy: str, episodes: int, seed: int,
-            workers: int, out: Path, scenario_path=None, keep_failed: bool = False,
-            vlm_settings=None, progress: bool = True) -> Collection:
+            workers: int | None, out: Path, scenario_path=None, keep_failed: bool = False,
+            vlm_settings=None, progress: bool = True, engine=None) -> Collection:
     """Run `episodes` episodes of `policy` for each (task, condition); rerunning
-    with the same `out` resumes. Raises EvalError on bad input."""
+    with the same `out` resumes. `engine` and `workers` as in run_suite (the
+    failed episodes are deleted here, on the driver, after they arrived).
+    Raises EvalError on bad input."""
     cells = [Cell(task, condition) for task in dict.fromkeys(tasks)
              for condition in dict.fromkeys(conditions)]
     rows = run_suite(cells, [policy], trials=episodes, seed=seed, workers=workers, out=Path(out),
-                     scenario_path=scenario_path, progress=progress, vlm_settings=vlm_settings)
+                     scenario_path=scenario_path, progress=progress, vlm_settings=vlm_settings,
+                     engine=engine)
     removed = 0
     kept = 0
     for row in rows:

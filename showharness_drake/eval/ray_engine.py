@@ -28,6 +28,7 @@ import json
 import logging
 import os
 import shutil
+import socket
 import tarfile
 import tempfile
 import uuid
@@ -45,6 +46,7 @@ POLL_S = 0.5
 # Where the driver unpacks archives before moving them into place (under --out).
 STAGING = ".incoming"
 TASK_NAME = "showharness_trial"
+CONNECT_CHECK_S = 5.0
 
 
 def _import_ray():
@@ -119,6 +121,22 @@ def _unpack(archive: bytes, out: Path, episode: str) -> None:
         raise RecordingError(target, e) from None
 
 
+def _check_reachable(address: str | None) -> None:
+    """A host:port address must accept a connection: ray.init would otherwise
+    retry for minutes before it fails (auto and ray:// fail fast on their own)."""
+    from showharness_drake.eval.runner import EvalError
+    if address is None or address == "auto" or "://" in address:
+        return
+    host, colon, port = address.rpartition(":")
+    if not colon or not port.isdigit():
+        raise EvalError(f"--address {address!r}: expected auto, ray://host:port or host:port")
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_CHECK_S).close()
+    except OSError as e:
+        raise EvalError(f"--address {address}: nothing answers there ({e.strerror or e}); is the "
+                        "Ray head node up (ray start --head) and is this its GCS port?") from None
+
+
 class RayEngine(Engine):
     name = "ray"
 
@@ -136,6 +154,7 @@ class RayEngine(Engine):
         from showharness_drake.eval.runner import EvalError
         ray = _import_ray()
         self._ray = ray
+        _check_reachable(self.address)
         if ray.is_initialized():           # a script or a test connected already
             return
         try:

@@ -1,0 +1,163 @@
+"""The Ray engine on a real local Ray cluster (2 CPUs): the same rows as the
+local engine in both episode-transfer modes, a killed worker's trial rerun
+once, Ctrl-C then resume, and the command line's engine options."""
+
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import ray
+
+from showharness_drake.cli import main
+from showharness_drake.eval import Cell, read_results, run_suite
+from showharness_drake.eval.ray_engine import STAGING, TASK_NAME, RayEngine
+from showharness_drake.paths import DEFAULT_SCENARIO
+
+CELLS = [Cell("block_to_plate")]
+LONG_SCRIPT = "scripted:" + ",".join(["MV_UP", "MV_DOWN"] * 5)   # 11 steps, ends with DONE
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """One Ray of this machine for the module; its address, for a second driver."""
+    context = ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING",
+                       object_store_memory=256 * 2**20)
+    yield context.address_info["gcs_address"]
+    ray.shutdown()
+
+
+def _trial_processes() -> list[int]:
+    """Ray worker processes running a trial now (Ray titles a busy worker ray::<task>)."""
+    pids = []
+    for path in glob.glob("/proc/[0-9]*/cmdline"):
+        try:
+            with open(path, "rb") as f:
+                title = f.read().split(b"\0")[0].decode(errors="replace").strip()
+        except OSError:
+            continue
+        if title == f"ray::{TASK_NAME}":
+            pids.append(int(path.split("/")[2]))
+    return pids
+
+
+def _same(row):
+    return {k: v for k, v in row.items() if k != "wall_time"}
+
+
+def _run(out, policy, trials, engine=None, workers=None):
+    return run_suite(CELLS, [policy], trials=trials, seed=3, workers=workers, out=out,
+                     scenario_path=DEFAULT_SCENARIO, progress=False, engine=engine)
+
+
+def test_ray_gives_the_local_rows_in_both_episode_modes(cluster, tmp_path):
+    local = _run(tmp_path / "local", "oracle", 2, workers=1)
+    assert all(r["success"] for r in local)
+    for transfer in ("archive", "shared"):
+        out = tmp_path / transfer
+        rows = _run(out, "oracle", 2, engine=RayEngine(episode_transfer=transfer))
+        assert rows.workers == 2                          # the cluster's CPUs
+        assert [_same(r) for r in rows] == [_same(r) for r in local]
+        # results.jsonl holds the rows in the order they finished.
+        written = sorted(read_results(out / "results.jsonl"), key=lambda r: r["trial"])
+        assert [_same(r) for r in written] == [_same(r) for r in local]
+        for row, local_row in zip(rows, local):
+            folder, local_folder = out / row["episode"], tmp_path / "local" / row["episode"]
+            files = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))
+            assert files == sorted(p.relative_to(local_folder).as_posix()
+                                   for p in local_folder.rglob("*"))
+            meta = json.loads((folder / "metadata.json").read_text())
+            assert meta["status"] == "finished" and meta["seed"] == row["seed"]
+            # In archive mode too it names where the folder lives, not the worker's temp folder.
+            assert meta["result"]["out_dir"] == str(folder.resolve())
+        assert not (out / STAGING).exists()
+        invocation = json.loads((out / "run.json").read_text())["invocations"][-1]
+        assert (invocation["engine"], invocation["episode_transfer"]) == ("ray", transfer)
+
+
+def test_a_trial_on_a_killed_worker_is_rerun_never_duplicated(cluster, tmp_path):
+    out = tmp_path / "run"
+    killed = []
+
+    def kill_one_mid_trial():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            # A trial is under way once its episode folder exists (shared mode).
+            started = list((out / "episodes").glob("*/*/*/trial_*/steps.jsonl"))
+            pids = _trial_processes()
+            if started and pids:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(pids[0])
+                return
+            time.sleep(0.02)
+
+    killer = threading.Thread(target=kill_one_mid_trial)
+    killer.start()
+    rows = _run(out, LONG_SCRIPT, 4, engine=RayEngine(episode_transfer="shared"))
+    killer.join()
+    assert killed, "no trial process was found to kill"
+    written = read_results(out / "results.jsonl")
+    assert len(written) == 4
+    assert sorted(r["trial"] for r in written) == [0, 1, 2, 3]
+    assert all(r["reason"] == "done" and r["steps"] == 11 for r in rows), rows
+    for r in rows:   # the killed attempt's partial folder was replaced by the rerun's
+        assert json.loads((out / r["episode"] / "metadata.json").read_text())["status"] == "finished"
+
+
+def test_ctrl_c_cancels_the_trials_and_the_run_resumes(cluster, tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "showharness_drake.cli", "eval", "--suite", "smoke", "--policy",
+           LONG_SCRIPT, "--trials", "4", "--seed", "3", "--out", str(out), "--engine", "ray",
+           "--address", cluster]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    results = out / "results.jsonl"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and proc.poll() is None:
+        if results.exists() and results.read_text().count("\n") >= 1:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)       # what a terminal's Ctrl-C does
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted:" in err and "--engine ray --address" in err and "Traceback" not in err
+    kept = read_results(results)
+    assert 1 <= len(kept) < 4
+    deadline = time.monotonic() + 30         # the outstanding trials were cancelled
+    while _trial_processes() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _trial_processes()
+    rows = _run(out, LONG_SCRIPT, 4, engine=RayEngine())
+    assert rows.ran == 4 - len(kept) and rows.reused == len(kept)
+    written = read_results(results)
+    assert sorted(r["trial"] for r in written) == [0, 1, 2, 3]
+    for r in rows:
+        assert json.loads((out / r["episode"] / "metadata.json").read_text())["status"] == "finished"
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--address", "auto"], "--address names a Ray cluster: it needs --engine ray"),
+    (["--episode-transfer", "shared"], "--episode-transfer applies to --engine ray only"),
+    (["--engine", "ray", "--address", "127.0.0.1:1"], "--address 127.0.0.1:1: nothing answers"),
+])
+def test_cli_engine_options_are_checked(args, message, tmp_path, capsys):
+    assert main(["eval", "--suite", "smoke", "--trials", "1", "--out", str(tmp_path / "r"),
+                 *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err
+    assert not (tmp_path / "r" / "results.jsonl").exists()
+
+
+def test_dataset_collect_on_ray(cluster, tmp_path, capsys):
+    out = tmp_path / "data"
+    assert main(["dataset", "collect", "--policy", "oracle", "--episodes", "2", "--seed", "3",
+                 "--out", str(out), "--engine", "ray"]) == 0
+    assert "2 successful; 2 episode folders" in capsys.readouterr().out
+    assert len(list((out / "episodes").glob("oracle/block_to_plate/default/trial_*"))) == 2
+    invocation = json.loads((out / "run.json").read_text())["invocations"][-1]
+    assert (invocation["engine"], invocation["episode_transfer"]) == ("ray", "archive")
