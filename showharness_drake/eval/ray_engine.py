@@ -61,14 +61,24 @@ def _import_ray():
 
 # -- on the worker -----------------------------------------------------------------------
 
-_SCENARIOS: dict = {}     # scenario path -> runner._Scenarios, kept for this process's next tasks
+_SCENARIOS: dict = {}     # scenario -> runner._Scenarios, kept for this process's next tasks
 
 
-def _scenarios(path: str):
+def _scenarios(scenario: str):
+    """The process's scenarios; `scenario` as _portable_scenario wrote it."""
     from showharness_drake.eval.runner import _Scenarios
-    if path not in _SCENARIOS:
-        _SCENARIOS[path] = _Scenarios(path)
-    return _SCENARIOS[path]
+    from showharness_drake.paths import resolve_scenario
+    if scenario not in _SCENARIOS:
+        _SCENARIOS[scenario] = _Scenarios(resolve_scenario(scenario))
+    return _SCENARIOS[scenario]
+
+
+def _portable_scenario(path) -> str:
+    """A packaged scenario by its file name, which each node resolves to its own
+    installed copy; any other by its absolute path, which must exist on every node."""
+    from showharness_drake.paths import DIAGRAMS_DIR
+    path = Path(path).resolve()
+    return path.name if path.parent == DIAGRAMS_DIR.resolve() else str(path)
 
 
 def _pack(folder: Path) -> bytes | None:
@@ -80,13 +90,17 @@ def _pack(folder: Path) -> bytes | None:
     return buffer.getvalue()
 
 
-def run_trial_task(job, scenario_path: str, vlm_settings, out: str, transfer: str):
+def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cwd: str):
     """One trial on a Ray worker: ("row", row, archive or None) or, when a file of
     the record could not be written, ("write_error", path, reason) (a
-    RecordingError does not survive pickling, and the run must stop on it)."""
+    RecordingError does not survive pickling, and the run must stop on it).
+    Relative paths of the run (a profile, a cache, a model) mean what they mean
+    in the driver's working folder `cwd`, where this node has it."""
     from showharness_drake.eval.runner import run_trial
+    if os.path.isdir(cwd):
+        os.chdir(cwd)
     try:
-        scenarios = _scenarios(scenario_path)
+        scenarios = _scenarios(scenario)
         if transfer == "shared":
             return "row", run_trial(scenarios, job, Path(out), vlm_settings), None
         with tempfile.TemporaryDirectory(prefix="showharness-trial-") as tmp:
@@ -185,14 +199,15 @@ class RayEngine(Engine):
         shutil.rmtree(out / STAGING, ignore_errors=True)   # left by a run that was killed
         task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(run_trial_task).options(
             name=TASK_NAME)
-        scenario = str(Path(scenario_path).resolve())
+        scenario = _portable_scenario(scenario_path)
         pending = list(reversed(jobs))
         inflight: dict = {}                # ObjectRef -> Job
         try:
             while pending or inflight:
                 while pending and len(inflight) < workers:
                     job = pending.pop()
-                    inflight[task.remote(job, scenario, vlm_settings, str(out), self.transfer)] = job
+                    inflight[task.remote(job, scenario, vlm_settings, str(out), self.transfer,
+                                         os.getcwd())] = job
                 ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S)
                 if ready:   # and any others done by now
                     ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=0)
