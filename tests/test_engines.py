@@ -161,3 +161,22 @@ def test_dataset_collect_on_ray(cluster, tmp_path, capsys):
     assert len(list((out / "episodes").glob("oracle/block_to_plate/default/trial_*"))) == 2
     invocation = json.loads((out / "run.json").read_text())["invocations"][-1]
     assert (invocation["engine"], invocation["episode_transfer"]) == ("ray", "archive")
+
+
+def test_ray_is_imported_only_for_the_ray_engine():
+    code = """
+import sys
+from showharness_drake.cli import build_parser
+from showharness_drake.eval.engines import make_engine
+make_engine("local")
+assert "ray" not in sys.modules, "the local engine imported ray"
+sys.modules["ray"] = None                     # as if the scale extra were not installed
+from showharness_drake.eval import EvalError
+try:
+    make_engine("ray").start()
+except EvalError as e:
+    print(e)
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "pip install 'showharness-drake[scale]'" in done.stdout
