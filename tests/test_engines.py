@@ -8,15 +8,17 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import pytest
 import ray
 
 from showharness_drake.cli import main
 from showharness_drake.eval import Cell, read_results, run_suite
-from showharness_drake.eval.ray_engine import STAGING, TASK_NAME, RayEngine
+from showharness_drake.eval.ray_engine import STAGING, TASK_NAME, TRIAL_TMP_PREFIX, RayEngine
 from showharness_drake.paths import DEFAULT_SCENARIO
 
 CELLS = [Cell("block_to_plate")]
@@ -80,15 +82,18 @@ def test_ray_gives_the_local_rows_in_both_episode_modes(cluster, tmp_path):
         assert (invocation["engine"], invocation["episode_transfer"]) == ("ray", transfer)
 
 
-def test_a_trial_on_a_killed_worker_is_rerun_never_duplicated(cluster, tmp_path):
+@pytest.mark.parametrize("transfer", ["shared", "archive"])
+def test_a_trial_on_a_killed_worker_is_rerun_never_duplicated(cluster, tmp_path, transfer):
     out = tmp_path / "run"
+    # Where a trial records while it runs: --out itself, or the worker's temporary folder.
+    recording = out if transfer == "shared" else Path(tempfile.gettempdir()) / f"{TRIAL_TMP_PREFIX}*"
     killed = []
 
     def kill_one_mid_trial():
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            # A trial is under way once its episode folder exists (shared mode).
-            started = list((out / "episodes").glob("*/*/*/trial_*/steps.jsonl"))
+            # A trial is under way once its episode folder exists.
+            started = glob.glob(str(recording / "episodes/*/*/*/trial_*/steps.jsonl"))
             pids = _trial_processes()
             if started and pids:
                 os.kill(pids[0], signal.SIGKILL)
@@ -98,7 +103,7 @@ def test_a_trial_on_a_killed_worker_is_rerun_never_duplicated(cluster, tmp_path)
 
     killer = threading.Thread(target=kill_one_mid_trial)
     killer.start()
-    rows = _run(out, LONG_SCRIPT, 4, engine=RayEngine(episode_transfer="shared"))
+    rows = _run(out, LONG_SCRIPT, 4, engine=RayEngine(episode_transfer=transfer))
     killer.join()
     assert killed, "no trial process was found to kill"
     written = read_results(out / "results.jsonl")
@@ -107,6 +112,8 @@ def test_a_trial_on_a_killed_worker_is_rerun_never_duplicated(cluster, tmp_path)
     assert all(r["reason"] == "done" and r["steps"] == 11 for r in rows), rows
     for r in rows:   # the killed attempt's partial folder was replaced by the rerun's
         assert json.loads((out / r["episode"] / "metadata.json").read_text())["status"] == "finished"
+    # The killed worker's temporary folder went with the next trial on the node.
+    assert not glob.glob(str(Path(tempfile.gettempdir()) / f"{TRIAL_TMP_PREFIX}{killed[0]}-*"))
 
 
 def test_ctrl_c_cancels_the_trials_and_the_run_resumes(cluster, tmp_path):

@@ -81,6 +81,24 @@ def _portable_scenario(path) -> str:
     return path.name if path.parent == DIAGRAMS_DIR.resolve() else str(path)
 
 
+TRIAL_TMP_PREFIX = "showharness-trial-"
+
+
+def _remove_orphaned_trial_folders() -> None:
+    """Delete the temporary trial folders of worker processes that no longer
+    exist on this node (killed mid-trial, or by a driver that went away)."""
+    for folder in Path(tempfile.gettempdir()).glob(f"{TRIAL_TMP_PREFIX}*-*"):
+        pid = folder.name[len(TRIAL_TMP_PREFIX):].split("-")[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except PermissionError:
+            pass                    # alive, another user's
+
+
 def _pack(folder: Path) -> bytes | None:
     if not folder.is_dir():
         return None
@@ -103,7 +121,8 @@ def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cw
         scenarios = _scenarios(scenario)
         if transfer == "shared":
             return "row", run_trial(scenarios, job, Path(out), vlm_settings), None
-        with tempfile.TemporaryDirectory(prefix="showharness-trial-") as tmp:
+        _remove_orphaned_trial_folders()
+        with tempfile.TemporaryDirectory(prefix=f"{TRIAL_TMP_PREFIX}{os.getpid()}-") as tmp:
             row = run_trial(scenarios, job, Path(tmp), vlm_settings)
             return "row", row, _pack(Path(tmp) / job.episode)
     except RecordingError as e:
