@@ -35,17 +35,29 @@ def cluster():
 
 
 def _trial_processes() -> list[int]:
-    """Ray worker processes running a trial now (Ray titles a busy worker ray::<task>)."""
+    """The workers of this test's Ray (started under this process) running a
+    trial now: Ray titles a busy worker ray::<task>."""
     pids = []
     for path in glob.glob("/proc/[0-9]*/cmdline"):
         try:
             with open(path, "rb") as f:
                 title = f.read().split(b"\0")[0].decode(errors="replace").strip()
-        except OSError:
+            if title == f"ray::{TASK_NAME}":
+                pid = int(path.split("/")[2])
+                if _descends_from_us(pid):
+                    pids.append(pid)
+        except (OSError, ValueError):
             continue
-        if title == f"ray::{TASK_NAME}":
-            pids.append(int(path.split("/")[2]))
     return pids
+
+
+def _descends_from_us(pid: int) -> bool:
+    while pid > 1:
+        with open(f"/proc/{pid}/stat") as f:
+            pid = int(f.read().rpartition(")")[2].split()[1])    # the parent's pid
+        if pid == os.getpid():
+            return True
+    return False
 
 
 def _same(row):
