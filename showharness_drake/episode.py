@@ -81,7 +81,7 @@ def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
                 update_offset=scenario.plant_config.time_step or 0.001,
                 reach_check=_reach_check(station, arm) if arm.embodiment.check_reach else None,
                 num_joints=len(arm.arm_joints)))
-        _wire_arm(builder, arm.name, st, interpreter, decision, monitor)
+        wire_arm(builder, arm.name, st, interpreter, decision, monitor)
     for camera in station.camera_names:
         builder.Connect(st.GetOutputPort(ports.camera_port(camera)),
                         decision.GetInputPort(ports.camera_port(camera)))
@@ -118,10 +118,11 @@ def _reach_check(station: SimStation, arm):
     return lambda X, q: check.check(X, q).reason
 
 
-def _wire_arm(builder, arm: str, station, interpreter, decision, monitor) -> None:
+def wire_arm(builder, arm: str, station, interpreter, decision, monitor=None) -> None:
     """One arm's connections, by the port contract's names: the interpreter
     drives the station's inputs; the station's measured outputs feed every
-    system that declares an input of that name."""
+    system that declares an input of that name (a hardware harness has no
+    task monitor)."""
     p = lambda signal: ports.arm_port(arm, signal)
     builder.Connect(decision.GetOutputPort(p("action")), interpreter.GetInputPort("action"))
     for signal in ports.ARM_INPUTS:
@@ -130,7 +131,7 @@ def _wire_arm(builder, arm: str, station, interpreter, decision, monitor) -> Non
         builder.Connect(interpreter.GetOutputPort(p(signal)), decision.GetInputPort(p(signal)))
     for signal in ports.ARM_OUTPUTS:
         for system in (interpreter, decision, monitor):
-            if system.HasInputPort(p(signal)):
+            if system is not None and system.HasInputPort(p(signal)):
                 builder.Connect(station.GetOutputPort(p(signal)), system.GetInputPort(p(signal)))
 
 

@@ -225,6 +225,10 @@ class DecisionSystem(LeafSystem):
     def steps(self, context) -> int:
         return self._get(context).steps
 
+    def in_flight(self, context) -> list[StepRecord]:
+        """The units issued and not yet settled (a run cut short writes them down)."""
+        return [arm.in_flight for arm in self._get(context).arms if arm.in_flight is not None]
+
     def _arm_index(self, arm: str | None) -> int:
         if arm is None:
             if len(self.arms) != 1:
