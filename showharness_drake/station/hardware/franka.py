@@ -24,6 +24,7 @@ stops advancing for `limits.state_timeout` is a DriverFault.
 
 from __future__ import annotations
 
+import collections
 import importlib.metadata
 import logging
 import threading
@@ -74,7 +75,11 @@ class FrankaArm(ArmDriver):
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._hand_width = 0.0
-        self.loop_periods: list[float] = []               # s between loop starts (bench)
+        # For bench/bench_hardware.py: the arm loop's start times and each
+        # hold's (asked, stopped) times, perf_counter seconds.
+        self.loop_starts: collections.deque = collections.deque(maxlen=200_000)
+        self.holds: list[tuple[float, float]] = []
+        self._hold_asked = 0.0
         self.recoveries: list[str] = []
 
     # -- lifecycle ---------------------------------------------------------------------
@@ -165,6 +170,7 @@ class FrankaArm(ArmDriver):
     def hold(self) -> None:
         with self._lock:
             self._target, self._hold = None, True
+            self._hold_asked = time.perf_counter()
 
     def close(self) -> None:
         if self._threads:
@@ -241,11 +247,9 @@ class FrankaArm(ArmDriver):
         """The arm: state in, motions out, every io_period."""
         franky = self._franky
         moving = False
-        last = time.perf_counter()
         while not self._stop.is_set():
             start = time.perf_counter()
-            self.loop_periods.append(start - last)
-            last = start
+            self.loop_starts.append(start)
             try:
                 state = self._robot.state
                 now = time.monotonic()
@@ -261,12 +265,13 @@ class FrankaArm(ArmDriver):
                     target, self._target = self._target, None
                     hold = self._hold
                 if hold:
-                    if moving:
+                    if moving:   # decelerate to a stop along the path, then hold there
                         self._robot.move(franky.CartesianStopMotion(), asynchronous=True)
                         self._robot.join_motion(1.0)
                         moving = False
                     with self._lock:
                         self._hold = False
+                        self.holds.append((self._hold_asked, time.perf_counter()))
                 elif target is not None:
                     X_OEE = self.X_WO.inverse() @ target @ self.X_T_EE
                     self._robot.move(franky.CartesianMotion(
