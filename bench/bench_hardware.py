@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from hardware_helpers import FolderFrames, franky_sim, franky_sim_scenario  # noqa: E402
+from franky_sim_helpers import FolderFrames, franky_sim, franky_sim_scenario  # noqa: E402
 
 import showharness_drake.station.hardware as hardware  # noqa: E402
 from showharness_drake import interrupts  # noqa: E402

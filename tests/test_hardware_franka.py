@@ -21,7 +21,7 @@ from pydrake.math import RigidTransform
 pytest.importorskip("franky")
 pytest.importorskip("franky_sim")
 
-from hardware_helpers import FRANKY_SIM_SCENARIO, franky_sim, franky_sim_scenario  # noqa: E402
+from franky_sim_helpers import FRANKY_SIM_SCENARIO, franky_sim, franky_sim_scenario  # noqa: E402
 
 from showharness_drake import cli, interrupts  # noqa: E402
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode  # noqa: E402

@@ -114,6 +114,18 @@ class FrankaArm(ArmDriver):
                                            f"on and FCI active at {self._config.host}?)")
         self._robot, self._gripper = opened["robot"], opened["gripper"]
         state, width = opened["state"], opened["width"]
+        try:
+            if self._robot.has_errors:   # a reflex left over from before: clear it (moves nothing)
+                log.warning("%s: the robot reports errors (%s); recovering", self.device,
+                            state.current_errors)
+                if not self._robot.recover_from_errors():
+                    raise DriverFault(self.device, f"the robot reports errors ({state.current_errors}) "
+                                                   "and the automatic recovery failed: clear them in Desk")
+                state = self._robot.state
+        except DriverFault:
+            raise
+        except Exception as e:
+            raise DriverFault(self.device, f"cannot read the robot's error state: {type(e).__name__}: {e}")
         q = np.array(state.q)
         X_OEE = RigidTransform(np.array(state.O_T_EE.matrix))
         # franky commands its end-effector frame (Desk's setting); the scenario's tool frame

@@ -36,13 +36,14 @@ from pydrake.systems.sensors import ImageRgba8U
 from showharness_drake.scenario import Scenario
 from showharness_drake.station import ports
 from showharness_drake.station.hardware.drivers import (
-    ArmDriver, ArmState, CameraDriver, DriverFault, SetpointRefused)
+    ArmDriver, ArmState, CameraDriver, CameraStalled, DriverFault, SetpointRefused)
 
 log = logging.getLogger(__name__)
 
 # open_hands: how close to open counts as open, and how long the hand may take.
 _OPEN_TOLERANCE = 0.005  # m
 _OPEN_TIMEOUT = 10.0     # s
+_FIRST_FRAME_TIMEOUT = 5.0   # s
 _STILL_WINDOW, _STILL_CHANGE = 0.2, 0.0002   # s, m: "still" is less than this change in that time
 
 
@@ -148,15 +149,32 @@ class HardwareStation(LeafSystem):
 
     # -- lifecycle (the episode calls these; none moves an arm but enable's hold) ------
     def connect(self) -> None:
-        """Open every device; on a failure, close the ones already open."""
+        """Open every device and wait for each camera's first frame; on a
+        failure, close the ones already open."""
         try:
             for driver in self.arm_drivers.values():
                 driver.connect()
             for camera in self.camera_drivers.values():
                 camera.start()
+            for camera in self.camera_drivers.values():
+                self._first_frame(camera)
         except BaseException:
             self.close()
             raise
+
+    @staticmethod
+    def _first_frame(camera: CameraDriver) -> None:
+        """A camera may take a moment to deliver after start (a RealSense
+        does); past _FIRST_FRAME_TIMEOUT its CameraStalled stands."""
+        deadline = time.monotonic() + _FIRST_FRAME_TIMEOUT
+        while True:
+            try:
+                camera.latest()
+                return
+            except CameraStalled:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
 
     def enable(self) -> None:
         for driver in self.arm_drivers.values():
