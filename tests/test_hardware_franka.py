@@ -23,7 +23,7 @@ pytest.importorskip("franky_sim")
 
 from franky_sim_helpers import FRANKY_SIM_SCENARIO, franky_sim, franky_sim_scenario  # noqa: E402
 
-from showharness_drake import cli, interrupts  # noqa: E402
+from showharness_drake import cli  # noqa: E402
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode  # noqa: E402
 from showharness_drake.paths import DIAGRAMS_DIR  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
@@ -193,7 +193,9 @@ def test_killing_the_robot_mid_episode_ends_it_clearly_with_every_step_kept(tmp_
     assert meta["result"]["reason"] == END_DRIVER_FAULT
 
 
-def test_ctrl_c_holds_the_arm_closes_the_folder_and_exits_130(scenario, tmp_path, monkeypatch):
+@pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_or_sigterm_holds_the_arm_closes_the_folder_and_exits_128_plus_signal(
+        scenario, tmp_path, monkeypatch, signum, status):
     path = tmp_path / "scenario.yaml"
     out = tmp_path / "episode"
     _write_scenario(scenario, path)
@@ -203,11 +205,11 @@ def test_ctrl_c_holds_the_arm_closes_the_folder_and_exits_130(scenario, tmp_path
 
     def interrupt_after_first(record):
         if record.step == 0:
-            threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
+            threading.Timer(0.3, os.kill, (os.getpid(), signum)).start()
     monkeypatch.setattr(cli, "_progress_printer", lambda max_steps: interrupt_after_first)
     code = cli.main(["run", "--scenario", str(path), "--policy", "scripted", "--tokens",
                      "MV_UP", "MV_DOWN", "MV_UP", "MV_DOWN", "DONE", "--yes", "--out", str(out)])
-    assert code == 130
+    assert code == status
     assert held                                   # every arm was told to hold
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["status"] == "interrupted"
