@@ -76,17 +76,19 @@ def accuracy(scenario, rounds: int) -> None:
     rows = []
     episode, _ = _episode(scenario, MOVES * rounds + ["DONE"], progress=rows.append)
     episode.run()
-    errors, settle = [], []
+    errors, misses, settle = [], [], []
     for row in rows:
         if row.token == "DONE":
             continue
         moved = np.subtract(row.ee_pose_after[:3], row.ee_pose[:3])
         errors.append(np.linalg.norm(moved - np.asarray(row.result.applied_translation)))
+        misses.append(np.linalg.norm(np.subtract(row.ee_pose_after[:3], row.ee_target[:3])))
         settle.append(row.settle_time)
-    errors_mm = np.asarray(errors) * 1e3
-    print(f"unit accuracy ({len(errors)} units of 2 cm): |measured - commanded| mean "
-          f"{errors_mm.mean():.2f} mm, max {errors_mm.max():.2f} mm; timed out: "
-          f"{sum(r.timed_out for r in rows)}")
+    errors_mm, misses_mm = np.asarray(errors) * 1e3, np.asarray(misses) * 1e3
+    print(f"unit accuracy ({len(errors)} units of 2 cm): |measured move - commanded move| mean "
+          f"{errors_mm.mean():.2f} mm, max {errors_mm.max():.2f} mm; tool to setpoint when the "
+          f"unit counted as settled (tolerance 1 mm): mean {misses_mm.mean():.2f} mm, max "
+          f"{misses_mm.max():.2f} mm; timed out: {sum(r.timed_out for r in rows)}")
     print(f"settle time: mean {np.mean(settle):.2f} s, max {np.max(settle):.2f} s (wall, "
           "franky-sim's pace)")
 

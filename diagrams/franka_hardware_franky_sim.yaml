@@ -3,6 +3,7 @@
 # bench/bench_hardware.py start it):
 #
 #   franky-sim --simulator mujoco --hostname 127.0.0.1 &
+#   mkdir -p frames/agentview frames/wrist    # and put a few 256x256 PNGs in each
 #   showharness run --scenario diagrams/franka_hardware_franky_sim.yaml \
 #                   --policy scripted --tokens MV_UP MV_DOWN GRASP RELEASE --yes
 #
