@@ -147,9 +147,12 @@ def test_the_driver_refuses_a_setpoint_jump_and_a_joint_limit_and_nothing_moves(
         # inside the FR3's limit (3.0159 rad): within the 2 deg margin.
         q = before.q.copy()
         q[6] = 3.0159 - np.radians(1.0)
-        driver._plant.SetPositions(driver._fk_context, q)
+        plant = make_control_plant(scenario, arm)
+        context = plant.CreateDefaultContext()
+        plant.SetPositions(context, q)
+        X_turned = plant.GetFrameByName(arm.tcp_frame).CalcPoseInWorld(context)
         with pytest.raises(SetpointRefused, match=r"panda_joint7 target 17\d.\d deg is outside \[-172.8, 172.8\]"):
-            driver.command_pose(driver._tool.CalcPoseInWorld(driver._fk_context))
+            driver.command_pose(X_turned)
         after = driver.read()
         assert np.linalg.norm(after.X_WT.translation() - before.X_WT.translation()) < 1e-3
     finally:
