@@ -450,24 +450,28 @@ def cmd_run(args) -> int:
         if not scenario.is_hardware:
             raise ValueError(f"--scenario {args.scenario}: a simulated scenario (it names no "
                              "drivers); run it with `showharness sim`")
-        task = get_task(args.task)
-        policy = make_policy(args.policy, scenario, task, args.seed, tokens=args.tokens, vlm=vlm)
         stamp = time.strftime('%Y%m%d-%H%M%S')
-        out = Path(args.out) if args.out else Path("runs") / (
-            f"{'dry_run' if args.dry_run else task.name + '_' + policy.name}_{stamp}")
-        check_writable_folder(out, "--out")
-        if not args.dry_run and (out / "steps.jsonl").exists():
-            raise ValueError(f"--out {out} already holds an episode; choose another --out")
-        max_steps = task.step_cap(scenario.decision.max_steps)
-        episode = HardwareEpisode(scenario, task, policy, None if args.dry_run else out,
-                                  scenario_path=str(scenario_path), seed=args.seed,
-                                  progress=_progress_printer(max_steps))
+        if args.dry_run:   # the devices only: no task, no policy
+            from showharness_drake.station.factory import make_station
+            out = Path(args.out) if args.out else Path("runs") / f"dry_run_{stamp}"
+            check_writable_folder(out, "--out")
+            station = make_station(scenario)
+        else:
+            task = get_task(args.task)
+            policy = make_policy(args.policy, scenario, task, args.seed, tokens=args.tokens, vlm=vlm)
+            out = Path(args.out) if args.out else Path("runs") / f"{task.name}_{policy.name}_{stamp}"
+            check_writable_folder(out, "--out")
+            if (out / "steps.jsonl").exists():
+                raise ValueError(f"--out {out} already holds an episode; choose another --out")
+            max_steps = task.step_cap(scenario.decision.max_steps)
+            episode = HardwareEpisode(scenario, task, policy, out, scenario_path=str(scenario_path),
+                                      seed=args.seed, progress=_progress_printer(max_steps))
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
             UnknownPluginError, BackendError, PortContractError, DriverFault, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.dry_run:
-        return _dry_run(episode.station, out)
+        return _dry_run(station, out)
     print(f"{task.name}: \"{task.instruction}\"  policy={policy.name} on {scenario_path} -> {out}",
           flush=True)
     try:

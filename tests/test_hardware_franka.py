@@ -224,8 +224,7 @@ def test_dry_run_prints_the_state_writes_frames_and_moves_nothing(scenario, tmp_
     path = tmp_path / "scenario.yaml"
     _write_scenario(scenario, path)
     before = _reading(scenario)
-    code = cli.main(["run", "--scenario", str(path), "--tokens", "MV_UP", "--dry-run",
-                     "--out", str(tmp_path / "dry")])
+    code = cli.main(["run", "--scenario", str(path), "--dry-run", "--out", str(tmp_path / "dry")])
     after = _reading(scenario)
     assert code == 0
     printed = capsys.readouterr().out
