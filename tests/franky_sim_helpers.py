@@ -32,7 +32,7 @@ FRANKY_SIM_SCENARIO = DIAGRAMS_DIR / "franka_hardware_franky_sim.yaml"
 FRANKY_SIM = Path(sys.executable).with_name("franky-sim")
 
 
-def _free_loopback() -> str:
+def free_loopback() -> str:
     """A 127.x.y.z address whose robot port nobody listens on."""
     for _ in range(50):
         host = f"127.{random.randint(1, 250)}.{random.randint(1, 250)}.{random.randint(2, 250)}"
@@ -47,7 +47,7 @@ class FrankySim:
     lost connection), bound to `host`."""
 
     def __init__(self, log_dir: Path):
-        self.host = _free_loopback()
+        self.host = free_loopback()
         self._log = open(log_dir / f"franky_sim_{self.host}.log", "w")
         self.process = subprocess.Popen(
             [str(FRANKY_SIM), "--simulator", "mujoco", "--hostname", self.host],

@@ -21,7 +21,8 @@ from pydrake.math import RigidTransform
 pytest.importorskip("franky")
 pytest.importorskip("franky_sim")
 
-from franky_sim_helpers import FRANKY_SIM_SCENARIO, franky_sim, franky_sim_scenario  # noqa: E402
+from franky_sim_helpers import (  # noqa: E402
+    FRANKY_SIM_SCENARIO, free_loopback, franky_sim, franky_sim_scenario)
 
 from showharness_drake import cli  # noqa: E402
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode  # noqa: E402
@@ -202,9 +203,9 @@ def test_ctrl_c_or_sigterm_holds_the_arm_closes_the_folder_and_exits_128_plus_si
     path = tmp_path / "scenario.yaml"
     out = tmp_path / "episode"
     _write_scenario(scenario, path)
-    held = []
+    drivers = []
     original_hold = FrankaArm.hold
-    monkeypatch.setattr(FrankaArm, "hold", lambda self: (held.append(True), original_hold(self)))
+    monkeypatch.setattr(FrankaArm, "hold", lambda self: (drivers.append(self), original_hold(self)))
 
     def interrupt_after_first(record):
         if record.step == 0:
@@ -213,7 +214,9 @@ def test_ctrl_c_or_sigterm_holds_the_arm_closes_the_folder_and_exits_128_plus_si
     code = cli.main(["run", "--scenario", str(path), "--policy", "scripted", "--tokens",
                      "MV_UP", "MV_DOWN", "MV_UP", "MV_DOWN", "DONE", "--yes", "--out", str(out)])
     assert code == status
-    assert held                                   # every arm was told to hold
+    # The arm was told to hold, and its loop carried it out (the stop motion
+    # finished) before the connection closed.
+    assert drivers and drivers[0].holds
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["status"] == "interrupted"
     rows = _rows(out)
@@ -246,6 +249,20 @@ def test_run_refuses_a_simulated_scenario_and_a_privileged_policy(scenario, tmp_
     assert "a hardware station has none" in capsys.readouterr().err
     assert cli.main(["gumi", "--scenario", str(path)]) == 2
     assert "not supported yet" in capsys.readouterr().err
+
+
+def test_a_robot_that_does_not_answer_is_a_clear_error_and_nothing_is_recorded(
+        scenario, tmp_path, capsys):
+    path = tmp_path / "scenario.yaml"
+    nobody = dataclasses.replace(scenario.arms[0].driver, host=free_loopback())
+    _write_scenario(dataclasses.replace(scenario, arms=[dataclasses.replace(
+        scenario.arms[0], driver=nobody)]), path)
+    out = tmp_path / "episode"
+    assert cli.main(["run", "--scenario", str(path), "--tokens", "MV_UP", "--yes",
+                     "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert f"error: franka (Franka at {nobody.host}): cannot connect" in err
+    assert not (out / "steps.jsonl").exists()
 
 
 def _write_scenario(scenario, path) -> None:
