@@ -13,6 +13,7 @@ import json
 import os
 import signal
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -28,7 +29,7 @@ from showharness_drake import cli  # noqa: E402
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode  # noqa: E402
 from showharness_drake.paths import DIAGRAMS_DIR  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
-from showharness_drake.scenario import load_scenario  # noqa: E402
+from showharness_drake.scenario import load_scenario, load_scenario_text  # noqa: E402
 from showharness_drake.station import ports  # noqa: E402
 from showharness_drake.station.factory import make_station  # noqa: E402
 from showharness_drake.station.hardware.drivers import SetpointRefused  # noqa: E402
@@ -103,6 +104,32 @@ def test_the_fr3_model_agrees_with_the_robot_on_the_tool_pose(scenario):
         # and the robot's own O_T_EE at the same joints: the same frame.
         assert np.linalg.norm(driver.X_T_EE.translation()) < 1e-4
         assert driver.X_T_EE.rotation().ToAngleAxis().angle() < 1e-3
+    finally:
+        driver.close()
+
+
+def test_the_base_placement_comes_from_the_scenarios_weld(scenario):
+    """A base 10 cm / -20 cm off and turned 90 deg: poses in and out are in the world."""
+    weld = "    child: fr3::panda_link0\n"
+    text = FRANKY_SIM_SCENARIO.read_text().replace(weld, weld + (
+        "    X_PC: { translation: [0.1, -0.2, 0.0], rotation: !Rpy { deg: [0, 0, 90] } }\n"))
+    placed = load_scenario_text(text)
+    driver = _driver(dataclasses.replace(scenario, directives=placed.directives))
+    try:
+        driver.enable()
+        before = driver.read()
+        # The robot's own end-effector position in its base frame, turned and shifted.
+        x, y, z = np.array(driver._robot.state.O_T_EE.translation)
+        np.testing.assert_allclose(before.X_WT.translation(), [0.1 - y, -0.2 + x, z], atol=1e-3)
+        assert np.linalg.norm(driver.X_T_EE.translation()) < 1e-4
+        target = RigidTransform(before.X_WT.rotation(), before.X_WT.translation() + [0.02, 0, 0])
+        driver.command_pose(target)              # world +x is the robot's -y here
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and np.linalg.norm(
+                driver.read().X_WT.translation() - target.translation()) > 1e-3:
+            time.sleep(0.05)
+        moved = driver.read().X_WT.translation() - before.X_WT.translation()
+        np.testing.assert_allclose(moved, [0.02, 0.0, 0.0], atol=1.5e-3)
     finally:
         driver.close()
 
