@@ -37,6 +37,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
+from showharness_drake import interrupts
 from showharness_drake.agent.decision import (
     END_DONE, END_POLICY_ERROR, ArmBinding, DecisionSystem, EpisodeListener, StepRecord, pose_vector)
 from showharness_drake.agent.policy import Policy
@@ -172,7 +173,8 @@ class HardwareEpisode:
             self._cut_short(e)
             raise
         finally:
-            station.close()
+            with interrupts.held():   # a second Ctrl-C waits until every device is closed
+                station.close()
 
     def _advance(self) -> None:
         """Advance one station period at a time, each taking at least that long
