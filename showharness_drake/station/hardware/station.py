@@ -13,7 +13,8 @@ A periodic update at `publish_period` latches every driver's newest reading
 into the Context (the outputs are functions of that state only, so every
 system reads one consistent snapshot per period) and forwards a command to
 its driver only when it changed. The drivers do their device I/O in their own
-threads; this system never waits on a device.
+threads; the periodic update never waits on a device (connect and open_hands,
+before the loop starts, do).
 
 A setpoint a driver refuses (SetpointRefused: past its own limits) is logged
 in the state and the arm holds: the decision sees a unit that did not move.
