@@ -113,8 +113,9 @@ def _collision_monitor(station: SimStation, config) -> ArmCollisionMonitor:
 
 def _reach_check(station: SimStation, arm):
     """The arm's IK reachability check as the interpreter asks it: "" or why not."""
-    check = ReachabilityCheck(station.arms[arm.name].control_plant, arm.tcp_frame,
-                              extra_seeds=[arm.home])
+    handles = station.arms[arm.name]
+    check = ReachabilityCheck(handles.control_plant, arm.tcp_frame, extra_seeds=[arm.home],
+                              collision_model=handles.collision_model)
     return lambda X, q: check.check(X, q).reason
 
 

@@ -2,12 +2,14 @@
 as the interpreter grounds each unit, a grasped object rides with the hand,
 and the test decides what goes wrong (an object slipping out on the way)."""
 
+import dataclasses
+
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from showharness_drake.actions import Unit
 from showharness_drake.agent.policies import OraclePolicy
-from showharness_drake.agent.policy import Observation, Proprioception
+from showharness_drake.agent.policy import HistoryEntry, Observation, Proprioception
 from showharness_drake.embodiment import EmbodimentSpec, HandGeometry
 from showharness_drake.interpreter import ground
 from showharness_drake.tasks import get_task
@@ -109,3 +111,113 @@ def test_an_object_that_slips_out_on_the_way_is_fetched_again():
     assert slipped.actions[0].unit is Unit.RELEASE
     block = world.poses["block::block"].translation()
     assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
+
+
+class ReachLimitedWorld(KinematicWorld):
+    """The kinematic world with an arm that cannot take some poses: the
+    interpreter's reach check (ground's `unreachable`) blocks units into them,
+    and the observation's history carries the blocked result, as the
+    DecisionSystem's does."""
+
+    def __init__(self, task, seed, spec, unreachable):
+        super().__init__(task, seed, spec)
+        self.unreachable, self.history, self.blocked, self.blocked_from = unreachable, (), [], []
+
+    def observe(self) -> Observation:
+        return dataclasses.replace(super().observe(), history=self.history)
+
+    def apply(self, action, step) -> None:
+        if action.is_move or action.is_rotation:
+            amount = step if action.is_move else self.spec.rotation_step_deg
+            _, result = ground(self.spec, self.setpoint, action, amount, self.axis,
+                               unreachable=self.unreachable)
+            self.history += (HistoryEntry(self.step, action, result),)
+            if result.blocked:
+                self.blocked.append(result)
+                self.blocked_from.append((tuple(np.round(self.setpoint.translation(), 4)),
+                                          result.commanded_translation, result.token))
+                self.step += 1
+                return
+        else:
+            self.history += (HistoryEntry(self.step, action, None),)
+        super().apply(action, step)
+
+
+def _first_carry_cell(task, seed, spec):
+    """The first cell the unhindered oracle carries the block into sideways."""
+    world = KinematicWorld(task, seed, spec)
+    held_moves = []
+    play(world, OraclePolicy.for_task(spec, task),
+         lambda w, d: held_moves.append(w.setpoint.translation().copy())
+         if w.held and d.actions[0].is_move else None)
+    return held_moves
+
+
+def test_a_blocked_unit_is_planned_around_not_repeated():
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    unhindered = play(KinematicWorld(task, 4, spec), OraclePolicy.for_task(spec, task))
+    # The arm cannot take one cell column across the straight path, from
+    # the carry height down (over it or round it are free).
+    carry = _first_carry_cell(task, 4, spec)
+    start, end = carry[1], carry[-1]
+    wall = start + 0.5 * (end - start)
+
+    def unreachable(X):
+        p = X.translation()
+        on_wall = (abs(p[0] - wall[0]) < 0.011 and abs(p[1] - wall[1]) < 0.011
+                   and p[2] <= start[2] + 0.011)
+        return "joint limit: test_joint would need 200 deg" if on_wall else ""
+
+    world = ReachLimitedWorld(task, 4, spec, unreachable)
+    decisions = play(world, OraclePolicy.for_task(spec, task))
+    assert world.blocked, "the wall was never hit: the test checks nothing"
+    assert decisions[-1].actions[0].unit is Unit.DONE
+    assert "task complete" in decisions[-1].reasoning
+    # Each blocked unit was tried once, then a way round it.
+    assert len(set(world.blocked_from)) == len(world.blocked_from) <= 3, world.blocked_from
+    assert len(decisions) <= len(unhindered) + 4
+    block = world.poses["block::block"].translation()
+    assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
+
+
+def test_the_oracle_gives_up_with_the_reason_when_nothing_is_reachable():
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    carry = _first_carry_cell(task, 4, spec)
+    # Once holding the block, no sideways unit is possible at any height.
+    world = None
+
+    def unreachable(X):
+        moved = np.linalg.norm(X.translation()[:2] - world.setpoint.translation()[:2]) > 1e-6
+        return "joint limit: piper_joint6 would need -131.0 deg" if world.held and moved else ""
+
+    world = ReachLimitedWorld(task, 4, spec, unreachable)
+    decisions = play(world, OraclePolicy.for_task(spec, task), limit=200)
+    assert carry and world.blocked
+    last = decisions[-1]
+    assert last.actions[0].unit is Unit.DONE
+    assert "give up" in last.reasoning and "piper_joint6 would need -131.0 deg" in last.reasoning
+    # Bounded: never the same blocked unit to the step cap.
+    assert len(world.blocked) <= 8 and len(decisions) < 60
+
+
+def test_a_blocked_turn_goes_the_other_way_round():
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    seed, first = next(
+        (s, d.actions[0].unit) for s in range(40)
+        for d in play(KinematicWorld(task, s, spec), OraclePolicy.for_task(spec, task))
+        if d.actions[0].is_rotation)
+    blocked_sign = 1 if first is Unit.ROTATE_CCW else -1
+    world = None
+
+    def unreachable(X):
+        # Every turn the first way (about the vertical) is blocked.
+        before = RollPitchYaw(world.setpoint.rotation()).yaw_angle()
+        turn = (RollPitchYaw(X.rotation()).yaw_angle() - before + np.pi) % (2 * np.pi) - np.pi
+        return "joint limit: test_joint6 would need 130 deg" if turn * blocked_sign > 1e-6 else ""
+
+    world = ReachLimitedWorld(task, seed, spec, unreachable)
+    decisions = play(world, OraclePolicy.for_task(spec, task), limit=200)
+    turns = [d.actions[0].unit for d in decisions if d.actions[0].is_rotation]
+    assert len(world.blocked) == 1 and turns[0] is first
+    assert turns[1:] and all(t is not first for t in turns[1:])
+    assert decisions[-1].actions[0].unit is Unit.DONE and "task complete" in decisions[-1].reasoning

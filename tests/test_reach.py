@@ -78,3 +78,49 @@ def test_solution_agrees_with_check(check):
     reachable = RigidTransform(R_DOWN, [0.32, 0.06, 0.08])
     assert np.allclose(check.solution(reachable, SEED), check.check(reachable, SEED).q)
     assert check.solution(RigidTransform(R_DOWN, [1.3, 0.0, 0.1]), SEED) is None
+
+
+@pytest.fixture(scope="module")
+def collision_check(control_plant):
+    from showharness_drake.station.self_collision import arm_collision_model
+    model = arm_collision_model("package://showharness_models/agilex/piper.sdf", "piper_link0",
+                                tuple(np.eye(4).ravel()),
+                                ("piper_finger_joint1", "piper_finger_joint2"))
+    return ReachabilityCheck(control_plant, "piper_tcp", collision_model=model), model
+
+
+def test_a_pose_reachable_only_through_the_arm_itself_is_blocked_with_the_bodies(
+        check, collision_check):
+    safe, model = collision_check
+    # Low and close in front of the base: the gripper would have to sink
+    # into the base's column.
+    X = RigidTransform(R_DOWN, [0.08, 0.06, -0.10])
+    plain = check.check(X, SEED)
+    assert plain.ok, "the kinematics alone reach it"
+    context = model.diagram.CreateDefaultContext()
+    assert model.closest_pair(context, plain.q, model.margin) is not None
+    blocked = safe.check(X, SEED)
+    assert not blocked.ok and blocked.q is None
+    assert blocked.reason.startswith("self-collision: ")
+    assert "piper_hand" in blocked.reason and "piper_link0" in blocked.reason
+    assert safe.solution(X, SEED) is None
+
+
+def test_the_folded_rest_pose_is_clear_of_self_collision(collision_check):
+    """q = 0 is the SDK's zero, the folded rest pose the real arm sits in:
+    the model's primitives must not call it a collision (the upper arm is
+    bent around the folded forearm)."""
+    _, model = collision_check
+    context = model.diagram.CreateDefaultContext()
+    assert model.closest_pair(context, np.zeros(6), model.margin) is None
+    # ... and the check is not blind: folded further, the hand meets the base.
+    assert model.closest_pair(context, np.radians([0, 100, -5, 0, 60, 0]), 0.0) is not None
+
+
+def test_a_clear_pose_passes_the_self_collision_check_with_a_clear_solution(collision_check):
+    safe, model = collision_check
+    context = model.diagram.CreateDefaultContext()
+    for p in ([0.25, 0.10, -0.09], [0.14, 0.0, 0.04], [0.35, -0.2, -0.08]):
+        reach = safe.check(RigidTransform(R_DOWN, p), SEED)
+        assert reach.ok, (p, reach.reason)
+        assert model.closest_pair(context, reach.q, 0.9 * model.margin) is None

@@ -24,11 +24,12 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from showharness_drake.analysis.arm_models import add_arm_model, weld_joint
+from showharness_drake.analysis.arm_models import add_arm_model
 from showharness_drake.analysis.closed_loop import tool_pose
 from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.scenario import ArmConfig, Scenario
 from showharness_drake.station import sim_station
+from showharness_drake.station.self_collision import weld_joint
 
 SAMPLE_PERIOD = 0.01
 DURATION = 1.0            # s per run

@@ -24,14 +24,13 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.solvers import Solve
 
-from showharness_drake.analysis.arm_models import arm_with_collision_geometry
 from showharness_drake.analysis.closed_loop import tool_pose
 from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.analysis.operating_points import reachable_box
 from showharness_drake.scenario import ArmConfig, Scenario
+from showharness_drake.station import sim_station
 
 POSITION_TOLERANCE = 1e-3   # m, as the units' own reach check (station/reach.py)
-COLLISION_MARGIN = 0.002    # m between any two of the arm's non-adjacent bodies
 
 
 @dataclasses.dataclass
@@ -111,9 +110,11 @@ def lattice_axes(low, high, step: float, stride: int) -> list[np.ndarray]:
 
 class _Solver:
     def __init__(self, scenario: Scenario, arm: ArmConfig):
-        self.diagram, plant = arm_with_collision_geometry(scenario, arm)
-        self.plant = plant
-        self.root_context = self.diagram.CreateDefaultContext()  # the geometry queries need it
+        # The interpreter's reach check keeps the arm clear of itself with
+        # the same model and margin.
+        self.collision = sim_station.make_collision_model(scenario, arm)
+        self.plant = plant = self.collision.plant
+        self.root_context = self.collision.diagram.CreateDefaultContext()  # the geometry queries need it
         self.context = plant.GetMyMutableContextFromRoot(self.root_context)
         self.tool = plant.GetFrameByName(arm.tcp_frame)
         self.home = np.asarray(arm.home, float)
@@ -142,16 +143,14 @@ class _Solver:
             return "out of reach"
         if self.clear(q):
             return q
-        for seed in (q, self.home):
+        for seed in [q] + [s for s in seeds if self.clear(s)]:
             q_clear = self.solve(p, seed, collision=True)
             if q_clear is not None:
                 return q_clear
         return "self-collision"
 
     def clear(self, q) -> bool:
-        self.plant.SetPositions(self.context, q)
-        query = self.plant.get_geometry_query_input_port().Eval(self.context)
-        return not query.ComputeSignedDistancePairwiseClosestPoints(COLLISION_MARGIN)
+        return self.collision.closest_pair(self.root_context, q, self.collision.margin) is None
 
     def solve(self, p, seed, *, collision: bool) -> np.ndarray | None:
         plant, world = self.plant, self.plant.world_frame()
@@ -162,7 +161,8 @@ class _Solver:
         ik.AddAngleBetweenVectorsConstraint(world, self.axis_home, self.tool,
                                             np.array([0.0, 0.0, 1.0]), 0.0, self.max_tilt)
         if collision:
-            ik.AddMinimumDistanceLowerBoundConstraint(COLLISION_MARGIN, 10 * COLLISION_MARGIN)
+            margin = self.collision.margin
+            ik.AddMinimumDistanceLowerBoundConstraint(margin, 10 * margin)
         # The home orientation first (the units keep it); a faint pull toward
         # the home posture picks among the arm's configurations.
         ik.AddOrientationCost(world, self.R_home, self.tool, RotationMatrix(), 1.0)

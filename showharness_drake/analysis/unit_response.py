@@ -4,7 +4,8 @@ nonlinear closed loop (Drake's Simulator on the arm's continuous plant with
 the station's whole controller stack, the diff-IK integrator included) and
 in the linear model the stability check builds (Drake's linearization at
 home, propagated with its matrix exponential from the old equilibrium toward
-the new one). Each unit is held to the unit targets and the two responses to
+the new one, the tool's motion read through the exact forward kinematics of
+the predicted joints). Each unit is held to the unit targets and the two responses to
 each other.
 """
 
@@ -16,7 +17,6 @@ import time
 import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.analysis import Simulator
 
 from showharness_drake.analysis.closed_loop import (
@@ -138,11 +138,11 @@ def check_units(scenario: Scenario, arm: ArmConfig, criteria: Criteria) -> UnitR
     X_home = tool_pose(control_plant, arm.tcp_frame, home)
     linear, _, _ = linearize_at(scenario, arm, home)
     context = control_plant.CreateDefaultContext()
-    control_plant.SetPositions(context, home)
-    world = control_plant.world_frame()
-    J = control_plant.CalcJacobianSpatialVelocity(
-        context, JacobianWrtVariable.kV, control_plant.GetFrameByName(arm.tcp_frame),
-        np.zeros(3), world, world)
+    tool = control_plant.GetFrameByName(arm.tcp_frame)
+
+    def tool_at(q) -> RigidTransform:
+        control_plant.SetPositions(context, q)
+        return tool.CalcPoseInWorld(context)
     duration = scenario.decision.move_time_budget
     times = np.arange(0.0, duration + 1e-9, SAMPLE_PERIOD)
     Phi = expm(linear.A() * SAMPLE_PERIOD)
@@ -160,11 +160,18 @@ def check_units(scenario: Scenario, arm: ArmConfig, criteria: Criteria) -> UnitR
             n = len(home)
             x_eq = np.concatenate([q_new - home, np.zeros(n)])
             x = -x_eq.copy()
+            # Linear joint dynamics, exact kinematics: the tool's displacement
+            # is read through the forward kinematics of the predicted joints.
+            # J dq, a first-order output map too, is off by 11 % of the step
+            # for the Piper's 15 deg turn about forward, which moves the wrist
+            # joints 33 deg near their singularity; that is kinematics, not
+            # the loop's dynamics this check is about.
             predicted = []
             for _ in times:
-                predicted.append(J @ (x[:n] + x_eq[:n]))
+                predicted.append(_displacement(
+                    tool_at(home + x[:n] + x_eq[:n]), X_home))
                 x = Phi @ x
-            predicted = (np.array(predicted), J @ x_eq[:n])
+            predicted = (np.array(predicted), _displacement(X_target, X_home))
             # The linearized loop itself, simulated: for a diff-IK arm the joint
             # targets jump to the new solution (the pass-through the linear
             # model assumes); for the impedance controller it is the stack.

@@ -3,7 +3,14 @@ plant (the arm alone, fingers welded), once per unit, so the interpreter can
 block a unit the arm cannot reach, with the reason, instead of letting the
 controller clip it silently.
 
+With the arm's collision model (station/self_collision.py) a solution must
+also keep the arm clear of itself: one that passes the arm through itself is
+solved again with Drake's MinimumDistanceLowerBoundConstraint (the margin
+apart), and the pose is blocked when no clear solution is found.
+
 A failed check says why, by solving again with one requirement dropped:
+  - a solution exists but passes the arm through itself: self-collision
+    (the bodies that meet, and how near);
   - with the joint limits relaxed it solves: a joint would pass its limit
     (named, with the angle it would need);
   - with the orientation dropped it solves: the position is reachable but
@@ -22,6 +29,8 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import Solve
 
+from showharness_drake.station.self_collision import ArmCollisionModel
+
 
 class Reach(NamedTuple):
     ok: bool
@@ -32,46 +41,88 @@ class Reach(NamedTuple):
 class ReachabilityCheck:
     def __init__(self, control_plant: MultibodyPlant, tool_frame: str, *,
                  position_tolerance: float = 1e-3, orientation_tolerance_deg: float = 1.0,
-                 limit_margin_deg: float = 2.0, extra_seeds=()):
+                 limit_margin_deg: float = 2.0, extra_seeds=(),
+                 collision_model: ArmCollisionModel | None = None):
         """`extra_seeds`: joint vectors tried after the caller's seed (a home
         posture, say) before a target counts as unreachable; the optimizer is
-        local and the seed picks the arm's configuration."""
-        self._plant = control_plant
-        self._context = control_plant.CreateDefaultContext()
-        self._tool = control_plant.GetFrameByName(tool_frame)
-        self._world = control_plant.world_frame()
+        local and the seed picks the arm's configuration. `collision_model`:
+        the same arm with its collision geometry (its joint vector is the
+        control plant's); solutions then keep the arm clear of itself."""
+        self._collision = collision_model
+        if collision_model is None:
+            self._plant = control_plant
+            self._context = control_plant.CreateDefaultContext()
+        else:
+            _check_same_joints(control_plant, collision_model.plant)
+            self._plant = collision_model.plant
+            self._root_context = collision_model.diagram.CreateDefaultContext()
+            self._context = self._plant.GetMyMutableContextFromRoot(self._root_context)
+        plant = self._plant
+        self._tool = plant.GetFrameByName(tool_frame)
+        self._world = plant.world_frame()
         self._position_tolerance = position_tolerance
         self._orientation_tolerance = np.radians(orientation_tolerance_deg)
         margin = np.radians(limit_margin_deg)
-        self._lower = control_plant.GetPositionLowerLimits()
-        self._upper = control_plant.GetPositionUpperLimits()
+        self._lower = plant.GetPositionLowerLimits()
+        self._upper = plant.GetPositionUpperLimits()
         self._inner_lower = self._lower + margin
         self._inner_upper = self._upper - margin
-        self._names = [""] * control_plant.num_positions()
-        for index in control_plant.GetJointIndices():
-            joint = control_plant.get_joint(index)
+        self._names = [""] * plant.num_positions()
+        for index in plant.GetJointIndices():
+            joint = plant.get_joint(index)
             for k in range(joint.num_positions()):
                 self._names[joint.position_start() + k] = joint.name()
         self._extra_seeds = [np.asarray(s, float) for s in extra_seeds]
         for seed in self._extra_seeds:
-            if seed.shape != (control_plant.num_positions(),):
-                raise ValueError(f"extra_seeds: expected {control_plant.num_positions()} "
+            if seed.shape != (plant.num_positions(),):
+                raise ValueError(f"extra_seeds: expected {plant.num_positions()} "
                                  f"joint positions, got {seed.shape}")
 
     def check(self, X_target: RigidTransform, q_seed) -> Reach:
-        q = self.solution(X_target, q_seed)
+        q, colliding = self._search(X_target, q_seed)
         if q is not None:
             return Reach(True, q, "")
+        if colliding is not None:
+            return Reach(False, None, self._self_collision_reason(colliding))
         return Reach(False, None, self._diagnose(X_target, self._seeds(q_seed)))
 
     def solution(self, X_target: RigidTransform, q_seed) -> np.ndarray | None:
         """The joint solution nearest the seed, or None; `check` without the
         diagnosis (one solve per seed), for sweeps over many targets."""
+        return self._search(X_target, q_seed)[0]
+
+    def _search(self, X_target, q_seed):
+        """(a clear solution or None, a solution that meets every requirement
+        but the arm's clearance from itself, or None)."""
+        colliding = None
         for seed in self._seeds(q_seed):
             q = self._solve(X_target, seed, limits=True, orientation=True)
-            if q is not None:
-                return q
-        return None
+            if q is None:
+                continue
+            if self._clear(q, self._collision.margin if self._collision else 0.0):
+                return q, None
+            # The same pose with the arm held apart from itself, from the
+            # colliding solution (nearest) and from the seed.
+            for start in (q, seed):
+                q_clear = self._solve(X_target, start, limits=True, orientation=True,
+                                      self_collision=True)
+                # The solver meets the bound to its tolerance: accept 90 % of it.
+                if q_clear is not None and self._clear(q_clear, 0.9 * self._collision.margin):
+                    return q_clear, None
+            colliding = colliding if colliding is not None else q
+        return None, colliding
+
+    def _clear(self, q, within: float) -> bool:
+        if self._collision is None:
+            return True
+        return self._collision.closest_pair(self._root_context, q, within) is None
+
+    def _self_collision_reason(self, q) -> str:
+        a, b, distance = self._collision.closest_pair(self._root_context, q, self._collision.margin)
+        how = (f"{a} and {b} {1000 * distance:.1f} mm apart" if distance > 0
+               else f"{a} inside {b} by {-1000 * distance:.1f} mm")
+        return (f"self-collision: the arm takes this pose only with {how} (it keeps "
+                f"{1000 * self._collision.margin:.0f} mm)")
 
     def _seeds(self, q_seed) -> list[np.ndarray]:
         q_seed = np.asarray(q_seed, float)
@@ -80,9 +131,13 @@ class ReachabilityCheck:
                              f"positions, got {q_seed.shape}")
         return [np.clip(q_seed, self._inner_lower, self._inner_upper)] + self._extra_seeds
 
-    def _solve(self, X_target, seed, *, limits: bool, orientation: bool):
+    def _solve(self, X_target, seed, *, limits: bool, orientation: bool,
+               self_collision: bool = False):
         """The joint vector meeting the requested constraints nearest the seed, or None."""
         ik = InverseKinematics(self._plant, self._context, with_joint_limits=False)
+        if self_collision:
+            margin = self._collision.margin
+            ik.AddMinimumDistanceLowerBoundConstraint(margin, 10 * margin)
         q = ik.q()
         tol = np.full(3, self._position_tolerance)
         p = X_target.translation()
@@ -150,3 +205,12 @@ class ReachabilityCheck:
         ik.prog().SetInitialGuess(q, seed)
         result = Solve(ik.prog())
         return self._tool_pose(result.GetSolution(q)).translation()
+
+
+def _check_same_joints(control_plant: MultibodyPlant, collision_plant: MultibodyPlant) -> None:
+    def joints(plant):
+        return [plant.get_joint(i).name() for i in plant.GetJointIndices()
+                if plant.get_joint(i).num_positions()]
+    if joints(control_plant) != joints(collision_plant):
+        raise ValueError(f"collision_model: its joints {joints(collision_plant)} are not the "
+                         f"control plant's {joints(control_plant)}")

@@ -35,6 +35,7 @@ from showharness_drake.scenario import (
 from showharness_drake.station import ports
 from showharness_drake.station.controllers import CartesianImpedanceController, JointPdController
 from showharness_drake.station.controllers.ik_joint_targets import IkJointTargets
+from showharness_drake.station.self_collision import ArmCollisionModel, arm_collision_model
 from showharness_drake.station.renderers import RendererUnavailable, make_render_engine
 
 RENDERER_NAME = "default"
@@ -80,6 +81,17 @@ def make_control_plant(scenario: Scenario, arm: ArmConfig, *, shared: bool = Tru
     build = _control_plant if shared else _control_plant.__wrapped__
     return build(model.file, weld.child.split("::", 1)[1], tuple(X_PC.GetAsMatrix4().ravel()),
                  arm.name, tuple(arm.arm_joints), tuple(arm.finger_joints))
+
+
+def make_collision_model(scenario: Scenario, arm: ArmConfig) -> ArmCollisionModel:
+    """The arm alone with its collision geometry and its self-collision
+    filter lifted, placed as the scenario places it: what the reach check
+    and the per-unit IK keep the arm clear of itself with (shared)."""
+    model = _arm_model_directive(scenario, arm)
+    weld = _arm_base_weld(scenario, arm)
+    X_PC = weld.X_PC.GetDeterministicValue() if weld.X_PC else RigidTransform()
+    return arm_collision_model(model.file, weld.child.split("::", 1)[1],
+                               tuple(X_PC.GetAsMatrix4().ravel()), tuple(arm.finger_joints))
 
 
 def control_plant_at_origin(file: str, base_frame: str, arm_joints, finger_joints) -> MultibodyPlant:
@@ -200,6 +212,9 @@ class ArmHandles:
     control_plant: MultibodyPlant
     arm_q_indices: list[int]     # into the plant's full position vector
     finger_q_indices: list[int]
+    # The arm against itself, for the arms that check reach or solve IK per
+    # unit (None for the others).
+    collision_model: ArmCollisionModel | None = None
 
 
 @dataclasses.dataclass
@@ -363,6 +378,9 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
     except RuntimeError:
         raise StationBuildError(f"arm {name!r}: no model instance {arm.model_instance!r}") from None
     control_plant = make_control_plant(scenario, arm)
+    collision_model = (make_collision_model(scenario, arm)
+                       if arm.embodiment.check_reach or isinstance(arm.controller, IkJointTargetsConfig)
+                       else None)
     arm_q = _position_indices(plant, instance, arm.arm_joints)
     finger_q = _position_indices(plant, instance, arm.finger_joints)
     nq, nv = plant.num_positions(), plant.num_velocities()
@@ -397,7 +415,7 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
         joint_targets = None   # the torque controller tracks them
     else:
         ik = builder.AddNamedSystem(f"{name}.ik_joint_targets", IkJointTargets(
-            control_plant, tool, arm.home, cfg.move_time))
+            control_plant, tool, arm.home, cfg.move_time, collision_model=collision_model))
         builder.Connect(arm_state.get_output_port(), ik.GetInputPort("arm_state"))
         builder.ExportInput(ik.GetInputPort("X_desired"), ports.arm_port(name, "ee_pose_command"))
         joint_targets = ik.GetOutputPort("joint_positions")
@@ -473,7 +491,7 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
     builder.Connect(arm_state.get_output_port(), wrench.GetInputPort("arm_state"))
     builder.Connect(contact_arm.get_output_port(), wrench.GetInputPort("contact_torque"))
     builder.ExportOutput(wrench.get_output_port(), ports.arm_port(name, "wrench_estimated"))
-    return ArmHandles(arm, instance, control_plant, arm_q, finger_q)
+    return ArmHandles(arm, instance, control_plant, arm_q, finger_q, collision_model)
 
 
 def make_diff_ik(control_plant: MultibodyPlant, tool: str, cfg, arm: ArmConfig):

@@ -15,6 +15,7 @@ Geometry and masses are estimates (the arm is about 4.2 kg, the gripper
 about 0.46 kg more).
 """
 
+import math
 import os
 import sys
 from pathlib import Path
@@ -89,9 +90,17 @@ LINKS["piper_link1"] = dict(mass=ARM_MASS[1], prims=[
     ring([0, 0.052, 0], Y, R_SHOULDER * 0.8, 0.006),
     ring([0, -0.052, 0], Y, R_SHOULDER * 0.8, 0.006),
 ])
-# link2: upper arm along +x to joint3 at (0.28503, 0, 0); joints 2, 3 about z.
+# link2: upper arm to joint3 at (0.28503, 0, 0); joints 2, 3 about z. The
+# real upper arm is bent: it leaves the shoulder 7.78 deg off the joint2-joint3
+# line (180 - 172.22, joint 2's DH offset), away from the side the forearm
+# folds onto, and turns back at the elbow. A straight cylinder on that line
+# would pass through the forearm at the SDK's zero, the folded rest pose the
+# arm takes (by 21 mm): the self-collision check would then block poses the
+# real arm reaches.
+BEND = -math.tan(math.radians(180.0 - 172.22))      # y per unit x, toward -y
 LINKS["piper_link2"] = dict(mass=ARM_MASS[2], prims=[
-    cyl([0.035, 0, 0], [0.250, 0, 0], R_ARM),
+    cyl([0.035, 0.035 * BEND, 0], [0.250, 0.250 * BEND, 0], R_ARM),
+    cyl([0.250, 0.250 * BEND, 0], [0.28503, 0, 0], R_ARM),
     cyl([0.28503, 0, -0.040], [0.28503, 0, 0.040], 0.040),
     ring([0.28503, 0, 0.042], Z, 0.032, 0.006),
 ])

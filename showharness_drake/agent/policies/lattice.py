@@ -8,12 +8,15 @@ lives on a lattice and the fewest units between two cells has a closed form:
 hand may only move sideways while at or above a safe height, so it descends
 onto and rises from its targets vertically. The oracle plays these shortest
 sequences; the benchmark compares its step count against them.
+`detour_move` is the same question when some cells are known to be blocked
+(the arm's reach check refused a unit into them): a breadth-first search.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from functools import lru_cache
 
 
@@ -108,3 +111,39 @@ def next_move(p, target, guard: int, allowed=lambda cell: True, composites: bool
         if guarded_leg_steps(q, target, guard, composites) == remaining - 1:
             return d, k
     return None
+
+
+class NoPath(Exception):
+    """No sequence of units reaches the target through the allowed cells."""
+
+
+def detour_move(p, target, guard: int, allowed, composites: bool = True,
+                max_cells: int = 50_000):
+    """A first unit of a fewest-units guarded sequence from `p` to `target`
+    through cells `allowed` says yes to (it must bound the lattice: the
+    workspace box), as (displacement, size); None when already there.
+    Raises NoPath when the allowed cells do not connect them."""
+    p, target = tuple(p), tuple(target)
+    if p == target:
+        return None
+    if not allowed(target):
+        raise NoPath(f"the target cell {target} is not allowed")
+    first = {p: None}        # cell -> the first unit of the path that found it
+    queue = deque([p])
+    while queue:
+        c = queue.popleft()
+        for d, k in CANDIDATE_MOVES[composites]:
+            q = (c[0] + d[0], c[1] + d[1], c[2] + d[2])
+            if q in first:
+                continue
+            if (d[0] != 0 or d[1] != 0) and (c[2] < guard or q[2] < guard):
+                continue
+            if not allowed(q):
+                continue
+            first[q] = (d, k) if c == p else first[c]
+            if q == target:
+                return first[q]
+            if len(first) > max_cells:
+                raise NoPath(f"more than {max_cells} cells searched")
+            queue.append(q)
+    raise NoPath(f"no path from {p} to {target} around the blocked cells")

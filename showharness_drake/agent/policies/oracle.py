@@ -14,6 +14,13 @@ step falls out of the shortest sequence. It re-plans from the current
 setpoint and object poses at every decision, so an object that moved is
 followed, and an empty grasp (fingers closed on nothing) or an object that
 slipped out of the hand on the way is reopened and retried.
+
+A unit the interpreter blocked (an arm's reach check: a joint limit, a
+self-collision) is information, not noise: the oracle remembers the cell
+(for the hand's present orientation) and plans around it on the lattice, or
+turns the hand the other way round to the same grasp yaw; after
+MAX_BLOCKED_UNITS blocked units for one goal, or when no path is left, it
+gives up with the interpreter's reason in its DONE.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
 
 from showharness_drake.actions import MOVE_DIRECTIONS, Action, Unit, single
-from showharness_drake.agent.policies.lattice import guarded_leg_steps, next_move, vertical_steps
+from showharness_drake.agent.policies.lattice import (
+    NoPath, detour_move, guarded_leg_steps, next_move, vertical_steps)
 from showharness_drake.agent.policy import Decision, Observation
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.tasks.spec import GoalPlan, PickPlaceGoal
@@ -40,6 +48,7 @@ CLEAR_HEIGHT = 0.016         # tool centre above the released object top (succes
 EMPTY_GRASP_WIDTH = 0.01     # fingers closed this far: nothing between them
 DROP_DISTANCE = 0.03         # held object this far from where it sat in the hand: dropped
 MAX_GRASP_ATTEMPTS = 3
+MAX_BLOCKED_UNITS = 8        # blocked units for one goal before the oracle gives up
 MAX_GOALS = 20               # a plan longer than this is a bug in the plan
 
 _SEMANTIC_UNIT = {d: u for u, d in MOVE_DIRECTIONS.items()}
@@ -86,6 +95,8 @@ class OraclePolicy:
         self._goal: PickPlaceGoal | None = None
         self._started = False
         self._gave_up = False
+        self._give_up_reason = ""
+        self._pending = None         # (action, cell it leads to or None, turn sign) of the last unit
         self.shortest_steps: int | None = None
         self._start_goal()
 
@@ -96,6 +107,9 @@ class OraclePolicy:
         self._held_xy = np.zeros(2)  # held object's centre minus the setpoint, horizontally
         self._placed_top = None      # where the released object's top comes to rest
         self._in_hand = None         # held object's centre minus the measured tool centre
+        self._blocked_cells: dict[tuple, str] = {}   # cell -> why the arm could not take it
+        self._blocked_turn = 0       # +1 / -1: turning that way to the grasp yaw was blocked
+        self._blocked_units = 0
 
     # -- lattice helpers ---------------------------------------------------------------
     def _cell(self, x_motion) -> tuple[int, int, int]:
@@ -148,13 +162,47 @@ class OraclePolicy:
         faces = poses[g.object_body].rotation().matrix()[:, "xyz".index(g.grasp_axis)]
         error = math.degrees(math.atan2(faces[1], faces[0]) - math.atan2(fingers[1], fingers[0]))
         error = (error + sym / 2) % sym - sym / 2
-        return int(round(error / self._spec.rotation_step_deg))
+        units = int(round(error / self._spec.rotation_step_deg))
+        if units and np.sign(units) == self._blocked_turn:
+            # That way was blocked: the same grasp yaw the other way round.
+            units = int(round((error - self._blocked_turn * sym) / self._spec.rotation_step_deg))
+        return units
 
     def _inside_workspace(self, cell) -> bool:
         """Pi_E would not block a move ending in `cell`."""
         x = self._R @ (self._origin + self._f * np.asarray(cell, dtype=float))
         lo, hi = self._spec.workspace_bounds()
         return bool(np.all(x >= lo - 1e-9) and np.all(x <= hi + 1e-9))
+
+    def _allowed(self, cell) -> bool:
+        return cell not in self._blocked_cells and self._inside_workspace(cell)
+
+    def _next_move(self, p, target, guard):
+        """The shortest sequence's first unit; around the cells found blocked
+        once there are any. Raises NoPath."""
+        if not self._blocked_cells:
+            return next_move(p, target, guard, self._inside_workspace, self._composites)
+        return detour_move(p, target, guard, self._allowed, self._composites)
+
+    def _note_blocked(self, obs: Observation) -> None:
+        """Learn from the last unit if the interpreter blocked it."""
+        pending, self._pending = self._pending, None
+        if pending is None or not obs.history:
+            return
+        last = obs.history[-1]
+        action, cell, turn = pending
+        if last.action != action or last.result is None or not last.result.blocked:
+            if turn and last.result is not None and not last.result.blocked:
+                self._blocked_cells = {}   # the hand turned: reach is another question now
+            return
+        self._blocked_units += 1
+        self._give_up_reason = last.result.reason
+        if cell is not None:
+            self._blocked_cells[cell] = last.result.reason
+        if turn:
+            self._blocked_turn = turn
+        if self._blocked_units >= MAX_BLOCKED_UNITS:
+            self._gave_up = True
 
     def _rise_cells(self, z: float, top: float) -> int:
         return max(0, math.ceil((top + CLEAR_HEIGHT - z) / self._f - 1e-9))
@@ -170,8 +218,15 @@ class OraclePolicy:
         if not self._started:
             self._started = True
             self._goal = self._plan(obs.privileged, self._done)
+        self._note_blocked(obs)
         while self._goal is not None and not self._gave_up:
-            decision = self._play(self._goal, obs)
+            try:
+                decision = self._play(self._goal, obs)
+            except NoPath as no_path:
+                self._gave_up = True
+                self._give_up_reason = (f"no path around the blocked cells ({no_path}); last "
+                                        f"block: {self._give_up_reason}")
+                break
             if decision is not None:
                 return decision
             # This goal is done: on to the next one the plan names.
@@ -179,8 +234,12 @@ class OraclePolicy:
             self._start_goal()
             self._goal = (self._plan(obs.privileged, self._done)
                           if len(self._done) < MAX_GOALS else None)
-        return Decision((single(Unit.DONE),), "fine",
-                        "grasp failed repeatedly" if self._gave_up else "task complete")
+        if not self._gave_up:
+            return Decision((single(Unit.DONE),), "fine", "task complete")
+        if self._give_up_reason:
+            return Decision((single(Unit.DONE),), "fine",
+                            f"give up: the arm cannot take the units this needs: {self._give_up_reason}")
+        return Decision((single(Unit.DONE),), "fine", "grasp failed repeatedly")
 
     def _play(self, g: PickPlaceGoal, obs: Observation) -> Decision | None:
         """The next unit for goal `g`, or None once it is placed and the hand is clear."""
@@ -194,12 +253,14 @@ class OraclePolicy:
             yaw = self._yaw_units(g, poses, setpoint.rotation())
             if yaw and p[2] >= approach_guard:
                 unit = Unit.ROTATE_CCW if yaw > 0 else Unit.ROTATE_CW
-                return Decision((single(unit, "z"),), "fine", "align the fingers with the faces")
-            move = next_move(p, grasp, approach_guard, self._inside_workspace, self._composites)
+                action = single(unit, "z")
+                self._pending = (action, None, 1 if yaw > 0 else -1)
+                return Decision((action,), "fine", "align the fingers with the faces")
+            move = self._next_move(p, grasp, approach_guard)
             if move is None:
                 self._phase = "grasping"
                 return Decision((single(Unit.GRASP),), "fine", "at the grasp pose")
-            return self._move(move, "approach the object")
+            return self._move(p, move, "approach the object")
         if self._phase == "grasping":
             if obs.proprio.gripper_width < EMPTY_GRASP_WIDTH:
                 self._attempts += 1
@@ -223,7 +284,7 @@ class OraclePolicy:
                 self._phase = "approach"
                 self._hold_offset, self._held_xy = None, np.zeros(2)
                 return Decision((single(Unit.RELEASE),), "fine", "the object slipped out: go back for it")
-            move = next_move(p, place, carry_guard, self._inside_workspace, self._composites)
+            move = self._next_move(p, place, carry_guard)
             if move is None:
                 self._phase = "released"
                 # Judged from where the object will rest, not where it is
@@ -231,17 +292,21 @@ class OraclePolicy:
                 # send the hand up forever.
                 self._placed_top = g.spot(poses)[2] + 2 * g.object_half_height
                 return Decision((single(Unit.RELEASE),), "fine", "over the spot")
-            return self._move(move, "carry to the spot")
+            return self._move(p, move, "carry to the spot")
         # Released: rise clear of the object before anything moves sideways.
         rise = self._rise_cells(setpoint.translation()[2], self._placed_top)
         if rise:
-            return Decision((single(Unit.MV_UP),), "coarse" if rise >= 2 else "fine",
+            k = 2 if rise >= 2 else 1
+            self._pending = (single(Unit.MV_UP), (p[0], p[1], p[2] + k), 0)
+            return Decision((single(Unit.MV_UP),), "coarse" if k == 2 else "fine",
                             "rise clear of the object")
         return None
 
-    def _move(self, move, why: str) -> Decision:
+    def _move(self, p, move, why: str) -> Decision:
         d, k = move
-        return Decision((_unit_for(d),), "coarse" if k == 2 else "fine", why)
+        action = _unit_for(d)
+        self._pending = (action, (p[0] + d[0], p[1] + d[1], p[2] + d[2]), 0)
+        return Decision((action,), "coarse" if k == 2 else "fine", why)
 
     def _shortest_from_start(self, obs: Observation) -> int:
         """Units in a shortest sequence for this placement from the start pose:

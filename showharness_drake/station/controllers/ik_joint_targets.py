@@ -47,13 +47,16 @@ class IkJointTargets(LeafSystem):
     ``arm_state`` [q; v]; output ``joint_positions``, the servos' targets."""
 
     def __init__(self, control_plant, tool_frame: str, home, move_time: float,
-                 poll_period: float = 0.01):
+                 poll_period: float = 0.01, collision_model=None):
+        """`collision_model` (station/self_collision.py): solutions keep the
+        arm clear of itself, as the interpreter's reach check does."""
         super().__init__()
         self._n = control_plant.num_positions()
         self._move_time = float(move_time)
         # Ten times tighter than a unit counts as settled (1 mm, 0.5 deg).
         self._ik = ReachabilityCheck(control_plant, tool_frame, extra_seeds=[home],
-                                     position_tolerance=1e-4, orientation_tolerance_deg=0.05)
+                                     position_tolerance=1e-4, orientation_tolerance_deg=0.05,
+                                     collision_model=collision_model)
         self._pose = self.DeclareAbstractInputPort("X_desired", AbstractValue.Make(RigidTransform()))
         self._state_port = self.DeclareVectorInputPort("arm_state", 2 * self._n)
         initial = _Ramp(None, np.zeros(self._n), np.zeros(self._n), 0.0)
