@@ -165,18 +165,23 @@ def test_the_linear_2cm_step_matches_the_simulation_at_home():
     assert not strict.passed
 
 
-def test_the_pipers_linear_model_leaves_the_diff_ik_integrator_out_and_says_so(tmp_path):
+def test_the_pipers_linear_model_follows_its_loop_and_with_the_ik_ramp_the_whole_stack(tmp_path):
     out = tmp_path / "report"
     rc = main(["analyze", "--scenario", "piper_sim", "--checks", "unit_response",
                "--out", str(out)])
     (units,) = json.loads((out / "report.json").read_text())["results"]
-    fwd = next(u for u in units["units"] if u["unit"] == "MV_FWD")
-    # Against its own loop (targets jump to the IK solution) the linear model
-    # holds; against the station's stack, whose diff-IK integrator ramps the
-    # targets at the joint speed limits, it does not.
-    assert fwd["model_mismatch"] <= 0.1 < fwd["stack_mismatch"]
-    assert fwd["failures"] == []
-    assert rc == (0 if units["passed"] else 1)
+    assert rc == 0 and units["passed"]
+    for u in units["units"]:
+        # Against its own loop (targets jump to the IK solution), read
+        # through the exact kinematics, the linear model holds; driven by the
+        # IK stage's ramp it follows the station's whole stack.
+        assert u["model_mismatch"] <= 0.1 and u["stack_mismatch"] <= 0.02, u["unit"]
+        # ... which the step alone does not: the ramp is what the stack does.
+        jump_vs_stack = np.max(np.abs(np.subtract(u["along_linear"], u["along"]))) / u["step"]
+        assert jump_vs_stack > 0.3, u["unit"]
+        assert u["failures"] == []
+    turn = next(u for u in units["units"] if u["unit"] == "ROTATE_CCW(x)")
+    assert abs(turn["final"] - 15.0) <= 1.5
     assert (out / "unit_response_piper.png").stat().st_size > 0
 
 

@@ -273,8 +273,9 @@ def _units_md(result: UnitResult) -> list[str]:
              f"{tol['rotation_tolerance_deg']:g} deg of the target and staying there (the "
              "decision's tolerances). Linear: the stability check's model at home, from the old "
              "equilibrium toward the new one; 'vs loop' compares it with the same loop "
-             "simulated, 'vs stack' with the whole controller stack (they differ where the "
-             "linear model leaves the diff-IK integrator out).", "",
+             "simulated (the criterion), 'vs stack' with the whole controller stack: for the "
+             "per-unit IK (IkJointTargets) the linear model driven by the IK stage's ramp of the "
+             "joint targets; for the diff-IK integrator, which it leaves out, the step.", "",
              "| unit | moved | off-axis (mm) | other-axis rotation (deg) | overshoot | settle (s) | "
              "linear: moved / overshoot / settle | vs loop | vs stack | verdict |",
              "|---|---|---|---|---|---|---|---|---|---|"]

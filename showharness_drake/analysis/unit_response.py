@@ -23,7 +23,8 @@ from showharness_drake.analysis.closed_loop import (
     build_closed_loop, equilibrium_configuration, tool_pose)
 from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.analysis.stability import linearize_at
-from showharness_drake.scenario import ArmConfig, CartesianImpedance, Scenario, controller_name
+from showharness_drake.scenario import (
+    ArmConfig, CartesianImpedance, IkJointTargets, Scenario, controller_name)
 from showharness_drake.station import sim_station
 
 SAMPLE_PERIOD = 0.005   # s between recorded samples
@@ -154,7 +155,7 @@ def check_units(scenario: Scenario, arm: ArmConfig, criteria: Criteria) -> UnitR
         stack = _simulate(build_closed_loop(scenario, arm, home, pose_command=X_target),
                           arm, home, times, X_home)
         q_new = equilibrium_configuration(control_plant, arm.tcp_frame, X_target, home)
-        predicted = same_loop = None
+        predicted = same_loop = ramped = None
         if q_new is not None:
             # The linear model from the old equilibrium toward the new one.
             n = len(home)
@@ -172,17 +173,41 @@ def check_units(scenario: Scenario, arm: ArmConfig, criteria: Criteria) -> UnitR
                     tool_at(home + x[:n] + x_eq[:n]), X_home))
                 x = Phi @ x
             predicted = (np.array(predicted), _displacement(X_target, X_home))
+            if isinstance(arm.controller, IkJointTargets):
+                ramped = np.array([_displacement(tool_at(home + dq), X_home)
+                                   for dq in _ramp_response(linear.A(), q_new - home, times,
+                                                            arm.controller.move_time)])
             # The linearized loop itself, simulated: for a diff-IK arm the joint
             # targets jump to the new solution (the pass-through the linear
             # model assumes); for the impedance controller it is the stack.
             same_loop = stack if pose_is_setpoint else _simulate(
                 build_closed_loop(scenario, arm, q_new), arm, home, times, X_home)
         units.append(_measure(name, kind, step, direction, times, stack, same_loop, predicted,
-                              _displacement(X_target, X_home), decision, criteria))
+                              _displacement(X_target, X_home), decision, criteria, ramped))
     return UnitResult(arm.name, controller_name(arm.controller), duration,
                       {"position_tolerance": decision.position_tolerance,
                        "rotation_tolerance_deg": decision.rotation_tolerance_deg},
                       units, time.perf_counter() - start)
+
+
+def _ramp_response(A: np.ndarray, dq: np.ndarray, times, move_time: float,
+                   substeps: int = 10) -> list[np.ndarray]:
+    """The linear loop's joint displacements when its joint targets follow the
+    per-unit IK stage's ramp (IkJointTargets: smoothstep from home to home +
+    dq over move_time, from t = 0) instead of jumping. The targets enter as
+    x' = A (x - [u; 0]): with the gravity fed forward exactly the loop's only
+    dependence on the target is the PD's Kp (u - q), so B = -A[:, :n]."""
+    n = len(dq)
+    h = (times[1] - times[0]) / substeps
+    Phi = expm(A * h)
+    x, out = np.zeros(2 * n), []
+    for t in times:
+        out.append(x[:n].copy())
+        for k in range(substeps):
+            s = min(max((t + (k + 0.5) * h) / move_time, 0.0), 1.0)
+            w = np.concatenate([s * s * (3 - 2 * s) * dq, np.zeros(n)])
+            x = w + Phi @ (x - w)
+    return out
 
 
 def _simulate(loop, arm, home, times, X_home) -> np.ndarray:
@@ -208,9 +233,11 @@ def _settle_time(times, error_ok: np.ndarray) -> float:
 
 
 def _measure(name, kind, step, direction, times, nonlinear, same_loop, predicted, target,
-             decision, criteria) -> UnitResponse:
+             decision, criteria, ramped=None) -> UnitResponse:
     """`predicted`: (the linear model's displacements, their final value) or None;
-    the linear model settles onto its own final value (first order in the step)."""
+    the linear model settles onto its own final value (first order in the step).
+    `ramped`: the linear model driven by the IK stage's ramp, the prediction
+    the whole stack is compared with where there is one."""
     scale = 1.0 if kind == "translation" else np.degrees(1.0)   # along in m or deg
     unit_step = step                                              # m or deg
     along = nonlinear @ direction * scale
@@ -243,7 +270,8 @@ def _measure(name, kind, step, direction, times, nonlinear, same_loop, predicted
         response.linear_settle_time = _settle_time(times, settled(predicted, linear_target))
         same_along = same_loop @ direction * scale
         response.model_mismatch = float(np.max(np.abs(linear_along - same_along)) / unit_step)
-        response.stack_mismatch = float(np.max(np.abs(linear_along - along)) / unit_step)
+        stack_model = linear_along if ramped is None else ramped @ direction * scale
+        response.stack_mismatch = float(np.max(np.abs(stack_model - along)) / unit_step)
     tol = criteria.unit_step_tolerance
     unit_word = "m" if kind == "translation" else "deg"
     if not abs(response.final - unit_step) <= tol * unit_step:
