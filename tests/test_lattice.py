@@ -4,7 +4,7 @@ from collections import deque
 import pytest
 
 from showharness_drake.agent.policies.lattice import (
-    CANDIDATE_MOVES, guarded_leg_steps, lattice_steps, next_move)
+    CANDIDATE_MOVES, NoPath, detour_move, guarded_leg_steps, lattice_steps, next_move)
 
 
 def bfs(start, goal, guard=None, bound=7, composites=True):
@@ -56,3 +56,37 @@ def test_following_next_move_reaches_the_goal_in_the_shortest_count(composites):
         p = tuple(a + b for a, b in zip(p, move[0]))
         count += 1
     assert p == goal and count == expected
+
+
+def _follow_detour(p, goal, guard, allowed, composites=True):
+    count = 0
+    while (move := detour_move(p, goal, guard, allowed, composites)) is not None:
+        p = tuple(a + b for a, b in zip(p, move[0]))
+        assert allowed(p)
+        count += 1
+    return p, count
+
+
+@pytest.mark.parametrize("composites", [True, False])
+def test_a_detour_with_nothing_blocked_is_as_short_as_the_closed_form(composites):
+    inside = lambda c: all(abs(v) <= 7 for v in c)
+    p, goal, guard = (0, 0, 6), (5, -3, -2), 1
+    assert _follow_detour(p, goal, guard, inside, composites) == (
+        goal, guarded_leg_steps(p, goal, guard, composites))
+
+
+def test_a_detour_goes_round_a_blocked_wall_and_says_when_there_is_no_way():
+    inside = lambda c: all(abs(v) <= 7 for v in c)
+    # A wall across the way at x = 2..3 (a coarse unit cannot hop it), every
+    # height up to 4.
+    wall = lambda c: c[0] in (2, 3) and c[2] <= 4
+    p, goal = _follow_detour((0, 0, 1), (5, 0, 1), 1, lambda c: inside(c) and not wall(c))
+    assert p == (5, 0, 1)
+    # Over the wall (z 5) and back down: longer than the straight leg.
+    assert guarded_leg_steps((0, 0, 1), (5, 0, 1), 1) < _follow_detour(
+        (0, 0, 1), (5, 0, 1), 1, lambda c: inside(c) and not wall(c))[1]
+    sealed = lambda c: inside(c) and c[0] not in (2, 3)
+    with pytest.raises(NoPath):
+        detour_move((0, 0, 1), (5, 0, 1), 1, sealed)
+    with pytest.raises(NoPath):
+        detour_move((0, 0, 1), (2, 0, 1), 1, sealed)   # the target itself is blocked
