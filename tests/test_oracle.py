@@ -221,3 +221,32 @@ def test_a_blocked_turn_goes_the_other_way_round():
     assert len(world.blocked) == 1 and turns[0] is first
     assert turns[1:] and all(t is not first for t in turns[1:])
     assert decisions[-1].actions[0].unit is Unit.DONE and "task complete" in decisions[-1].reasoning
+
+
+def test_a_wrist_out_of_range_after_turning_takes_the_grasp_yaw_the_other_way_round():
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    seed, first = next(
+        (s, d.actions[0].unit) for s in range(40)
+        for d in play(KinematicWorld(task, s, spec), OraclePolicy.for_task(spec, task))
+        if d.actions[0].is_rotation)
+    sign = 1 if first is Unit.ROTATE_CCW else -1
+    world = None
+
+    def unreachable(X):
+        # Turned the first way from the start, the wrist has no room for
+        # sideways moves (as the Piper's joint 6 near its limit).
+        yaw = RollPitchYaw(X.rotation()).yaw_angle() - RollPitchYaw(DOWN).yaw_angle()
+        yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
+        sideways = np.linalg.norm(X.translation()[:2] - world.setpoint.translation()[:2]) > 1e-6
+        return ("joint limit: test_joint6 would need 121.0 deg"
+                if sideways and yaw * sign > np.radians(1) else "")
+
+    world = ReachLimitedWorld(task, seed, spec, unreachable)
+    decisions = play(world, OraclePolicy.for_task(spec, task), limit=200)
+    turns = [d.actions[0].unit for d in decisions if d.actions[0].is_rotation]
+    assert world.blocked and turns[0] is first
+    # Back through the start and on to the same grasp yaw 90 deg the other way.
+    assert turns.count(first) * 15 < 90 and len(turns) - turns.count(first) >= 90 / 15
+    assert decisions[-1].actions[0].unit is Unit.DONE and "task complete" in decisions[-1].reasoning
+    block = world.poses["block::block"].translation()
+    assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075

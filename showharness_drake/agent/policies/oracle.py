@@ -17,8 +17,10 @@ slipped out of the hand on the way is reopened and retried.
 
 A unit the interpreter blocked (an arm's reach check: a joint limit, a
 self-collision) is information, not noise: the oracle remembers the cell
-(for the hand's present orientation) and plans around it on the lattice, or
-turns the hand the other way round to the same grasp yaw; after
+(for the hand's present orientation) and plans around it on the lattice;
+a blocked turn, or a joint limit met on the way after turning to the grasp
+yaw (the wrist out of range), takes the same grasp yaw the other way round;
+after
 MAX_BLOCKED_UNITS blocked units for one goal, or when no path is left, it
 gives up with the interpreter's reason in its DONE.
 """
@@ -110,6 +112,8 @@ class OraclePolicy:
         self._blocked_cells: dict[tuple, str] = {}   # cell -> why the arm could not take it
         self._blocked_turn = 0       # +1 / -1: turning that way to the grasp yaw was blocked
         self._blocked_units = 0
+        self._turned = 0             # net ROTATE units toward the grasp yaw for this goal
+        self._yaw_target = None      # net ROTATE units to make, once on the other way round
 
     # -- lattice helpers ---------------------------------------------------------------
     def _cell(self, x_motion) -> tuple[int, int, int]:
@@ -163,6 +167,8 @@ class OraclePolicy:
         error = math.degrees(math.atan2(faces[1], faces[0]) - math.atan2(fingers[1], fingers[0]))
         error = (error + sym / 2) % sym - sym / 2
         units = int(round(error / self._spec.rotation_step_deg))
+        if self._yaw_target is not None:
+            return self._yaw_target - self._turned
         if units and np.sign(units) == self._blocked_turn:
             # That way was blocked: the same grasp yaw the other way round.
             units = int(round((error - self._blocked_turn * sym) / self._spec.rotation_step_deg))
@@ -193,12 +199,22 @@ class OraclePolicy:
         action, cell, turn = pending
         if last.action != action or last.result is None or not last.result.blocked:
             if turn and last.result is not None and not last.result.blocked:
+                self._turned += turn
                 self._blocked_cells = {}   # the hand turned: reach is another question now
             return
         self._blocked_units += 1
         self._give_up_reason = last.result.reason
         if cell is not None:
             self._blocked_cells[cell] = last.result.reason
+            if (self._phase == "approach" and self._turned and self._yaw_target is None
+                    and "joint limit" in last.result.reason and self._goal is not None):
+                # Turned to the grasp yaw, the wrist has no room left for the
+                # way there: the same grasp yaw the other way round, once.
+                sign = 1 if self._turned > 0 else -1
+                left = self._yaw_units(self._goal, obs.privileged, obs.proprio.ee_setpoint.rotation())
+                self._yaw_target = self._turned + left - sign * round(
+                    self._goal.grasp_symmetry_deg / self._spec.rotation_step_deg)
+                self._blocked_cells = {}
         if turn:
             self._blocked_turn = turn
         if self._blocked_units >= MAX_BLOCKED_UNITS:
@@ -251,6 +267,10 @@ class OraclePolicy:
 
         if self._phase == "approach":
             yaw = self._yaw_units(g, poses, setpoint.rotation())
+            if yaw and self._yaw_target is not None and p[2] < approach_guard:
+                action = single(Unit.MV_UP)
+                self._pending = (action, (p[0], p[1], p[2] + 1), 0)
+                return Decision((action,), "fine", "up to turn the hand the other way round")
             if yaw and p[2] >= approach_guard:
                 unit = Unit.ROTATE_CCW if yaw > 0 else Unit.ROTATE_CW
                 action = single(unit, "z")
