@@ -177,6 +177,7 @@ def test_the_pipers_linear_model_follows_its_loop_and_with_the_ik_ramp_the_whole
         # IK stage's ramp it follows the station's whole stack.
         assert u["model_mismatch"] <= 0.1 and u["stack_mismatch"] <= 0.02, u["unit"]
         # ... which the step alone does not: the ramp is what the stack does.
+        assert len(u["along_ramped"]) == len(u["along"])
         jump_vs_stack = np.max(np.abs(np.subtract(u["along_linear"], u["along"]))) / u["step"]
         assert jump_vs_stack > 0.3, u["unit"]
         assert u["failures"] == []
@@ -254,11 +255,13 @@ def test_a_cell_the_piper_reaches_only_through_itself_is_called_self_collision()
     from showharness_drake.analysis.reachability import _Solver
     scenario = load_scenario("piper_sim")
     solver = _Solver(scenario, scenario.arms[0])
-    # Right in front of the base, at the table: the elbow folds the forearm
-    # into the upper arm.
-    p = np.array([0.32, -0.12, 0.02])
+    # Right in front of the base, at the table: the wrist would sink into
+    # the base's column (outside the shipped box, which starts at x = 0.40).
+    p = np.array([0.32, 0.0, 0.02])
     through = solver.solve(p, solver.home, collision=False)
     assert through is not None and not solver.clear(through)
+    a, b, _ = solver.collision.closest_pair(solver.root_context, through, solver.collision.margin)
+    assert "piper_link0" in (a, b)
     assert solver.reach(p, [solver.home]) == "self-collision"
     # Farther out the arm is clear of itself.
     assert not isinstance(solver.reach(np.array([0.56, 0.0, 0.10]), [solver.home]), str)

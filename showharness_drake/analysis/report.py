@@ -301,9 +301,11 @@ def _units_plots(result: UnitResult, out: Path) -> list[Path]:
     fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.3 * rows), squeeze=False)
     for ax, u in zip(axes.ravel(), result.units):
         scale = 100.0 if u.kind == "translation" else 1.0
-        ax.plot(u.times, scale * np.array(u.along), label="simulated")
+        ax.plot(u.times, scale * np.array(u.along), label="simulated (stack)")
         if u.along_linear:
-            ax.plot(u.times, scale * np.array(u.along_linear), "--", label="linear")
+            ax.plot(u.times, scale * np.array(u.along_linear), "--", label="linear, step")
+        if u.along_ramped:
+            ax.plot(u.times, scale * np.array(u.along_ramped), ":", label="linear, IK ramp")
         ax.axhline(scale * u.step, color="k", lw=0.6)
         ax.set_xlim(0, min(u.times[-1], 0.8))
         ax.set_title(u.unit + ("" if u.passed else " (fails)"), fontsize=8,

@@ -41,6 +41,8 @@ class UnitResponse:
     times: list[float]
     along: list[float]           # nonlinear: displacement along the unit (m or deg)
     along_linear: list[float]    # the linear model's prediction (empty: none)
+    # ... driven by the IK stage's ramp of the joint targets (empty: no such stage)
+    along_ramped: list[float] = dataclasses.field(default_factory=list)
     final: float = float("nan")              # along at the end
     off_axis: float = float("nan")           # max off-axis motion (m), either kind
     rotation_off_axis_deg: float = float("nan")  # max rotation about other axes
@@ -270,7 +272,10 @@ def _measure(name, kind, step, direction, times, nonlinear, same_loop, predicted
         response.linear_settle_time = _settle_time(times, settled(predicted, linear_target))
         same_along = same_loop @ direction * scale
         response.model_mismatch = float(np.max(np.abs(linear_along - same_along)) / unit_step)
-        stack_model = linear_along if ramped is None else ramped @ direction * scale
+        stack_model = linear_along
+        if ramped is not None:
+            stack_model = ramped @ direction * scale
+            response.along_ramped = stack_model.tolist()
         response.stack_mismatch = float(np.max(np.abs(stack_model - along)) / unit_step)
     tol = criteria.unit_step_tolerance
     unit_word = "m" if kind == "translation" else "deg"
