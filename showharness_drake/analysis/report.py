@@ -273,8 +273,9 @@ def _units_md(result: UnitResult) -> list[str]:
              f"{tol['rotation_tolerance_deg']:g} deg of the target and staying there (the "
              "decision's tolerances). Linear: the stability check's model at home, from the old "
              "equilibrium toward the new one; 'vs loop' compares it with the same loop "
-             "simulated, 'vs stack' with the whole controller stack (they differ where the "
-             "linear model leaves the diff-IK integrator out).", "",
+             "simulated (the criterion), 'vs stack' with the whole controller stack: for the "
+             "per-unit IK (IkJointTargets) the linear model driven by the IK stage's ramp of the "
+             "joint targets; for the diff-IK integrator, which it leaves out, the step.", "",
              "| unit | moved | off-axis (mm) | other-axis rotation (deg) | overshoot | settle (s) | "
              "linear: moved / overshoot / settle | vs loop | vs stack | verdict |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -300,9 +301,11 @@ def _units_plots(result: UnitResult, out: Path) -> list[Path]:
     fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.3 * rows), squeeze=False)
     for ax, u in zip(axes.ravel(), result.units):
         scale = 100.0 if u.kind == "translation" else 1.0
-        ax.plot(u.times, scale * np.array(u.along), label="simulated")
+        ax.plot(u.times, scale * np.array(u.along), label="simulated (stack)")
         if u.along_linear:
-            ax.plot(u.times, scale * np.array(u.along_linear), "--", label="linear")
+            ax.plot(u.times, scale * np.array(u.along_linear), "--", label="linear, step")
+        if u.along_ramped:
+            ax.plot(u.times, scale * np.array(u.along_ramped), ":", label="linear, IK ramp")
         ax.axhline(scale * u.step, color="k", lw=0.6)
         ax.set_xlim(0, min(u.times[-1], 0.8))
         ax.set_title(u.unit + ("" if u.passed else " (fails)"), fontsize=8,
