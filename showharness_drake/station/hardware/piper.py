@@ -1,0 +1,377 @@
+"""An AgileX Piper through piper_sdk (`C_PiperInterface_V2`) over python-can.
+
+The interpreter's tool setpoint becomes joint targets by the inverse
+kinematics the simulated Piper uses (ReachabilityCheck on the arm's control
+plant, seeded at the joints the arm holds), checked against the joint limits
+less the driver's margin, and streamed by this driver's own thread at the
+configured rate, each step capped by the joint-speed and tool-speed limits
+(the arm runs in CAN control, MOVE J, and follows each small step). The same
+thread watches the feedback frames: joint angles become the measured state,
+with the tool pose by forward kinematics of the control plant; stale
+feedback, an e-stop, motors that drop their enable, or the arm leaving CAN
+control are faults, and the stream then holds the last target.
+
+Joint order: the scenario's `arm_joints` are the Piper's joints 1-6 in the
+SDK's order; the SDK's zero is the model's zero (models/agilex/README.md),
+so angles go over CAN unchanged (0.001 deg), gripper strokes in 0.001 mm.
+"""
+
+from __future__ import annotations
+
+import collections
+import importlib.metadata
+import logging
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
+
+from showharness_drake.station.hardware import safety
+from showharness_drake.station.hardware.config import PiperCanDriver
+from showharness_drake.station.hardware.drivers import ArmDriver, ArmState, DriverFault, SetpointRefused
+from showharness_drake.station.reach import ReachabilityCheck
+from showharness_drake.station.sim_station import make_control_plant
+
+log = logging.getLogger(__name__)
+
+# How long the arm may take to answer at all, and to report every joint
+# enabled / CAN control after the request (the SDK's demos allow 5 s).
+CONNECT_TIMEOUT = 2.0        # s
+ENABLE_TIMEOUT = 5.0         # s
+ENABLE_RETRY = 0.1           # s between enable / mode requests while waiting
+# MOVE J at full speed: the stream sets the pace (each target is one period's
+# capped step ahead), the arm follows each step at once; if the stream stops,
+# the arm stops one step on.
+MOVE_SPEED_PERCENT = 100
+CTRL_CAN, MOVE_J, POSITION_VELOCITY = 0x01, 0x01, 0x00
+ARM_ESTOP = 0x01
+GRIPPER_ENABLE = 0x01
+PIPER_JOINTS = 6
+
+
+def _mdeg(q_rad) -> list[int]:
+    return [int(round(a)) for a in np.degrees(q_rad) * 1000.0]
+
+
+class _Kinematics:
+    """The tool pose of the arm's control plant at joint angles in the
+    scenario's order; one per thread (each owns its plant context)."""
+
+    def __init__(self, plant, tool_frame: str, plant_index: np.ndarray):
+        self._plant, self._index = plant, plant_index
+        self._context = plant.CreateDefaultContext()
+        self._tool = plant.GetFrameByName(tool_frame)
+
+    def to_plant(self, q) -> np.ndarray:
+        q_plant = np.empty(len(self._index))
+        q_plant[self._index] = q
+        return q_plant
+
+    def tool_pose(self, q):
+        self._plant.SetPositions(self._context, self.to_plant(q))
+        return self._tool.CalcPoseInWorld(self._context)
+
+
+class PiperArm(ArmDriver):
+    kind = "piper_can"
+
+    def __init__(self, scenario, arm, config: PiperCanDriver):
+        if len(arm.arm_joints) != PIPER_JOINTS:
+            raise ValueError(f"arm {arm.name!r}: a Piper has {PIPER_JOINTS} arm joints, "
+                             f"the scenario names {len(arm.arm_joints)}")
+        self.device = f"piper {arm.name} ({config.interface}:{config.channel})"
+        self._config, self._limits = config, config.limits
+        self._names = list(arm.arm_joints)
+        self._open_width = arm.embodiment.gripper_open_width
+        plant = make_control_plant(scenario, arm)
+        index = np.array([plant.GetJointByName(n).position_start() for n in arm.arm_joints])
+        self._lower = plant.GetPositionLowerLimits()[index]
+        self._upper = plant.GetPositionUpperLimits()[index]
+        self._caller_kinematics = _Kinematics(plant, arm.tcp_frame, index)
+        self._stream_kinematics = _Kinematics(plant, arm.tcp_frame, index)
+        self._plant_index = index
+        # As the simulated Piper's IkJointTargets: the same check and
+        # tolerances, home as the fallback seed; its limit margin a hair
+        # wider than the driver's own check, so every solution passes it.
+        self._ik = ReachabilityCheck(
+            plant, arm.tcp_frame, extra_seeds=[self._caller_kinematics.to_plant(arm.home)],
+            position_tolerance=1e-4, orientation_tolerance_deg=0.05,
+            limit_margin_deg=self._limits.joint_limit_margin_deg + 0.1)
+        self._period = 1.0 / config.stream_rate
+
+        self._sdk = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._state: ArmState | None = None
+        self._joint_stamp = 0.0          # the SDK's stamp of the newest joint feedback
+        self._q_cmd: np.ndarray | None = None    # the target streamed now
+        self._q_goal: np.ndarray | None = None   # where the stream is heading
+        self._gripper_goal: float | None = None
+        self._gripper_sent: float | None = None
+        self._enabled = False
+        self._fault: DriverFault | None = None
+        # The stream thread's tick times (time.monotonic()), for the bench.
+        self.stream_ticks: collections.deque = collections.deque(maxlen=20000)
+
+    # -- lifecycle -----------------------------------------------------------
+    def connect(self) -> None:
+        if self._sdk is not None:
+            return
+        from piper_sdk import C_PiperInterface_V2
+        config = self._config
+        if config.interface == "socketcan":
+            self._check_socketcan_up(config.channel)
+        # The SDK keeps one interface per channel name and reuses it.
+        sdk = C_PiperInterface_V2(config.channel, judge_flag=False, can_auto_init=False)
+        try:
+            sdk.CreateCanBus(config.channel, bustype=config.interface, judge_flag=False)
+        except ConnectionError as error:
+            raise DriverFault(self.device, f"cannot open the CAN bus: {error}") from None
+        sdk.ConnectPort()
+        self._sdk = sdk
+        deadline = time.monotonic() + CONNECT_TIMEOUT
+        while sdk.GetArmJointMsgs().time_stamp == 0.0:
+            if time.monotonic() > deadline:
+                self._disconnect()
+                raise DriverFault(self.device, f"no feedback from the arm within {CONNECT_TIMEOUT:g} s "
+                                               "(is it powered, and the CAN adapter plugged in?)")
+            time.sleep(0.005)
+        self._poll_feedback(time.monotonic())
+        with self._lock:
+            self._q_cmd = self._state.q.copy()
+            self._q_goal = self._q_cmd.copy()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._stream, name=f"piper-stream-{config.channel}",
+                                        daemon=True)
+        self._thread.start()
+
+    def _check_socketcan_up(self, channel: str) -> None:
+        state = Path(f"/sys/class/net/{channel}/operstate")
+        hint = f"bring it up: sudo ip link set {channel} up type can bitrate 1000000"
+        if not state.exists():
+            raise DriverFault(self.device, f"no CAN interface {channel!r} (is the USB-CAN adapter "
+                                           f"plugged in?); then {hint}")
+        # A CAN link reports "up" or, with some adapters, "unknown" once up.
+        if state.read_text().strip() not in ("up", "unknown"):
+            raise DriverFault(self.device, f"CAN interface {channel!r} is down; {hint}")
+
+    def enable(self) -> None:
+        sdk = self._require_connected()
+        with self._lock:
+            # Enabling again clears a fault; the checks below, then the
+            # stream thread, find it again if it persists.
+            self._enabled = False
+            self._fault = None
+        status = sdk.GetArmStatus().arm_status
+        if status.arm_status == ARM_ESTOP:
+            raise DriverFault(self.device, "the arm reports an emergency stop; release it first")
+        deadline = time.monotonic() + ENABLE_TIMEOUT
+        while not all(sdk.GetArmEnableStatus()):
+            if time.monotonic() > deadline:
+                raise DriverFault(self.device, f"joints {self._disabled_joints()} did not report "
+                                               f"enabled within {ENABLE_TIMEOUT:g} s")
+            sdk.EnableArm(7)
+            time.sleep(ENABLE_RETRY)
+        while sdk.GetArmStatus().arm_status.ctrl_mode != CTRL_CAN:
+            if time.monotonic() > deadline:
+                raise DriverFault(self.device, "the arm did not switch to CAN control "
+                                               f"within {ENABLE_TIMEOUT:g} s")
+            sdk.MotionCtrl_2(CTRL_CAN, MOVE_J, MOVE_SPEED_PERCENT, POSITION_VELOCITY)
+            time.sleep(ENABLE_RETRY)
+        state = self.read()
+        with self._lock:
+            # Hold where it is; the gripper too, at its measured opening.
+            self._q_cmd = state.q.copy()
+            self._q_goal = state.q.copy()
+            self._gripper_goal = float(np.clip(state.gripper_width, 0.0, self._open_width))
+            self._gripper_sent = None
+            self._enabled = True
+        log.info("%s: enabled, CAN control, MOVE J", self.device)
+
+    def _disabled_joints(self) -> list[int]:
+        return [i + 1 for i, on in enumerate(self._sdk.GetArmEnableStatus()) if not on]
+
+    def read(self) -> ArmState:
+        with self._lock:
+            if self._fault is not None:
+                raise self._fault
+            state = self._state
+        if state is None:
+            raise DriverFault(self.device, "not connected")
+        age = time.monotonic() - state.stamp
+        if age > self._limits.state_timeout:
+            raise DriverFault(self.device, f"no joint feedback for {age:.2f} s "
+                                           f"(limit {self._limits.state_timeout:g} s)", recoverable=True)
+        return state
+
+    def command_pose(self, X_WT) -> None:
+        state = self.read()
+        self._require_enabled()
+        try:
+            safety.check_setpoint(self.device, state.X_WT, X_WT, self._limits)
+            with self._lock:
+                seed = self._caller_kinematics.to_plant(self._q_goal)
+            reach = self._ik.check(X_WT, seed)
+            if not reach.ok:
+                raise SetpointRefused(self.device, f"no joint solution for the setpoint: {reach.reason}")
+            q = reach.q[self._plant_index]
+            safety.check_joint_targets(self.device, q, self._lower, self._upper, self._limits,
+                                       self._names)
+        except SetpointRefused as refused:
+            log.warning("refused: %s", refused)
+            raise
+        with self._lock:
+            if self._fault is not None:
+                raise self._fault
+            self._q_goal = q
+
+    def command_gripper(self, width: float) -> None:
+        self._require_enabled()
+        width = float(width)
+        if not -1e-6 <= width <= self._open_width + 1e-6:   # NaN refused too
+            refused = SetpointRefused(self.device, f"gripper width {width:.4f} m is outside "
+                                                   f"[0, {self._open_width:g}] m")
+            log.warning("refused: %s", refused)
+            raise refused
+        with self._lock:
+            self._gripper_goal = min(max(width, 0.0), self._open_width)
+
+    def hold(self) -> None:
+        with self._lock:
+            if self._q_cmd is not None:
+                self._q_goal = self._q_cmd.copy()
+            if self._fault is not None and self._fault.recoverable:
+                self._fault = None      # the stream thread raises it again if it persists
+
+    def close(self) -> None:
+        if self._sdk is None:
+            return
+        self.hold()
+        if self._thread is not None:
+            time.sleep(2 * self._period)   # the hold target goes out at least once
+            self._stop.set()
+            self._thread.join(timeout=1.0)
+            self._thread = None
+        if self._enabled:
+            self._sdk.DisableArm(7)
+            self._enabled = False
+            log.info("%s: disabled", self.device)
+        self._disconnect()
+
+    def _disconnect(self) -> None:
+        self._sdk.DisconnectPort()
+        self._sdk = None
+
+    def versions(self) -> dict[str, str]:
+        import can
+        versions = {"piper_sdk": importlib.metadata.version("piper_sdk"),
+                    "python-can": can.__version__}
+        if self._sdk is not None:
+            firmware = self._sdk.GetPiperFirmwareVersion()
+            if isinstance(firmware, str):   # the SDK answers a negative code until the arm replied
+                versions["piper_firmware"] = firmware
+        return versions
+
+    def _require_connected(self):
+        if self._sdk is None:
+            raise DriverFault(self.device, "not connected (connect() first)")
+        return self._sdk
+
+    def _require_enabled(self) -> None:
+        self._require_connected()
+        if not self._enabled:
+            raise DriverFault(self.device, "not enabled (enable() first)")
+
+    # -- the stream thread ---------------------------------------------------
+    def _stream(self) -> None:
+        next_time = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            self.stream_ticks.append(now)
+            self._poll_feedback(now)
+            self._send_targets()
+            next_time += self._period
+            delay = next_time - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_time = time.monotonic()   # late: no burst of catch-up steps
+
+    def _poll_feedback(self, now: float) -> None:
+        """The newest feedback into the state; faults from what it says."""
+        sdk = self._sdk
+        joints = sdk.GetArmJointMsgs()
+        stamp = joints.time_stamp
+        fault = None
+        if stamp != self._joint_stamp:
+            js = joints.joint_state
+            q = np.radians([js.joint_1, js.joint_2, js.joint_3, js.joint_4, js.joint_5,
+                            js.joint_6]) / 1000.0
+            previous = self._state
+            dt = stamp - self._joint_stamp
+            v = ((q - previous.q) / dt if previous is not None and dt > 1e-3
+                 else np.zeros(PIPER_JOINTS) if previous is None else previous.v)
+            width = sdk.GetArmGripperMsgs().gripper_state.grippers_angle / 1e6
+            state = ArmState(stamp=now, q=q, v=v, X_WT=self._stream_kinematics.tool_pose(q),
+                             gripper_width=width, wrench=np.zeros(6))
+            self._joint_stamp = stamp
+            with self._lock:
+                self._state = state
+        elif self._state is not None and now - self._state.stamp > self._limits.state_timeout:
+            fault = DriverFault(self.device, f"no joint feedback for {now - self._state.stamp:.2f} s "
+                                             f"(limit {self._limits.state_timeout:g} s)",
+                                recoverable=True)
+        if fault is None and self._enabled:
+            fault = self._arm_fault(sdk)
+        if fault is not None:
+            with self._lock:
+                new = self._fault is None
+                if new:
+                    self._fault = fault
+                    self._q_goal = self._q_cmd.copy() if self._q_cmd is not None else None
+            if new:
+                log.error("%s; holding", fault)
+
+    def _arm_fault(self, sdk) -> DriverFault | None:
+        status = sdk.GetArmStatus().arm_status
+        if status.arm_status == ARM_ESTOP:
+            return DriverFault(self.device, "emergency stop reported by the arm")
+        if status.ctrl_mode != CTRL_CAN:
+            return DriverFault(self.device, f"the arm left CAN control (mode 0x{status.ctrl_mode:02X})")
+        if not all(sdk.GetArmEnableStatus()):
+            return DriverFault(self.device, f"joints {self._disabled_joints()} lost their enable")
+        return None
+
+    def _send_targets(self) -> None:
+        with self._lock:
+            if not self._enabled or self._q_cmd is None:
+                return
+            if self._fault is None:
+                self._q_cmd = self._step(self._q_cmd, self._q_goal)
+            q_cmd = self._q_cmd.copy()   # in a fault: the held target, unchanged
+            gripper = self._gripper_goal if self._gripper_goal != self._gripper_sent else None
+            self._gripper_sent = self._gripper_goal
+        self._sdk.JointCtrl(*_mdeg(q_cmd))
+        if gripper is not None:
+            self._sdk.GripperCtrl(int(round(gripper * 1e6)),
+                                  int(round(self._config.gripper_effort * 1000)), GRIPPER_ENABLE, 0)
+
+    def _step(self, q_from: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+        """One period toward the goal: the joint-speed cap, then the tool's
+        linear and angular speed caps, scaling the whole joint step."""
+        q_next = safety.step_joints_toward(q_from, q_goal, self._period, self._limits)
+        if np.array_equal(q_next, q_from):
+            return q_next
+        X_from = self._stream_kinematics.tool_pose(q_from)
+        X_next = self._stream_kinematics.tool_pose(q_next)
+        distance = np.linalg.norm(X_next.translation() - X_from.translation())
+        turn = AngleAxis((X_from.rotation().inverse() @ X_next.rotation()).matrix()).angle()
+        scale = 1.0
+        if distance > 0:
+            scale = min(scale, self._limits.max_tool_speed * self._period / distance)
+        if turn > 0:
+            scale = min(scale, np.radians(self._limits.max_tool_rotation_speed_deg) * self._period / turn)
+        return q_from + (q_next - q_from) * scale
