@@ -1,0 +1,309 @@
+"""The Piper driver (station/hardware/piper.py) through the real piper_sdk and
+python-can, against the CAN-level Piper double (tests/piper_can_double.py) on
+python-can's virtual bus. Tool motion is measured with the double's own
+kinematics (the SDK's DH table), independent of this project's model."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import os
+import time
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+
+from piper_can_double import JOINT_LIMITS_DEG, PiperCanDouble, flange_pose
+from showharness_drake.paths import resolve_scenario
+from showharness_drake.scenario import load_scenario
+from showharness_drake.station.hardware import make_arm_driver
+from showharness_drake.station.hardware.drivers import DriverFault, SetpointRefused
+from showharness_drake.station.sim_station import make_control_plant
+
+# The Piper gripper's tool centre, 0.120 m out of the flange (models/agilex/README.md).
+TCP_OFFSET = 0.120
+_channels = itertools.count()
+
+
+def _channel() -> str:
+    # piper_sdk keeps one interface per channel name for the whole process.
+    return f"piper-test-{os.getpid()}-{next(_channels)}"
+
+
+def wait_until(predicate, timeout: float, period: float = 0.01) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(period)
+    return predicate()
+
+
+class Rig:
+    """Doubles and drivers for the arms of a hardware scenario, on virtual channels."""
+
+    def __init__(self, scenario_name: str, **limits):
+        self.scenario = load_scenario(resolve_scenario(scenario_name))
+        self.doubles, self.drivers = {}, {}
+        for arm in self.scenario.arms:
+            channel = _channel()
+            arm.driver = dataclasses.replace(
+                arm.driver, interface="virtual", channel=channel,
+                limits=dataclasses.replace(arm.driver.limits, **limits))
+            self.doubles[arm.name] = PiperCanDouble(channel, arm.home).start()
+            self.drivers[arm.name] = make_arm_driver(self.scenario, arm)
+
+    def start(self, enable: bool = True) -> "Rig":
+        for driver in self.drivers.values():
+            driver.connect()
+            if enable:
+                driver.enable()
+        return self
+
+    def close(self) -> None:
+        for driver in self.drivers.values():
+            driver.close()
+        for double in self.doubles.values():
+            double.close()
+
+
+@pytest.fixture
+def rig_factory():
+    rigs = []
+
+    def make(scenario_name="piper_hardware", enable=True, **limits) -> Rig:
+        rig = Rig(scenario_name, **limits)
+        rigs.append(rig)
+        return rig.start(enable)
+
+    yield make
+    for rig in rigs:
+        rig.close()
+
+
+def moved(X: RigidTransform, dp=(0.0, 0.0, 0.0), R=None) -> RigidTransform:
+    return RigidTransform(X.rotation() if R is None else R, X.translation() + np.asarray(dp))
+
+
+def settle(driver, X_goal: RigidTransform, timeout: float = 3.0) -> bool:
+    def there():
+        state = driver.read()
+        return (np.linalg.norm(state.X_WT.translation() - X_goal.translation()) < 1e-3
+                and np.max(np.abs(state.v)) < 1e-3)
+    return wait_until(there, timeout)
+
+
+def test_enable_switches_the_arm_to_can_control_and_holds_where_it_is(rig_factory):
+    rig = rig_factory(enable=False)
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    state = driver.read()
+    assert np.allclose(state.q, rig.scenario.arms[0].home, atol=1e-4)   # 0.001 deg frames
+    with pytest.raises(DriverFault, match="not enabled"):
+        driver.command_pose(state.X_WT)
+    assert not double.enabled and double.ctrl_mode == 0x00
+    driver.enable()
+    assert double.enabled and double.ctrl_mode == 0x01
+    # The tool pose from the control plant agrees with the double's DH kinematics
+    # (base welded 0.14 m up, 0.30 m along x in the scenario).
+    T = double.tool_pose(TCP_OFFSET)
+    assert np.allclose(driver.read().X_WT.translation(), T[:3, 3] + [0.30, 0.0, 0.14], atol=1e-3)
+    time.sleep(0.2)
+    assert np.allclose(double.q, rig.scenario.arms[0].home, atol=1e-4)   # held, not moved
+    assert driver.versions()["piper_firmware"] == "S-V1.6-3"
+    assert set(driver.versions()) >= {"piper_sdk", "python-can"}
+
+
+def test_a_2cm_unit_moves_the_doubles_tool_2cm(rig_factory):
+    rig = rig_factory()
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    before = double.tool_pose(TCP_OFFSET)[:3, 3]
+    X_goal = moved(driver.read().X_WT, (0.0, 0.0, 0.02))
+    driver.command_pose(X_goal)
+    assert settle(driver, X_goal)
+    step = double.tool_pose(TCP_OFFSET)[:3, 3] - before
+    assert 0.017 <= np.linalg.norm(step) <= 0.023
+    assert np.linalg.norm(step[:2]) < 0.002          # straight up, within 2 mm
+    # It took time: the stream capped the speed (0.10 m/s: at least 0.2 s).
+    times = [t for t, _ in double.joint_targets]
+    moving = [t for (t, q), (_, q0) in zip(list(double.joint_targets)[1:], double.joint_targets)
+              if not np.array_equal(q, q0)]
+    assert moving[-1] - moving[0] >= 0.15 and len(times) > 40
+
+
+def test_a_setpoint_past_a_joint_limit_is_refused_and_nothing_moves(rig_factory):
+    # A 10 deg margin: joint 5 (48 deg at home) may go to 60 deg of its 70.
+    rig = rig_factory(joint_limit_margin_deg=10.0)
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    X = driver.read().X_WT
+    # Tilting the tool-down wrist toward the base about world y: 20 deg needs
+    # joint 5 at 62 deg, 10 deg about 55.
+    tilted = lambda deg: moved(X, R=RotationMatrix.MakeYRotation(np.radians(deg)) @ X.rotation())
+    with pytest.raises(SetpointRefused, match="piper_joint5"):
+        driver.command_pose(tilted(20))
+    time.sleep(0.2)
+    assert np.allclose(double.q, rig.scenario.arms[0].home, atol=1e-4)
+    driver.command_pose(tilted(10))
+    assert wait_until(lambda: np.max(np.abs(double.q - rig.scenario.arms[0].home)) > 0.05, 2.0)
+    assert double.clamped_targets == 0
+
+
+def test_a_setpoint_jump_past_the_driver_limit_is_refused(rig_factory):
+    rig = rig_factory()
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    with pytest.raises(SetpointRefused, match=r"7\.0 cm"):
+        driver.command_pose(moved(driver.read().X_WT, (0.07, 0.0, 0.0)))
+    with pytest.raises(SetpointRefused, match="nan"):
+        driver.command_pose(moved(driver.read().X_WT, (float("nan"), 0.0, 0.0)))
+    time.sleep(0.2)
+    assert np.allclose(double.q, rig.scenario.arms[0].home, atol=1e-4)
+
+
+@pytest.mark.parametrize("limits, bound", [
+    ({"max_joint_speed_deg": 20.0, "max_tool_speed": 1.0}, "joint"),
+    ({"max_joint_speed_deg": 180.0, "max_tool_speed": 0.03}, "tool"),
+])
+def test_streamed_targets_keep_the_speed_limits(rig_factory, limits, bound):
+    rig = rig_factory(**limits)
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    arm = rig.scenario.arms[0]
+    X_goal = moved(driver.read().X_WT, (0.0, 0.03, 0.0))
+    driver.command_pose(X_goal)
+    assert settle(driver, X_goal, timeout=5.0)
+    targets = np.array([q for _, q in double.joint_targets])
+    period = 1.0 / arm.driver.stream_rate
+    if bound == "joint":
+        steps = np.degrees(np.max(np.abs(np.diff(targets, axis=0)), axis=1))
+        cap = limits["max_joint_speed_deg"] * period
+    else:
+        tool = np.array([flange_pose(q)[:3, 3] + flange_pose(q)[:3, 2] * TCP_OFFSET for q in targets])
+        steps = np.linalg.norm(np.diff(tool, axis=0), axis=1)
+        cap = limits["max_tool_speed"] * period
+    resolution = 2e-3 if bound == "joint" else 2e-5      # 0.001 deg frames
+    assert steps.max() <= cap + resolution
+    assert steps.max() >= 0.8 * cap                      # the cap is what set the pace
+
+
+def test_the_gripper_opens_and_closes_with_the_configured_effort(rig_factory):
+    rig = rig_factory()
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    driver.command_gripper(0.07)
+    assert wait_until(lambda: abs(driver.read().gripper_width - 0.07) < 1e-4, 2.0)
+    assert abs(double.gripper_width - 0.07) < 1e-4
+    driver.command_gripper(0.0)
+    assert wait_until(lambda: driver.read().gripper_width < 1e-4, 2.0)
+    _, stroke, effort, code = double.gripper_commands[-1]
+    assert (stroke, effort, code) == (0.0, 1000, 0x01)      # 1.0 N m in 0.001 N m, enabled
+    with pytest.raises(SetpointRefused, match="gripper width"):
+        driver.command_gripper(0.09)
+
+
+def _targets_after(double, t0: float) -> np.ndarray:
+    return np.array([q for t, q in list(double.joint_targets) if t > t0])
+
+
+def test_dropped_feedback_is_a_fault_and_the_stream_holds(rig_factory):
+    rig = rig_factory(max_joint_speed_deg=10.0)
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    X = driver.read().X_WT
+    driver.command_pose(moved(X, (0.0, 0.0, 0.03)))
+    time.sleep(0.3)                                       # mid-motion
+    double.stop_feedback()
+    assert wait_until(lambda: _faulted(driver), 1.5)
+    with pytest.raises(DriverFault, match="no joint feedback"):
+        driver.read()
+    with pytest.raises(DriverFault, match="no joint feedback"):
+        driver.command_pose(moved(X, (0.0, 0.0, 0.01)))
+    t_fault = time.monotonic()
+    time.sleep(0.3)
+    held = _targets_after(double, t_fault)
+    assert len(held) > 20 and np.all(held == held[0])    # still streamed, and the same target
+    q_stopped = double.q
+    assert np.allclose(held[0], q_stopped, atol=np.radians(0.1))
+    # Feedback back: the fault is recoverable after hold().
+    double.resume_feedback()
+    time.sleep(0.1)
+    driver.hold()
+    assert wait_until(lambda: not _faulted(driver), 1.0)
+
+
+@pytest.mark.parametrize("inject, words", [("press_estop", "emergency stop"),
+                                           ("drop_enable", "lost their enable")])
+def test_an_estop_or_lost_enable_is_a_fault_and_motion_stops(rig_factory, inject, words):
+    rig = rig_factory(max_joint_speed_deg=10.0)
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    driver.command_pose(moved(driver.read().X_WT, (0.0, 0.0, 0.03)))
+    time.sleep(0.3)
+    getattr(double, inject)()
+    assert wait_until(lambda: _faulted(driver), 1.0)
+    with pytest.raises(DriverFault, match=words):
+        driver.read()
+    q_stopped = double.q
+    t_fault = time.monotonic()
+    time.sleep(0.3)
+    assert np.allclose(double.q, q_stopped, atol=1e-9)
+    held = _targets_after(double, t_fault)
+    assert len(held) > 20 and np.all(held == held[0])
+    if inject == "drop_enable":                           # enable() recovers
+        driver.enable()
+        assert not _faulted(driver) and double.enabled
+
+
+def _faulted(driver) -> bool:
+    try:
+        driver.read()
+    except DriverFault:
+        return True
+    return False
+
+
+def test_two_arms_on_two_channels_move_independently(rig_factory):
+    rig = rig_factory("agilex_dual_hardware")
+    left, right = rig.drivers["left"], rig.drivers["right"]
+    assert rig.doubles["left"].channel != rig.doubles["right"].channel
+    # Each driver's world poses carry its own base (left at y +0.22, right at -0.22).
+    assert left.read().X_WT.translation()[1] == pytest.approx(0.22, abs=1e-3)
+    assert right.read().X_WT.translation()[1] == pytest.approx(-0.22, abs=1e-3)
+    right_before = rig.doubles["right"].tool_pose(TCP_OFFSET)[:3, 3]
+    left_before = rig.doubles["left"].tool_pose(TCP_OFFSET)[:3, 3]
+    X_goal = moved(left.read().X_WT, (0.02, 0.0, 0.0))
+    left.command_pose(X_goal)
+    right.command_gripper(0.05)
+    assert settle(left, X_goal)
+    assert wait_until(lambda: abs(right.read().gripper_width - 0.05) < 1e-4, 2.0)
+    assert np.linalg.norm(rig.doubles["left"].tool_pose(TCP_OFFSET)[:3, 3] - left_before) \
+        == pytest.approx(0.02, abs=0.003)
+    assert np.allclose(rig.doubles["right"].tool_pose(TCP_OFFSET)[:3, 3], right_before, atol=1e-4)
+    assert rig.doubles["left"].gripper_width == 0.0
+
+
+def test_close_holds_then_disables_the_motors(rig_factory):
+    rig = rig_factory()
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    driver.close()
+    assert wait_until(lambda: not double.enabled, 1.0)
+    driver.close()                                        # idempotent
+    with pytest.raises(DriverFault, match="not connected"):
+        driver.command_gripper(0.0)
+
+
+def test_a_silent_bus_or_a_missing_can_interface_is_a_clear_error():
+    scenario = load_scenario(resolve_scenario("piper_hardware"))
+    arm = scenario.arms[0]
+    arm.driver = dataclasses.replace(arm.driver, interface="virtual", channel=_channel())
+    with pytest.raises(DriverFault, match="no feedback from the arm"):
+        make_arm_driver(scenario, arm).connect()          # nothing answers on the channel
+    arm.driver = dataclasses.replace(arm.driver, interface="socketcan", channel="can-absent9")
+    with pytest.raises(DriverFault, match="no CAN interface 'can-absent9'.*ip link set"):
+        make_arm_driver(scenario, arm).connect()
+
+
+def test_the_models_joint_limits_are_the_sdks():
+    # The driver checks targets against the model's limits, the double (as
+    # the arm) holds the SDK's: the same, so the driver refuses before the
+    # arm would clamp.
+    scenario = load_scenario(resolve_scenario("piper_hardware"))
+    plant = make_control_plant(scenario, scenario.arms[0])
+    lower, upper = np.array(JOINT_LIMITS_DEG, float).T
+    assert np.allclose(np.degrees(plant.GetPositionLowerLimits()), lower, atol=0.1)
+    assert np.allclose(np.degrees(plant.GetPositionUpperLimits()), upper, atol=0.1)
