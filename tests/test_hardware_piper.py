@@ -151,8 +151,10 @@ def test_a_setpoint_past_a_joint_limit_is_refused_and_nothing_moves(rig_factory)
 def test_a_setpoint_jump_past_the_driver_limit_is_refused(rig_factory):
     rig = rig_factory()
     driver, double = rig.drivers["piper"], rig.doubles["piper"]
-    with pytest.raises(SetpointRefused, match=r"7\.0 cm"):
-        driver.command_pose(moved(driver.read().X_WT, (0.07, 0.0, 0.0)))
+    too_far = moved(driver.read().X_WT, (0.07, 0.0, 0.0))
+    for _ in range(2):       # passed again (a station's next period): refused again
+        with pytest.raises(SetpointRefused, match=r"7\.0 cm"):
+            driver.command_pose(too_far)
     with pytest.raises(SetpointRefused, match="nan"):
         driver.command_pose(moved(driver.read().X_WT, (float("nan"), 0.0, 0.0)))
     time.sleep(0.2)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RigidTransform
 
 from showharness_drake.station.hardware import safety
 from showharness_drake.station.hardware.config import PiperCanDriver
@@ -113,6 +114,10 @@ class PiperArm(ArmDriver):
         self._gripper_sent: float | None = None
         self._enabled = False
         self._fault: DriverFault | None = None
+        # The last setpoint and its answer (None: accepted, or the refusal): a
+        # station that passes the same setpoint every period costs no IK.
+        self._last_setpoint = None
+        self._last_refusal: SetpointRefused | None = None
         # The stream thread's tick times (time.monotonic()), for the bench.
         self.stream_ticks: collections.deque = collections.deque(maxlen=20000)
 
@@ -160,6 +165,7 @@ class PiperArm(ArmDriver):
 
     def enable(self) -> None:
         sdk = self._require_connected()
+        self._last_setpoint = None
         with self._lock:
             # Enabling again clears a fault; the checks below, then the
             # stream thread, find it again if it persists.
@@ -210,23 +216,34 @@ class PiperArm(ArmDriver):
     def command_pose(self, X_WT) -> None:
         state = self.read()
         self._require_enabled()
+        if self._last_setpoint is not None and X_WT.IsExactlyEqualTo(self._last_setpoint):
+            if self._last_refusal is not None:
+                raise self._last_refusal
+            return
         try:
-            safety.check_setpoint(self.device, state.X_WT, X_WT, self._limits)
-            with self._lock:
-                seed = self._caller_kinematics.to_plant(self._q_goal)
-            reach = self._ik.check(X_WT, seed)
-            if not reach.ok:
-                raise SetpointRefused(self.device, f"no joint solution for the setpoint: {reach.reason}")
-            q = reach.q[self._plant_index]
-            safety.check_joint_targets(self.device, q, self._lower, self._upper, self._limits,
-                                       self._names)
+            q = self._joint_targets_for(X_WT, state)
         except SetpointRefused as refused:
             log.warning("refused: %s", refused)
+            self._last_setpoint, self._last_refusal = RigidTransform(X_WT), refused
             raise
         with self._lock:
             if self._fault is not None:
                 raise self._fault
             self._q_goal = q
+        self._last_setpoint, self._last_refusal = RigidTransform(X_WT), None
+
+    def _joint_targets_for(self, X_WT, state: ArmState) -> np.ndarray:
+        """The IK solution for the setpoint, seeded at the held goal; SetpointRefused
+        beyond the jump limits, out of reach, or within the joint-limit margin."""
+        safety.check_setpoint(self.device, state.X_WT, X_WT, self._limits)
+        with self._lock:
+            seed = self._caller_kinematics.to_plant(self._q_goal)
+        reach = self._ik.check(X_WT, seed)
+        if not reach.ok:
+            raise SetpointRefused(self.device, f"no joint solution for the setpoint: {reach.reason}")
+        q = reach.q[self._plant_index]
+        safety.check_joint_targets(self.device, q, self._lower, self._upper, self._limits, self._names)
+        return q
 
     def command_gripper(self, width: float) -> None:
         self._require_enabled()
@@ -240,6 +257,7 @@ class PiperArm(ArmDriver):
             self._gripper_goal = min(max(width, 0.0), self._open_width)
 
     def hold(self) -> None:
+        self._last_setpoint = None      # a setpoint after a hold is solved afresh
         with self._lock:
             if self._q_cmd is not None:
                 self._q_goal = self._q_cmd.copy()
