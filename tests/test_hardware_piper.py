@@ -171,7 +171,15 @@ def test_streamed_targets_keep_the_speed_limits(rig_factory, limits, bound):
     arm = rig.scenario.arms[0]
     X_goal = moved(driver.read().X_WT, (0.0, 0.03, 0.0))
     driver.command_pose(X_goal)
+    time.sleep(0.1)
+    speeds = []
+    for _ in range(20):                                  # mid-motion
+        speeds.append(np.degrees(np.max(np.abs(driver.read().v))))
+        time.sleep(0.01)
     assert settle(driver, X_goal, timeout=5.0)
+    assert np.max(np.abs(driver.read().v)) < 1e-3
+    if bound == "joint":                                 # the measured speed is the cap's
+        assert 0.8 * limits["max_joint_speed_deg"] < np.median(speeds) < 1.2 * limits["max_joint_speed_deg"]
     targets = np.array([q for _, q in double.joint_targets])
     period = 1.0 / arm.driver.stream_rate
     if bound == "joint":

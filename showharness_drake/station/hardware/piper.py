@@ -48,6 +48,7 @@ ENABLE_RETRY = 0.1           # s between enable / mode requests while waiting
 MOVE_SPEED_PERCENT = 100
 CTRL_CAN, MOVE_J, POSITION_VELOCITY = 0x01, 0x01, 0x00
 ARM_ESTOP = 0x01
+VELOCITY_WINDOW = 0.02       # s of joint readings a velocity is taken over
 GRIPPER_ENABLE = 0x01
 PIPER_JOINTS = 6
 
@@ -108,6 +109,7 @@ class PiperArm(ArmDriver):
         self._thread: threading.Thread | None = None
         self._state: ArmState | None = None
         self._joint_stamp = 0.0          # the SDK's stamp of the newest joint feedback
+        self._joint_history: collections.deque = collections.deque()   # (stamp, q) for velocities
         self._q_cmd: np.ndarray | None = None    # the target streamed now
         self._q_goal: np.ndarray | None = None   # where the stream is heading
         self._gripper_goal: float | None = None
@@ -328,10 +330,7 @@ class PiperArm(ArmDriver):
             js = joints.joint_state
             q = np.radians([js.joint_1, js.joint_2, js.joint_3, js.joint_4, js.joint_5,
                             js.joint_6]) / 1000.0
-            previous = self._state
-            dt = stamp - self._joint_stamp
-            v = ((q - previous.q) / dt if previous is not None and dt > 1e-3
-                 else np.zeros(PIPER_JOINTS) if previous is None else previous.v)
+            v = self._velocity(stamp, q)
             width = sdk.GetArmGripperMsgs().gripper_state.grippers_angle / 1e6
             state = ArmState(stamp=now, q=q, v=v, X_WT=self._stream_kinematics.tool_pose(q),
                              gripper_width=width, wrench=np.zeros(6))
@@ -352,6 +351,17 @@ class PiperArm(ArmDriver):
                     self._q_goal = self._q_cmd.copy() if self._q_cmd is not None else None
             if new:
                 log.error("%s; holding", fault)
+
+    def _velocity(self, stamp: float, q: np.ndarray) -> np.ndarray:
+        """Joint velocities over the readings of the last VELOCITY_WINDOW: one
+        frame period apart, a reading that repeats the last (a late frame) or
+        half-updated joints (three frames per reading) would read as a stop."""
+        history = self._joint_history
+        history.append((stamp, q))
+        while len(history) > 2 and stamp - history[1][0] >= VELOCITY_WINDOW:
+            history.popleft()
+        t_old, q_old = history[0]
+        return (q - q_old) / (stamp - t_old) if stamp - t_old > 1e-3 else np.zeros(PIPER_JOINTS)
 
     def _arm_fault(self, sdk) -> DriverFault | None:
         status = sdk.GetArmStatus().arm_status
