@@ -297,6 +297,22 @@ def test_close_holds_then_disables_the_motors(rig_factory):
         driver.command_gripper(0.0)
 
 
+def test_a_second_session_on_the_same_channel_needs_the_arm_again(rig_factory):
+    # piper_sdk hands the same interface (and its last readings) to a second
+    # driver on a channel: it must still wait for fresh feedback.
+    rig = rig_factory()
+    arm = rig.scenario.arms[0]
+    rig.drivers["piper"].close()
+    again = make_arm_driver(rig.scenario, arm)
+    again.connect()
+    again.enable()
+    assert np.allclose(again.read().q, rig.doubles["piper"].q, atol=1e-4)
+    again.close()
+    rig.doubles["piper"].stop_feedback()
+    with pytest.raises(DriverFault, match="no feedback from the arm"):
+        make_arm_driver(rig.scenario, arm).connect()
+
+
 def test_a_silent_bus_or_a_missing_can_interface_is_a_clear_error():
     scenario = load_scenario(resolve_scenario("piper_hardware"))
     arm = scenario.arms[0]

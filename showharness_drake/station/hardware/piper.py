@@ -137,10 +137,12 @@ class PiperArm(ArmDriver):
             sdk.CreateCanBus(config.channel, bustype=config.interface, judge_flag=False)
         except ConnectionError as error:
             raise DriverFault(self.device, f"cannot open the CAN bus: {error}") from None
+        # Fresh feedback only: a reused interface still holds the last session's.
+        stale_stamp = sdk.GetArmJointMsgs().time_stamp
         sdk.ConnectPort()
         self._sdk = sdk
         deadline = time.monotonic() + CONNECT_TIMEOUT
-        while sdk.GetArmJointMsgs().time_stamp == 0.0:
+        while sdk.GetArmJointMsgs().time_stamp == stale_stamp:
             if time.monotonic() > deadline:
                 self._disconnect()
                 raise DriverFault(self.device, f"no feedback from the arm within {CONNECT_TIMEOUT:g} s "
