@@ -257,6 +257,9 @@ def test_an_estop_or_lost_enable_is_a_fault_and_motion_stops(rig_factory, inject
     if inject == "drop_enable":                           # enable() recovers
         driver.enable()
         assert not _faulted(driver) and double.enabled
+    else:                                                 # not while the e-stop is on
+        with pytest.raises(DriverFault, match="emergency stop"):
+            driver.enable()
 
 
 def _faulted(driver) -> bool:

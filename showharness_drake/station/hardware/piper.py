@@ -59,7 +59,7 @@ def _mdeg(q_rad) -> list[int]:
 
 class _Kinematics:
     """The tool pose of the arm's control plant at joint angles in the
-    scenario's order; one per thread (each owns its plant context)."""
+    scenario's order (its own plant context: one thread's)."""
 
     def __init__(self, plant, tool_frame: str, plant_index: np.ndarray):
         self._plant, self._index = plant, plant_index
@@ -91,14 +91,14 @@ class PiperArm(ArmDriver):
         index = np.array([plant.GetJointByName(n).position_start() for n in arm.arm_joints])
         self._lower = plant.GetPositionLowerLimits()[index]
         self._upper = plant.GetPositionUpperLimits()[index]
-        self._caller_kinematics = _Kinematics(plant, arm.tcp_frame, index)
-        self._stream_kinematics = _Kinematics(plant, arm.tcp_frame, index)
+        # Used by the stream thread only (and connect(), before it starts).
+        self._kinematics = _Kinematics(plant, arm.tcp_frame, index)
         self._plant_index = index
         # As the simulated Piper's IkJointTargets: the same check and
         # tolerances, home as the fallback seed; its limit margin a hair
         # wider than the driver's own check, so every solution passes it.
         self._ik = ReachabilityCheck(
-            plant, arm.tcp_frame, extra_seeds=[self._caller_kinematics.to_plant(arm.home)],
+            plant, arm.tcp_frame, extra_seeds=[self._kinematics.to_plant(arm.home)],
             position_tolerance=1e-4, orientation_tolerance_deg=0.05,
             limit_margin_deg=self._limits.joint_limit_margin_deg + 0.1)
         self._period = 1.0 / config.stream_rate
@@ -175,22 +175,21 @@ class PiperArm(ArmDriver):
             # stream thread, find it again if it persists.
             self._enabled = False
             self._fault = None
-        status = sdk.GetArmStatus().arm_status
-        if status.arm_status == ARM_ESTOP:
-            raise DriverFault(self.device, "the arm reports an emergency stop; release it first")
         deadline = time.monotonic() + ENABLE_TIMEOUT
-        while not all(sdk.GetArmEnableStatus()):
-            if time.monotonic() > deadline:
-                raise DriverFault(self.device, f"joints {self._disabled_joints()} did not report "
-                                               f"enabled within {ENABLE_TIMEOUT:g} s")
-            sdk.EnableArm(7)
-            time.sleep(ENABLE_RETRY)
-        while sdk.GetArmStatus().arm_status.ctrl_mode != CTRL_CAN:
-            if time.monotonic() > deadline:
-                raise DriverFault(self.device, "the arm did not switch to CAN control "
-                                               f"within {ENABLE_TIMEOUT:g} s")
-            sdk.MotionCtrl_2(CTRL_CAN, MOVE_J, MOVE_SPEED_PERCENT, POSITION_VELOCITY)
-            time.sleep(ENABLE_RETRY)
+        # Each answer must come from a frame newer than the first request:
+        # a reused SDK interface still holds the last session's readings.
+        self._request_until(
+            lambda: sdk.EnableArm(7), lambda: sdk.GetArmLowSpdInfoMsgs().time_stamp,
+            lambda: all(sdk.GetArmEnableStatus()), deadline,
+            lambda: f"joints {self._disabled_joints()} did not report enabled")
+        self._request_until(
+            lambda: sdk.MotionCtrl_2(CTRL_CAN, MOVE_J, MOVE_SPEED_PERCENT, POSITION_VELOCITY),
+            lambda: sdk.GetArmStatus().time_stamp,
+            lambda: sdk.GetArmStatus().arm_status.ctrl_mode == CTRL_CAN, deadline,
+            lambda: "the arm did not switch to CAN control")
+        if sdk.GetArmStatus().arm_status.arm_status == ARM_ESTOP:
+            raise DriverFault(self.device, "the arm reports an emergency stop; release it, "
+                                           "then enable again")
         state = self.read()
         with self._lock:
             # Hold where it is; the gripper too, at its measured opening.
@@ -200,6 +199,16 @@ class PiperArm(ArmDriver):
             self._gripper_sent = None
             self._enabled = True
         log.info("%s: enabled, CAN control, MOVE J", self.device)
+
+    def _request_until(self, request, stamp, done, deadline: float, failure) -> None:
+        first = stamp()
+        while True:
+            request()
+            time.sleep(ENABLE_RETRY)
+            if stamp() != first and done():
+                return
+            if time.monotonic() > deadline:
+                raise DriverFault(self.device, f"{failure()} within {ENABLE_TIMEOUT:g} s")
 
     def _disabled_joints(self) -> list[int]:
         return [i + 1 for i, on in enumerate(self._sdk.GetArmEnableStatus()) if not on]
@@ -241,7 +250,7 @@ class PiperArm(ArmDriver):
         beyond the jump limits, out of reach, or within the joint-limit margin."""
         safety.check_setpoint(self.device, state.X_WT, X_WT, self._limits)
         with self._lock:
-            seed = self._caller_kinematics.to_plant(self._q_goal)
+            seed = self._kinematics.to_plant(self._q_goal)
         reach = self._ik.check(X_WT, seed)
         if not reach.ok:
             raise SetpointRefused(self.device, f"no joint solution for the setpoint: {reach.reason}")
@@ -334,7 +343,7 @@ class PiperArm(ArmDriver):
                             js.joint_6]) / 1000.0
             v = self._velocity(stamp, q)
             width = sdk.GetArmGripperMsgs().gripper_state.grippers_angle / 1e6
-            state = ArmState(stamp=now, q=q, v=v, X_WT=self._stream_kinematics.tool_pose(q),
+            state = ArmState(stamp=now, q=q, v=v, X_WT=self._kinematics.tool_pose(q),
                              gripper_width=width, wrench=np.zeros(6))
             self._joint_stamp = stamp
             with self._lock:
@@ -395,8 +404,8 @@ class PiperArm(ArmDriver):
         q_next = safety.step_joints_toward(q_from, q_goal, self._period, self._limits)
         if np.array_equal(q_next, q_from):
             return q_next
-        X_from = self._stream_kinematics.tool_pose(q_from)
-        X_next = self._stream_kinematics.tool_pose(q_next)
+        X_from = self._kinematics.tool_pose(q_from)
+        X_next = self._kinematics.tool_pose(q_next)
         distance = np.linalg.norm(X_next.translation() - X_from.translation())
         turn = AngleAxis((X_from.rotation().inverse() @ X_next.rotation()).matrix()).angle()
         scale = 1.0
