@@ -175,6 +175,12 @@ class PiperArm(ArmDriver):
             # stream thread, find it again if it persists.
             self._enabled = False
             self._fault = None
+        status = sdk.GetArmStatus()
+        # CAN timestamps are wall-clock seconds (python-can's virtual bus and SocketCAN).
+        fresh = time.time() - status.time_stamp < self._limits.state_timeout
+        if fresh and status.arm_status.arm_status == ARM_ESTOP:
+            raise DriverFault(self.device, "the arm reports an emergency stop; release it, "
+                                           "then enable again")
         deadline = time.monotonic() + ENABLE_TIMEOUT
         # Each answer must come from a frame newer than the first request:
         # a reused SDK interface still holds the last session's readings.
