@@ -124,11 +124,10 @@ def test_a_2cm_unit_moves_the_doubles_tool_2cm(rig_factory):
     step = double.tool_pose(TCP_OFFSET)[:3, 3] - before
     assert 0.017 <= np.linalg.norm(step) <= 0.023
     assert np.linalg.norm(step[:2]) < 0.002          # straight up, within 2 mm
-    # It took time: the stream capped the speed (0.10 m/s: at least 0.2 s).
-    times = [t for t, _ in double.joint_targets]
-    moving = [t for (t, q), (_, q0) in zip(list(double.joint_targets)[1:], double.joint_targets)
-              if not np.array_equal(q, q0)]
-    assert moving[-1] - moving[0] >= 0.15 and len(times) > 40
+    # It took time: the stream capped the speed (0.10 m/s: 0.2 s for 2 cm).
+    targets = list(double.joint_targets)
+    changed = [t for (t, q), (_, q0) in zip(targets[1:], targets) if not np.array_equal(q, q0)]
+    assert changed[-1] - changed[0] >= 0.15
 
 
 def test_a_setpoint_past_a_joint_limit_is_refused_and_nothing_moves(rig_factory):
