@@ -6,20 +6,28 @@ kinematics (the SDK's DH table), independent of this project's model."""
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import itertools
+import json
 import os
+import re
 import time
 
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-from piper_can_double import JOINT_LIMITS_DEG, PiperCanDouble, flange_pose
-from showharness_drake.paths import resolve_scenario
+from franky_sim_helpers import FolderFrames, write_frames
+from piper_can_double import ENABLE, JOINT_LIMITS_DEG, PiperCanDouble, flange_pose
+from showharness_drake import cli
+from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode
+from showharness_drake.paths import DIAGRAMS_DIR, resolve_scenario
+from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
 from showharness_drake.station.hardware import make_arm_driver
 from showharness_drake.station.hardware.drivers import DriverFault, SetpointRefused
 from showharness_drake.station.sim_station import make_control_plant
+from showharness_drake.tasks.spec import get_task
 
 # The Piper gripper's tool centre, 0.120 m out of the flange (models/agilex/README.md).
 TCP_OFFSET = 0.120
@@ -335,3 +343,113 @@ def test_the_models_joint_limits_are_the_sdks():
     lower, upper = np.array(JOINT_LIMITS_DEG, float).T
     assert np.allclose(np.degrees(plant.GetPositionLowerLimits()), lower, atol=0.1)
     assert np.allclose(np.degrees(plant.GetPositionUpperLimits()), upper, atol=0.1)
+
+
+# -- through the unchanged harness: showharness run on the double -------------------------
+
+def _on_doubles(name: str, tmp_path, monkeypatch):
+    """A hardware scenario file with each arm on a virtual channel and a
+    double behind it, its cameras reading PNG folders: (path, scenario, doubles)."""
+    text = (DIAGRAMS_DIR / f"{name}.yaml").read_text()
+    channels = {}
+    for can in re.findall(r"interface: socketcan\n    channel: (can\d)", text):
+        channels[can] = _channel()
+        text = text.replace(f"interface: socketcan\n    channel: {can}\n",
+                            f"interface: virtual\n    channel: {channels[can]}\n")
+    drivers = text[text.index("camera_drivers:"):text.index("decision:")]
+    folders = ""
+    for i, view in enumerate(re.findall(r"(?m)^  (\w+): !", drivers)):
+        write_frames(tmp_path / "frames" / view, ((60, 120, 200), (200, 120, 60))[i % 2])
+        folders += f"  {view}: !ImageFolderCamera {{folder: {tmp_path / 'frames' / view}, loop: true}}\n"
+    text = text.replace(drivers, "camera_drivers:\n" + folders + "\n")
+    path = tmp_path / f"{name}_on_doubles.yaml"
+    path.write_text(text)
+    if importlib.util.find_spec("showharness_drake.station.hardware.cameras") is None:
+        import showharness_drake.station.hardware as hardware   # until the cameras are merged
+        monkeypatch.setattr(hardware, "make_camera_driver", FolderFrames)
+    scenario = load_scenario(path)
+    doubles = {arm.name: PiperCanDouble(arm.driver.channel, arm.home).start() for arm in scenario.arms}
+    return path, scenario, doubles
+
+
+@pytest.fixture
+def hardware_file(tmp_path, monkeypatch):
+    path, scenario, doubles = _on_doubles("piper_hardware", tmp_path, monkeypatch)
+    yield path, scenario, doubles["piper"]
+    doubles["piper"].close()
+
+
+def _rows(out):
+    return [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+
+
+def test_a_scripted_episode_runs_on_the_double_through_the_unchanged_harness(hardware_file, tmp_path):
+    path, scenario, double = hardware_file
+    before = double.tool_pose(TCP_OFFSET)[:3, 3]
+    out = tmp_path / "episode"
+    code = cli.main(["run", "--scenario", str(path), "--policy", "scripted", "--tokens",
+                     "MV_UP", "MV_FWD", "GRASP", "DONE", "--yes", "--out", str(out)])
+    assert code == 0
+    rows = _rows(out)
+    assert [r["token"] for r in rows] == ["MV_UP", "MV_FWD", "GRASP", "DONE"]
+    assert not any(r["timed_out"] for r in rows[:3])
+    # Up 2 cm, then forward 2 cm (forward is -x on this rig), by the double's kinematics.
+    moved = double.tool_pose(TCP_OFFSET)[:3, 3] - before
+    assert np.allclose(moved, [-0.02, 0.0, 0.02], atol=0.003)
+    assert double.gripper_width < 1e-3                    # GRASP closed the open hand
+    assert double.gripper_commands[0][1] == pytest.approx(0.07)   # opened first
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["station"] == "hardware"
+    piper = meta["drivers"]["piper"]
+    assert piper["driver"] == "piper_can" and piper["piper_firmware"] == "S-V1.6-3"
+    assert {"piper_sdk", "python-can"} <= set(piper)
+    assert wait_until(lambda: not double.enabled, 1.0)   # closed: motors disabled
+
+
+def test_dry_run_on_the_double_prints_the_state_and_moves_nothing(hardware_file, tmp_path, capsys):
+    path, scenario, double = hardware_file
+    code = cli.main(["run", "--scenario", str(path), "--tokens", "MV_UP", "--dry-run",
+                     "--out", str(tmp_path / "dry")])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "port contract: ok" in printed
+    assert re.search(r"piper: tool xyz \[0\.4400 -?0\.0000 0\.1800\] m", printed)   # home
+    assert "piper_firmware=S-V1.6-3" in printed and "nothing moved" in printed
+    assert (tmp_path / "dry" / "agentview.png").stat().st_size > 0
+    assert double.received[ENABLE] == 0 and not double.joint_targets   # never enabled, no target
+    assert np.allclose(double.q, scenario.arms[0].home, atol=1e-9)
+
+
+def test_feedback_lost_mid_episode_ends_it_clearly_with_every_step_kept(hardware_file, tmp_path):
+    path, scenario, double = hardware_file
+    out = tmp_path / "episode"
+
+    def silence_after_first(record):
+        if record.step == 0:
+            double.stop_feedback()
+    task = get_task("block_to_plate")
+    policy = make_policy("scripted", scenario, task, 0, tokens=["MV_UP", "MV_DOWN", "MV_UP", "DONE"])
+    result = HardwareEpisode(scenario, task, policy, out, progress=silence_after_first).run()
+    assert result.reason == END_DRIVER_FAULT and "no joint feedback" in result.detail
+    rows = _rows(out)
+    assert rows[0]["token"] == "MV_UP" and not rows[0].get("info", {}).get("cut_short")
+    assert rows[-1]["info"]["cut_short"].startswith("driver fault")
+    assert json.loads((out / "metadata.json").read_text())["steps_recorded"] == len(rows) >= 2
+
+
+def test_dry_run_of_the_two_arm_rig_reads_both_doubles(tmp_path, monkeypatch, capsys):
+    path, scenario, doubles = _on_doubles("agilex_dual_hardware", tmp_path, monkeypatch)
+    try:
+        code = cli.main(["run", "--scenario", str(path), "--tokens", "MV_UP", "--dry-run",
+                         "--out", str(tmp_path / "dry")])
+        captured = capsys.readouterr()
+    finally:
+        for double in doubles.values():
+            double.close()
+    printed = captured.out
+    assert code == 0 and "nothing moved" in printed, captured.err
+    assert re.search(r"left: tool xyz \[0\.4400 0\.2200 0\.1800\] m", printed)
+    assert re.search(r"right: tool xyz \[0\.4400 -0\.2200 0\.1800\] m", printed)
+    for view in ("agentview", "left_wrist", "right_wrist"):
+        assert (tmp_path / "dry" / f"{view}.png").stat().st_size > 0
+    assert all(d.received[ENABLE] == 0 for d in doubles.values())
