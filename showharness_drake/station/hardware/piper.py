@@ -23,6 +23,7 @@ import importlib.metadata
 import logging
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -133,13 +134,16 @@ class PiperArm(ArmDriver):
             self._check_socketcan_up(config.channel)
         # The SDK keeps one interface per channel name and reuses it.
         sdk = C_PiperInterface_V2(config.channel, judge_flag=False, can_auto_init=False)
-        try:
-            sdk.CreateCanBus(config.channel, bustype=config.interface, judge_flag=False)
-        except ConnectionError as error:
-            raise DriverFault(self.device, f"cannot open the CAN bus: {error}") from None
         # Fresh feedback only: a reused interface still holds the last session's.
         stale_stamp = sdk.GetArmJointMsgs().time_stamp
-        sdk.ConnectPort()
+        with warnings.catch_warnings():
+            # piper_sdk 0.6.2 opens its buses with python-can's deprecated `bustype=`.
+            warnings.filterwarnings("ignore", "The 'bustype' argument", DeprecationWarning)
+            try:
+                sdk.CreateCanBus(config.channel, bustype=config.interface, judge_flag=False)
+            except ConnectionError as error:
+                raise DriverFault(self.device, f"cannot open the CAN bus: {error}") from None
+            sdk.ConnectPort()
         self._sdk = sdk
         deadline = time.monotonic() + CONNECT_TIMEOUT
         while sdk.GetArmJointMsgs().time_stamp == stale_stamp:
