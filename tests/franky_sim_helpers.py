@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import importlib.util
 import os
 import random
 import signal
@@ -25,8 +24,7 @@ import numpy as np
 
 from showharness_drake.paths import DIAGRAMS_DIR
 from showharness_drake.scenario import Scenario, load_scenario
-from showharness_drake.station.hardware.config import ImageFolderCamera
-from showharness_drake.station.hardware.drivers import CameraDriver, CameraStalled
+
 
 FRANKY_SIM_SCENARIO = DIAGRAMS_DIR / "franka_hardware_franky_sim.yaml"
 FRANKY_SIM = Path(sys.executable).with_name("franky-sim")
@@ -83,39 +81,9 @@ def write_frames(folder: Path, colour: tuple[int, int, int], size=(256, 256), co
     return frames
 
 
-class FolderFrames(CameraDriver):
-    """The tests' own image-folder camera, until station/hardware/cameras.py
-    (another engineer's) is merged: the folder's PNGs in name order, newest
-    by wall time at `fps`, looping."""
-
-    kind = "test_image_folder"
-
-    def __init__(self, camera, config: ImageFolderCamera):
-        self._files = sorted(Path(config.folder).glob(config.pattern))
-        self._fps, self._timeout = config.fps, config.timeout
-        self._frames, self._start = [], None
-
-    def start(self) -> None:
-        self._frames = [cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB) for f in self._files]
-        if not self._frames:
-            raise CameraStalled("test camera", "no frames")
-        self._start = time.monotonic()
-
-    def latest(self) -> np.ndarray:
-        i = int((time.monotonic() - self._start) * self._fps) % len(self._frames)
-        return self._frames[i]
-
-    def close(self) -> None:
-        self._frames = []
-
-    def versions(self) -> dict[str, str]:
-        return {"frames": str(len(self._files))}
-
-
-def franky_sim_scenario(host: str, frames_root: Path, monkeypatch=None, **decision) -> Scenario:
+def franky_sim_scenario(host: str, frames_root: Path, **decision) -> Scenario:
     """The franky-sim hardware scenario against `host`, its cameras reading
-    frames written under `frames_root` (the real ImageFolder camera where it
-    exists, else FolderFrames through monkeypatch)."""
+    frames written under `frames_root` through the ImageFolder camera."""
     scenario = load_scenario(FRANKY_SIM_SCENARIO)
     arm = scenario.arms[0]
     arm = dataclasses.replace(arm, driver=dataclasses.replace(arm.driver, host=host))
@@ -127,10 +95,6 @@ def franky_sim_scenario(host: str, frames_root: Path, monkeypatch=None, **decisi
         cameras[camera.name] = dataclasses.replace(scenario.camera_drivers[camera.name], folder=str(folder))
     scenario = dataclasses.replace(scenario, arms=[arm], camera_drivers=cameras,
                                    decision=dataclasses.replace(scenario.decision, **decision))
-    if monkeypatch is not None and importlib.util.find_spec(
-            "showharness_drake.station.hardware.cameras") is None:
-        import showharness_drake.station.hardware as hardware
-        monkeypatch.setattr(hardware, "make_camera_driver", FolderFrames)
     return scenario
 
 

@@ -46,8 +46,8 @@ def sim(tmp_path_factory):
 
 
 @pytest.fixture
-def scenario(sim, tmp_path, monkeypatch):
-    return franky_sim_scenario(sim.host, tmp_path / "frames", monkeypatch)
+def scenario(sim, tmp_path):
+    return franky_sim_scenario(sim.host, tmp_path / "frames")
 
 
 def _episode(scenario, tokens, out=None, progress=None):
@@ -187,8 +187,8 @@ def test_the_driver_refuses_a_setpoint_jump_and_a_joint_limit_and_nothing_moves(
         driver.close()
 
 
-def test_a_refused_setpoint_is_logged_on_its_step_and_the_arm_holds(sim, tmp_path, monkeypatch):
-    scenario = franky_sim_scenario(sim.host, tmp_path / "frames", monkeypatch, move_time_budget=1.0)
+def test_a_refused_setpoint_is_logged_on_its_step_and_the_arm_holds(sim, tmp_path):
+    scenario = franky_sim_scenario(sim.host, tmp_path / "frames", move_time_budget=1.0)
     arm = scenario.arms[0]
     tight = dataclasses.replace(arm.driver.limits, max_setpoint_jump=0.01)
     scenario = dataclasses.replace(scenario, arms=[dataclasses.replace(
@@ -203,9 +203,9 @@ def test_a_refused_setpoint_is_logged_on_its_step_and_the_arm_holds(sim, tmp_pat
     assert np.linalg.norm(moved) < 1e-3
 
 
-def test_killing_the_robot_mid_episode_ends_it_clearly_with_every_step_kept(tmp_path, monkeypatch):
+def test_killing_the_robot_mid_episode_ends_it_clearly_with_every_step_kept(tmp_path):
     with franky_sim(tmp_path) as own:
-        scenario = franky_sim_scenario(own.host, tmp_path / "frames", monkeypatch)
+        scenario = franky_sim_scenario(own.host, tmp_path / "frames")
         out = tmp_path / "episode"
 
         def kill_after_first(record):

@@ -6,7 +6,6 @@ kinematics (the SDK's DH table), independent of this project's model."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import itertools
 import json
 import os
@@ -17,7 +16,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-from franky_sim_helpers import FolderFrames, write_frames
+from franky_sim_helpers import write_frames
 from piper_can_double import ENABLE, JOINT_LIMITS_DEG, PiperCanDouble, flange_pose
 from showharness_drake import cli
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode
@@ -347,7 +346,7 @@ def test_the_models_joint_limits_are_the_sdks():
 
 # -- through the unchanged harness: showharness run on the double -------------------------
 
-def _on_doubles(name: str, tmp_path, monkeypatch):
+def _on_doubles(name: str, tmp_path):
     """A hardware scenario file with each arm on a virtual channel and a
     double behind it, its cameras reading PNG folders: (path, scenario, doubles)."""
     text = (DIAGRAMS_DIR / f"{name}.yaml").read_text()
@@ -364,17 +363,14 @@ def _on_doubles(name: str, tmp_path, monkeypatch):
     text = text.replace(drivers, "camera_drivers:\n" + folders + "\n")
     path = tmp_path / f"{name}_on_doubles.yaml"
     path.write_text(text)
-    if importlib.util.find_spec("showharness_drake.station.hardware.cameras") is None:
-        import showharness_drake.station.hardware as hardware   # until the cameras are merged
-        monkeypatch.setattr(hardware, "make_camera_driver", FolderFrames)
     scenario = load_scenario(path)
     doubles = {arm.name: PiperCanDouble(arm.driver.channel, arm.home).start() for arm in scenario.arms}
     return path, scenario, doubles
 
 
 @pytest.fixture
-def hardware_file(tmp_path, monkeypatch):
-    path, scenario, doubles = _on_doubles("piper_hardware", tmp_path, monkeypatch)
+def hardware_file(tmp_path):
+    path, scenario, doubles = _on_doubles("piper_hardware", tmp_path)
     yield path, scenario, doubles["piper"]
     doubles["piper"].close()
 
@@ -437,8 +433,8 @@ def test_feedback_lost_mid_episode_ends_it_clearly_with_every_step_kept(hardware
     assert json.loads((out / "metadata.json").read_text())["steps_recorded"] == len(rows) >= 2
 
 
-def test_dry_run_of_the_two_arm_rig_reads_both_doubles(tmp_path, monkeypatch, capsys):
-    path, scenario, doubles = _on_doubles("agilex_dual_hardware", tmp_path, monkeypatch)
+def test_dry_run_of_the_two_arm_rig_reads_both_doubles(tmp_path, capsys):
+    path, scenario, doubles = _on_doubles("agilex_dual_hardware", tmp_path)
     try:
         code = cli.main(["run", "--scenario", str(path), "--tokens", "MV_UP", "--dry-run",
                          "--out", str(tmp_path / "dry")])
