@@ -59,7 +59,9 @@ def _arm_model_directive(scenario: Scenario, arm: ArmConfig):
         f"arm {arm.name!r}: no add_model directive named {arm.model_instance!r}")
 
 
-def _arm_base_weld(scenario: Scenario, arm: ArmConfig):
+def arm_base_weld(scenario: Scenario, arm: ArmConfig):
+    """The directive that welds the arm's base: where the arm stands (a
+    hardware driver places its kinematics there too)."""
     for d in scenario.directives:
         if d.add_weld and d.add_weld.child.startswith(arm.model_instance + "::"):
             return d.add_weld
@@ -74,7 +76,7 @@ def make_control_plant(scenario: Scenario, arm: ArmConfig, *, shared: bool = Tru
     a quarter of building a station. `shared=False`: a new copy, for a
     diagram that takes ownership of it (the analysis's closed loop)."""
     model = _arm_model_directive(scenario, arm)
-    weld = _arm_base_weld(scenario, arm)
+    weld = arm_base_weld(scenario, arm)
     if weld.parent != "world":
         raise StationBuildError(f"arm {arm.name!r}: the base must be welded to world")
     X_PC = weld.X_PC.GetDeterministicValue() if weld.X_PC else RigidTransform()
@@ -88,7 +90,7 @@ def make_collision_model(scenario: Scenario, arm: ArmConfig) -> ArmCollisionMode
     filter lifted, placed as the scenario places it: what the reach check
     and the per-unit IK keep the arm clear of itself with (shared)."""
     model = _arm_model_directive(scenario, arm)
-    weld = _arm_base_weld(scenario, arm)
+    weld = arm_base_weld(scenario, arm)
     X_PC = weld.X_PC.GetDeterministicValue() if weld.X_PC else RigidTransform()
     return arm_collision_model(model.file, weld.child.split("::", 1)[1],
                                tuple(X_PC.GetAsMatrix4().ravel()), tuple(arm.finger_joints))

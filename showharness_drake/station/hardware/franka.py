@@ -50,7 +50,7 @@ class FrankaArm(ArmDriver):
     connect_timeout = 10.0     # s
 
     def __init__(self, scenario: Scenario, arm: ArmConfig, config: FrankyDriver):
-        from showharness_drake.station.sim_station import _arm_base_weld, make_control_plant
+        from showharness_drake.station.sim_station import arm_base_weld, make_control_plant
         self.device = f"{arm.name} (Franka at {config.host})"
         self._config, self._limits = config, config.limits
         self._arm = arm
@@ -58,7 +58,7 @@ class FrankaArm(ArmDriver):
         self._fk_context = self._plant.CreateDefaultContext()   # the I/O thread's
         self._ik_context = self._plant.CreateDefaultContext()   # command_pose's
         self._tool = self._plant.GetFrameByName(arm.tcp_frame)
-        base = self._plant.GetFrameByName(_arm_base_weld(scenario, arm).child.split("::", 1)[1])
+        base = self._plant.GetFrameByName(arm_base_weld(scenario, arm).child.split("::", 1)[1])
         self.X_WO = base.CalcPoseInWorld(self._fk_context)      # robot base in the world
         self._lower = self._plant.GetPositionLowerLimits()
         self._upper = self._plant.GetPositionUpperLimits()

@@ -284,19 +284,11 @@ class HardwareStation(LeafSystem):
                     sent_pose[name], sent_width[name] = X, width
                 if name not in sent_pose or not X.IsExactlyEqualTo(sent_pose[name]):
                     sent_pose[name] = X
-                    try:
-                        driver.command_pose(X)
-                    except SetpointRefused as e:
-                        log.warning("%s", e)
-                        refusals.append(Refusal(t, name, str(e)))
+                    if not _accepted(driver.command_pose, X, t, name, refusals):
                         driver.hold()
                 if sent_width.get(name) != width:
                     sent_width[name] = width
-                    try:
-                        driver.command_gripper(width)
-                    except SetpointRefused as e:
-                        log.warning("%s", e)
-                        refusals.append(Refusal(t, name, str(e)))
+                    _accepted(driver.command_gripper, width, t, name, refusals)
             images = {name: _rgba(self.camera_drivers[name].latest()) for name in self.camera_names}
         except DriverFault as e:
             problems = self.hold()
@@ -328,3 +320,14 @@ def build_hardware_station(scenario: Scenario, publish_period: float | None = No
     station = HardwareStation(scenario, arms, cameras, period, plants)
     ports.check_station_ports(station, station.arm_names, station.camera_names, hardware=True)
     return station
+
+
+def _accepted(command, value, t: float, arm: str, refusals: list) -> bool:
+    """Send one command; a refusal is logged and kept for the step rows."""
+    try:
+        command(value)
+    except SetpointRefused as e:
+        log.warning("%s", e)
+        refusals.append(Refusal(t, arm, str(e)))
+        return False
+    return True
