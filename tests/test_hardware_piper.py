@@ -433,6 +433,28 @@ def test_feedback_lost_mid_episode_ends_it_clearly_with_every_step_kept(hardware
     assert json.loads((out / "metadata.json").read_text())["steps_recorded"] == len(rows) >= 2
 
 
+def test_a_camera_that_stops_delivering_ends_the_episode_clearly_with_every_step_kept(
+        hardware_file, tmp_path):
+    path, scenario, double = hardware_file
+    out = tmp_path / "episode"
+    episode = None
+
+    def freeze_after_first(record):
+        if record.step == 0:    # the capture thread stops: the last frame only ages from here
+            episode.station.camera_drivers["agentview"].close()
+    task = get_task("block_to_plate")
+    policy = make_policy("scripted", scenario, task, 0,
+                         tokens=["MV_UP", "MV_DOWN"] * 4 + ["DONE"])
+    episode = HardwareEpisode(scenario, task, policy, out, progress=freeze_after_first)
+    result = episode.run()
+    assert result.reason == END_DRIVER_FAULT
+    assert "camera agentview: no new frame for" in result.detail   # not a frozen frame
+    rows = _rows(out)
+    assert rows[0]["token"] == "MV_UP" and len(rows) < 9
+    assert json.loads((out / "metadata.json").read_text())["steps_recorded"] == len(rows)
+    assert wait_until(lambda: not double.enabled, 1.0)    # motion stopped, motors off
+
+
 def test_dry_run_of_the_two_arm_rig_reads_both_doubles(tmp_path, capsys):
     path, scenario, doubles = _on_doubles("agilex_dual_hardware", tmp_path)
     try:
