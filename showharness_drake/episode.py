@@ -60,7 +60,8 @@ def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     if missing:
         raise ValueError(f"task {task.name!r} needs bodies {missing} that the scenario lacks")
     decision_config = dataclasses.replace(
-        scenario.decision, max_steps=task.step_cap(scenario.decision.max_steps))
+        scenario.decision, max_steps=task.step_cap(scenario.decision.max_steps),
+        done_settle_time=task.settle_time(scenario.decision.done_settle_time))
 
     builder = DiagramBuilder()
     st = builder.AddNamedSystem("station", station.diagram)

@@ -68,6 +68,18 @@ UNITS = ["MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN", "ROTATE
          "ROTATE_CW:x", "ROTATE_CCW:x", "ROTATE_CW:y", "ROTATE_CCW:y", "GRASP", "RELEASE"]
 
 
+def test_a_ball_is_judged_once_it_has_stopped_rolling_on_the_plate(piper, tmp_path):
+    # cross_embodiment's Piper tennis_ball_to_plate trial 1: the ball still
+    # rolls at 3.4 cm/s on the plate a second after DONE, and rests on it at 3 s.
+    task = get_task("tennis_ball_to_plate")
+    assert task.settle_time(piper.decision.done_settle_time) == 3.0
+    assert get_task("block_to_plate").settle_time(piper.decision.done_settle_time) == 1.0
+    seed = 237112061
+    result = run_episode(piper, task, make_policy("oracle", piper, task, seed), seed, tmp_path / "ball")
+    assert result.success, result.detail
+    assert result.final_state["bodies"]["tennis_ball::tennis_ball"]["speed"] <= 0.03
+
+
 @settings(max_examples=4, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.sampled_from(UNITS), min_size=8, max_size=8),

@@ -132,9 +132,15 @@ class TaskSpec:
     # must have finished before another starts (a handover: the giver first).
     arm_plans: dict[str, GoalPlan] | None = None
     arm_waits_for: dict[str, str] = dataclasses.field(default_factory=dict)
+    # Seconds the scene gets after DONE before success is judged, at least
+    # (None: the scenario's decision.done_settle_time).
+    done_settle_time: float | None = None
 
     def step_cap(self, scenario_cap: int) -> int:
         return self.max_steps if self.max_steps is not None else scenario_cap
+
+    def settle_time(self, scenario_settle: float) -> float:
+        return max(self.done_settle_time or 0.0, scenario_settle)
 
     @property
     def playable(self) -> bool:
@@ -210,6 +216,13 @@ def resting_pose(obj: ObjectInfo, xy, yaw: float = 0.0, support: float = 0.0) ->
                           [xy[0], xy[1], support + obj.half_height - obj.centre[2] + 1e-4])
 
 
+# A ball let go just above a plate still rolls on its flat at 3-4 cm/s a
+# second later (over the 3 cm/s "at rest" bound), then stops on it: measured
+# on the Piper's tennis_ball_to_plate trials 1 and 6 of cross_embodiment,
+# both resting on the plate at 3 s. Objects that roll are judged after this.
+ROLLING_SETTLE_TIME = 3.0   # s
+
+
 def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False, *,
                     name: str | None = None, instruction: str | None = None,
                     yaw_deg: float | None = None, embodiment_overrides: dict | None = None,
@@ -249,7 +262,8 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False,
         goal=goal_for(obj, rec, align_held_object=align_held_object,
                       place_clearance=place_clearance),
         held_out=held_out, embodiment_overrides=dict(embodiment_overrides or {}),
-        max_steps=max_steps, needs_rotation=needs_rotation)
+        max_steps=max_steps, needs_rotation=needs_rotation,
+        done_settle_time=ROLLING_SETTLE_TIME if obj.trait == "rolls" else None)
 
 
 # The paper's cross-task set: five objects x {plate, bowl}; the teddy bear and
