@@ -26,6 +26,7 @@ from franky_sim_helpers import (  # noqa: E402
     FRANKY_SIM_SCENARIO, free_loopback, franky_sim, franky_sim_scenario)
 
 from showharness_drake import cli  # noqa: E402
+from showharness_drake.commands import run as run_command  # noqa: E402
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode  # noqa: E402
 from showharness_drake.paths import DIAGRAMS_DIR  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
@@ -237,7 +238,7 @@ def test_ctrl_c_or_sigterm_holds_the_arm_closes_the_folder_and_exits_128_plus_si
     def interrupt_after_first(record):
         if record.step == 0:
             threading.Timer(0.3, os.kill, (os.getpid(), signum)).start()
-    monkeypatch.setattr(cli, "_progress_printer", lambda max_steps: interrupt_after_first)
+    monkeypatch.setattr(run_command, "progress_printer", lambda max_steps: interrupt_after_first)
     code = cli.main(["run", "--scenario", str(path), "--policy", "scripted", "--tokens",
                      "MV_UP", "MV_DOWN", "MV_UP", "MV_DOWN", "DONE", "--yes", "--out", str(out)])
     assert code == status

@@ -1,0 +1,100 @@
+"""What several subcommands share: the step printer, the stderr line that
+survives a lost terminal, the option checks and option groups of the policies
+and the trial engines."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from showharness_drake.data.durable import check_writable_folder
+
+
+def progress_printer(max_steps: int):
+    def show(record) -> None:
+        result = record.result
+        status = result.status if result else "?"
+        note = f"  ({result.reason})" if result and result.reason else ""
+        late = "  TIMED OUT" if record.timed_out else ""
+        print(f"step {record.step + 1:2d}/{max_steps}  {record.token:18s} "
+              f"{record.step_size:6.3f}  {status:9s} settled in {record.settle_time:.2f}s "
+              f"width {record.gripper_width_after:.3f}{late}{note}", flush=True)
+    return show
+
+
+def check_common_options(args) -> None:
+    """What `sim` and `eval` both refuse before anything runs (ValueError)."""
+    if args.seed < 0:
+        raise ValueError(f"--seed must be 0 or more, got {args.seed}")
+    if args.cache:
+        check_writable_folder(args.cache, "--cache")
+
+
+def say(line: str) -> None:
+    """Print to stderr, even after SIGHUP took the terminal away."""
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except OSError:
+        pass
+
+
+def add_vlm_options(group) -> None:
+    """The harness options a VLM policy takes, in `sim` and in `eval`."""
+    group.add_argument("--plugins", help="'default', 'all', 'none', a list, or edits like "
+                                         "-action_chunking,+visual_prompt (write --plugins=-name)")
+    group.add_argument("--effort", choices=["low", "medium", "high"], help="thinking effort")
+    group.add_argument("--cache", help="cache model responses in this directory")
+    group.add_argument("--representation", default="names_conventions",
+                       choices=["names_conventions", "names_only", "symbols_conventions",
+                                "symbols_only"], help="how the action alphabet is shown")
+    group.add_argument("--rotation", action="store_true",
+                       help="offer ROTATE_CW / ROTATE_CCW (tasks that need them always do)")
+    group.add_argument("--demo-video", help="a demonstration video the planner learns the procedure from")
+    group.add_argument("--arms", choices=["joint", "independent"], default="joint",
+                       help="two-arm rigs: one model call naming a unit per arm (joint, the paper's), "
+                            "or one single-arm agent per arm (independent)")
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
+
+
+def add_engine_options(parser) -> None:
+    """Where `eval` and `dataset collect` run their trials (docs/scale.md)."""
+    group = parser.add_argument_group("engine (docs/scale.md)")
+    group.add_argument("--engine", choices=["local", "ray"], default="local",
+                       help="local: worker processes on this machine; ray: Ray tasks on a cluster "
+                            "(pip install 'showharness-drake[scale]')")
+    group.add_argument("--address", help="--engine ray: the cluster for ray.init (auto, "
+                                         "ray://host:10001, host:6379); default: a Ray of this "
+                                         "machine, for this run")
+    group.add_argument("--episode-transfer", choices=["archive", "shared"],
+                       help="--engine ray: return each episode folder to this machine as an "
+                            "archive (default) or write it straight into --out, a filesystem "
+                            "every node shares")
+    group.add_argument("--max-concurrent-model-calls", type=positive_int,
+                       help="vlm policies: at most this many calls in flight per model endpoint "
+                            "from one machine (default: the profile's max_concurrent_calls)")
+
+
+def engine_from_args(args):
+    from showharness_drake.eval.engines import make_engine
+    return make_engine(args.engine, args.address, args.episode_transfer)
+
+
+def engine_flags(args) -> list[str]:
+    """The engine options as typed, for a resume command line."""
+    flags = []
+    for name in ("engine", "address", "episode_transfer", "max_concurrent_model_calls"):
+        value = getattr(args, name)
+        if value is not None and not (name == "engine" and value == "local"):
+            flags += [f"--{name.replace('_', '-')}", str(value)]
+    return flags
+
+
+def policy_names() -> list[str]:
+    from showharness_drake.policy_registry import policy_names
+    return policy_names()

@@ -1,0 +1,129 @@
+"""`showharness dataset`: collect demonstrations, export and import datasets, stats."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from showharness_drake.actions import ActionParseError
+from showharness_drake.commands.common import add_engine_options, engine_from_args
+from showharness_drake.paths import DEFAULT_SCENARIO_NAME
+
+
+def add_parser(sub) -> None:
+    ds = sub.add_parser("dataset", help="collect demonstrations, export and import datasets",
+                        description="Episode folders are the one recorded format; LeRobot v3, "
+                                    "sft JSONL and the original rollout layout are exports "
+                                    "(see docs/datasets.md).")
+    actions = ds.add_subparsers(dest="dataset_command", required=True)
+    co = actions.add_parser("collect", help="record many episodes of one policy, in parallel, "
+                                            "resumably (rerun the same command to resume)")
+    co.add_argument("--task", action="append", help="repeatable (default: block_to_plate)")
+    co.add_argument("--condition", action="append", help="repeatable (default: default)")
+    co.add_argument("--policy", default="oracle", help="oracle, random, scripted:..., vlm:<profile>")
+    co.add_argument("--episodes", type=int, default=10, help="episodes per task and condition")
+    co.add_argument("--workers", type=int, help="episodes at once (default: 1 local, the "
+                                                "cluster's CPUs on Ray)")
+    co.add_argument("--seed", type=int, default=0, help="base seed of the placements")
+    co.add_argument("--out", required=True, help="dataset folder (an existing one is resumed)")
+    co.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
+                    help="a scenario YAML path, or the name of a packaged one (franka_sim)")
+    co.add_argument("--keep-failed", action="store_true", help="keep the failed episodes too")
+    co.add_argument("--plugins", help="for vlm policies, as in eval")
+    co.add_argument("--effort", choices=["low", "medium", "high"])
+    co.add_argument("--cache", help="cache model responses in this directory")
+    add_engine_options(co)
+    ex = actions.add_parser("export", help="export episode folders to another format")
+    ex.add_argument("source", help="a folder of episode folders (or one episode)")
+    ex.add_argument("--format", required=True, choices=["lerobot", "sft", "showharness-rollouts"])
+    ex.add_argument("--out", required=True, help="a new folder (lerobot, rollouts) or *.jsonl (sft)")
+    ex.add_argument("--only-success", action="store_true", help="only successful episodes")
+    ex.add_argument("--fps", type=int, default=10, help="lerobot: frames per second of the videos")
+    im = actions.add_parser("import", help="turn the original Show-Harness rollouts into episodes")
+    im.add_argument("source", help="a folder of rollout_NNN folders (or one rollout)")
+    im.add_argument("--from", dest="source_format", required=True, choices=["showharness-rollouts"])
+    im.add_argument("--out", required=True, help="a new folder for the episode folders")
+    im.add_argument("--task", help="the task name to record (default: the rollout's metadata)")
+    st = actions.add_parser("stats", help="episodes, successes, steps, units and sources")
+    st.add_argument("source")
+    st.add_argument("--json", action="store_true")
+    ds.set_defaults(func=cmd_dataset)
+
+
+def cmd_dataset(args) -> int:
+    from showharness_drake.data.episodes import NotAnEpisodeError
+    from showharness_drake.data.export import ExportError
+    from showharness_drake.eval import EvalError, EvalRuntimeError
+
+    try:
+        return _DATASET_ACTIONS[args.dataset_command](args)
+    except (NotAnEpisodeError, ExportError, EvalError, ActionParseError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except EvalRuntimeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("\ninterrupted; nothing half-written was left (exports are moved into place "
+              "at the end; collect resumes with the same command)", file=sys.stderr)
+        return 130
+
+
+def _dataset_collect(args) -> int:
+    from showharness_drake.agent.vlm_settings import VlmSettings
+    from showharness_drake.data.collect import collect
+
+    if args.episodes < 1:
+        print(f"error: --episodes must be at least 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache,
+                      max_concurrent_calls=args.max_concurrent_model_calls)
+    result = collect(args.task or ["block_to_plate"], args.condition or ["default"], args.policy,
+                     args.episodes, args.seed, args.workers, Path(args.out),
+                     scenario_path=args.scenario, keep_failed=args.keep_failed, vlm_settings=vlm,
+                     engine=engine_from_args(args))
+    rows = result.rows
+    successes = sum(bool(r.get("success")) for r in rows)
+    rate = rows.ran / rows.elapsed_s * 60 if rows.elapsed_s > 0 and rows.ran else 0.0
+    print(f"{len(rows)} episodes ({rows.ran} run now, {rows.reused} earlier; {rate:.1f}/min), "
+          f"{successes} successful; {result.kept} episode folders in {args.out}"
+          + (f" ({result.removed} failed ones removed)" if result.removed else ""))
+    return 0
+
+
+def _dataset_export(args) -> int:
+    from showharness_drake.data.export import select_episodes
+
+    episodes = select_episodes(args.source, only_success=args.only_success)
+    if args.format == "lerobot":
+        from showharness_drake.data.lerobot import export_lerobot
+        counts = export_lerobot(episodes, args.out, fps=args.fps)
+    elif args.format == "sft":
+        from showharness_drake.data.sft import export_sft
+        counts = export_sft(episodes, args.out, root=args.source)
+    else:
+        from showharness_drake.data.rollouts import export_rollouts
+        counts = export_rollouts(episodes, args.out)
+    print(f"{args.format}: " + ", ".join(f"{v} {k}" for k, v in counts.items()) + f" -> {args.out}")
+    return 0
+
+
+def _dataset_import(args) -> int:
+    from showharness_drake.data.rollouts import import_rollouts
+    counts = import_rollouts(args.source, args.out, task=args.task or "")
+    print(f"imported {counts['episodes']} episodes ({counts['steps']} steps) -> {args.out}")
+    return 0
+
+
+def _dataset_stats(args) -> int:
+    import json as json_module
+
+    from showharness_drake.data.export import select_episodes
+    from showharness_drake.data.stats import dataset_stats, format_stats
+    stats = dataset_stats(select_episodes(args.source))
+    print(json_module.dumps(stats, indent=2) if args.json else format_stats(stats))
+    return 0
+
+
+_DATASET_ACTIONS = {"collect": _dataset_collect, "export": _dataset_export,
+                    "import": _dataset_import, "stats": _dataset_stats}

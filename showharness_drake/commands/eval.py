@@ -1,0 +1,107 @@
+"""`showharness eval`: policies over a task suite, resumably; results, table, plots."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from showharness_drake import interrupts
+from showharness_drake.commands.common import (add_engine_options, add_vlm_options,
+                                               check_common_options, engine_flags,
+                                               engine_from_args, say)
+from showharness_drake.data.durable import RecordingError, check_writable_folder
+from showharness_drake.paths import DEFAULT_SCENARIO_NAME
+
+
+def add_parser(sub) -> None:
+    ev = sub.add_parser("eval", help="evaluate policies over a task suite: results, table, plots",
+                        description="Run every (policy, task, condition, trial) of a suite as a "
+                                    "recorded episode, resumably, and write summary.md/.csv and "
+                                    "plots. Rerun the same command to resume an interrupted run.")
+    ev.add_argument("--suite", default="cross_task", help="a suite name (cross_task, smoke, ...)")
+    ev.add_argument("--policy", action="append",
+                    help="repeatable: oracle, random, scripted:TOKEN,TOKEN, vlm:<backend profile> or "
+                         "vlm-independent:<backend profile> "
+                         "(default: oracle)")
+    ev.add_argument("--trials", type=int, default=10, help="trials per task and policy")
+    ev.add_argument("--seed", type=int, default=0, help="base seed of the trial placements")
+    ev.add_argument("--workers", type=int, help="trials at once: worker processes (default 1) "
+                                                "or Ray tasks (default: the cluster's CPUs)")
+    ev.add_argument("--out", help="run folder (default: runs/eval_<suite>_<time>); "
+                                  "an existing one is resumed")
+    ev.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
+                    help="a scenario YAML path, or the name of a packaged one (franka_sim)")
+    ev.add_argument("--retry-errors", action="store_true",
+                    help="when resuming, run again the trials that raised (error rows)")
+    add_vlm_options(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"))
+    add_engine_options(ev)
+    ev.set_defaults(func=cmd_eval)
+
+
+def cmd_eval(args) -> int:
+    import shlex
+
+    from showharness_drake.eval import (EvalError, EvalRuntimeError, UnknownSuiteError, run_suite,
+                                        suite_cells, summary, write_report)
+
+    try:
+        cells = suite_cells(args.suite)
+    except UnknownSuiteError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("runs") / (
+        f"eval_{args.suite}_{time.strftime('%Y%m%d-%H%M%S')}")
+    try:
+        check_common_options(args)
+        check_writable_folder(out, "--out")
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from showharness_drake.agent.vlm_settings import VlmSettings
+    vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache,
+                      representation=args.representation, rotation=args.rotation,
+                      demo_video=args.demo_video, arms=args.arms,
+                      max_concurrent_calls=args.max_concurrent_model_calls)
+    try:
+        rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
+                         workers=args.workers, out=out, scenario_path=args.scenario,
+                         vlm_settings=vlm, retry_errors=args.retry_errors, engine=engine_from_args(args))
+    except (EvalError, EvalRuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2 if isinstance(e, EvalError) else 1
+    except RecordingError as e:
+        say(f"error: {e}; every finished trial is kept in {out / 'results.jsonl'}; free the "
+             "space and run the same command again to resume")
+        return 2
+    except KeyboardInterrupt as e:
+        again = ["eval", "--suite", args.suite]
+        for policy in args.policy or ["oracle"]:
+            again += ["--policy", policy]
+        again += ["--trials", str(args.trials), "--seed", str(args.seed)]
+        if args.workers is not None:
+            again += ["--workers", str(args.workers)]
+        again += ["--out", str(out), "--scenario", str(args.scenario), *engine_flags(args)]
+        for flag in ("plugins", "effort", "cache", "demo_video"):
+            if getattr(args, flag):
+                again += [f"--{flag.replace('_', '-')}={getattr(args, flag)}"]
+        if args.representation != "names_conventions":
+            again += ["--representation", args.representation]
+        if args.rotation:
+            again += ["--rotation"]
+        say(f"resume with: showharness {shlex.join(again)}")
+        return interrupts.exit_status(e)
+    try:
+        paths = write_report(rows, out)
+    except KeyboardInterrupt as e:
+        say(f"\ninterrupted while writing the report; every trial is in {out / 'results.jsonl'}; "
+             "run the same command again to write it")
+        return interrupts.exit_status(e)
+    except OSError as e:
+        say(f"error: could not write the report in {out}: {e.strerror or e}; every trial is in "
+             f"{out / 'results.jsonl'}; run the same command again to write it")
+        return 2
+    print(summary(rows))
+    print(f"results: {out / 'results.jsonl'}  table: {paths['summary.md']}  "
+          f"plots: {paths['success_per_task.png']}, {paths['steps_per_task.png']}")
+    return 0

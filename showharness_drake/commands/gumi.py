@@ -1,0 +1,126 @@
+"""`showharness gumi`: play the robot from a browser; record demonstrations."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from showharness_drake.actions import ActionParseError
+from showharness_drake.config_errors import ConfigError
+from showharness_drake.paths import DEFAULT_SCENARIO_NAME
+
+
+def add_parser(sub) -> None:
+    gu = sub.add_parser("gumi", help="play the robot from a browser; record demonstrations",
+                        description="Serve GUMI, the browser interface: keys W/S/A/D/Q/E move, "
+                                    "Z/X rotate, G/R grasp/release, F = STILL, Enter = DONE, "
+                                    "C toggles coarse/fine; a text box takes chunks such as "
+                                    "'w*3 a g'. On a two-arm rig Tab or 1/2 selects the arm "
+                                    "the keys drive (the other holds STILL) and chunks may "
+                                    "address arms: 'left: w*3 g; right: a'. "
+                                    "With --policy a policy drives and the person can pause "
+                                    "and take over. HTTP API: POST /api/step, GET /api/state, "
+                                    "GET /snapshot/<view> (see /docs).")
+    gu.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
+                    help="a scenario YAML path, or the name of a packaged one (franka_sim)")
+    gu.add_argument("--task", default="block_to_plate")
+    gu.add_argument("--seed", type=int, default=0, help="the first episode's seed")
+    gu.add_argument("--condition", default="default", help="an environment condition, as in sim")
+    gu.add_argument("--out", default="runs/gumi", help="folder for the episode folders")
+    gu.add_argument("--host", default="127.0.0.1",
+                    help="address to bind (anything but loopback requires a token)")
+    gu.add_argument("--port", type=int, default=8765, help="port (0: any free one)")
+    gu.add_argument("--token", help="the token every request must carry (generated off loopback)")
+    gu.add_argument("--rate", type=float, default=1.0,
+                    help="simulated seconds per wall second while units execute")
+    gu.add_argument("--policy", default="human",
+                    help="human (default), or a policy of the registry to watch and take over: oracle, vlm, "
+                         "random, scripted, ...")
+    gu.add_argument("--tokens", nargs="+", help="units for --policy scripted")
+    vlm = gu.add_argument_group("--policy vlm")
+    vlm.add_argument("--backend", default="openai", help="provider profile, as in sim")
+    vlm.add_argument("--model")
+    vlm.add_argument("--base-url")
+    vlm.add_argument("--plugins")
+    vlm.add_argument("--effort", choices=["low", "medium", "high"])
+    vlm.add_argument("--cache", help="cache model responses in this directory")
+    gu.set_defaults(func=cmd_gumi)
+
+
+def cmd_gumi(args) -> int:
+    import secrets
+
+    from showharness_drake.eval.suites import check_condition
+    from showharness_drake.paths import resolve_scenario
+    from showharness_drake.scenario import load_scenario
+    from showharness_drake.station.sim_station import StationBuildError
+    from showharness_drake.tasks.spec import UnknownTaskError, get_task
+
+    try:
+        from showharness_drake.gumi.controller import GumiController
+        from showharness_drake.gumi.server import is_loopback, serve
+    except ImportError as e:
+        print(f'error: gumi needs FastAPI and uvicorn ({e}); pip install -e ".[gumi]"',
+              file=sys.stderr)
+        return 2
+    token = args.token
+    if not is_loopback(args.host) and not token:
+        token = secrets.token_urlsafe(16)
+        print(f"--host {args.host} is not loopback: every request must carry a token; "
+              f"generated one: {token}", flush=True)
+    if args.rate <= 0:
+        print(f"error: --rate must be positive, got {args.rate}", file=sys.stderr)
+        return 2
+    try:
+        scenario_path = resolve_scenario(args.scenario)
+        scenario = load_scenario(scenario_path)
+        if scenario.is_hardware:
+            raise ValueError(f"--scenario {args.scenario}: GUMI on a hardware scenario is not "
+                             "supported yet (it drives the simulation); use `showharness run`")
+        task = get_task(args.task)
+        check_condition(args.condition, task.name)
+        make_policy = _gumi_policy_factory(args, scenario, task)
+        controller = GumiController(scenario, task, Path(args.out), seed=args.seed,
+                                    scenario_path=str(scenario_path), condition=args.condition,
+                                    make_inner_policy=make_policy, rate=args.rate)
+        controller.start()
+    except (ConfigError, UnknownTaskError, ActionParseError, StationBuildError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
+        serve(controller, args.host, args.port, token,
+              on_ready=lambda url: print(f"GUMI: open {url}  (episodes -> {args.out}; "
+                                         "Ctrl-C to stop)", flush=True))
+    except OSError as e:
+        print(f"error: --host {args.host} --port {args.port}: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        pass                         # uvicorn shut down cleanly first, then re-raised Ctrl-C
+    finally:
+        controller.stop()
+    print("GUMI stopped; the open episode folder was closed", flush=True)
+    return 0
+
+
+def _gumi_policy_factory(args, scenario, task):
+    """None (a person drives) or seed -> the policy the person watches; built
+    once now so that a bad policy or backend fails before the page opens."""
+    if args.policy == "human":
+        return None
+    from showharness_drake.agent.backends.base import BackendError
+    from showharness_drake.agent.plugins import UnknownPluginError
+    from showharness_drake.agent.vlm_settings import VlmSettings
+    from showharness_drake.policy_registry import UnknownPolicyError, make_policy
+    from showharness_drake.tasks.variations import with_interface
+
+    vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
+                      plugins=args.plugins, effort=args.effort, cache=args.cache)
+    scenario = with_interface(scenario, args.condition)
+
+    def build(seed: int):
+        return make_policy(args.policy, scenario, task, seed, tokens=args.tokens, vlm=vlm)
+    try:
+        build(args.seed)
+    except (UnknownPolicyError, UnknownPluginError, BackendError) as e:
+        raise ValueError(str(e)) from None
+    return build

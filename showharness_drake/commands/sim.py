@@ -1,0 +1,147 @@
+"""`showharness sim`: one episode in the Drake simulation."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from showharness_drake import interrupts
+from showharness_drake.actions import ActionParseError
+from showharness_drake.commands.common import (add_vlm_options, check_common_options,
+                                               policy_names, progress_printer, say)
+from showharness_drake.config_errors import ConfigError
+from showharness_drake.data.durable import FolderError, RecordingError, check_writable_folder
+from showharness_drake.paths import DEFAULT_SCENARIO_NAME
+
+
+def add_parser(sub) -> None:
+    sim = sub.add_parser("sim", help="run one episode in the Drake simulation")
+    sim.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
+                     help="a scenario YAML path, or the name of a packaged one (franka_sim)")
+    sim.add_argument("--task", default="block_to_plate")
+    sim.add_argument("--policy", default="oracle",
+                     help="a registered policy: " + ", ".join(policy_names()))
+    sim.add_argument("--tokens", nargs="+", help="units for --policy scripted, e.g. MV_DOWN@coarse GRASP")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--out", help="episode folder (default: runs/<task>_<policy>_seed<N>_<time>)")
+    sim.add_argument("--condition", default="default",
+                     help="an environment variation (background, lighting, viewpoint, distractors, "
+                          "shift_s1..s3) or interface condition (diagonal_moves)")
+    sim.add_argument("--meshcat", action="store_true", help="open Drake's Meshcat 3D view")
+    vlm = sim.add_argument_group("--policy vlm (zero-shot VLM agent)")
+    vlm.add_argument("--backend", default="openai",
+                     help="a packaged provider profile (diagrams/backends/: openai, vllm, sglang, "
+                          "ollama, openrouter, gemini, gemini_openai, anthropic) or a YAML path")
+    vlm.add_argument("--model", help="override the profile's model")
+    vlm.add_argument("--base-url", help="override the profile's base URL")
+    add_vlm_options(vlm)
+    vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
+    vlm.add_argument("--replay", help="replay an episode from this cache with no network calls")
+    ft = sim.add_argument_group("--policy ft (a VLM fine-tuned with showharness train)")
+    ft.add_argument("--model-path", help="the --out folder of `showharness train` (or its merged/)")
+    ft.add_argument("--decoding", choices=["score", "trie"], default="score",
+                    help="score every allowed unit exactly, or decode greedily within their prefix trie")
+    sim.set_defaults(func=cmd_sim)
+
+
+def cmd_sim(args) -> int:
+    from showharness_drake.data.recorder import EpisodeFolderTaken
+    from showharness_drake.episode import run_episode
+    from showharness_drake.paths import resolve_scenario
+    from showharness_drake.policy_registry import UnknownPolicyError, make_policy
+    from showharness_drake.scenario import load_scenario
+    from showharness_drake.station.sim_station import StationBuildError
+    from showharness_drake.eval.suites import check_condition
+    from showharness_drake.tasks.spec import UnknownTaskError, get_task
+    from showharness_drake.tasks.variations import with_interface
+
+    from showharness_drake.agent.backends.base import BackendError
+    from showharness_drake.agent.plugins import UnknownPluginError
+    from showharness_drake.agent.vlm_settings import VlmSettings
+    from showharness_drake.policy_registry import FtOptions
+    from showharness_drake.train import FtUnavailableError
+
+    if args.list_plugins:
+        return list_plugins(args.plugins)
+    vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
+                      plugins=args.plugins, effort=args.effort, cache=args.cache,
+                      replay=args.replay, representation=args.representation,
+                      rotation=args.rotation, demo_video=args.demo_video, arms=args.arms)
+    try:
+        check_common_options(args)
+        if args.tokens and args.policy != "scripted":
+            raise ValueError(f"--tokens plays only with --policy scripted, not --policy {args.policy}")
+        if args.replay and not Path(args.replay).is_dir():
+            raise ValueError(f"--replay {args.replay}: no such cache folder")
+        if args.out:
+            check_writable_folder(args.out, "--out")
+        scenario_path = resolve_scenario(args.scenario)
+        scenario = load_scenario(scenario_path)
+        task = get_task(args.task)
+        check_condition(args.condition, task.name)
+        policy = make_policy(args.policy, with_interface(scenario, args.condition), task,
+                             args.seed, tokens=args.tokens, vlm=vlm,
+                             options=(FtOptions(args.model_path, args.decoding)
+                                      if args.policy == "ft" else None))
+    except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
+            UnknownPluginError, BackendError, FtUnavailableError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("runs") / (
+        f"{task.name}_{policy.name}_seed{args.seed}_{time.strftime('%Y%m%d-%H%M%S')}")
+    if (out / "steps.jsonl").exists():
+        print(f"error: {out} already holds an episode; choose another --out", file=sys.stderr)
+        return 2
+    if not args.out:
+        try:
+            check_writable_folder(out, "--out")
+        except FolderError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import StartMeshcat
+        meshcat = StartMeshcat()
+        print(f"meshcat: open {meshcat.web_url()} in a browser", flush=True)
+    max_steps = task.step_cap(scenario.decision.max_steps)
+    condition = "" if args.condition == "default" else f" condition={args.condition}"
+    print(f"{task.name}: \"{task.instruction}\"  policy={policy.name} seed={args.seed}{condition} "
+          f"-> {out}", flush=True)
+    try:
+        result = run_episode(scenario, task, policy, args.seed, out, scenario_path=str(scenario_path),
+                             meshcat=meshcat, progress=progress_printer(max_steps),
+                             condition=args.condition)
+    except (StationBuildError, EpisodeFolderTaken) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except RecordingError as e:
+        say(f"error: {e}; the episode stopped there, and every step before it is in {out}")
+        return 2
+    except KeyboardInterrupt as e:
+        kept = f"every executed step is in {out}" if out.exists() else "nothing was recorded"
+        say(f"\ninterrupted ({str(e) or 'SIGINT'}); {kept}")
+        return interrupts.exit_status(e)
+    shortest = f" shortest={result.shortest_steps}" if result.shortest_steps is not None else ""
+    stats = result.policy_stats or {}
+    if stats.get("valid_answer_rate") is not None:
+        usage = stats["usage"]
+        cost = f" cost=${usage['cost_usd']:.4f}" if usage["cost_usd"] is not None else ""
+        shortest += (f" valid_answers={100 * stats['valid_answer_rate']:.0f}% "
+                     f"model_calls={usage['calls']} tokens={usage['total_tokens']}{cost}")
+    detail = f" ({result.detail})" if result.detail else ""
+    print(f"success={result.success} steps={result.steps}{shortest} reason={result.reason}{detail} "
+          f"sim={result.sim_time:.1f}s wall={result.wall_time:.1f}s out={out}", flush=True)
+    return 0 if result.success else 1
+
+
+def list_plugins(selection: str | None) -> int:
+    from showharness_drake.agent.plugins import PLUGIN_CLASSES, parse_plugin_list
+    enabled = parse_plugin_list(selection)
+    for name, cls in PLUGIN_CLASSES.items():
+        doc = " ".join((sys.modules[cls.__module__].__doc__ or "").split())
+        summary = doc.split(": ", 1)[-1].split(". ")[0].rstrip(".")
+        print(f"[{'x' if name in enabled else ' '}] {name:18s} {summary}")
+    print("toggle with --plugins, e.g. --plugins=-action_chunking (leave one out), "
+          "--plugins all, --plugins none,+proprioception")
+    return 0

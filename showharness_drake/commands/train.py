@@ -1,0 +1,75 @@
+"""`showharness train`: LoRA-train a small VLM on demonstrations (the ft policy)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from showharness_drake.config_errors import ConfigError
+
+
+# The flags of `showharness train`: each sets the TrainConfig field of the same name.
+TRAIN_FLAGS = {"epochs": float, "max_steps": int, "learning_rate": float, "warmup_ratio": float,
+               "weight_decay": float, "batch_size": int, "grad_accum": int, "lora_rank": int,
+               "lora_alpha": int, "lora_dropout": float, "image_size": int, "history_length": int,
+               "holdout_fraction": float, "save_steps": int, "keep_checkpoints": int, "seed": int,
+               "device": str}
+
+
+def add_parser(sub) -> None:
+    tr = sub.add_parser("train", help="LoRA-train a small VLM on demonstrations (the ft policy)",
+                        description="Fine-tune a Qwen3.5 VLM to predict one unit per decision "
+                                    "from P_min (defaults: the paper's recipe). Needs .[ft].")
+    tr.add_argument("--data", action="append",
+                    help="repeatable: an episode folder tree or an sft JSONL export")
+    tr.add_argument("--model", help="base checkpoint: a local folder or a hub id already in the "
+                                    "local cache (default Qwen/Qwen3.5-2B)")
+    tr.add_argument("--out", help="run folder (default runs/ft/run)")
+    tr.add_argument("--config", help="a YAML training config (fields of train/config.py); flags win")
+    tr.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    tr.add_argument("--merge", action="store_true", help="also write OUT/merged: adapter folded in")
+    tr.add_argument("--merge-only", action="store_true", help="merge the finished run in --out, no training")
+    tr.add_argument("--no-bf16", action="store_true", help="train in float32 on a GPU too")
+    tr.add_argument("--include-failed", action="store_true", help="also train on failed episodes")
+    for name, kind in TRAIN_FLAGS.items():
+        tr.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name)
+    tr.set_defaults(func=cmd_train)
+
+
+def cmd_train(args) -> int:
+    from showharness_drake.train import FtUnavailableError, require_ft
+    from showharness_drake.train.config import load_config
+
+    try:
+        require_ft()
+        overrides = {name: getattr(args, name) for name in TRAIN_FLAGS}
+        overrides.update(model=args.model, out=args.out, data=args.data,
+                         bf16=False if args.no_bf16 else None,
+                         successful_only=False if args.include_failed else None)
+        config = load_config(args.config, overrides)
+    except (ConfigError, FtUnavailableError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from showharness_drake.train.loop import TrainError, train
+    from showharness_drake.train.merge import merge_adapter
+    from showharness_drake.train.model import CheckpointError
+    from showharness_drake.train.policy import FtModelError
+    from showharness_drake.train.samples import DatasetError
+    try:
+        if args.merge_only:
+            print(f"merged: {merge_adapter(config.out)}")
+            return 0
+        result = train(config, resume=args.resume)
+        merged = merge_adapter(result.out) if args.merge else None
+    except (DatasetError, CheckpointError, TrainError, FtModelError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; continue with the same command and --resume "
+              f"(checkpoints in {Path(config.out) / 'checkpoints'})", file=sys.stderr)
+        return 130
+    accuracy = (f" held_out_token_accuracy={100 * result.held_out_token_accuracy:.1f}%"
+                if result.held_out_token_accuracy is not None else "")
+    print(f"trained {result.steps} steps on {result.samples} samples in {result.seconds:.0f}s"
+          f"{accuracy} -> {result.out}" + (f" (merged: {merged})" if merged else ""))
+    return 0
