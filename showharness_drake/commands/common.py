@@ -96,5 +96,5 @@ def engine_flags(args) -> list[str]:
 
 
 def policy_names() -> list[str]:
-    from showharness_drake.policy_registry import policy_names
-    return policy_names()
+    from showharness_drake import policy_registry
+    return policy_registry.policy_names()

@@ -43,6 +43,7 @@ log = logging.getLogger(__name__)
 CONNECT_TIMEOUT = 2.0        # s
 ENABLE_TIMEOUT = 5.0         # s
 ENABLE_RETRY = 0.1           # s between enable / mode requests while waiting
+FIRMWARE_WAIT = 1.0          # s connect waits for the firmware version's answer
 # MOVE J at full speed: the stream sets the pace (each target is one period's
 # capped step ahead), the arm follows each step at once; if the stream stops,
 # the arm stops one step on.
@@ -152,6 +153,12 @@ class PiperArm(ArmDriver):
                 raise DriverFault(self.device, f"no feedback from the arm within {CONNECT_TIMEOUT:g} s "
                                                "(is it powered, and the CAN adapter plugged in?)")
             time.sleep(0.005)
+        # ConnectPort asks the firmware version; the answer comes on its own
+        # time (under load, after the first feedback). Wait a little for it, so
+        # metadata.json names it; firmware that never answers is no fault.
+        deadline = time.monotonic() + FIRMWARE_WAIT
+        while not isinstance(sdk.GetPiperFirmwareVersion(), str) and time.monotonic() < deadline:
+            time.sleep(0.01)
         self._poll_feedback(time.monotonic())
         with self._lock:
             self._q_cmd = self._state.q.copy()
