@@ -8,9 +8,11 @@ Split (cProfile with CPU time, one oracle episode): the C++ inside the
 Simulator (the plant's discrete step, SceneGraph, the C++ controllers),
 the cameras (their image ports evaluated when the DecisionSystem reads the
 views: the render), and the Python systems (policy, interpreter, reach check,
-per-unit IK, monitors, recorder). Variants change one plant setting and
-replay the same trial; the physics differs, so each row says whether the
+per-unit IK, monitors, recorder). Variants change one plant setting (or,
+`catalogue_bowl`, put the catalogue's 24-box bowl with compliant feet in place
+of the rig's bowl) and replay the same trial; the physics differs, so each row says whether the
 trial still succeeded and the figure is CPU seconds per simulated second.
+`stiction=<m/s>` and `time_step=<s>` set those plant settings.
 `point` (every contact as point contact) is for scale only: the objects'
 compliant hydroelastic contact is what holds the grasps.
 """
@@ -33,23 +35,33 @@ from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.catalogue import RECEPTACLES
+from showharness_drake.tasks.dual import tidy_the_table_task
 
-DEFAULT_VARIANTS = "base,approx=sap,approx=similar,surface=triangle,point"
+DEFAULT_VARIANTS = "base,catalogue_bowl,approx=sap,approx=similar,surface=triangle,point"
 
 
-def variant_scenario(scenario, variant: str):
+def variant_of(scenario, task, variant: str):
+    """(scenario, task) with one setting changed."""
     config = copy.deepcopy(scenario.plant_config)
     if variant == "base":
         pass
+    elif variant == "catalogue_bowl":
+        if task.name != "tidy_the_table":
+            raise SystemExit("error: --variants: catalogue_bowl is a variant of tidy_the_table")
+        return scenario, tidy_the_table_task(RECEPTACLES["bowl"])
     elif variant.startswith("approx="):
         config.discrete_contact_approximation = variant.split("=", 1)[1]
     elif variant.startswith("surface="):
         config.contact_surface_representation = variant.split("=", 1)[1]
     elif variant == "point":
         config.contact_model = "point"
+    elif variant.startswith(("stiction=", "time_step=")):
+        name, value = variant.split("=", 1)
+        setattr(config, "stiction_tolerance" if name == "stiction" else name, float(value))
     else:
         raise SystemExit(f"error: --variants: unknown variant {variant!r}")
-    return dataclasses.replace(scenario, plant_config=config)
+    return dataclasses.replace(scenario, plant_config=config), task
 
 
 def episode(scenario, task, seed, out: Path, profile: bool = False):
@@ -98,7 +110,7 @@ def main():
         split(profiler, cpu)
         print(f"\n== plant settings, same trial (CPU s per simulated s; lower is faster) ==")
         for variant in args.variants.split(","):
-            result, cpu, _ = episode(variant_scenario(scenario, variant), task, args.seed,
+            result, cpu, _ = episode(*variant_of(scenario, task, variant), args.seed,
                                      Path(tmp) / variant.replace("=", "_"))
             print(f"{variant:18s} {'ok' if result.success else 'FAILED':6s} {result.steps:4d} steps "
                   f"{result.sim_time:6.1f} sim s {cpu:7.2f} CPU s  {cpu / result.sim_time:.3f} "

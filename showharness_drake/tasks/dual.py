@@ -16,6 +16,8 @@ the joint oracle (agent/policies/joint_oracle.py) plays them.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from pydrake.math import RigidTransform
 
@@ -62,10 +64,16 @@ def _spread(rng, lo, hi, footprints, fixed=()) -> list[np.ndarray]:
 TIDY_OBJECTS = {"left": ("block", "chess_piece"), "right": ("tennis_ball", "letter_h")}
 # Where the two objects go in the bowl (bowl frame, m): side by side, not on top of each other.
 BOWL_SPOTS = ((0.035, 0.0), (-0.035, 0.0))
-BOWLS = {arm: RECEPTACLES["bowl"].instance(f"bowl_{arm}", f"the {arm} bowl") for arm in ARMS}
+# The rig's bowl (models/objects/rig_bowl.sdf): the catalogue's bowl with an
+# octagonal wall and point-contact feet, cheaper to draw and to step on the
+# two-arm rig; the same inside, rim and footprint.
+RIG_BOWL = dataclasses.replace(RECEPTACLES["bowl"], model="rig_bowl")
 
 
-def tidy_the_table_task() -> TaskSpec:
+def tidy_the_table_task(bowl=RIG_BOWL) -> TaskSpec:
+    """`bowl`: the receptacle each arm's bowl is an instance of (bench/
+    bench_rig_profile.py compares the catalogue's)."""
+    bowls = {arm: bowl.instance(f"bowl_{arm}", f"the {arm} bowl") for arm in ARMS}
     objects = {arm: tuple(OBJECTS[n] for n in names) for arm, names in TIDY_OBJECTS.items()}
     check_region = _fixed_layout("tidy_the_table")
 
@@ -74,13 +82,13 @@ def tidy_the_table_task() -> TaskSpec:
         poses = {}
         for arm in ARMS:
             s = SIDE[arm]
-            bowl = np.array([rng.uniform(0.46, 0.54), s * rng.uniform(0.40, 0.43)])
-            poses[BOWLS[arm].body] = RigidTransform([*bowl, BOWLS[arm].rest_height + 1e-4])
+            centre = np.array([rng.uniform(0.46, 0.54), s * rng.uniform(0.40, 0.43)])
+            poses[bowls[arm].body] = RigidTransform([*centre, bowls[arm].rest_height + 1e-4])
             lo, hi = np.array([0.42, 0.06]), np.array([0.60, 0.26])
             if s < 0:
                 lo, hi = np.array([lo[0], -hi[1]]), np.array([hi[0], -lo[1]])
             points = _spread(rng, lo, hi, [o.footprint for o in objects[arm]],
-                             fixed=[(bowl, BOWLS[arm].footprint)])
+                             fixed=[(centre, bowls[arm].footprint)])
             for obj, p in zip(objects[arm], points):
                 poses[obj.body] = resting_pose(obj, p, rng.uniform(-np.pi / 4, np.pi / 4))
         return poses
@@ -88,13 +96,13 @@ def tidy_the_table_task() -> TaskSpec:
     def plan_for(arm):
         mine = objects[arm]
         return fixed_sequence(tuple(
-            goal_for(o, BOWLS[arm], spot=spot, obstacles=[x for x in mine if x is not o] + [BOWLS[arm]])
+            goal_for(o, bowls[arm], spot=spot, obstacles=[x for x in mine if x is not o] + [bowls[arm]])
             for o, spot in zip(mine, BOWL_SPOTS)))
 
     every = [o for arm in ARMS for o in objects[arm]]
 
     def success(state):
-        return (all(resting_in(state, o, BOWLS[arm]) for arm in ARMS for o in objects[arm])
+        return (all(resting_in(state, o, bowls[arm]) for arm in ARMS for o in objects[arm])
                 and hands_released_and_clear(state, every))
 
     return TaskSpec(
@@ -102,8 +110,8 @@ def tidy_the_table_task() -> TaskSpec:
         instruction="Tidy the table: each arm puts the two objects on its side into the bowl "
                     "on its side (left: the red block and the chess piece; right: the tennis "
                     "ball and the letter block H).",
-        models={**{o.name: o.file for o in every}, **{b.name: b.file for b in BOWLS.values()}},
-        bodies=(*(o.body for o in every), *(b.body for b in BOWLS.values())),
+        models={**{o.name: o.file for o in every}, **{b.name: b.file for b in bowls.values()}},
+        bodies=(*(o.body for o in every), *(b.body for b in bowls.values())),
         sample_placement=placement, success=success, max_steps=120, fixed_layout=True,
         arm_plans={arm: plan_for(arm) for arm in ARMS})
 

@@ -81,19 +81,24 @@ def visual(name, kind, dims, xyz, rgba, rpy=(0, 0, 0)):
 
 
 def collision(name, kind, dims, xyz, modulus, mu, hint=None, rpy=(0, 0, 0),
-              dissipation=4.0, note=None):
+              dissipation=4.0, note=None, point_stiffness=None):
+    """Compliant hydroelastic; with `point_stiffness` (N/m) no hydroelastic
+    representation instead: point contact against everything."""
     hint_xml = ("" if hint is None else
                 f"          <drake:mesh_resolution_hint>{hint:.4g}"
                 f"</drake:mesh_resolution_hint>\n")
     note_xml = "" if note is None else f"        <!-- {note} -->\n"
+    kind_xml = (f"          <drake:compliant_hydroelastic/>\n"
+                f"          <drake:hydroelastic_modulus>{modulus:.3g}"
+                f"</drake:hydroelastic_modulus>\n" if point_stiffness is None else
+                f"          <drake:point_contact_stiffness>{point_stiffness:.3g}"
+                f"</drake:point_contact_stiffness>\n")
     return (f'      <collision name="{name}_collision">\n'
             f"{note_xml}"
             f"        {pose_xml(xyz, rpy)}\n"
             f"        <geometry>{geom_xml(kind, dims)}</geometry>\n"
             f"        <drake:proximity_properties>\n"
-            f"          <drake:compliant_hydroelastic/>\n"
-            f"          <drake:hydroelastic_modulus>{modulus:.3g}"
-            f"</drake:hydroelastic_modulus>\n"
+            f"{kind_xml}"
             f"{hint_xml}"
             f"          <drake:hunt_crossley_dissipation>{dissipation:.3g}"
             f"</drake:hunt_crossley_dissipation>\n"
@@ -472,9 +477,11 @@ def chess_piece():
           "horizontal axis")
 
 
-def bowl():
+def bowl(name="bowl", n=24, why="", foot_stiffness=None):
+    """`n` wall boxes; `name` the file stem, `why` a note on a variant;
+    `foot_stiffness`: rigid feet with this point-contact stiffness (N/m)."""
     # Wide enough for the 17 cm banana to lie flat on the floor.
-    n, r_in, wall, height = 24, 0.090, 0.006, 0.050
+    r_in, wall, height = 0.090, 0.006, 0.050
     foot_h, floor_t, r_feet, foot_r = 0.003, 0.006, 0.055, 0.005
     r_out = r_in + wall
     floor_z = foot_h + floor_t / 2
@@ -482,7 +489,10 @@ def bowl():
     cream, inside, band = (0.97, 0.92, 0.78, 1), (0.99, 0.97, 0.91, 1), \
         (0.80, 0.36, 0.22, 1)
     E, mu = 5.0e6, 0.8
-    seg = 2 * r_out * math.sin(math.pi / n) + 0.0006      # chord at r_out
+    # The chord at r_out (with 0.6 mm of overlap); a coarse polygon needs its
+    # full outer side, or its corners would open a slit between neighbours.
+    seg = max(2 * r_out * math.sin(math.pi / n) + 0.0006,
+              2 * r_out * math.tan(math.pi / n))
     wall_h = height - floor_top
     zc = floor_top + wall_h / 2
     parts = [("cylinder", (r_out, floor_t), (0, 0, floor_z), (0, 0, 0), 1.0),
@@ -501,9 +511,12 @@ def bowl():
     for k in range(3):
         a = 2 * math.pi * k / 3
         xyz = (r_feet * math.cos(a), r_feet * math.sin(a), foot_r)
-        col += collision(f"foot{k}", "sphere", (foot_r,), xyz, E, mu, 0.02,
+        col += collision(f"foot{k}", "sphere", (foot_r,), xyz, E, mu,
+                         None if foot_stiffness else 0.02,
                          note="hidden tripod foot (8-tet octahedron): only "
-                              "the feet touch the table")
+                              "the feet touch the table" if foot_stiffness is None else
+                              "hidden tripod foot, point contact: one contact "
+                              "point on the table", point_stiffness=foot_stiffness)
     for i in range(n):
         a = 2 * math.pi * i / n
         rc = r_in + wall / 2
@@ -537,10 +550,10 @@ def bowl():
   spherical feet (r {foot_r}, at radius {r_feet}, under the visual foot ring): a
   flat compliant disk on the table makes ~40 contact faces and costs twice
   as much per step as three point-like feet. Floor cylinder hint 0.1 (as the
-  plate); the wall boxes need no hint."""
+  plate); the wall boxes need no hint.{why}"""
     body = inertial_xml(mass, com, I, "uniform density, floor + foot + wall") \
         + vis + col
-    write("bowl", header, body, (r_in + wall / 2, 0, 0.045),
+    write(name, header, body, (r_in + wall / 2, 0, 0.045),
           "TCP target for a rim pinch: close along x (radially), one "
           "finger inside")
 
@@ -738,6 +751,13 @@ if __name__ == "__main__":
     teddy_bear()
     chess_piece()
     bowl()
+    bowl("rig_bowl", 8, """
+  This is the two-arm rig's bowl (tidy_the_table): the same bowl with an
+  octagonal wall, 8 boxes instead of 24, and point-contact feet, each one
+  contact point on the table (stiffness 2e4 N/m: 0.1 mm under 0.5 kg) instead
+  of a compliant sphere's 4 hydroelastic faces, so that the rig's two bowls cost
+  less to draw and to step; the inside is the same 0.09 m from the centre to
+  every wall.""", foot_stiffness=2.0e4)
     peg()
     peg_base()
     small_block()
