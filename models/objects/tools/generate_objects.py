@@ -479,7 +479,7 @@ def chess_piece():
 
 def bowl(name="bowl", n=24, why="", foot_stiffness=None):
     """`n` wall boxes; `name` the file stem, `why` a note on a variant;
-    `foot_stiffness`: rigid feet with this point-contact stiffness (N/m)."""
+    `foot_stiffness`: point-contact feet of this stiffness (N/m)."""
     # Wide enough for the 17 cm banana to lie flat on the floor.
     r_in, wall, height = 0.090, 0.006, 0.050
     foot_h, floor_t, r_feet, foot_r = 0.003, 0.006, 0.055, 0.005
