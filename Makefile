@@ -9,6 +9,8 @@ BIN := $(VENV)/bin
 # Debian packages the tests use, installed once (a no-op when present): the
 # Chromium that GUMI's browser tests drive (Playwright cannot download its own
 # browser here) and Xvfb, under which the cameras draw with the GL renderer.
+# libusb-1.0-0 and libudev1: the system libraries pyrealsense2's wheel links
+# against (the hardware extra; its camera tests run in the suite).
 CHROMIUM := /usr/lib/chromium/chromium
 FONTS := /usr/share/fonts/truetype/liberation
 
@@ -28,8 +30,10 @@ demo: $(VENV)/.installed
 	$(BIN)/showharness sim --scenario diagrams/franka_sim.yaml --task block_to_plate --policy oracle --seed 0
 
 system-packages:
-	@if [ ! -x $(CHROMIUM) ] || [ ! -d $(FONTS) ] || ! command -v Xvfb >/dev/null; then \
-		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium fonts-liberation xvfb; \
+	@if [ ! -x $(CHROMIUM) ] || [ ! -d $(FONTS) ] || ! command -v Xvfb >/dev/null \
+	    || ! ldconfig -p | grep -q 'libusb-1.0.so.0 ' || ! ldconfig -p | grep -q 'libudev.so.1 '; then \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+			chromium fonts-liberation xvfb libusb-1.0-0 libudev1; \
 	fi
 
 test: $(VENV)/.installed-test system-packages
