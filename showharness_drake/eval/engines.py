@@ -11,13 +11,14 @@ where the trials ran.
 
 from __future__ import annotations
 
+import abc
 from pathlib import Path
 from typing import Callable, Sequence
 
 ENGINES = ("local", "ray")
 
 
-class Engine:
+class Engine(abc.ABC):
     """start(), then run() any number of times, then stop() (run_suite does this)."""
 
     name: str = ""
@@ -29,11 +30,11 @@ class Engine:
         """Trials at once when the user names no --workers."""
         return 1
 
+    @abc.abstractmethod
     def run(self, jobs: Sequence, workers: int, scenario_path: Path, vlm_settings, out: Path,
             on_row: Callable[[dict], None], tick: Callable[[], None]) -> None:
         """Run every job, calling on_row(row) once per job, in the order they finish.
         A KeyboardInterrupt stops the outstanding trials and propagates."""
-        raise NotImplementedError
 
     def stop(self) -> None:
         """Let go of what start() took."""
