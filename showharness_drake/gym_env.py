@@ -40,6 +40,7 @@ from showharness_drake.agent.policy import Decision
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.episode import EpisodeSession
 from showharness_drake.eval.suites import check_condition
+from showharness_drake.paths import DEFAULT_SCENARIO_NAME, DEFAULT_TWO_ARM_SCENARIO_NAME
 from showharness_drake.scenario import Scenario, load_scenario
 from showharness_drake.station import ports
 from showharness_drake.tasks.scene import scenario_for_task
@@ -117,7 +118,8 @@ class ShowHarnessEnv(gym.Env):
         self.task = get_task(task)
         check_condition(condition, self.task.name)
         if scenario is None:
-            scenario = "agilex_dual_sim" if self.task.arms is not None else "franka_sim"
+            scenario = (DEFAULT_TWO_ARM_SCENARIO_NAME if self.task.arms is not None
+                        else DEFAULT_SCENARIO_NAME)
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         self.condition, self.render_mode = condition, render_mode
         self.record_dir = Path(record_dir) if record_dir is not None else None

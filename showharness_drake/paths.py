@@ -34,6 +34,8 @@ DIAGRAMS_DIR = package_dir("showharness_diagrams")
 BACKENDS_DIR = DIAGRAMS_DIR / "backends"
 DEFAULT_SCENARIO_NAME = "franka_sim"
 DEFAULT_SCENARIO = DIAGRAMS_DIR / f"{DEFAULT_SCENARIO_NAME}.yaml"
+# The packaged rig two-arm tasks play on when no scenario is named.
+DEFAULT_TWO_ARM_SCENARIO_NAME = "agilex_dual_sim"
 
 
 def packaged_scenarios() -> list[str]:
@@ -42,7 +44,7 @@ def packaged_scenarios() -> list[str]:
 
 def resolve_scenario(name_or_path: str | Path) -> Path:
     """A scenario file: an existing path as given, else a bare name
-    ("franka_sim" or "franka_sim.yaml") of a packaged scenario."""
+    (e.g. "piper_sim" or "piper_sim.yaml") of a packaged scenario."""
     path = Path(name_or_path)
     if path.is_file():
         return path

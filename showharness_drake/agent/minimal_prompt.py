@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from showharness_drake.agent.prompting import prompt_text, render
 
-HISTORY_LENGTH = 5        # the original Franka setup keeps the five most recent moves
+HISTORY_LENGTH = 5        # the paper's action history keeps the five most recent actions
 # The paper's P_min vocabulary; tasks that need ROTATE units or a two-arm rig's
 # STILL append theirs.
 BASE_ACTIONS = ("MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN",

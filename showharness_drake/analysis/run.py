@@ -25,7 +25,7 @@ class Options:
                              "plus home (0: home only) [3]"})
     reach_stride: int = dataclasses.field(default=2, metadata={
         "type": int, "help": "reach: every Nth point of the fine-step lattice (1: all of it; "
-                             "franka_sim's 34k cells take ~3 min) [2]"})
+                             "a 34k-cell box takes ~3 min) [2]"})
 
     def __post_init__(self):
         if self.stability_grid < 0:

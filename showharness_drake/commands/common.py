@@ -8,6 +8,7 @@ import argparse
 import sys
 
 from showharness_drake.data.durable import check_writable_folder
+from showharness_drake.paths import DEFAULT_SCENARIO_NAME
 
 
 def progress_printer(max_steps: int):
@@ -98,3 +99,9 @@ def engine_flags(args) -> list[str]:
 def policy_names() -> list[str]:
     from showharness_drake import policy_registry
     return policy_registry.policy_names()
+
+
+def add_scenario_option(parser) -> None:
+    parser.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
+                        help="a scenario YAML path, or the name of a packaged one "
+                             f"({DEFAULT_SCENARIO_NAME})")

@@ -6,8 +6,7 @@ import sys
 from pathlib import Path
 
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import add_engine_options, engine_from_args
-from showharness_drake.paths import DEFAULT_SCENARIO_NAME
+from showharness_drake.commands.common import add_scenario_option, add_engine_options, engine_from_args
 
 
 def add_parser(sub) -> None:
@@ -26,8 +25,7 @@ def add_parser(sub) -> None:
                                                 "cluster's CPUs on Ray)")
     co.add_argument("--seed", type=int, default=0, help="base seed of the placements")
     co.add_argument("--out", required=True, help="dataset folder (an existing one is resumed)")
-    co.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
-                    help="a scenario YAML path, or the name of a packaged one (franka_sim)")
+    add_scenario_option(co)
     co.add_argument("--keep-failed", action="store_true", help="keep the failed episodes too")
     co.add_argument("--plugins", help="for vlm policies, as in eval")
     co.add_argument("--effort", choices=["low", "medium", "high"])

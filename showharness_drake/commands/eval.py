@@ -7,11 +7,10 @@ import time
 from pathlib import Path
 
 from showharness_drake import interrupts
-from showharness_drake.commands.common import (add_engine_options, add_vlm_options,
-                                               check_common_options, engine_flags,
-                                               engine_from_args, say)
+from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
+                                               add_vlm_options, check_common_options,
+                                               engine_flags, engine_from_args, say)
 from showharness_drake.data.durable import RecordingError, check_writable_folder
-from showharness_drake.paths import DEFAULT_SCENARIO_NAME
 
 
 def add_parser(sub) -> None:
@@ -30,8 +29,7 @@ def add_parser(sub) -> None:
                                                 "or Ray tasks (default: the cluster's CPUs)")
     ev.add_argument("--out", help="run folder (default: runs/eval_<suite>_<time>); "
                                   "an existing one is resumed")
-    ev.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
-                    help="a scenario YAML path, or the name of a packaged one (franka_sim)")
+    add_scenario_option(ev)
     ev.add_argument("--retry-errors", action="store_true",
                     help="when resuming, run again the trials that raised (error rows)")
     add_vlm_options(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"))

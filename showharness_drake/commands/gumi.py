@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 from showharness_drake.actions import ActionParseError
+from showharness_drake.commands.common import add_scenario_option
 from showharness_drake.config_errors import ConfigError
-from showharness_drake.paths import DEFAULT_SCENARIO_NAME
 
 
 def add_parser(sub) -> None:
@@ -21,8 +21,7 @@ def add_parser(sub) -> None:
                                     "With --policy a policy drives and the person can pause "
                                     "and take over. HTTP API: POST /api/step, GET /api/state, "
                                     "GET /snapshot/<view> (see /docs).")
-    gu.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
-                    help="a scenario YAML path, or the name of a packaged one (franka_sim)")
+    add_scenario_option(gu)
     gu.add_argument("--task", default="block_to_plate")
     gu.add_argument("--seed", type=int, default=0, help="the first episode's seed")
     gu.add_argument("--condition", default="default", help="an environment condition, as in sim")

@@ -8,17 +8,16 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import (add_vlm_options, check_common_options,
-                                               policy_names, progress_printer, say)
+from showharness_drake.commands.common import (add_scenario_option, add_vlm_options,
+                                               check_common_options, policy_names,
+                                               progress_printer, say)
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import FolderError, RecordingError, check_writable_folder
-from showharness_drake.paths import DEFAULT_SCENARIO_NAME
 
 
 def add_parser(sub) -> None:
     sim = sub.add_parser("sim", help="run one episode in the Drake simulation")
-    sim.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
-                     help="a scenario YAML path, or the name of a packaged one (franka_sim)")
+    add_scenario_option(sim)
     sim.add_argument("--task", default="block_to_plate")
     sim.add_argument("--policy", default="oracle",
                      help="a registered policy: " + ", ".join(policy_names()))
