@@ -142,11 +142,15 @@ def _stability_plots(result: StabilityResult, out: Path) -> list[Path]:
     ax_zeta.set_yticks(range(len(reached)), names, fontsize=6)
     ax_zeta.set_xlabel("worst damping ratio")
     ax_zeta.set_title("worst mode per point (red: fails)")
+    return [_save(fig, out / f"stability_{result.arm}.png", dpi=110)]
+
+
+def _save(fig, path: Path, dpi: int) -> Path:
+    import matplotlib.pyplot as plt
     fig.tight_layout()
-    path = out / f"stability_{result.arm}.png"
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
-    return [path]
+    return path
 
 
 # -- reach -------------------------------------------------------------------------------
@@ -255,11 +259,7 @@ def _reach_plots(result: ReachResult, out: Path) -> list[Path]:
         ax.set_ylabel("x (m)")
         ax.set_title(f"{result.arm}: z = {z:.2f} m (orange: near a singularity)", fontsize=9)
         fig.colorbar(image, ax=ax, label="smallest singular value of J")
-        fig.tight_layout()
-        path = out / f"reach_{result.arm}_z{round(z * 100):03d}cm.png"
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(_save(fig, out / f"reach_{result.arm}_z{round(z * 100):03d}cm.png", dpi=90))
     return paths
 
 
@@ -317,11 +317,7 @@ def _units_plots(result: UnitResult, out: Path) -> list[Path]:
         ax.axis("off")
     axes[0, 0].legend(fontsize=6)
     fig.suptitle(f"{result.arm}: one unit from home, along the unit", fontsize=9)
-    fig.tight_layout()
-    path = out / f"unit_response_{result.arm}.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return [path]
+    return [_save(fig, out / f"unit_response_{result.arm}.png", dpi=100)]
 
 
 # -- gripper -------------------------------------------------------------------------------
@@ -356,11 +352,7 @@ def _gripper_plots(result: GripperResult, out: Path) -> list[Path]:
     ax_f.set_ylabel("force per finger (N)")
     ax_f.legend(fontsize=7)
     fig.suptitle(f"{result.arm}: gripper", fontsize=9)
-    fig.tight_layout()
-    path = out / f"gripper_{result.arm}.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return [path]
+    return [_save(fig, out / f"gripper_{result.arm}.png", dpi=100)]
 
 
 _NAMES = {StabilityResult: "stability", ReachResult: "reach", UnitResult: "unit_response",
