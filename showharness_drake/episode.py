@@ -221,7 +221,7 @@ class EpisodeSession:
                 }, views=[c.name for c in scenario.cameras], progress=progress)
             self._timed.inner = self.recorder
         elif progress is not None:
-            self._timed.inner = _ProgressOnly(progress)
+            self._timed.inner = ProgressOnly(progress)
         if hasattr(policy, "attach_logs"):  # model policies log every call and plan change
             policy.attach_logs(*((self.recorder.log_call, self.recorder.log_event)
                                  if self.recorder else (_discard, _discard)))
@@ -413,7 +413,9 @@ class _CollisionCounter(EpisodeListener):
         self._inner.on_episode_end(outcome, frames)
 
 
-class _ProgressOnly(EpisodeListener):
+class ProgressOnly(EpisodeListener):
+    """Calls `progress(record)` after every executed unit; records nothing."""
+
     def __init__(self, progress):
         self._progress = progress
 

@@ -42,7 +42,7 @@ from showharness_drake.agent.decision import (
     END_DONE, END_POLICY_ERROR, ArmBinding, DecisionSystem, EpisodeListener, StepRecord, pose_vector)
 from showharness_drake.agent.policy import Policy
 from showharness_drake.data.recorder import EpisodeRecorder
-from showharness_drake.episode import END_INFRASTRUCTURE, EpisodeResult, wire_arm
+from showharness_drake.episode import END_INFRASTRUCTURE, EpisodeResult, ProgressOnly, wire_arm
 from showharness_drake.interpreter import SemanticInterpreter
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
@@ -200,7 +200,7 @@ class HardwareEpisode:
 
     def _open_recorder(self) -> None:
         if self.out_dir is None:
-            self._listener.inner = _ProgressOnly(self.progress) if self.progress else EpisodeListener()
+            self._listener.inner = ProgressOnly(self.progress) if self.progress else EpisodeListener()
             return
         scenario = self.scenario
         self.recorder = EpisodeRecorder(self.out_dir, {
@@ -314,11 +314,3 @@ class _StepAnnotator(EpisodeListener):
 
     def on_episode_end(self, outcome, frames) -> None:
         self.inner.on_episode_end(outcome, frames)
-
-
-class _ProgressOnly(EpisodeListener):
-    def __init__(self, progress):
-        self._progress = progress
-
-    def on_step_end(self, record) -> None:
-        self._progress(record)
