@@ -211,7 +211,10 @@ def test_collect_keeps_successes_and_resumes(tmp_path, capsys):
     episodes = find_episodes(out)
     assert len(episodes) == 2 and all(e.success and e.complete for e in episodes)
     assert len({e.metadata["seed"] for e in episodes}) == 2
-    assert "2 episodes (2 run now, 0 earlier" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "2 episodes (2 run now, 0 earlier" in captured.out
+    # The progress lines speak of collecting episodes, not of an eval's trials.
+    assert "collect 2/2 episodes  2 successes" in captured.err and "eval" not in captured.err
     assert main(argv) == 0                               # resumed: nothing to run again
     assert "(0 run now, 2 earlier" in capsys.readouterr().out
 

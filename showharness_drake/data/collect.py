@@ -30,7 +30,7 @@ def collect(tasks: list[str], conditions: list[str], policy: str, episodes: int,
              for condition in dict.fromkeys(conditions)]
     rows = run_suite(cells, [policy], trials=episodes, seed=seed, workers=workers, out=Path(out),
                      scenario_path=scenario_path, progress=progress, vlm_settings=vlm_settings,
-                     engine=engine)
+                     engine=engine, progress_words=("collect", "episodes"))
     removed = 0
     kept = 0
     for row in rows:

@@ -351,8 +351,10 @@ def _clock(seconds: float) -> str:
 
 
 class _Progress:
-    def __init__(self, total: int, done: int, successes: int, enabled: bool, stream=None):
+    def __init__(self, total: int, done: int, successes: int, enabled: bool, stream=None,
+                 label: str = "eval", noun: str = "trials"):
         self.total, self.done, self.successes = total, done, successes
+        self.label, self.noun = label, noun
         self.ran = 0
         self.errors = 0
         self.enabled = enabled
@@ -382,7 +384,7 @@ class _Progress:
         left = self.total - self.done
         eta = _clock(elapsed / self.ran * left) if self.ran else "--"
         errors = f"  {self.errors} errors" if self.errors else ""
-        line = (f"eval {self.done}/{self.total} trials  {self.successes} successes{errors}  "
+        line = (f"{self.label} {self.done}/{self.total} {self.noun}  {self.successes} successes{errors}  "
                 f"elapsed {_clock(elapsed)}  ETA {eta}")
         self.stream.write("\r" + line.ljust(self._width))
         self.stream.flush()
@@ -570,14 +572,16 @@ def plan_jobs(cells: list[Cell], policies: list[PolicySpec], trials: int, seed: 
 
 def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, workers: int | None,
               out: Path, scenario_path=None, progress: bool = True, vlm_settings=None,
-              retry_errors: bool = False, engine=None) -> SuiteRows:
+              retry_errors: bool = False, engine=None,
+              progress_words: tuple[str, str] = ("eval", "trials")) -> SuiteRows:
     """Run every (policy, cell, trial) not already in `out`/results.jsonl; return all
     the rows of this request. A trial that raised counts as finished (an error
     row) unless `retry_errors`, which runs it again; its new row supersedes the
     error row. Raises EvalError on bad input before anything runs; on
     KeyboardInterrupt it stops the workers, keeps every finished row and re-raises.
     `engine` (engines.py) runs the trials, LocalEngine by default; `workers`
-    None is the engine's default (1 here, the cluster's CPUs on Ray)."""
+    None is the engine's default (1 here, the cluster's CPUs on Ray).
+    `progress_words`: the progress lines' command and noun ("collect", "episodes")."""
     from showharness_drake.paths import DEFAULT_SCENARIO, resolve_scenario
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks.spec import TASKS
@@ -630,14 +634,14 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
     with _Lock(out):
         try:
             rows = _run_locked(cells, specs, trials, seed, workers, out, scenario_path,
-                               progress, vlm_settings, retry_errors, engine)
+                               progress, vlm_settings, retry_errors, engine, progress_words)
         finally:
             engine.stop()
     return rows
 
 
 def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progress, vlm_settings,
-                retry_errors, engine) -> SuiteRows:
+                retry_errors, engine, progress_words) -> SuiteRows:
     """run_suite's part under the out folder's lock; it starts the engine (run_suite stops it)."""
     # run.json is read and written under the lock: two runs never interleave.
     run = _prepare_out(out, scenario_path, seed)
@@ -667,11 +671,13 @@ def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progres
     write_json_atomic(out / RUN_FILE, run)
 
     reused = [finished[job.key] for job in jobs if job.key in finished]
-    bar = _Progress(len(jobs), len(reused), sum(bool(r.get("success")) for r in reused), progress)
+    label, noun = progress_words
+    bar = _Progress(len(jobs), len(reused), sum(bool(r.get("success")) for r in reused), progress,
+                    label=label, noun=noun)
     if progress:
         again = f", {len(reused)} already done" if reused else ""
-        print(f"eval: {len(specs)} policies x {len(cells)} cells x {trials} trials = {len(jobs)} "
-              f"trials{again}; {min(workers, max(len(todo), 1))} worker(s) on the "
+        print(f"{label}: {len(specs)} policies x {len(cells)} cells x {trials} {noun} = {len(jobs)} "
+              f"{noun}{again}; {min(workers, max(len(todo), 1))} worker(s) on the "
               f"{engine.name} engine -> {out}",
               file=sys.stderr, flush=True)
     results = DurableLog(out / RESULTS)
