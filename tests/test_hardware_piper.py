@@ -471,3 +471,29 @@ def test_dry_run_of_the_two_arm_rig_reads_both_doubles(tmp_path, capsys):
     for view in ("agentview", "left_wrist", "right_wrist"):
         assert (tmp_path / "dry" / f"{view}.png").stat().st_size > 0
     assert all(d.received[ENABLE] == 0 for d in doubles.values())
+
+
+def test_a_scripted_episode_drives_both_arms_of_the_two_arm_rig(tmp_path):
+    """Every decision is one unit per arm: both doubles take each unit, and
+    the folder has one row per arm per decision."""
+    path, scenario, doubles = _on_doubles("agilex_dual_hardware", tmp_path)
+    before = {name: d.tool_pose(TCP_OFFSET)[:3, 3] for name, d in doubles.items()}
+    out = tmp_path / "episode"
+    try:
+        code = cli.main(["run", "--scenario", str(path), "--policy", "scripted", "--tokens",
+                         "MV_UP", "MV_FWD", "GRASP", "DONE", "--yes", "--out", str(out)])
+        assert code == 0
+        for name, double in doubles.items():
+            moved = double.tool_pose(TCP_OFFSET)[:3, 3] - before[name]
+            assert np.allclose(moved, [-0.02, 0.0, 0.02], atol=0.003), name
+            assert double.gripper_width < 1e-3, name
+            assert wait_until(lambda: not double.enabled, 1.0), name
+    finally:
+        for double in doubles.values():
+            double.close()
+    rows = _rows(out)
+    for arm in ("left", "right"):
+        assert [r["token"] for r in rows if r["arm"] == arm] == ["MV_UP", "MV_FWD", "GRASP", "DONE"]
+    meta = json.loads((out / "metadata.json").read_text())
+    assert all(meta["drivers"][arm]["driver"] == "piper_can" for arm in ("left", "right"))
+    assert meta["steps_recorded"] == len(rows)
