@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import Simulator, SimulatorStatus
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
@@ -47,7 +47,7 @@ from showharness_drake.interpreter import SemanticInterpreter
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
 from showharness_drake.station.factory import make_station
-from showharness_drake.station.hardware.drivers import ArmState
+from showharness_drake.station.hardware.drivers import ArmState, CameraStalled
 from showharness_drake.station.hardware.station import HardwareStation
 from showharness_drake.station.reach import ReachabilityCheck
 from showharness_drake.tasks.spec import TaskSpec
@@ -131,7 +131,19 @@ class HardwareEpisode:
 
     `confirm(states)` is called once, after the devices are connected and
     before anything moves, with every arm's state; False declines (nothing
-    moves, no episode folder). None: no confirmation (--yes)."""
+    moves, no episode folder). None: no confirmation (--yes).
+
+    Driven in pieces, as GUMI does (the same calls as EpisodeSession's):
+
+        with HardwareEpisode(...) as episode:
+            episode.open(confirm)            # connect, confirm, enable, open the hands
+            while not episode.advance(until):  # False: the policy paused, or `until`
+                ...                          # the arms hold their setpoints meanwhile
+            result = episode.finish()        # closes the folder and the devices
+
+    Leaving the `with` block unfinished (an exception, Ctrl-C, a page that
+    started another episode) holds every arm, closes the folder (the unit in
+    flight a row marked cut short) and closes the devices."""
 
     def __init__(self, scenario: Scenario, task: TaskSpec, policy: Policy,
                  out_dir: Path | None, scenario_path: str = "", seed: int = 0, progress=None):
@@ -143,6 +155,9 @@ class HardwareEpisode:
         self.harness = build_hardware_harness(scenario, task, policy, self.station, self._listener)
         self.recorder: EpisodeRecorder | None = None
         self.context = self.simulator = None
+        self._connected = self._closed = False
+        self._start = self._loop_start = 0.0
+        self._result: EpisodeResult | None = None
         cfg = scenario.decision
         self.horizon = ((task.step_cap(cfg.max_steps) + 1)
                         * max(cfg.move_time_budget, cfg.gripper_time_budget)
@@ -150,53 +165,102 @@ class HardwareEpisode:
 
     # -- the whole run -----------------------------------------------------------------
     def run(self, confirm: Callable[[dict[str, ArmState]], bool] | None = None) -> EpisodeResult:
-        start = time.perf_counter()
+        with self:
+            self.open(confirm)
+            if not self.advance():
+                raise RuntimeError(f"policy {self.policy.name!r} paused the episode "
+                                   "(AwaitingInput): drive it through GUMI instead")
+            return self.finish()
+
+    def __enter__(self) -> "HardwareEpisode":
+        return self
+
+    def __exit__(self, kind, error, tb) -> None:
+        if self._result is None and not self._closed:
+            self._abandon(error)
+
+    # -- in pieces ---------------------------------------------------------------------
+    def open(self, confirm: Callable[[dict[str, ArmState]], bool] | None = None) -> None:
+        """Connect, confirm, enable, open the hands, open the folder: ready to advance."""
+        self._start = time.perf_counter()
         station = self.station
         station.connect()
-        try:
-            states, _ = station.readings()
-            if confirm is not None and not confirm(states):
-                raise ConfirmationDeclined("the first motion was not confirmed; nothing moved")
-            station.enable()
-            station.open_hands()
-            self._open_recorder()
-            self.context = self.harness.diagram.CreateDefaultContext()
-            self._listener.attach(self.context)
-            station.latch(self.context)
-            self.simulator = Simulator(self.harness.diagram, self.context)
-            self.simulator.Initialize()
-            loop_start = time.perf_counter()
-            self._advance()
-            return self._finish(start, loop_start)
-        except BaseException as e:
-            station.hold()
-            self._cut_short(e)
-            raise
-        finally:
-            with interrupts.held():   # a second Ctrl-C waits until every device is closed
-                station.close()
+        self._connected = True
+        states, _ = station.readings()
+        if confirm is not None and not confirm(states):
+            raise ConfirmationDeclined("the first motion was not confirmed; nothing moved")
+        station.enable()
+        station.open_hands()
+        self._open_recorder()
+        self.context = self.harness.diagram.CreateDefaultContext()
+        self._listener.attach(self.context)
+        station.latch(self.context)
+        self.simulator = Simulator(self.harness.diagram, self.context)
+        self.simulator.Initialize()
+        self._loop_start = time.perf_counter()
 
-    def _advance(self) -> None:
+    def advance(self, until: float | None = None) -> bool:
         """Advance one station period at a time, each taking at least that long
-        in wall time, until the episode ends, a driver faults or the horizon.
-        Running late (a policy call blocked the loop), the next period starts
-        from now rather than catching up: periods run back to back would latch
-        the same device reading twice, and a moving arm would look still."""
+        in wall time, until the episode ends, a driver faults or the horizon
+        runs out (True), or the policy pauses or simulated time `until` is
+        reached (False). Running late (a policy call blocked the loop), the
+        next period starts from now rather than catching up: periods run back
+        to back would latch the same device reading twice, and a moving arm
+        would look still. A pause starts the pacing afresh the same way."""
         decision, station = self.harness.decision, self.station
         simulator, context = self.simulator, self.context
         period = station.publish_period
         decision_context = decision.GetMyContextFromRoot(context)
+        target = self.horizon if until is None else min(until, self.horizon)
         due = time.perf_counter()
-        while context.get_time() < self.horizon - 1e-9:
-            simulator.AdvanceTo(min(context.get_time() + period, self.horizon))
+        while context.get_time() < target - 1e-9:
+            status = simulator.AdvanceTo(min(context.get_time() + period, target))
             if decision.outcome(decision_context) is not None or station.fault(context):
-                return
+                return True
+            if status.reason() == SimulatorStatus.ReturnReason.kReachedTerminationCondition:
+                return False       # paused: the policy has no decision yet
             due += period
             late = time.perf_counter() - due
             if late < 0:
                 time.sleep(-late)
             else:
                 due = time.perf_counter()
+        return context.get_time() >= self.horizon - 1e-9
+
+    def frames(self) -> dict[str, np.ndarray]:
+        """What every camera sees now (RGB), straight from its driver: live
+        also while the policy thinks. A camera that stalled is left out (the
+        episode's own check ends the episode on it)."""
+        frames = {}
+        for name in self.station.camera_names:
+            try:
+                frames[name] = self.station.camera_drivers[name].latest()
+            except CameraStalled:
+                pass
+        return frames
+
+    def finish(self) -> EpisodeResult:
+        """The episode's result; closes the folder as finished, then the devices."""
+        if self._result is None:
+            self._result = self._finish(self._start, self._loop_start)
+            self._close_devices()
+        return self._result
+
+    def _abandon(self, error: BaseException | None) -> None:
+        """Hold every arm, close the folder with the unit in flight cut short, close the devices."""
+        if self._connected:
+            self.station.hold()
+        try:
+            self._cut_short(error)
+        finally:
+            self._close_devices()
+
+    def _close_devices(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        with interrupts.held():   # a second Ctrl-C waits until every device is closed
+            self.station.close()
 
     def _open_recorder(self) -> None:
         if self.out_dir is None:
@@ -256,13 +320,17 @@ class HardwareEpisode:
                                 status=END_DRIVER_FAULT if fault else "finished")
         return result
 
-    def _cut_short(self, error: BaseException) -> None:
+    def _cut_short(self, error: BaseException | None) -> None:
         """Close the episode folder after an exception (Ctrl-C, SIGTERM, an
-        error): the unit in flight becomes a row marked cut short."""
+        error) or, with None, when it is left before its end: the unit in
+        flight becomes a row marked cut short."""
         if self.recorder is None:
             return
-        status = "interrupted" if isinstance(error, KeyboardInterrupt) else "error"
-        detail = f"{type(error).__name__}: {error}"
+        if error is None:
+            status, detail = "interrupted", "closed before the episode ended"
+        else:
+            status = "interrupted" if isinstance(error, KeyboardInterrupt) else "error"
+            detail = f"{type(error).__name__}: {error}"
         try:
             self._write_in_flight(detail)
         finally:

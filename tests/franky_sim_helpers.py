@@ -105,3 +105,11 @@ def franky_sim(log_dir: Path):
         yield sim
     finally:
         sim.kill()
+
+
+def write_franky_sim_scenario(scenario, path) -> None:
+    """The franky-sim scenario file with this test's host and frame folders."""
+    text = FRANKY_SIM_SCENARIO.read_text().replace("host: 127.0.0.1", f"host: {scenario.arms[0].driver.host}")
+    for name, camera in scenario.camera_drivers.items():
+        text = text.replace(f"folder: frames/{name}", f"folder: {camera.folder}")
+    path.write_text(text)

@@ -23,7 +23,7 @@ pytest.importorskip("franky")
 pytest.importorskip("franky_sim")
 
 from franky_sim_helpers import (  # noqa: E402
-    FRANKY_SIM_SCENARIO, free_loopback, franky_sim, franky_sim_scenario)
+    FRANKY_SIM_SCENARIO, free_loopback, franky_sim, franky_sim_scenario, write_franky_sim_scenario)
 
 from showharness_drake import cli  # noqa: E402
 from showharness_drake.commands import run as run_command  # noqa: E402
@@ -230,7 +230,7 @@ def test_ctrl_c_or_sigterm_holds_the_arm_closes_the_folder_and_exits_128_plus_si
         scenario, tmp_path, monkeypatch, signum, status):
     path = tmp_path / "scenario.yaml"
     out = tmp_path / "episode"
-    _write_scenario(scenario, path)
+    write_franky_sim_scenario(scenario, path)
     drivers = []
     original_hold = FrankaArm.hold
     monkeypatch.setattr(FrankaArm, "hold", lambda self: (drivers.append(self), original_hold(self)))
@@ -253,7 +253,7 @@ def test_ctrl_c_or_sigterm_holds_the_arm_closes_the_folder_and_exits_128_plus_si
 
 def test_dry_run_prints_the_state_writes_frames_and_moves_nothing(scenario, tmp_path, capsys):
     path = tmp_path / "scenario.yaml"
-    _write_scenario(scenario, path)
+    write_franky_sim_scenario(scenario, path)
     before = _reading(scenario)
     code = cli.main(["run", "--scenario", str(path), "--dry-run", "--out", str(tmp_path / "dry")])
     after = _reading(scenario)
@@ -272,18 +272,16 @@ def test_run_refuses_a_simulated_scenario_and_a_privileged_policy(scenario, tmp_
     assert cli.main(["run", "--scenario", "franka_sim", "--dry-run"]) == 2
     assert "a simulated scenario" in capsys.readouterr().err
     path = tmp_path / "scenario.yaml"
-    _write_scenario(scenario, path)
+    write_franky_sim_scenario(scenario, path)
     assert cli.main(["run", "--scenario", str(path), "--policy", "oracle", "--yes"]) == 2
     assert "a hardware station has none" in capsys.readouterr().err
-    assert cli.main(["gumi", "--scenario", str(path)]) == 2
-    assert "not supported yet" in capsys.readouterr().err
 
 
 def test_a_robot_that_does_not_answer_is_a_clear_error_and_nothing_is_recorded(
         scenario, tmp_path, capsys):
     path = tmp_path / "scenario.yaml"
     nobody = dataclasses.replace(scenario.arms[0].driver, host=free_loopback())
-    _write_scenario(dataclasses.replace(scenario, arms=[dataclasses.replace(
+    write_franky_sim_scenario(dataclasses.replace(scenario, arms=[dataclasses.replace(
         scenario.arms[0], driver=nobody)]), path)
     out = tmp_path / "episode"
     assert cli.main(["run", "--scenario", str(path), "--tokens", "MV_UP", "--yes",
@@ -291,11 +289,3 @@ def test_a_robot_that_does_not_answer_is_a_clear_error_and_nothing_is_recorded(
     err = capsys.readouterr().err
     assert f"error: franka (Franka at {nobody.host}): cannot connect" in err
     assert not (out / "steps.jsonl").exists()
-
-
-def _write_scenario(scenario, path) -> None:
-    """The franky-sim scenario file with this test's host and frame folders."""
-    text = FRANKY_SIM_SCENARIO.read_text().replace("host: 127.0.0.1", f"host: {scenario.arms[0].driver.host}")
-    for name, camera in scenario.camera_drivers.items():
-        text = text.replace(f"folder: frames/{name}", f"folder: {camera.folder}")
-    path.write_text(text)

@@ -105,3 +105,17 @@ def add_scenario_option(parser) -> None:
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
                         help="a scenario YAML path, or the name of a packaged one "
                              f"({DEFAULT_SCENARIO_NAME})")
+
+
+def confirm_first_motion(states) -> bool:
+    """Show where the arms are and ask once before anything moves."""
+    from showharness_drake.hardware_episode import describe_state
+
+    for line in describe_state(states):
+        print(line, flush=True)
+    try:
+        answer = input("The arms will move. Is the workspace clear and the stop button at hand? "
+                       "Type 'yes' to start: ")
+    except EOFError:
+        return False
+    return answer.strip().lower() in ("y", "yes")

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import add_scenario_option
+from showharness_drake.commands.common import add_scenario_option, confirm_first_motion, say
 from showharness_drake.config_errors import ConfigError
 
 
@@ -31,7 +31,10 @@ def add_parser(sub) -> None:
     gu.add_argument("--port", type=int, default=8765, help="port (0: any free one)")
     gu.add_argument("--token", help="the token every request must carry (generated off loopback)")
     gu.add_argument("--rate", type=float, default=1.0,
-                    help="simulated seconds per wall second while units execute")
+                    help="simulated seconds per wall second while units execute (a hardware "
+                         "rig: wall-clock pace only)")
+    gu.add_argument("--yes", action="store_true",
+                    help="a hardware rig: start moving without the confirmation prompt")
     gu.add_argument("--policy", default="human",
                     help="human (default), or a policy of the registry to watch and take over: oracle, vlm, "
                          "random, scripted, ...")
@@ -52,6 +55,8 @@ def cmd_gumi(args) -> int:
     from showharness_drake.eval.suites import check_condition
     from showharness_drake.paths import resolve_scenario
     from showharness_drake.scenario import load_scenario
+    from showharness_drake.station.hardware.drivers import DriverFault
+    from showharness_drake.station.ports import PortContractError
     from showharness_drake.station.sim_station import StationBuildError
     from showharness_drake.tasks.spec import UnknownTaskError, get_task
 
@@ -73,19 +78,26 @@ def cmd_gumi(args) -> int:
     try:
         scenario_path = resolve_scenario(args.scenario)
         scenario = load_scenario(scenario_path)
-        if scenario.is_hardware:
-            raise ValueError(f"--scenario {args.scenario}: GUMI on a hardware scenario is not "
-                             "supported yet (it drives the simulation); use `showharness run`")
         task = get_task(args.task)
         check_condition(args.condition, task.name)
+        if scenario.is_hardware and args.condition != "default":
+            raise ValueError(f"--condition {args.condition}: conditions are for the simulation; "
+                             "a hardware rig runs the default")
         make_policy = _gumi_policy_factory(args, scenario, task)
         controller = GumiController(scenario, task, Path(args.out), seed=args.seed,
                                     scenario_path=str(scenario_path), condition=args.condition,
                                     make_inner_policy=make_policy, rate=args.rate)
+        if scenario.is_hardware and not args.yes and not _confirmed_on_the_devices(scenario):
+            say("the first motion was not confirmed; nothing moved")
+            return 1
         controller.start()
-    except (ConfigError, UnknownTaskError, ActionParseError, StationBuildError, ValueError) as e:
+    except (ConfigError, UnknownTaskError, ActionParseError, StationBuildError,
+            PortContractError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except DriverFault as e:          # a device that does not answer, before the page opens
+        say(f"error: {e}")
+        return 1
     try:
         serve(controller, args.host, args.port, token,
               on_ready=lambda url: print(f"GUMI: open {url}  (episodes -> {args.out}; "
@@ -99,6 +111,20 @@ def cmd_gumi(args) -> int:
         controller.stop()
     print("GUMI stopped; the open episode folder was closed", flush=True)
     return 0
+
+
+def _confirmed_on_the_devices(scenario) -> bool:
+    """Connect once, show every arm's state and ask before the first episode
+    enables anything (the controller then connects for each episode)."""
+    from showharness_drake.station.factory import make_station
+
+    station = make_station(scenario)
+    station.connect()
+    try:
+        states, _ = station.readings()
+    finally:
+        station.close()
+    return confirm_first_motion(states)
 
 
 def _gumi_policy_factory(args, scenario, task):
@@ -119,7 +145,10 @@ def _gumi_policy_factory(args, scenario, task):
     def build(seed: int):
         return make_policy(args.policy, scenario, task, seed, tokens=args.tokens, vlm=vlm)
     try:
-        build(args.seed)
+        policy = build(args.seed)
     except (UnknownPolicyError, UnknownPluginError, BackendError) as e:
         raise ValueError(str(e)) from None
+    if scenario.is_hardware and policy.privileged:
+        raise ValueError(f"--policy {args.policy} reads the simulator's object poses; a hardware "
+                         "rig has none (take a policy that looks at the cameras)")
     return build

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import add_vlm_options, policy_names, progress_printer, say
+from showharness_drake.commands.common import (
+    add_vlm_options, confirm_first_motion, policy_names, progress_printer, say)
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
@@ -91,7 +92,7 @@ def cmd_run(args) -> int:
     print(f"{task.name}: \"{task.instruction}\"  policy={policy.name} on {scenario_path} -> {out}",
           flush=True)
     try:
-        result = episode.run(confirm=None if args.yes else _confirm_first_motion)
+        result = episode.run(confirm=None if args.yes else confirm_first_motion)
     except ConfirmationDeclined as e:
         say(f"{e}")
         return 1
@@ -148,17 +149,3 @@ def _dry_run(station, out: Path) -> int:
         print(f"{name}: " + " ".join(f"{k}={v[k]}" for k in v))
     print("dry run: nothing moved")
     return 0
-
-
-def _confirm_first_motion(states) -> bool:
-    """Show where the arms are and ask once before anything moves."""
-    from showharness_drake.hardware_episode import describe_state
-
-    for line in describe_state(states):
-        print(line, flush=True)
-    try:
-        answer = input("The arms will move. Is the workspace clear and the stop button at hand? "
-                       "Type 'yes' to start: ")
-    except EOFError:
-        return False
-    return answer.strip().lower() in ("y", "yes")

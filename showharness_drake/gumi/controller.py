@@ -10,11 +10,19 @@ on the queue.
 
 On a rig of several arms every decision is one unit per arm: the units a
 command addresses to an arm (or, unaddressed, to the selected arm) go to that
-arm one decision each, and an arm with fewer units holds STILL meanwhile."""
+arm one decision each, and an arm with fewer units holds STILL meanwhile.
+
+On a hardware scenario the episode is a HardwareEpisode (the same calls):
+time runs at wall-clock pace, the arms hold their setpoints while the person
+thinks, and the views stay live meanwhile (refreshed every IDLE_REFRESH s
+from the cameras). Each episode connects, enables and opens the hands when
+it opens (the command confirms the first motion before the controller
+starts) and closes the devices when it ends."""
 
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import dataclasses
 import json
 import queue
@@ -33,6 +41,7 @@ from showharness_drake.gumi.takeover import (
     DRIVING, PAUSED, TAKEN_OVER, JointTakeoverPolicy, TakeoverPolicy)
 
 SLICE = 0.05                 # s of simulated time between two published views
+IDLE_REFRESH = 0.2           # s between two live views of a hardware rig while it holds
 _STOP = object()
 
 
@@ -51,6 +60,8 @@ class GumiController:
     def __init__(self, scenario, task, out_root: Path, seed: int = 0, scenario_path: str = "",
                  condition: str = "default", make_inner_policy=None, rate: float = 1.0,
                  max_fps: float = 20.0, jpeg_quality: int = 85):
+        if scenario.is_hardware and rate != 1.0:
+            raise ValueError(f"--rate {rate}: a hardware rig runs at wall-clock pace (rate 1)")
         self.scenario, self.task, self.condition = scenario, task, condition
         self.scenario_path = scenario_path
         self.out_root = Path(out_root)
@@ -134,18 +145,22 @@ class GumiController:
             while True:
                 busy = self._busy()
                 try:
-                    command = self._commands.get_nowait() if busy else self._commands.get()
+                    command = (self._commands.get_nowait() if busy else
+                               self._commands.get(timeout=IDLE_REFRESH if self.scenario.is_hardware
+                                                  else None))
                 except queue.Empty:
                     command = None
                 if command is _STOP:
                     return
                 if command is not None:
                     self._handle(command)
-                elif busy:
+                elif not busy:
+                    self._publish()                 # idle on a hardware rig: its live views
+                else:
                     try:
                         self._slice()
                     except Exception as e:      # the page says so; the folder keeps its steps
-                        self._error = (f"the simulation stopped: {type(e).__name__}: {e}; "
+                        self._error = (f"the episode stopped: {type(e).__name__}: {e}; "
                                        "start a new episode")
                         self._close()
                         self._release_waiters()
@@ -286,16 +301,26 @@ class GumiController:
 
     # -- episodes ----------------------------------------------------------------------------
     def _open(self, seed: int) -> None:
-        from showharness_drake.episode import EpisodeSession
         self.seed = seed
         inner = self._make_inner(seed) if self._make_inner else None
         self._policy = JointTakeoverPolicy(self.arms, inner) if self.joint else TakeoverPolicy(inner)
         self._rows, self._result, self._mark, self._pending_mark = [], None, None, None
         folder = self._folder(seed)
-        session = EpisodeSession(self.scenario, self.task, self._policy, seed, folder,
-                                 scenario_path=self.scenario_path, progress=self._on_step,
-                                 condition=self.condition)
-        session.__enter__()
+        if self.scenario.is_hardware:
+            from showharness_drake.hardware_episode import HardwareEpisode
+            session = HardwareEpisode(self.scenario, self.task, self._policy, folder,
+                                      scenario_path=self.scenario_path, seed=seed,
+                                      progress=self._on_step)
+            with contextlib.ExitStack() as on_failure:
+                on_failure.push(session.__exit__)      # a failed start closes the devices
+                session.open()
+                on_failure.pop_all()
+        else:
+            from showharness_drake.episode import EpisodeSession
+            session = EpisodeSession(self.scenario, self.task, self._policy, seed, folder,
+                                     scenario_path=self.scenario_path, progress=self._on_step,
+                                     condition=self.condition)
+            session.__enter__()
         self._session = session
         session.recorder.metadata["gumi"] = {"mode": "policy" if inner else "human"}
         self._publish()
@@ -353,6 +378,7 @@ class GumiController:
         arms = {arm: self._arm_state(arm) for arm in self.arms}
         return {
             "task": self.task.name, "instruction": self.task.instruction, "seed": self.seed,
+            "station": "hardware" if self.scenario.is_hardware else "simulation",
             "episode": str(session.out_dir) if session else None,
             "step": self._rows[-1]["step"] + 1 if self._rows else 0, "cap": self.cap,
             "views": self.views, "arms": arms, "arm": self._selected,

@@ -65,6 +65,8 @@ function render(s) {
   document.body.dataset.ended = s.outcome ? "yes" : "no";
   $("instruction").textContent = s.instruction;
   $("badge-step").textContent = `step ${s.step}/${s.cap}`;
+  $("badge-station").textContent = s.station === "hardware" ? "real robot" : "";
+  $("badge-station").className = "badge" + (s.station === "hardware" ? " hardware" : " hidden");
   $("badge-size").textContent = typeof s.step_size === "number" ? `${s.step_size} m` : s.step_size;
   $("badge-mode").textContent = s.policy ? `${s.mode === "human" ? "you drive" : s.mode === "paused" ? "paused" : s.policy + " drives"}` : "you drive";
   const role = $("badge-role");
@@ -83,7 +85,9 @@ function render(s) {
       `<td>${l ? l.status : ""}</td><td>${width(st.gripper_width)}</td><td>${st.done ? "DONE" : ""}</td></tr>`;
   }).join("");
   const o = s.outcome;
-  $("outcome").textContent = o ? `${o.success ? "success" : "not successful"} (${o.reason})` +
+  // On hardware nothing checks the task: success stays unknown until the person marks it.
+  const verdict = o && (o.success == null ? "ended, success unknown" : o.success ? "success" : "not successful");
+  $("outcome").textContent = o ? `${verdict} (${o.reason})` +
     (s.mark && s.mark.success != null ? ` · marked ${s.mark.success ? "success" : "failure"}` : "") :
     (s.executing ? "executing…" : "waiting for you");
   $("error").textContent = s.error || notice;
