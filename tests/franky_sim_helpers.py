@@ -21,6 +21,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from showharness_drake.paths import DIAGRAMS_DIR
 from showharness_drake.scenario import Scenario, load_scenario
@@ -96,6 +97,13 @@ def franky_sim_scenario(host: str, frames_root: Path, **decision) -> Scenario:
     scenario = dataclasses.replace(scenario, arms=[arm], camera_drivers=cameras,
                                    decision=dataclasses.replace(scenario.decision, **decision))
     return scenario
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    """One franky-sim server per test module (import this fixture by name)."""
+    with franky_sim(tmp_path_factory.mktemp("franky_sim")) as server:
+        yield server
 
 
 @contextlib.contextmanager

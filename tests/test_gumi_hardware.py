@@ -18,18 +18,13 @@ pytest.importorskip("franky")
 pytest.importorskip("franky_sim")
 sync_api = pytest.importorskip("playwright.sync_api", reason="make test installs Playwright")
 
-from franky_sim_helpers import franky_sim, franky_sim_scenario, write_franky_sim_scenario  # noqa: E402
+from franky_sim_helpers import (  # noqa: E402,F401 (sim: the server fixture)
+    franky_sim_scenario, sim, write_franky_sim_scenario)
 from gumi_helpers import CHROMIUM, launch_chromium, running_gumi  # noqa: E402
 
 from showharness_drake.data.episodes import read_episode  # noqa: E402
 
 WAIT = 120_000          # ms
-
-
-@pytest.fixture(scope="module")
-def sim(tmp_path_factory):
-    with franky_sim(tmp_path_factory.mktemp("franky_sim")) as server:
-        yield server
 
 
 @pytest.fixture

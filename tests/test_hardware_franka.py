@@ -22,8 +22,9 @@ from pydrake.math import RigidTransform
 pytest.importorskip("franky")
 pytest.importorskip("franky_sim")
 
-from franky_sim_helpers import (  # noqa: E402
-    FRANKY_SIM_SCENARIO, free_loopback, franky_sim, franky_sim_scenario, write_franky_sim_scenario)
+from franky_sim_helpers import (  # noqa: E402,F401 (sim: the server fixture)
+    FRANKY_SIM_SCENARIO, free_loopback, franky_sim, franky_sim_scenario, sim,
+    write_franky_sim_scenario)
 
 from showharness_drake import cli  # noqa: E402
 from showharness_drake.commands import run as run_command  # noqa: E402
@@ -38,12 +39,6 @@ from showharness_drake.station.hardware.franka import FrankaArm  # noqa: E402
 from showharness_drake.station.hardware.station import HardwareStation  # noqa: E402
 from showharness_drake.station.sim_station import make_control_plant  # noqa: E402
 from showharness_drake.tasks.spec import get_task  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def sim(tmp_path_factory):
-    with franky_sim(tmp_path_factory.mktemp("franky_sim")) as server:
-        yield server
 
 
 @pytest.fixture
