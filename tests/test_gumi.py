@@ -222,6 +222,8 @@ def test_bad_options_are_one_error_line(capsys):
     assert err.startswith("error:") and "teleport" in err and err.count("\n") == 1
     assert main(["gumi", "--task", "no_such_task", "--port", "0"]) == 2
     assert "no_such_task" in capsys.readouterr().err
+    assert main(["gumi", "--policy", "ft", "--port", "0"]) == 2       # which run?
+    assert "--model-path" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")

@@ -497,3 +497,42 @@ def test_a_scripted_episode_drives_both_arms_of_the_two_arm_rig(tmp_path):
     meta = json.loads((out / "metadata.json").read_text())
     assert all(meta["drivers"][arm]["driver"] == "piper_can" for arm in ("left", "right"))
     assert meta["steps_recorded"] == len(rows)
+
+
+def test_a_fine_tuned_model_drives_the_double_through_showharness_run(tmp_path):
+    """--policy ft on hardware: the tiny model (trained here on two simulated
+    Franka demonstrations) picks the units from the double rig's camera frames."""
+    pytest.importorskip("torch")
+    from ft_helpers import record_demos, tiny_checkpoint, tiny_config
+
+    from showharness_drake.paths import DEFAULT_SCENARIO
+    from showharness_drake.train.loop import train
+
+    demos = record_demos(load_scenario(DEFAULT_SCENARIO), tmp_path / "demos", [0, 1])
+    run = tmp_path / "ft_run"
+    train(tiny_config(tiny_checkpoint(tmp_path / "tiny"), [demos], run, max_steps=30,
+                      learning_rate=5e-3, modules_to_save=["lm_head"]))
+    path, scenario, doubles = _on_doubles("piper_hardware", tmp_path)
+    path.write_text(path.read_text().replace("max_steps: 50", "max_steps: 4"))
+    out = tmp_path / "episode"
+    try:
+        code = cli.main(["run", "--scenario", str(path), "--policy", "ft", "--model-path", str(run),
+                         "--yes", "--out", str(out)])
+    finally:
+        doubles["piper"].close()
+    assert code in (0, 1)          # DONE, or the 4-unit cap
+    rows = _rows(out)
+    calls = [json.loads(line) for line in (out / "calls.jsonl").read_text().splitlines()]
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["policy"] == "ft" and meta["station"] == "hardware"
+    assert 1 <= len(rows) == len(calls) <= 4
+    for row, call in zip(rows, calls):
+        assert call["chosen"] == row["token"] == max(call["candidates"], key=call["candidates"].get)
+        assert call["frame_pixel_sha256"] == row["frame_pixel_sha256"]   # the double rig's frames
+
+
+def test_run_with_the_ft_policy_needs_its_run_folder(hardware_file, capsys):
+    path, _, _ = hardware_file
+    assert cli.main(["run", "--scenario", str(path), "--policy", "ft", "--yes"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "--model-path" in err

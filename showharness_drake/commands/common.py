@@ -119,3 +119,18 @@ def confirm_first_motion(states) -> bool:
     except EOFError:
         return False
     return answer.strip().lower() in ("y", "yes")
+
+
+def add_ft_options(parser) -> None:
+    """--model-path / --decoding for --policy ft (sim, run and gumi alike)."""
+    ft = parser.add_argument_group("--policy ft (a VLM fine-tuned with showharness train)")
+    ft.add_argument("--model-path", help="the --out folder of `showharness train` (or its merged/)")
+    ft.add_argument("--decoding", choices=["score", "trie"], default="score",
+                    help="score every allowed unit exactly, or decode greedily within their prefix trie")
+
+
+def ft_options(args):
+    """The FtOptions of --policy ft, None for any other policy."""
+    from showharness_drake.policy_registry import FtOptions
+    return FtOptions(args.model_path, args.decoding) if args.policy == "ft" else None
+

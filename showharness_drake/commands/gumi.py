@@ -6,7 +6,8 @@ import sys
 from pathlib import Path
 
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import add_scenario_option, confirm_first_motion, say
+from showharness_drake.commands.common import (
+    add_ft_options, add_scenario_option, confirm_first_motion, ft_options, say)
 from showharness_drake.config_errors import ConfigError
 
 
@@ -46,6 +47,7 @@ def add_parser(sub) -> None:
     vlm.add_argument("--plugins")
     vlm.add_argument("--effort", choices=["low", "medium", "high"])
     vlm.add_argument("--cache", help="cache model responses in this directory")
+    add_ft_options(gu)
     gu.set_defaults(func=cmd_gumi)
 
 
@@ -137,16 +139,18 @@ def _gumi_policy_factory(args, scenario, task):
     from showharness_drake.agent.vlm_settings import VlmSettings
     from showharness_drake.policy_registry import UnknownPolicyError, make_policy
     from showharness_drake.tasks.variations import with_interface
+    from showharness_drake.train import FtUnavailableError
 
     vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
                       plugins=args.plugins, effort=args.effort, cache=args.cache)
     scenario = with_interface(scenario, args.condition)
 
     def build(seed: int):
-        return make_policy(args.policy, scenario, task, seed, tokens=args.tokens, vlm=vlm)
+        return make_policy(args.policy, scenario, task, seed, tokens=args.tokens, vlm=vlm,
+                           options=ft_options(args))
     try:
         policy = build(args.seed)
-    except (UnknownPolicyError, UnknownPluginError, BackendError) as e:
+    except (UnknownPolicyError, UnknownPluginError, BackendError, FtUnavailableError) as e:
         raise ValueError(str(e)) from None
     if scenario.is_hardware and policy.privileged:
         raise ValueError(f"--policy {args.policy} reads the simulator's object poses; a hardware "

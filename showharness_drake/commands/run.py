@@ -9,7 +9,8 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (
-    add_vlm_options, confirm_first_motion, policy_names, progress_printer, say)
+    add_ft_options, add_vlm_options, confirm_first_motion, ft_options, policy_names,
+    progress_printer, say)
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
@@ -36,6 +37,7 @@ def add_parser(sub) -> None:
     vlm.add_argument("--model", help="override the profile's model")
     vlm.add_argument("--base-url", help="override the profile's base URL")
     add_vlm_options(vlm)
+    add_ft_options(ru)
     ru.set_defaults(func=cmd_run)
 
 
@@ -52,6 +54,7 @@ def cmd_run(args) -> int:
     from showharness_drake.station.hardware.drivers import DriverFault
     from showharness_drake.station.ports import PortContractError
     from showharness_drake.tasks.spec import UnknownTaskError, get_task
+    from showharness_drake.train import FtUnavailableError
 
     vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
                       plugins=args.plugins, effort=args.effort, cache=args.cache,
@@ -75,7 +78,8 @@ def cmd_run(args) -> int:
             station = make_station(scenario)
         else:
             task = get_task(args.task)
-            policy = make_policy(args.policy, scenario, task, args.seed, tokens=args.tokens, vlm=vlm)
+            policy = make_policy(args.policy, scenario, task, args.seed, tokens=args.tokens, vlm=vlm,
+                                 options=ft_options(args))
             out = Path(args.out) if args.out else Path("runs") / f"{task.name}_{policy.name}_{stamp}"
             check_writable_folder(out, "--out")
             if (out / "steps.jsonl").exists():
@@ -84,7 +88,8 @@ def cmd_run(args) -> int:
             episode = HardwareEpisode(scenario, task, policy, out, scenario_path=str(scenario_path),
                                       seed=args.seed, progress=progress_printer(max_steps))
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
-            UnknownPluginError, BackendError, PortContractError, DriverFault, ValueError) as e:
+            UnknownPluginError, BackendError, PortContractError, DriverFault, FtUnavailableError,
+            ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.dry_run:

@@ -8,9 +8,9 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import (add_scenario_option, add_vlm_options,
-                                               check_common_options, policy_names,
-                                               progress_printer, say)
+from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
+                                               add_vlm_options, check_common_options, ft_options,
+                                               policy_names, progress_printer, say)
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import FolderError, RecordingError, check_writable_folder
 
@@ -37,10 +37,7 @@ def add_parser(sub) -> None:
     add_vlm_options(vlm)
     vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
     vlm.add_argument("--replay", help="replay an episode from this cache with no network calls")
-    ft = sim.add_argument_group("--policy ft (a VLM fine-tuned with showharness train)")
-    ft.add_argument("--model-path", help="the --out folder of `showharness train` (or its merged/)")
-    ft.add_argument("--decoding", choices=["score", "trie"], default="score",
-                    help="score every allowed unit exactly, or decode greedily within their prefix trie")
+    add_ft_options(sim)
     sim.set_defaults(func=cmd_sim)
 
 
@@ -58,7 +55,6 @@ def cmd_sim(args) -> int:
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
     from showharness_drake.agent.vlm_settings import VlmSettings
-    from showharness_drake.policy_registry import FtOptions
     from showharness_drake.train import FtUnavailableError
 
     if args.list_plugins:
@@ -81,8 +77,7 @@ def cmd_sim(args) -> int:
         check_condition(args.condition, task.name)
         policy = make_policy(args.policy, with_interface(scenario, args.condition), task,
                              args.seed, tokens=args.tokens, vlm=vlm,
-                             options=(FtOptions(args.model_path, args.decoding)
-                                      if args.policy == "ft" else None))
+                             options=ft_options(args))
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
             UnknownPluginError, BackendError, FtUnavailableError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
