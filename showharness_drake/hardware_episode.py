@@ -47,7 +47,7 @@ from showharness_drake.interpreter import SemanticInterpreter
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
 from showharness_drake.station.factory import make_station
-from showharness_drake.station.hardware.drivers import ArmState, CameraStalled
+from showharness_drake.station.hardware.drivers import ArmState, DriverFault
 from showharness_drake.station.hardware.station import HardwareStation
 from showharness_drake.station.reach import ReachabilityCheck
 from showharness_drake.tasks.spec import TaskSpec
@@ -143,14 +143,22 @@ class HardwareEpisode:
 
     Leaving the `with` block unfinished (an exception, Ctrl-C, a page that
     started another episode) holds every arm, closes the folder (the unit in
-    flight a row marked cut short) and closes the devices."""
+    flight a row marked cut short) and closes the devices.
+
+    `station`: an already connected station whose devices outlive the episode
+    (GUMI keeps them from one episode to the next: a Piper's motors would go
+    off at every close). Its owner connected it and confirmed the first motion
+    and closes it; this episode enables it again (clearing what a fault left),
+    and holds every arm when it ends instead of closing."""
 
     def __init__(self, scenario: Scenario, task: TaskSpec, policy: Policy,
-                 out_dir: Path | None, scenario_path: str = "", seed: int = 0, progress=None):
+                 out_dir: Path | None, scenario_path: str = "", seed: int = 0, progress=None,
+                 station: HardwareStation | None = None):
         self.scenario, self.task, self.policy, self.seed = scenario, task, policy, seed
         self.out_dir, self.scenario_path, self.progress = out_dir, scenario_path, progress
         policy.reset(task.instruction, seed)
-        self.station: HardwareStation = make_station(scenario)
+        self._owns_devices = station is None
+        self.station: HardwareStation = station or make_station(scenario)
         self._listener = _StepAnnotator(self.station)
         self.harness = build_hardware_harness(scenario, task, policy, self.station, self._listener)
         self.recorder: EpisodeRecorder | None = None
@@ -184,11 +192,16 @@ class HardwareEpisode:
         """Connect, confirm, enable, open the hands, open the folder: ready to advance."""
         self._start = time.perf_counter()
         station = self.station
-        station.connect()
-        self._connected = True
-        states, _ = station.readings()
-        if confirm is not None and not confirm(states):
-            raise ConfirmationDeclined("the first motion was not confirmed; nothing moved")
+        if self._owns_devices:
+            station.connect()
+            self._connected = True
+            states, _ = station.readings()
+            if confirm is not None and not confirm(states):
+                raise ConfirmationDeclined("the first motion was not confirmed; nothing moved")
+        else:
+            if confirm is not None:
+                raise ValueError("the owner of a shared station confirms the first motion")
+            self._connected = True
         station.enable()
         station.open_hands()
         self._open_recorder()
@@ -214,12 +227,13 @@ class HardwareEpisode:
         target = self.horizon if until is None else min(until, self.horizon)
         due = time.perf_counter()
         while context.get_time() < target - 1e-9:
-            status = simulator.AdvanceTo(min(context.get_time() + period, target))
+            before = context.get_time()
+            status = simulator.AdvanceTo(min(before + period, target))
             if decision.outcome(decision_context) is not None or station.fault(context):
                 return True
             if status.reason() == SimulatorStatus.ReturnReason.kReachedTerminationCondition:
                 return False       # paused: the policy has no decision yet
-            due += period
+            due += context.get_time() - before     # a last piece shorter than a period
             late = time.perf_counter() - due
             if late < 0:
                 time.sleep(-late)
@@ -230,12 +244,12 @@ class HardwareEpisode:
     def frames(self) -> dict[str, np.ndarray]:
         """What every camera sees now (RGB), straight from its driver: live
         also while the policy thinks. A camera that stalled is left out (the
-        episode's own check ends the episode on it)."""
+        episode's own check ends the episode on it), as is one already closed."""
         frames = {}
         for name in self.station.camera_names:
             try:
                 frames[name] = self.station.camera_drivers[name].latest()
-            except CameraStalled:
+            except DriverFault:     # stalled, failed, or closed with the episode
                 pass
         return frames
 
@@ -256,11 +270,15 @@ class HardwareEpisode:
             self._close_devices()
 
     def _close_devices(self) -> None:
+        """Close the devices this episode opened; a shared station's arms hold instead."""
         if self._closed:
             return
         self._closed = True
         with interrupts.held():   # a second Ctrl-C waits until every device is closed
-            self.station.close()
+            if self._owns_devices:
+                self.station.close()
+            else:
+                self.station.hold()
 
     def _open_recorder(self) -> None:
         if self.out_dir is None:

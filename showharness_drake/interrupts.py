@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import threading
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -33,6 +34,7 @@ def exit_status(interrupt: KeyboardInterrupt) -> int:
 
 _held = 0
 _pending: list[int] = []
+_lock = threading.Lock()
 
 
 def _on_signal(signum, frame):
@@ -55,14 +57,21 @@ def stop_signals_interrupt():
 
 @contextlib.contextmanager
 def held():
-    """Defer stop signals until the block ends (then raise the first one)."""
+    """Defer stop signals until the block ends (then raise the first one).
+    Another thread (GUMI's, closing a rig's devices) hands a deferred signal
+    back to the main thread, whose cleanup it is meant for."""
     global _held
-    _held += 1
+    with _lock:
+        _held += 1
     try:
         yield
     finally:
-        _held -= 1
-    if not _held and _pending:
-        signum = _pending[0]
-        _pending.clear()
-        raise Interrupted(signum)
+        with _lock:
+            _held -= 1
+            signum = _pending[0] if not _held and _pending else None
+            if signum is not None:
+                _pending.clear()
+    if signum is not None:
+        if threading.current_thread() is threading.main_thread():
+            raise Interrupted(signum)
+        signal.raise_signal(signum)

@@ -224,6 +224,8 @@ def test_bad_options_are_one_error_line(capsys):
     assert "no_such_task" in capsys.readouterr().err
     assert main(["gumi", "--policy", "ft", "--port", "0"]) == 2       # which run?
     assert "--model-path" in capsys.readouterr().err
+    assert main(["gumi", "--tokens", "MV_UP", "--port", "0"]) == 2    # tokens for a person?
+    assert "--policy scripted" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")

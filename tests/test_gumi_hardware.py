@@ -23,6 +23,9 @@ from franky_sim_helpers import (  # noqa: E402,F401 (sim: the server fixture)
 from gumi_helpers import CHROMIUM, launch_chromium, running_gumi  # noqa: E402
 
 from showharness_drake.data.episodes import read_episode  # noqa: E402
+from showharness_drake.scenario import load_scenario  # noqa: E402
+from showharness_drake.station.hardware.drivers import DriverFault  # noqa: E402
+from showharness_drake.station.hardware.franka import FrankaArm  # noqa: E402
 
 WAIT = 120_000          # ms
 
@@ -40,12 +43,13 @@ def _state(url):
 
 def _wait_for(url, check, timeout=60.0):
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    while True:
         state = _state(url)
         if check(state):
             return state
+        if time.monotonic() > deadline:
+            raise AssertionError(f"gave up waiting; last state: {state}")
         time.sleep(0.2)
-    raise AssertionError(f"gave up waiting; last state: {state}")
 
 
 @pytest.mark.skipif(not os.path.exists(CHROMIUM), reason=f"{CHROMIUM} missing: `make test` installs it")
@@ -89,15 +93,29 @@ def test_keys_in_the_page_move_the_real_arm_and_the_person_marks_the_episode(sce
     assert all(episode.frame_path(s, v).is_file() for s in episode.steps for v in episode.views)
 
 
-def test_a_new_episode_on_hardware_and_ctrl_c_hold_and_close_the_folders(scenario_file, tmp_path):
+def _connects(scenario_file) -> bool:
+    """Can another client take the robot now? (It serves one at a time.)"""
+    scenario = load_scenario(scenario_file)
+    arm = FrankaArm(scenario, scenario.arms[0], scenario.arms[0].driver)
+    try:
+        arm.connect()
+    except DriverFault:
+        return False
+    arm.close()
+    return True
+
+
+def test_the_robot_stays_connected_across_episodes_and_ctrl_c_closes_it(scenario_file, tmp_path):
     out = tmp_path / "gumi"
     with running_gumi(out, "--scenario", str(scenario_file), "--yes") as (url, _):
         first = httpx.post(url + "api/step", json={"command": "q"}, timeout=120).json()
         assert first["step"] == 1 and first["history"][0]["status"] == "ok"
         second = httpx.post(url + "api/episode", json={"action": "new"}, timeout=120).json()
         assert second["step"] == 0 and second["episode"] != first["episode"] and second["running"]
+        assert not _connects(scenario_file)          # GUMI still holds the robot between episodes
         moved = httpx.post(url + "api/step", json={"command": "e"}, timeout=120).json()
         assert moved["history"][0]["token"] == "MV_DOWN"
+    assert _connects(scenario_file)                  # Ctrl-C let it go
     # The first was closed when the person started another, the second by Ctrl-C.
     for state, tokens in ((first, ["MV_UP"]), (moved, ["MV_DOWN"])):
         episode = read_episode(state["episode"])

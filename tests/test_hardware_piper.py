@@ -11,6 +11,7 @@ import json
 import os
 import re
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -525,6 +526,7 @@ def test_a_fine_tuned_model_drives_the_double_through_showharness_run(tmp_path):
     calls = [json.loads(line) for line in (out / "calls.jsonl").read_text().splitlines()]
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["policy"] == "ft" and meta["station"] == "hardware"
+    assert meta["result"]["reason"] in ("done", "step_cap")
     assert 1 <= len(rows) == len(calls) <= 4
     for row, call in zip(rows, calls):
         assert call["chosen"] == row["token"] == max(call["candidates"], key=call["candidates"].get)
@@ -536,3 +538,45 @@ def test_run_with_the_ft_policy_needs_its_run_folder(hardware_file, capsys):
     assert cli.main(["run", "--scenario", str(path), "--policy", "ft", "--yes"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error:") and "--model-path" in err
+
+
+def test_gumi_keeps_the_arm_enabled_from_one_episode_to_the_next(tmp_path):
+    """GUMI on hardware connects once: a new episode enables the arm again and
+    opens the hand, but the motors never go off in between (a Piper's close
+    would disable them); stopping GUMI closes the devices."""
+    import threading
+
+    from showharness_drake.gumi.controller import GumiController
+    from showharness_drake.gumi.keys import parse_command
+
+    _, scenario, doubles = _on_doubles("piper_hardware", tmp_path)
+    double = doubles["piper"]
+    controller = GumiController(scenario, get_task("block_to_plate"), tmp_path / "gumi")
+    watching, went_limp = threading.Event(), threading.Event()
+
+    def watch():
+        while watching.is_set():
+            if not double.enabled:
+                went_limp.set()
+            time.sleep(0.002)
+    try:
+        controller.start()
+        first = controller.submit("step", units=parse_command("q")).result(timeout=60)
+        assert first["history"][0]["token"] == "MV_UP" and first["history"][0]["status"] == "ok"
+        assert double.enabled
+        watching.set()
+        watcher = threading.Thread(target=watch)
+        watcher.start()
+        second = controller.submit("new").result(timeout=60)
+        after = controller.submit("step", units=parse_command("e")).result(timeout=60)
+        watching.clear()
+        watcher.join()
+        assert second["episode"] != first["episode"] and after["history"][0]["token"] == "MV_DOWN"
+        assert not went_limp.is_set(), "the motors went off between two episodes"
+    finally:
+        watching.clear()
+        controller.stop()
+        assert wait_until(lambda: not double.enabled, 1.0)    # stopped: devices closed
+        double.close()
+    first_folder = json.loads((Path(first["episode"]) / "metadata.json").read_text())
+    assert first_folder["status"] == "interrupted" and first_folder["station"] == "hardware"

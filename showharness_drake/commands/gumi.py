@@ -78,6 +78,8 @@ def cmd_gumi(args) -> int:
         print(f"error: --rate must be positive, got {args.rate}", file=sys.stderr)
         return 2
     try:
+        if args.tokens and args.policy != "scripted":
+            raise ValueError(f"--tokens plays only with --policy scripted, not --policy {args.policy}")
         scenario_path = resolve_scenario(args.scenario)
         scenario = load_scenario(scenario_path)
         task = get_task(args.task)
@@ -92,7 +94,11 @@ def cmd_gumi(args) -> int:
         if scenario.is_hardware and not args.yes and not _confirmed_on_the_devices(scenario):
             say("the first motion was not confirmed; nothing moved")
             return 1
-        controller.start()
+        try:
+            controller.start()
+        except BaseException:   # Ctrl-C while a rig connects: its devices close first
+            controller.stop()
+            raise
     except (ConfigError, UnknownTaskError, ActionParseError, StationBuildError,
             PortContractError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)

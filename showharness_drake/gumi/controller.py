@@ -15,9 +15,10 @@ arm one decision each, and an arm with fewer units holds STILL meanwhile.
 On a hardware scenario the episode is a HardwareEpisode (the same calls):
 time runs at wall-clock pace, the arms hold their setpoints while the person
 thinks, and the views stay live meanwhile (refreshed every IDLE_REFRESH s
-from the cameras). Each episode connects, enables and opens the hands when
-it opens (the command confirms the first motion before the controller
-starts) and closes the devices when it ends."""
+from the cameras). The devices are connected once, when the controller
+starts (the command has confirmed the first motion), and closed when it
+stops; each episode enables the arms and opens the hands when it opens and
+holds every arm when it ends, so nothing goes limp between episodes."""
 
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ from pathlib import Path
 
 import cv2
 
+from showharness_drake import interrupts
 from showharness_drake.actions import parse_action
 from showharness_drake.agent.policy import Decision
 from showharness_drake.data.recorder import write_json_atomic
@@ -80,6 +82,7 @@ class GumiController:
         self._state: dict = {}
         self._jpegs: dict[str, bytes] = {}
         self._session = None
+        self._devices = None                 # a hardware rig's station, connected once
         self._policy: TakeoverPolicy | None = None
         self._rows: list[dict] = []
         self._used_folders: set[Path] = set()
@@ -103,8 +106,10 @@ class GumiController:
             raise self._start_error
 
     def stop(self, timeout: float = 30.0) -> None:
+        """Close the open episode (and a hardware rig's devices) and end the
+        thread; on hardware it waits for the devices however long it takes."""
         self._commands.put(_STOP)
-        self._thread.join(timeout)
+        self._thread.join(None if self.scenario.is_hardware else timeout)
 
     def subscribe(self, callback) -> None:
         """`callback()` runs on the sim thread after every publish."""
@@ -135,40 +140,59 @@ class GumiController:
     # -- the sim thread ----------------------------------------------------------------------
     def _run(self) -> None:
         try:
-            self._open(self.seed)
-        except BaseException as e:
-            self._start_error = e
+            try:
+                if self.scenario.is_hardware:
+                    self._connect_devices()
+                self._open(self.seed)
+            except BaseException as e:
+                self._start_error = e
+                self._ready.set()
+                return
             self._ready.set()
-            return
-        self._ready.set()
-        try:
-            while True:
-                busy = self._busy()
-                try:
-                    command = (self._commands.get_nowait() if busy else
-                               self._commands.get(timeout=IDLE_REFRESH if self.scenario.is_hardware
-                                                  else None))
-                except queue.Empty:
-                    command = None
-                if command is _STOP:
-                    return
-                if command is not None:
-                    self._handle(command)
-                elif not busy:
-                    self._publish()                 # idle on a hardware rig: its live views
-                else:
-                    try:
-                        self._slice()
-                    except Exception as e:      # the page says so; the folder keeps its steps
-                        self._error = (f"the episode stopped: {type(e).__name__}: {e}; "
-                                       "start a new episode")
-                        self._close()
-                        self._release_waiters()
-                        self._publish()
+            self._serve_commands()
         finally:
             self._close()
             for future in self._idle_waiters:
                 future.cancel()
+            self._close_devices()
+
+    def _serve_commands(self) -> None:
+        while True:
+            busy = self._busy()
+            try:
+                command = (self._commands.get_nowait() if busy else
+                           self._commands.get(timeout=IDLE_REFRESH if self._devices else None))
+            except queue.Empty:
+                command = None
+            if command is _STOP:
+                return
+            if command is not None:
+                self._handle(command)
+            elif not busy:
+                if self._session is not None and self._result is None:
+                    self._publish()                 # idle on a hardware rig: its live views
+            else:
+                try:
+                    self._slice()
+                except Exception as e:      # the page says so; the folder keeps its steps
+                    self._error = (f"the episode stopped: {type(e).__name__}: {e}; "
+                                   "start a new episode")
+                    self._close(e)
+                    self._release_waiters()
+                    self._publish()
+
+    def _connect_devices(self) -> None:
+        """A hardware rig's devices, connected once for every episode of this
+        session (the command confirmed the first motion before it started)."""
+        from showharness_drake.station.factory import make_station
+        self._devices = make_station(self.scenario)
+        self._devices.connect()
+
+    def _close_devices(self) -> None:
+        if self._devices is not None:
+            with interrupts.held():   # a second Ctrl-C waits until every device is closed
+                self._devices.close()
+            self._devices = None
 
     def _busy(self) -> bool:
         if self._session is None or self._result is not None:
@@ -310,7 +334,8 @@ class GumiController:
             from showharness_drake.hardware_episode import HardwareEpisode
             session = HardwareEpisode(self.scenario, self.task, self._policy, folder,
                                       scenario_path=self.scenario_path, seed=seed,
-                                      progress=self._on_step)
+                                      progress=self._on_step,
+                                      station=self._devices.over_the_same_devices())
             with contextlib.ExitStack() as on_failure:
                 on_failure.push(session.__exit__)      # a failed start closes the devices
                 session.open()
@@ -363,9 +388,11 @@ class GumiController:
                             "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         write_json_atomic(path, metadata)
 
-    def _close(self) -> None:
+    def _close(self, error: BaseException | None = None) -> None:
+        """Close the open episode: unfinished, as interrupted, or as failed with `error`."""
         if self._session is not None:
-            self._session.__exit__(None, None, None)   # unfinished: closed as interrupted
+            self._session.__exit__(type(error) if error else None, error,
+                                   error.__traceback__ if error else None)
             self._session = None
 
     # -- publishing --------------------------------------------------------------------------
@@ -405,7 +432,8 @@ class GumiController:
                 "done": any(row["token"] == "DONE" for row in rows)}
 
     def _publish(self) -> None:
-        jpegs = {}
+        # A view that has no new frame (a camera closed with its episode) keeps its last one.
+        jpegs = dict(self._jpegs)
         if self._session is not None:
             for view, rgb in self._session.frames().items():
                 ok, data = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),

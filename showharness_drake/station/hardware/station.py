@@ -148,6 +148,13 @@ class HardwareStation(LeafSystem):
         """The system exposing the port contract (this one), as SimStation.diagram."""
         return self
 
+    def over_the_same_devices(self) -> "HardwareStation":
+        """A new station system over these drivers, as they are (connected or
+        not): a system belongs to one diagram, and the next episode's harness
+        is a new diagram around the same devices."""
+        return HardwareStation(self.scenario, self.arm_drivers, self.camera_drivers,
+                               self.publish_period, self.control_plants)
+
     # -- lifecycle (the episode calls these; none moves an arm but enable's hold) ------
     def connect(self) -> None:
         """Open every device and wait for each camera's first frame; on a
