@@ -28,7 +28,7 @@ def main() -> None:
     parser.add_argument("--demos", type=int, default=30, help="oracle demonstrations (seeds 0..N-1)")
     parser.add_argument("--piper-demos", type=int, default=0,
                         help="also co-train on this many Piper demonstrations (diagrams/piper_sim.yaml)")
-    parser.add_argument("--trials", type=int, default=20, help="closed-loop trials on unseen seeds")
+    parser.add_argument("--trials", type=int, default=20, help="closed-loop trials on unseen seeds (0: train only)")
     parser.add_argument("--epochs", type=float, default=20)
     parser.add_argument("--hidden", type=int, default=128)
     parser.add_argument("--layers", type=int, default=4)
@@ -36,6 +36,11 @@ def main() -> None:
     parser.add_argument("--lora-rank", type=int, default=64)
     parser.add_argument("--learning-rate", type=float, default=2e-3)
     parser.add_argument("--history-length", type=int, default=5)
+    parser.add_argument("--vision-depth", type=int, default=1, help="vision tower layers")
+    parser.add_argument("--vision-hidden", type=int, default=32, help="vision tower width")
+    parser.add_argument("--patch-size", type=int, default=16,
+                        help="vision patch size in px (merged 2 x 2: a 128 px view at 16 gives "
+                             "16 tokens, at 8 gives 64)")
     parser.add_argument("--train-vision", action="store_true",
                         help="train the random vision tower and projector in full too")
     parser.add_argument("--work", default="runs/bench_ft_tiny", help="demos, checkpoint, run, episodes")
@@ -73,8 +78,13 @@ def main() -> None:
 
     units = BASE_ACTIONS + ("ROTATE_CCW", "ROTATE_CW")
     texts = [minimal_prompt(task.instruction, ["MV_FWD", "GRASP"], units)] * 20 + list(units)
-    checkpoint = write_tiny_checkpoint(work / "tiny", texts, hidden=args.hidden, layers=args.layers)
-    run = work / (f"run_h{args.hidden}_l{args.layers}_i{args.image_size}_e{args.epochs:g}"
+    # One folder per shape: a run's ft_config.json names its base checkpoint.
+    shape = (f"h{args.hidden}_l{args.layers}_vd{args.vision_depth}_vh{args.vision_hidden}"
+             f"_p{args.patch_size}")
+    checkpoint = write_tiny_checkpoint(work / f"tiny_{shape}", texts, hidden=args.hidden,
+                                       layers=args.layers, vision_depth=args.vision_depth,
+                                       vision_hidden=args.vision_hidden, patch_size=args.patch_size)
+    run = work / (f"run_{shape}_i{args.image_size}_e{args.epochs:g}"
                   f"_d{args.demos}p{args.piper_demos}{'_v' if args.train_vision else ''}")
     data = [str(work / "demos")] + ([str(work / "demos_piper")] if args.piper_demos else [])
     config = TrainConfig(model=str(checkpoint), data=data, out=str(run),
@@ -86,11 +96,17 @@ def main() -> None:
                          save_steps=10_000)
     result = train(config, resume=(run / "metrics.jsonl").exists())
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-    last = [r for r in rows if "token_accuracy" in r][-1]     # also for a finished, resumed run
+    evaluations = [r for r in rows if "token_accuracy" in r]   # also for a finished, resumed run
+    last = evaluations[-1]
+    print("held-out unit accuracy per epoch: " + ", ".join(
+        f"{r['epoch']:.0f}: {100 * r['unit_accuracy']:.1f} %" for r in evaluations))
     print(f"samples: {result.samples} train, {result.held_out} held out; training "
-          f"{result.seconds:.0f}s (this call) for {result.steps} steps; held-out token accuracy "
+          f"{result.seconds:.0f}s (this call) for {result.steps} steps "
+          f"({result.seconds / max(result.steps, 1):.2f} s per step); held-out token accuracy "
           f"{100 * last['token_accuracy']:.1f} %, unit accuracy "
           f"{100 * last['unit_accuracy']:.1f} %", flush=True)
+    if not args.trials:
+        return
 
     seeds = range(1000, 1000 + args.trials)          # never in the demonstrations
     for name, make in (("ft", lambda: FtPolicy(run, device="cpu")), ("random", lambda: RandomPolicy(0))):

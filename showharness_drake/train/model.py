@@ -184,11 +184,16 @@ def train_tokenizer(texts: list[str], vocab_size: int) -> PreTrainedTokenizerFas
 
 
 def write_tiny_checkpoint(folder: str | Path, texts: list[str], hidden: int = 64, layers: int = 4,
-                          vocab_size: int = 512, seed: int = 0) -> Path:
+                          vocab_size: int = 512, seed: int = 0, vision_depth: int = 1,
+                          vision_hidden: int = 32, patch_size: int = 16) -> Path:
     """A randomly initialised Qwen3.5 VLM (a full-attention layer after every
     three linear-attention ones, as in the real model), a tokenizer trained
-    on `texts` and a 16 px / 2 x 2 merge image processor, saved like a hub
-    checkpoint."""
+    on `texts` and an image processor with the vision tower's patch size and
+    a 2 x 2 merge, saved like a hub checkpoint. Each merged token covers
+    2 * patch_size pixels square: the defaults (one 32-wide layer, 16 px
+    patches) keep tests fast; smaller patches give more tokens per view."""
+    if vision_hidden % 16:
+        raise ValueError(f"vision_hidden must be a multiple of 16 (16-wide heads), got {vision_hidden}")
     folder = Path(folder)
     tokenizer = train_tokenizer(texts, vocab_size)
     ids = tokenizer.convert_tokens_to_ids
@@ -201,8 +206,9 @@ def write_tiny_checkpoint(folder: str | Path, texts: list[str], hidden: int = 64
                          linear_num_value_heads=4, max_position_embeddings=4096,
                          rope_parameters=_rope(head_dim), pad_token_id=ids("<|endoftext|>"),
                          eos_token_id=ids(END_OF_TURN)),
-        vision_config=dict(depth=1, hidden_size=32, intermediate_size=64, num_heads=2,
-                           patch_size=16, spatial_merge_size=2, temporal_patch_size=2,
+        vision_config=dict(depth=vision_depth, hidden_size=vision_hidden,
+                           intermediate_size=2 * vision_hidden, num_heads=vision_hidden // 16,
+                           patch_size=patch_size, spatial_merge_size=2, temporal_patch_size=2,
                            out_hidden_size=hidden, num_position_embeddings=256),
         image_token_id=ids(IMAGE_PAD), video_token_id=ids("<|video_pad|>"),
         vision_start_token_id=ids(VISION_START), vision_end_token_id=ids(VISION_END))
@@ -210,6 +216,6 @@ def write_tiny_checkpoint(folder: str | Path, texts: list[str], hidden: int = 64
     model = Qwen3_5ForConditionalGeneration(config)
     model.save_pretrained(folder)
     tokenizer.save_pretrained(folder)
-    Qwen2VLImageProcessorPil(patch_size=16, temporal_patch_size=2, merge_size=2,
+    Qwen2VLImageProcessorPil(patch_size=patch_size, temporal_patch_size=2, merge_size=2,
                              min_pixels=32 * 32, max_pixels=512 * 512).save_pretrained(folder)
     return folder
