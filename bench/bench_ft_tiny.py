@@ -14,6 +14,7 @@ success and mean steps.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import shutil
@@ -35,6 +36,7 @@ def main() -> None:
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--lora-rank", type=int, default=64)
     parser.add_argument("--learning-rate", type=float, default=2e-3)
+    parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--history-length", type=int, default=5)
     parser.add_argument("--vision-depth", type=int, default=1, help="vision tower layers")
     parser.add_argument("--vision-hidden", type=int, default=32, help="vision tower width")
@@ -43,6 +45,9 @@ def main() -> None:
                              "16 tokens, at 8 gives 64)")
     parser.add_argument("--train-vision", action="store_true",
                         help="train the random vision tower and projector in full too")
+    parser.add_argument("--dagger-seeds", type=int, default=0,
+                        help="then one DAgger round: the ft policy drives on this many training "
+                             "seeds, the oracle labels its states, a fresh model trains on both")
     parser.add_argument("--work", default="runs/bench_ft_tiny", help="demos, checkpoint, run, episodes")
     args = parser.parse_args()
 
@@ -56,6 +61,7 @@ def main() -> None:
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks import get_task
     from showharness_drake.train.config import TrainConfig
+    from showharness_drake.train.dagger import RelabellingPolicy
     from showharness_drake.train.loop import train
     from showharness_drake.train.model import write_tiny_checkpoint
     from showharness_drake.train.policy import FtPolicy
@@ -84,17 +90,52 @@ def main() -> None:
     checkpoint = write_tiny_checkpoint(work / f"tiny_{shape}", texts, hidden=args.hidden,
                                        layers=args.layers, vision_depth=args.vision_depth,
                                        vision_hidden=args.vision_hidden, patch_size=args.patch_size)
-    run = work / (f"run_{shape}_i{args.image_size}_e{args.epochs:g}"
+    run = work / (f"run_{shape}_i{args.image_size}_e{args.epochs:g}_lr{args.learning_rate:g}"
+                  f"_r{args.lora_rank}_b{args.batch_size}_hl{args.history_length}"
                   f"_d{args.demos}p{args.piper_demos}{'_v' if args.train_vision else ''}")
     data = [str(work / "demos")] + ([str(work / "demos_piper")] if args.piper_demos else [])
     config = TrainConfig(model=str(checkpoint), data=data, out=str(run),
-                         epochs=args.epochs, learning_rate=args.learning_rate, batch_size=8,
+                         epochs=args.epochs, learning_rate=args.learning_rate, batch_size=args.batch_size,
                          grad_accum=1, lora_rank=args.lora_rank, lora_alpha=args.lora_rank,
                          lora_dropout=0.0, image_size=args.image_size,
                          history_length=args.history_length, holdout_fraction=0.1,
                          modules_to_save=["lm_head", "embed_tokens"] + (["visual"] if args.train_vision else []),
                          save_steps=10_000)
-    result = train(config, resume=(run / "metrics.jsonl").exists())
+    report_training(train(config, resume=(run / "metrics.jsonl").exists()), run)
+    if not args.trials:
+        return
+    seeds = range(1000, 1000 + args.trials)          # never in the demonstrations
+    closed_loop("ft", lambda: FtPolicy(run, device="cpu"), run, scenario, task, seeds)
+    closed_loop("random", lambda: RandomPolicy(0), run, scenario, task, seeds)
+    if not args.dagger_seeds:
+        return
+
+    # DAgger, one round: the ft policy drives on the training seeds, the
+    # oracle labels every state it visits, and a fresh model trains on the
+    # demonstrations plus those labels.
+    labels = run / "dagger" / "labels.jsonl"
+    started = time.perf_counter()
+    if not labels.exists():
+        partial = labels.with_suffix(".partial")
+        partial.unlink(missing_ok=True)
+        visited = agreed = 0
+        for seed in range(args.dagger_seeds):
+            policy = RelabellingPolicy(FtPolicy(run, device="cpu"),
+                                       make_policy("oracle", scenario, task, seed),
+                                       partial, f"dagger_seed{seed:03d}")
+            run_episode(scenario, task, policy, seed, None)
+            visited, agreed = visited + policy.relabelled, agreed + policy.agreed
+        partial.rename(labels)
+        print(f"dagger: {visited} states relabelled on {args.dagger_seeds} training seeds, the ft "
+              f"policy agreed with the oracle on {100 * agreed / max(visited, 1):.1f} %, "
+              f"{time.perf_counter() - started:.0f}s", flush=True)
+    second = run.with_name(run.name + f"_dagger{args.dagger_seeds}")
+    config = dataclasses.replace(config, data=data + [str(labels)], out=str(second))
+    report_training(train(config, resume=(second / "metrics.jsonl").exists()), second)
+    closed_loop("ft+dagger", lambda: FtPolicy(second, device="cpu"), second, scenario, task, seeds)
+
+
+def report_training(result, run: Path) -> None:
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     evaluations = [r for r in rows if "token_accuracy" in r]   # also for a finished, resumed run
     last = evaluations[-1]
@@ -105,28 +146,26 @@ def main() -> None:
           f"({result.seconds / max(result.steps, 1):.2f} s per step); held-out token accuracy "
           f"{100 * last['token_accuracy']:.1f} %, unit accuracy "
           f"{100 * last['unit_accuracy']:.1f} %", flush=True)
-    if not args.trials:
-        return
 
-    seeds = range(1000, 1000 + args.trials)          # never in the demonstrations
-    for name, make in (("ft", lambda: FtPolicy(run, device="cpu")), ("random", lambda: RandomPolicy(0))):
-        successes, steps, decision = 0, [], []
-        started = time.perf_counter()
-        for seed in seeds:
-            policy = make()
-            folder = run / "episodes" / name / f"seed{seed}"
-            if (folder / "steps.jsonl").exists():
-                shutil.rmtree(folder)
-            outcome = run_episode(scenario, task, policy, seed, folder)
-            successes += outcome.success
-            steps.append(outcome.steps)
-            if name == "ft" and policy.stats()["mean_decision_s"]:
-                decision.append(policy.stats()["mean_decision_s"])
-        latency = f", {1000 * sum(decision) / len(decision):.0f} ms per decision" if decision else ""
-        print(f"{name}: closed-loop success {successes}/{args.trials} "
-              f"({100 * successes / args.trials:.0f} %), mean steps {sum(steps) / len(steps):.1f}"
-              f"{latency}, {time.perf_counter() - started:.0f}s", flush=True)
 
+def closed_loop(name: str, make, run: Path, scenario, task, seeds) -> None:
+    from showharness_drake.episode import run_episode
+    successes, steps, decision = 0, [], []
+    started = time.perf_counter()
+    for seed in seeds:
+        policy = make()
+        folder = run / "episodes" / name / f"seed{seed}"
+        if (folder / "steps.jsonl").exists():
+            shutil.rmtree(folder)
+        outcome = run_episode(scenario, task, policy, seed, folder)
+        successes += outcome.success
+        steps.append(outcome.steps)
+        if hasattr(policy, "stats") and policy.stats()["mean_decision_s"]:
+            decision.append(policy.stats()["mean_decision_s"])
+    latency = f", {1000 * sum(decision) / len(decision):.0f} ms per decision" if decision else ""
+    print(f"{name}: closed-loop success {successes}/{len(seeds)} "
+          f"({100 * successes / len(seeds):.0f} %), mean steps {sum(steps) / len(steps):.1f}"
+          f"{latency}, {time.perf_counter() - started:.0f}s", flush=True)
 
 if __name__ == "__main__":
     main()

@@ -74,6 +74,29 @@ def test_training_changes_only_the_lora_weights(demos, checkpoint, tmp_path, cap
     assert any(v.abs().sum() > 0 for k, v in lora.items() if "lora_B" in k)  # B starts at zero
 
 
+def test_the_tiny_vision_tower_takes_its_depth_width_and_patch_size(demos, tmp_path):
+    """Patches of 8 px give four times the 16 px default's tokens per view, and
+    the image processor cuts the patches the tower was built for."""
+    dataset = load_dataset([demos])
+    sample = dataset.samples[3]
+    tokens = {}
+    for patch in (16, 8):
+        folder = tiny_checkpoint(tmp_path / f"p{patch}", vision_depth=2, vision_hidden=64,
+                                 patch_size=patch)
+        vision = json.loads((folder / "config.json").read_text())["vision_config"]
+        assert (vision["depth"], vision["hidden_size"], vision["patch_size"]) == (2, 64, patch)
+        processor = load_processor(folder, 128)
+        encoded = encode_sample(processor, sample, dataset.actions)
+        tokens[patch] = int(encoded["mm_token_type_ids"].sum())
+        with torch.no_grad():
+            logits = load_base_model(folder).eval()(
+                **collate([encoded], processor.pad_token_id)).logits
+        assert torch.isfinite(logits).all()
+    assert tokens == {16: 2 * 16, 8: 2 * 64}              # two 128 px views
+    with pytest.raises(ValueError, match="vision_hidden"):
+        tiny_checkpoint(tmp_path / "odd", vision_hidden=40)
+
+
 def test_on_a_qwen3_5_2b_shaped_model_about_three_percent_is_trainable():
     with torch.device("meta"):
         model = Qwen3_5ForConditionalGeneration(qwen3_5_2b_config())

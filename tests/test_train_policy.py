@@ -63,6 +63,35 @@ def test_an_ft_policy_episode_runs_closed_loop_and_leaves_a_full_folder(scenario
     assert calls and all(c["decoding"] == "trie" and c["chosen"] in actions for c in calls)
 
 
+def test_relabelling_lets_the_ft_policy_drive_and_labels_each_state_with_the_oracle(
+        scenario, trained, tmp_path):
+    import dataclasses
+    from showharness_drake.train.dagger import RelabellingPolicy
+    from showharness_drake.train.policy import FtPolicy
+    from showharness_drake.train.samples import load_dataset
+    task = dataclasses.replace(get_task(TASK), max_steps=6)
+    labels = tmp_path / "dagger" / "labels.jsonl"
+    policy = RelabellingPolicy(FtPolicy(trained["run"], device="cpu"),
+                               make_policy("oracle", scenario, task, 0), labels, "seed000")
+    out = tmp_path / "episode"
+    result = run_episode(scenario, task, policy, 0, out)
+    rows = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    calls = [json.loads(line) for line in (out / "calls.jsonl").read_text().splitlines()]
+    dataset = load_dataset([labels])
+    assert len(dataset.samples) == policy.relabelled == result.steps == len(rows)
+    # From the same start the oracle's first label is its demonstration's first unit.
+    demo = [json.loads(line) for line in (trained["demos"] / "seed0" / "steps.jsonl").open()]
+    assert dataset.samples[0].answer == demo[0]["token"]
+    for sample, row, call in zip(dataset.samples, rows, calls):
+        # The learner's translations are executed; every other unit is the oracle's.
+        both_moves = call["chosen"].startswith("MV_") and sample.answer.startswith("MV_")
+        assert row["token"] == (call["chosen"] if both_moves else sample.answer)
+        assert all(p.is_file() for p in sample.images) and len(sample.images) == 2
+    executed = [r["token"] for r in rows]
+    assert [list(s.recent) for s in dataset.samples] == [executed[:i][::-1][:5] for i in range(len(rows))]
+    assert policy.agreed == sum(c["chosen"] == s.answer for c, s in zip(calls, dataset.samples))
+
+
 def test_train_subcommand_trains_and_merges_and_the_merged_model_scores_the_same(trained, tmp_path, capsys):
     out = tmp_path / "cli_run"
     config = tmp_path / "train.yaml"
