@@ -2,13 +2,20 @@
 demonstrations of block_to_plate in Drake, train a tiny randomly initialised
 Qwen3.5-architecture VLM on them (the same `train` as `showharness train`),
 then drive the robot closed loop with it on unseen seeds, next to the random
-policy. Prints samples, training time, held-out token accuracy, closed-loop
-success and mean steps.
+policy. Prints samples, training time, held-out token and unit accuracy,
+closed-loop success and mean steps; with --dagger-seeds, one DAgger round
+(the ft policy drives on training seeds, the oracle labels its states, a
+fresh model trains on both) and its closed loop.
 
-    # the two runs recorded in docs/finetune.md:
+    # runs 1-2 and 10-11 of docs/finetune.md (one core: taskset -c 0):
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 6 --hidden 64 --trials 10
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 6 --hidden 64 --trials 10 \
         --image-size 128 --train-vision
+    nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 8 --hidden 64 --layers 8 \
+        --image-size 128 --train-vision --trials 10 --dagger-seeds 10 --dagger-expert-share 0.5
+    # a pilot: wider vision tower, 64 tokens per 128 px view, training only
+    nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 4 --hidden 64 --image-size 128 \
+        --train-vision --vision-depth 2 --vision-hidden 64 --patch-size 8 --trials 0
 """
 
 from __future__ import annotations
@@ -48,6 +55,8 @@ def main() -> None:
     parser.add_argument("--dagger-seeds", type=int, default=0,
                         help="then one DAgger round: the ft policy drives on this many training "
                              "seeds, the oracle labels its states, a fresh model trains on both")
+    parser.add_argument("--dagger-expert-share", type=float, default=0.5,
+                        help="share of the DAgger round's translations the oracle executes (beta)")
     parser.add_argument("--work", default="runs/bench_ft_tiny", help="demos, checkpoint, run, episodes")
     args = parser.parse_args()
 
@@ -113,7 +122,7 @@ def main() -> None:
     # DAgger, one round: the ft policy drives on the training seeds, the
     # oracle labels every state it visits, and a fresh model trains on the
     # demonstrations plus those labels.
-    labels = run / "dagger" / "labels.jsonl"
+    labels = run / f"dagger_b{args.dagger_expert_share:g}" / "labels.jsonl"
     started = time.perf_counter()
     if not labels.exists():
         partial = labels.with_suffix(".partial")
@@ -122,14 +131,15 @@ def main() -> None:
         for seed in range(args.dagger_seeds):
             policy = RelabellingPolicy(FtPolicy(run, device="cpu"),
                                        make_policy("oracle", scenario, task, seed),
-                                       partial, f"dagger_seed{seed:03d}")
+                                       partial, f"dagger_seed{seed:03d}",
+                                       expert_share=args.dagger_expert_share, seed=seed)
             run_episode(scenario, task, policy, seed, None)
             visited, agreed = visited + policy.relabelled, agreed + policy.agreed
         partial.rename(labels)
         print(f"dagger: {visited} states relabelled on {args.dagger_seeds} training seeds, the ft "
               f"policy agreed with the oracle on {100 * agreed / max(visited, 1):.1f} %, "
               f"{time.perf_counter() - started:.0f}s", flush=True)
-    second = run.with_name(run.name + f"_dagger{args.dagger_seeds}")
+    second = run.with_name(run.name + f"_dagger{args.dagger_seeds}_b{args.dagger_expert_share:g}")
     config = dataclasses.replace(config, data=data + [str(labels)], out=str(second))
     report_training(train(config, resume=(second / "metrics.jsonl").exists()), second)
     closed_loop("ft+dagger", lambda: FtPolicy(second, device="cpu"), second, scenario, task, seeds)

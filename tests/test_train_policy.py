@@ -91,6 +91,16 @@ def test_relabelling_lets_the_ft_policy_drive_and_labels_each_state_with_the_ora
     assert [list(s.recent) for s in dataset.samples] == [executed[:i][::-1][:5] for i in range(len(rows))]
     assert policy.agreed == sum(c["chosen"] == s.answer for c, s in zip(calls, dataset.samples))
 
+    # DAgger's beta = 1: every unit goes the oracle's way, as in its demonstration.
+    expert = RelabellingPolicy(FtPolicy(trained["run"], device="cpu"),
+                               make_policy("oracle", scenario, task, 0),
+                               tmp_path / "all_expert" / "labels.jsonl", "seed000", expert_share=1.0)
+    run_episode(scenario, task, expert, 0, tmp_path / "expert_episode")
+    executed = [json.loads(line)["token"] for line in (tmp_path / "expert_episode" / "steps.jsonl").open()]
+    assert executed == [r["token"] for r in demo[:len(executed)]]
+    with pytest.raises(ValueError, match="expert_share"):
+        RelabellingPolicy(expert.learner, expert.expert, labels, "x", expert_share=1.5)
+
 
 def test_train_subcommand_trains_and_merges_and_the_merged_model_scores_the_same(trained, tmp_path, capsys):
     out = tmp_path / "cli_run"

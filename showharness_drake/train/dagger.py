@@ -6,13 +6,16 @@ mistakes rather than only from the demonstrations' states.
 
 The oracle tracks its own phase (approach, grasping, carry, released): that
 stays true only while its gripper, turn and DONE units are the ones executed,
-so the learner's translations are executed and every other unit goes the
-oracle's way.
+so those always go the oracle's way. Translations go the learner's way,
+except for a share (`expert_share`, DAgger's beta) drawn at random that goes
+the oracle's: a learner that only ever moves down would otherwise sit on the
+table for the rest of the episode, and every label would be the same MV_UP.
 """
 
 from __future__ import annotations
 
 import json
+import random
 from pathlib import Path
 
 import cv2
@@ -26,10 +29,14 @@ class RelabellingPolicy:
     name = "ft+oracle"
     privileged = True            # the oracle plans from simulator ground truth
 
-    def __init__(self, learner, expert, labels: Path, episode: str):
+    def __init__(self, learner, expert, labels: Path, episode: str, expert_share: float = 0.0,
+                 seed: int = 0):
         """`labels`: the JSONL file rows are appended to; the views go to
         labels' folder / `episode` / STEP_VIEW.png."""
+        if not 0 <= expert_share <= 1:
+            raise ValueError(f"expert_share must be in [0, 1], got {expert_share}")
         self.learner, self.expert = learner, expert
+        self.expert_share, self._rng = expert_share, random.Random(seed)
         self.labels, self.episode = Path(labels), episode
         self.frames = self.labels.parent / episode
         self.actions = tuple(learner.actions)
@@ -49,7 +56,8 @@ class RelabellingPolicy:
         self._write(observation, expert.actions[0].token)
         self.relabelled += 1
         self.agreed += own.actions[0].token == expert.actions[0].token
-        if own.actions[0].is_move and expert.actions[0].is_move:
+        learner_moves = self._rng.random() >= self.expert_share
+        if own.actions[0].is_move and expert.actions[0].is_move and learner_moves:
             return own
         return expert
 
