@@ -10,6 +10,7 @@ semantic unit per decision from P_min, and drive the robot with it.
     scoring.py   exact scoring of every allowed unit (the policy's decoder)
     policy.py    the `ft` policy
     merge.py     fold the adapter into the weights (the safe way to serve it)
+    dagger.py    DAgger-style relabelling: the ft policy drives, the oracle labels
 
 Everything that needs torch lives behind `require_ft()`: torch, transformers
 and peft come with the optional extra `.[ft]`.
