@@ -57,6 +57,9 @@ def main() -> None:
                              "seeds, the oracle labels its states, a fresh model trains on both")
     parser.add_argument("--dagger-expert-share", type=float, default=0.5,
                         help="share of the DAgger round's translations the oracle executes (beta)")
+    parser.add_argument("--dagger-learning-rate", type=float, default=0,
+                        help="the DAgger round's lr (0: --learning-rate)")
+    parser.add_argument("--dagger-epochs", type=float, default=0, help="the DAgger round's epochs (0: --epochs)")
     parser.add_argument("--work", default="runs/bench_ft_tiny", help="demos, checkpoint, run, episodes")
     args = parser.parse_args()
 
@@ -139,8 +142,11 @@ def main() -> None:
         print(f"dagger: {visited} states relabelled on {args.dagger_seeds} training seeds, the ft "
               f"policy agreed with the oracle on {100 * agreed / max(visited, 1):.1f} %, "
               f"{time.perf_counter() - started:.0f}s", flush=True)
-    second = run.with_name(run.name + f"_dagger{args.dagger_seeds}_b{args.dagger_expert_share:g}")
-    config = dataclasses.replace(config, data=data + [str(labels)], out=str(second))
+    rate, epochs = args.dagger_learning_rate or args.learning_rate, args.dagger_epochs or args.epochs
+    second = run.with_name(run.name + f"_dagger{args.dagger_seeds}_b{args.dagger_expert_share:g}"
+                           + (f"_lr{rate:g}_e{epochs:g}" if (rate, epochs) != (args.learning_rate, args.epochs) else ""))
+    config = dataclasses.replace(config, data=data + [str(labels)], out=str(second),
+                                 learning_rate=rate, epochs=epochs)
     report_training(train(config, resume=(second / "metrics.jsonl").exists()), second)
     closed_loop("ft+dagger", lambda: FtPolicy(second, device="cpu"), second, scenario, task, seeds)
 
