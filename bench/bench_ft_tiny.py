@@ -7,7 +7,8 @@ closed-loop success and mean steps; with --dagger-seeds, one DAgger round
 (the ft policy drives on training seeds, the oracle labels its states, a
 fresh model trains on both) and its closed loop.
 
-    # runs 1-2 and 10-11 of docs/finetune.md (one core: taskset -c 0):
+    # runs 1-2 and 10-11 of docs/finetune.md (one core: taskset -c 0); run 12 adds
+    # --dagger-learning-rate 1e-3 --dagger-epochs 6 to the third:
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 6 --hidden 64 --trials 10
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 6 --hidden 64 --trials 10 \
         --image-size 128 --train-vision
