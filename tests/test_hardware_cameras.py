@@ -8,6 +8,7 @@ import time
 import cv2
 import numpy as np
 import pytest
+from process_stall import hold_the_gil
 from pydrake.systems.sensors import CameraConfig
 
 from showharness_drake.config_errors import ConfigError
@@ -163,6 +164,21 @@ def test_a_looping_folder_keeps_delivering_past_the_timeout(tmp_path, started):
         time.sleep(0.01)
     assert set(seen) == {0, 1}
     assert seen.index(1) < len(seen) - 1 - seen[::-1].index(0)     # back to 0 after 1
+
+
+def test_a_stalled_process_is_not_taken_for_a_stalled_camera(tmp_path, started):
+    """This process could not run for longer than the timeout while the camera
+    went on capturing: latest() gives the capture thread its chance first."""
+    written = random_frames(2, 4, 4, seed=5)
+    for i, rgb in enumerate(written):
+        write_png(tmp_path / f"{i}.png", rgb)
+    driver = started(ImageFolder(camera(4, 4), ImageFolderCamera(
+        folder=str(tmp_path), fps=20, loop=True, timeout=0.3)))
+    for _ in range(3):
+        hold_the_gil(0.6)
+        frame, stamp = driver.latest_stamped()
+        assert indices_in([frame], written)[0] in (0, 1)
+        assert time.monotonic() - stamp < 0.3
 
 
 # -- a frozen camera ---------------------------------------------------------------------------

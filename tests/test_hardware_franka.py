@@ -22,6 +22,7 @@ from pydrake.math import RigidTransform
 pytest.importorskip("franky")
 pytest.importorskip("franky_sim")
 
+from process_stall import hold_the_gil  # noqa: E402
 from franky_sim_helpers import (  # noqa: E402,F401 (sim: the server fixture)
     FRANKY_SIM_SCENARIO, free_loopback, franky_sim, franky_sim_scenario, sim,
     write_franky_sim_scenario)
@@ -68,6 +69,19 @@ def _reading(scenario):
     driver = _driver(scenario)
     try:
         return driver.read()
+    finally:
+        driver.close()
+
+
+def test_a_stalled_process_is_not_taken_for_a_lost_connection(scenario):
+    """This process could not run for 0.8 s (over the 0.5 s limit) while the
+    robot went on sending: read() waits for the arm loop's judgement."""
+    driver = _driver(scenario)
+    try:
+        q = driver.read().q
+        for _ in range(3):
+            hold_the_gil(0.8)
+            assert np.allclose(driver.read().q, q, atol=1e-4)
     finally:
         driver.close()
 

@@ -18,6 +18,7 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
 from franky_sim_helpers import write_frames
+from process_stall import hold_the_gil
 from piper_can_double import ENABLE, JOINT_LIMITS_DEG, PiperCanDouble, flange_pose
 from showharness_drake import cli
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode
@@ -242,6 +243,22 @@ def test_dropped_feedback_is_a_fault_and_the_stream_holds(rig_factory):
     time.sleep(0.1)
     driver.hold()
     assert wait_until(lambda: not _faulted(driver), 1.0)
+
+
+def test_a_stalled_process_is_not_taken_for_lost_feedback(rig_factory):
+    """The double kept nothing from being sent; this process could not listen
+    for 0.8 s (longer than the 0.5 s limit): neither read() nor the stream
+    thread may call that a lost link, and the arm goes on tracking."""
+    rig = rig_factory()
+    driver = rig.drivers["piper"]
+    X = driver.read().X_WT
+    for _ in range(3):
+        hold_the_gil(0.8)
+        assert driver.read().X_WT.IsNearlyEqualTo(X, 1e-3)
+    time.sleep(0.1)
+    assert not _faulted(driver)
+    driver.command_pose(moved(X, (0.0, 0.0, 0.01)))
+    assert settle(driver, moved(X, (0.0, 0.0, 0.01)))
 
 
 @pytest.mark.parametrize("inject, words", [("press_estop", "emergency stop"),

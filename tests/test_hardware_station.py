@@ -15,7 +15,7 @@ from franky_sim_helpers import FRANKY_SIM_SCENARIO
 from showharness_drake.scenario import load_scenario
 from showharness_drake.station import ports
 from showharness_drake.station.hardware.drivers import (
-    ArmDriver, ArmState, CameraDriver, DriverFault, SetpointRefused)
+    ArmDriver, ArmState, CameraDriver, DriverFault, FeedbackWatch, SetpointRefused)
 from showharness_drake.station.hardware.station import HardwareStation
 
 
@@ -131,3 +131,22 @@ def test_a_driver_fault_holds_the_arms_and_stops_the_loop_with_its_message():
     simulator.AdvanceTo(1.0)                       # returns at the fault
     assert station.fault(context) == "arm: lost the robot"
     assert context.get_time() < 0.1 and arm.holds == 1
+
+
+def test_the_feedback_watch_leaves_out_a_stall_but_still_finds_a_starved_lost_link():
+    watch = FeedbackWatch(stall=0.05)
+    watch.heard(0.0)
+    t = 0.0
+    for _ in range(40):                   # silent at 200 Hz: over the limit after 0.5 s
+        t += 0.005
+        silence = watch.silence(t)
+    assert 0.19 < silence < 0.21
+    watch.heard(t)
+    assert watch.silence(t + 2.0) == pytest.approx(0.05)      # a 2 s stall counts 0.05 s
+    t += 2.0
+    ticks = 0
+    while watch.silence(t) <= 0.5:        # starved: a tick every 0.2 s, nothing heard
+        t += 0.2
+        ticks += 1
+    assert ticks == 10                    # 0.05 s a tick: found, later but found
+

@@ -86,6 +86,7 @@ class _CaptureCamera(CameraDriver):
         self._size = (camera.width, camera.height)
         self._device = f"camera {camera.name}"
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)     # a new frame, or an error
         self._frame: np.ndarray | None = None
         self._stamp = 0.0               # time.monotonic() when self._frame arrived
         self._error: BaseException | None = None
@@ -124,12 +125,14 @@ class _CaptureCamera(CameraDriver):
                 frame.setflags(write=False)     # shared with every caller of latest()
                 with self._lock:
                     self._frame, self._stamp = frame, time.monotonic()
+                    self._arrived.notify_all()
                 self._first.set()
                 if self._stop.is_set():
                     break
         except BaseException as e:      # reported by latest(); the thread must not die silently
             with self._lock:
                 self._error = e
+                self._arrived.notify_all()
         finally:
             try:
                 self._release()
@@ -141,7 +144,15 @@ class _CaptureCamera(CameraDriver):
 
     def latest_stamped(self) -> tuple[np.ndarray, float]:
         """latest() and the time.monotonic() at which that frame arrived."""
+        timeout = self.config.timeout
         with self._lock:
+            asked = time.monotonic()
+            capturing = self._thread is not None and self._thread.is_alive()
+            if self._frame is not None and asked - self._stamp > timeout and capturing:
+                # Old by this thread's clock, which may itself have been held (the GIL, a
+                # busy process): the capture thread gets one more timeout to deliver.
+                self._arrived.wait_for(lambda: self._stamp >= asked or self._error is not None,
+                                       timeout)
             frame, stamp, error, ended = self._frame, self._stamp, self._error, self._ended
         if error is not None:
             if isinstance(error, DriverFault):
@@ -150,10 +161,10 @@ class _CaptureCamera(CameraDriver):
         if frame is None:
             raise DriverFault(self._device, "not started")
         age = time.monotonic() - stamp
-        if age > self.config.timeout:
+        if age > timeout:
             why = f"; {ended}" if ended else ""
             raise CameraStalled(self._device, f"no new frame for {age:.2f} s "
-                                              f"(timeout {self.config.timeout:g} s){why}")
+                                              f"(timeout {timeout:g} s){why}")
         return frame, stamp
 
     def close(self) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import threading
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -46,6 +47,55 @@ class ArmState:
     X_WT: RigidTransform            # tool (tcp_frame) pose in the world
     gripper_width: float            # m between the fingers
     wrench: np.ndarray              # [torque; force] at the tool in the world; zeros if unknown
+
+
+class FeedbackWatch:
+    """How long a device has been silent, judged by the driver's I/O thread
+    on a clock that leaves out the time this process stood still.
+
+    Every Python thread of the process stops while the OS parks it or a long
+    native call holds the GIL: the device goes on sending, but the thread that
+    takes its frames in cannot run either. Without this, the I/O thread's first
+    tick after such a stall would see the last frame as old and call a
+    healthy link lost. A gap between ticks longer than `stall` counts only
+    `stall` towards the silence, so a link that is really lost is still found
+    (a little later) when the process is starved tick after tick."""
+
+    def __init__(self, stall: float = 0.05):
+        self.stall = stall
+        self._ticked = threading.Condition()
+        self._last_tick: float | None = None     # the I/O thread's alone
+        self._silence = 0.0
+        self._done: float | None = None          # the last finished tick, under _ticked
+
+    def heard(self, now: float) -> None:
+        """Fresh feedback arrived at `now` (the I/O thread's tick)."""
+        self._advance(now)
+        self._silence = 0.0
+
+    def silence(self, now: float) -> float:
+        """Nothing new at this tick: the seconds of silence so far."""
+        self._advance(now)
+        return self._silence
+
+    def _advance(self, now: float) -> None:
+        if self._last_tick is not None:
+            self._silence += min(max(0.0, now - self._last_tick), self.stall)
+        self._last_tick = now
+
+    def tick_done(self, now: float) -> None:
+        """The I/O thread finished the tick it began at `now`: whatever it
+        found (a fault included) is published."""
+        with self._ticked:
+            self._done = now
+            self._ticked.notify_all()
+
+    def wait_for_a_tick(self, after: float, timeout: float) -> bool:
+        """For another thread (read()): block until the I/O thread finishes a
+        tick begun at or after `after`; False when none did within `timeout`."""
+        with self._ticked:
+            return self._ticked.wait_for(
+                lambda: self._done is not None and self._done >= after, timeout)
 
 
 class ArmDriver(abc.ABC):

@@ -39,7 +39,7 @@ from showharness_drake.scenario import ArmConfig, Scenario
 from showharness_drake.station.hardware import safety
 from showharness_drake.station.hardware.config import FrankyDriver
 from showharness_drake.station.hardware.drivers import (
-    ArmDriver, ArmState, DriverFault, SetpointRefused)
+    ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)
 
 log = logging.getLogger(__name__)
 
@@ -132,7 +132,9 @@ class FrankaArm(ArmDriver):
         # is fixed to the same flange, so one constant transform relates them.
         self.X_T_EE = self._tool_pose(q).inverse() @ self.X_WO @ X_OEE
         self._state = self._reading(state, width, time.monotonic())
-        self._last_robot_time, self._last_fresh = state.time.to_msec(), time.monotonic()
+        self._last_robot_time = state.time.to_msec()
+        self._watch = FeedbackWatch()
+        self._watch.heard(time.monotonic())
         self._hand_width = width
         self._stop.clear()
         self._threads = [threading.Thread(target=loop, name=f"franky {self._arm.name} {part}", daemon=True)
@@ -153,11 +155,19 @@ class FrankaArm(ArmDriver):
             state = self._state
         if state is None:
             raise DriverFault(self.device, "read() before connect()")
-        age = time.monotonic() - state.stamp
-        if age > self._limits.state_timeout:
-            raise DriverFault(self.device, f"no robot state for {age:.2f} s (limit "
-                                           f"{self._limits.state_timeout:g} s): the connection to the "
-                                           "robot is lost (robot off, cable, network?)")
+        now = time.monotonic()
+        if now - state.stamp > self._limits.state_timeout:
+            # Old by this thread's clock, which may itself have been held (the GIL, a
+            # busy process): the arm loop, which sees every state, judges at its next tick.
+            if not self._watch.wait_for_a_tick(now, self._limits.state_timeout):
+                # The loop waits inside franky for a state that does not come.
+                age = time.monotonic() - state.stamp
+                raise DriverFault(self.device, f"no robot state for {age:.2f} s (limit "
+                                               f"{self._limits.state_timeout:g} s): the connection to the "
+                                               "robot is lost (robot off, cable, network?)")
+            self._raise_fault()
+            with self._lock:
+                state = self._state
         return state
 
     def command_pose(self, X_WT: RigidTransform) -> None:
@@ -266,10 +276,11 @@ class FrankaArm(ArmDriver):
                 state = self._robot.state
                 now = time.monotonic()
                 if state.time.to_msec() != self._last_robot_time:
-                    self._last_robot_time, self._last_fresh = state.time.to_msec(), now
-                elif now - self._last_fresh > self._limits.state_timeout:
+                    self._last_robot_time = state.time.to_msec()
+                    self._watch.heard(now)
+                elif (silence := self._watch.silence(now)) > self._limits.state_timeout:
                     raise DriverFault(self.device, f"the robot state stopped advancing "
-                                                   f"{now - self._last_fresh:.2f} s ago: the connection "
+                                                   f"{silence:.2f} s ago: the connection "
                                                    "is lost (robot off, cable, network?)")
                 reading = self._reading(state, self._hand_width, now)
                 with self._lock:
@@ -298,7 +309,9 @@ class FrankaArm(ArmDriver):
                         self._recover(e)
             except Exception as e:
                 self._fail(e)
+                self._watch.tick_done(time.monotonic())
                 break
+            self._watch.tick_done(now)
             time.sleep(max(0.0, self.io_period - (time.perf_counter() - start)))
 
     def _hand_loop(self) -> None:

@@ -32,7 +32,8 @@ from pydrake.math import RigidTransform
 
 from showharness_drake.station.hardware import safety
 from showharness_drake.station.hardware.config import PiperCanDriver
-from showharness_drake.station.hardware.drivers import ArmDriver, ArmState, DriverFault, SetpointRefused
+from showharness_drake.station.hardware.drivers import (
+    ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)
 from showharness_drake.station.reach import ReachabilityCheck
 from showharness_drake.station.sim_station import make_control_plant
 
@@ -111,6 +112,7 @@ class PiperArm(ArmDriver):
         self._thread: threading.Thread | None = None
         self._state: ArmState | None = None
         self._joint_stamp = 0.0          # the SDK's stamp of the newest joint feedback
+        self._watch = FeedbackWatch()
         self._joint_history: collections.deque = collections.deque()   # (stamp, q) for velocities
         self._q_cmd: np.ndarray | None = None    # the target streamed now
         self._q_goal: np.ndarray | None = None   # where the stream is heading
@@ -159,6 +161,7 @@ class PiperArm(ArmDriver):
         deadline = time.monotonic() + FIRMWARE_WAIT
         while not isinstance(sdk.GetPiperFirmwareVersion(), str) and time.monotonic() < deadline:
             time.sleep(0.01)
+        self._watch = FeedbackWatch()
         self._poll_feedback(time.monotonic())
         with self._lock:
             self._q_cmd = self._state.q.copy()
@@ -231,16 +234,25 @@ class PiperArm(ArmDriver):
         return [i + 1 for i, on in enumerate(self._sdk.GetArmEnableStatus()) if not on]
 
     def read(self) -> ArmState:
+        state = self._published_state()
+        now = time.monotonic()
+        if now - state.stamp > self._limits.state_timeout:
+            # Old by this thread's clock, which may itself have been held (the GIL, a
+            # busy process): the stream thread, which sees every frame, judges at its next tick.
+            if not self._watch.wait_for_a_tick(now, self._limits.state_timeout):
+                raise DriverFault(self.device, f"the stream thread has not run for "
+                                               f"{now - state.stamp:.2f} s (limit "
+                                               f"{self._limits.state_timeout:g} s)")
+            state = self._published_state()
+        return state
+
+    def _published_state(self) -> ArmState:
         with self._lock:
             if self._fault is not None:
                 raise self._fault
             state = self._state
         if state is None:
             raise DriverFault(self.device, "not connected")
-        age = time.monotonic() - state.stamp
-        if age > self._limits.state_timeout:
-            raise DriverFault(self.device, f"no joint feedback for {age:.2f} s "
-                                           f"(limit {self._limits.state_timeout:g} s)", recoverable=True)
         return state
 
     def command_pose(self, X_WT) -> None:
@@ -341,6 +353,7 @@ class PiperArm(ArmDriver):
             self.stream_ticks.append(now)
             self._poll_feedback(now)
             self._send_targets()
+            self._watch.tick_done(now)
             next_time += self._period
             delay = next_time - time.monotonic()
             if delay > 0:
@@ -363,10 +376,11 @@ class PiperArm(ArmDriver):
             state = ArmState(stamp=now, q=q, v=v, X_WT=self._kinematics.tool_pose(q),
                              gripper_width=width, wrench=np.zeros(6))
             self._joint_stamp = stamp
+            self._watch.heard(now)
             with self._lock:
                 self._state = state
-        elif self._state is not None and now - self._state.stamp > self._limits.state_timeout:
-            fault = DriverFault(self.device, f"no joint feedback for {now - self._state.stamp:.2f} s "
+        elif self._state is not None and (silence := self._watch.silence(now)) > self._limits.state_timeout:
+            fault = DriverFault(self.device, f"no joint feedback for {silence:.2f} s "
                                              f"(limit {self._limits.state_timeout:g} s)",
                                 recoverable=True)
         if fault is None and self._enabled:
