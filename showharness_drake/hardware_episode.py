@@ -241,6 +241,11 @@ class HardwareEpisode:
                 due = time.perf_counter()
         return context.get_time() >= self.horizon - 1e-9
 
+    def check_while_paused(self) -> bool:
+        """While the policy has no decision (nothing advances): True when a
+        device faulted, which ends the episode as a fault would mid-unit."""
+        return bool(self.station.check(self.context))
+
     def frames(self) -> dict[str, np.ndarray]:
         """What every camera sees now (RGB), straight from its driver: live
         also while the policy thinks. A camera that stalled is left out (the

@@ -597,3 +597,29 @@ def test_gumi_keeps_the_arm_enabled_from_one_episode_to_the_next(tmp_path):
         double.close()
     first_folder = json.loads((Path(first["episode"]) / "metadata.json").read_text())
     assert first_folder["status"] == "interrupted" and first_folder["station"] == "hardware"
+
+
+def test_gumi_ends_the_episode_on_a_fault_while_the_person_thinks(tmp_path):
+    """No unit runs while GUMI waits for a key, yet lost feedback then ends the
+    episode within a few idle refreshes, as a driver fault with the reason."""
+    from showharness_drake.gumi.controller import GumiController
+    from showharness_drake.gumi.keys import parse_command
+
+    _, scenario, doubles = _on_doubles("piper_hardware", tmp_path)
+    double = doubles["piper"]
+    controller = GumiController(scenario, get_task("block_to_plate"), tmp_path / "gumi")
+    try:
+        controller.start()
+        first = controller.submit("step", units=parse_command("q")).result(timeout=60)
+        assert first["history"][0]["status"] == "ok" and first["running"]
+        double.stop_feedback()
+        assert wait_until(lambda: not controller.snapshot()[0]["running"], 3.0)
+        state = controller.snapshot()[0]
+        assert state["outcome"]["reason"] == END_DRIVER_FAULT
+        assert "no joint feedback" in state["outcome"]["detail"]
+        assert len(state["history"]) == 1                   # nothing else was executed
+    finally:
+        controller.stop()
+        double.close()
+    metadata = json.loads((Path(first["episode"]) / "metadata.json").read_text())
+    assert metadata["status"] == END_DRIVER_FAULT and metadata["steps_recorded"] == 1

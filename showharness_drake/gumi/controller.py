@@ -15,7 +15,8 @@ arm one decision each, and an arm with fewer units holds STILL meanwhile.
 On a hardware scenario the episode is a HardwareEpisode (the same calls):
 time runs at wall-clock pace, the arms hold their setpoints while the person
 thinks, and the views stay live meanwhile (refreshed every IDLE_REFRESH s
-from the cameras). The devices are connected once, when the controller
+from the cameras, when the devices are also checked: a fault while the
+person thinks ends the episode then). The devices are connected once, when the controller
 starts (the command has confirmed the first motion), and closed when it
 stops; each episode enables the arms and opens the hands when it opens and
 holds every arm when it ends, so nothing goes limp between episodes."""
@@ -170,7 +171,11 @@ class GumiController:
                 self._handle(command)
             elif not busy:
                 if self._session is not None and self._result is None:
-                    self._publish()                 # idle on a hardware rig: its live views
+                    # Idle on a hardware rig: a fault now (lost feedback, a
+                    # reflex) ends the episode at once, not at the next key.
+                    if self._devices is not None and self._session.check_while_paused():
+                        self._end()
+                    self._publish()                 # and its live views
             else:
                 try:
                     self._slice()

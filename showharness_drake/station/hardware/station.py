@@ -258,6 +258,28 @@ class HardwareStation(LeafSystem):
         context.SetAbstractState(self._state, dataclasses.replace(
             current, arms=arms, images={c: _rgba(f) for c, f in frames.items()}))
 
+    def check(self, root_context) -> str:
+        """Read every device now, between periodic updates (a paused episode:
+        GUMI waiting for a key): "" when all are well, else the fault, which
+        holds every arm and stops the station as its periodic update would."""
+        context = self.GetMyMutableContextFromRoot(root_context)
+        current = self._get(context)
+        if current.fault:
+            return current.fault
+        try:
+            self.readings()
+        except DriverFault as e:
+            current = dataclasses.replace(current, fault=self._hold_on(e))
+            context.SetAbstractState(self._state, current)
+        return current.fault
+
+    def _hold_on(self, fault: DriverFault) -> str:
+        """Hold every arm after `fault`: the fault's message, with any arm that could not hold."""
+        problems = self.hold()
+        message = str(fault) + (f" (and could not hold: {'; '.join(problems)})" if problems else "")
+        log.error("driver fault: %s", message)
+        return message
+
     # -- what the episode reads --------------------------------------------------------
     def _get(self, context) -> _Latched:
         return context.get_abstract_state(self._state).get_value()
@@ -298,9 +320,7 @@ class HardwareStation(LeafSystem):
                     _accepted(driver.command_gripper, width, t, name, refusals)
             images = {name: _rgba(self.camera_drivers[name].latest()) for name in self.camera_names}
         except DriverFault as e:
-            problems = self.hold()
-            message = str(e) + (f" (and could not hold: {'; '.join(problems)})" if problems else "")
-            log.error("driver fault: %s", message)
+            message = self._hold_on(e)
             state.get_mutable_abstract_state(self._state).set_value(
                 dataclasses.replace(current, refusals=tuple(refusals), fault=message))
             return EventStatus.ReachedTermination(self, f"driver fault: {message}")
