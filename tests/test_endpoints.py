@@ -177,3 +177,25 @@ def test_the_cache_written_by_two_processes_at_once_stays_readable(tmp_path):
         entry = json.loads(path.read_text())
         assert entry["key"] == path.stem and cache.get(path.stem) is not None
     assert not list(folder.glob(".*.tmp"))       # no temporary file left behind
+
+
+def test_the_cluster_ledger_leases_slots_and_takes_back_a_dead_holders():
+    """The Ray engine's ledger (its actor runs this class): `cap` slots per
+    endpoint, given back at the end of a call or one lease after its holder
+    stopped renewing."""
+    from showharness_drake.agent.backends.cluster_slots import SlotLedger
+    now = [0.0]
+    ledger = SlotLedger(clock=lambda: now[0])
+    url = "http://a:8000/v1"
+    assert [ledger.acquire(url, 2, h, 10.0) for h in ("n1:1", "n2:7", "n3:9")] == [0, 1, None]
+    assert ledger.acquire("http://b:8000/v1", 2, "n3:9", 10.0) == 0      # each endpoint its own
+    ledger.release(url, 1, "n3:9")                                       # not its slot: no effect
+    assert ledger.in_use(url) == 2
+    ledger.release(url, 1, "n2:7")
+    assert ledger.acquire(url, 2, "n3:9", 10.0) == 1
+    now[0] = 8.0
+    assert ledger.renew(url, [0], "n1:1", 10.0) == []                    # n1 renews; n3 does not
+    now[0] = 12.0                                                        # n3 died: its lease ran out
+    assert ledger.in_use(url) == 1 and ledger.acquire(url, 2, "n4:2", 10.0) == 1
+    assert ledger.renew(url, [1], "n3:9", 10.0) == [1]                   # too late: it is n4's
+    assert ledger.acquire(url, 2, "n5:5", 10.0) is None

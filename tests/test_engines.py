@@ -182,6 +182,76 @@ def test_dataset_collect_on_ray(cluster, tmp_path, capsys):
     assert (invocation["engine"], invocation["episode_transfer"]) == ("ray", "archive")
 
 
+def test_the_endpoint_cap_holds_across_the_machines_of_a_ray_cluster(cluster, tmp_path):
+    """Two Ray tasks stand for two machines: each its own flock folder, so only
+    the run's ledger can hold them to one call at a time per endpoint."""
+    from fake_providers import FakeOpenAIServer
+    from test_endpoints import Gauge
+
+    from showharness_drake.agent.backends.cluster_slots import start_ledger
+
+    def a_machine(urls, slots, ledger, tag):
+        import threading
+        from showharness_drake.agent.backends import BackendProfile, ModelRequest, make_backend
+        from showharness_drake.agent.backends.cluster_slots import LEDGER_ENV
+        from showharness_drake.agent.backends.endpoints import SLOT_DIR_ENV
+        os.environ[SLOT_DIR_ENV], os.environ[LEDGER_ENV] = slots, ledger
+        profile = BackendProfile(provider="vllm", model="m", base_url=urls, max_concurrent_calls=1,
+                                 effort=None)
+
+        def work(i):
+            with make_backend(profile) as backend:
+                for k in range(3):
+                    backend.complete(ModelRequest(role="controller", prompt=f"{tag}{i}.{k}"))
+        threads = [threading.Thread(target=work, args=(i,)) for i in range(3)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        return tag
+
+    gauges = Gauge(), Gauge()
+    servers = [FakeOpenAIServer(g) for g in gauges]
+    name, ledger = start_ledger(ray)
+    try:
+        urls = ",".join(s.base_url for s in servers)
+        machine = ray.remote(num_cpus=1, max_retries=0)(a_machine)
+        refs = [machine.remote(urls, str(tmp_path / f"slots{n}"), name, f"m{n}-") for n in range(2)]
+        assert sorted(ray.get(refs, timeout=120)) == ["m0-", "m1-"]
+        assert sum(s.request_count for s in servers) == 18
+        assert [g.most for g in gauges] == [1, 1]      # six threads on two machines, one call each
+        assert all(ray.get(ledger.in_use.remote(s.base_url)) == 0 for s in servers)
+    finally:
+        ray.kill(ledger)
+        for s in servers:
+            s.close()
+
+
+def test_a_worker_killed_in_a_call_gives_its_slot_back_after_one_lease(cluster):
+    from showharness_drake.agent.backends.cluster_slots import start_ledger
+
+    def hold_then_die(ledger):
+        from showharness_drake.agent.backends.cluster_slots import LEASE_ENV, LEDGER_ENV, cluster_slots
+        os.environ[LEDGER_ENV], os.environ[LEASE_ENV] = ledger, "1.5"
+        slot = cluster_slots().try_slot("http://gpu1:8000/v1", 1)
+        assert slot is not None
+        time.sleep(2.0)                  # renewed past its first lease
+        os._exit(1)                      # killed in the middle of the call
+
+    name, ledger = start_ledger(ray)
+    try:
+        with pytest.raises(ray.exceptions.RayError):
+            ray.get(ray.remote(num_cpus=1, max_retries=0)(hold_then_die).remote(name), timeout=60)
+        died = time.monotonic()
+        assert ray.get(ledger.in_use.remote("http://gpu1:8000/v1")) == 1     # still leased
+        while ray.get(ledger.in_use.remote("http://gpu1:8000/v1")) and time.monotonic() < died + 5:
+            time.sleep(0.1)
+        assert ray.get(ledger.acquire.remote("http://gpu1:8000/v1", 1, "driver", 10.0)) == 0
+        assert time.monotonic() - died < 2.0
+    finally:
+        ray.kill(ledger)
+
+
 def test_ray_is_imported_only_for_the_ray_engine():
     code = """
 import sys

@@ -78,7 +78,8 @@ def add_engine_options(parser) -> None:
                             "every node shares")
     group.add_argument("--max-concurrent-model-calls", type=positive_int,
                        help="vlm policies: at most this many calls in flight per model endpoint "
-                            "from one machine (default: the profile's max_concurrent_calls)")
+                            "from this machine, or from the whole cluster with --engine ray (default: the "
+                            "profile's max_concurrent_calls)")
 
 
 def engine_from_args(args):

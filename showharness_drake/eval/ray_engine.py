@@ -10,6 +10,10 @@ task yields one result however often it ran, so a row is never written twice.
 Past the retries the trial gets an error row (error_kind worker_died), which
 --retry-errors runs again.
 
+A model endpoint's max_concurrent_calls holds across the whole cluster: the
+driver starts a ledger actor for the run (agent/backends/cluster_slots.py)
+and every trial takes its endpoint slots from it.
+
 Episode folders travel one of two ways (--episode-transfer):
 
     archive   the trial records into a temporary folder on its worker and
@@ -108,15 +112,19 @@ def _pack(folder: Path) -> bytes | None:
     return buffer.getvalue()
 
 
-def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cwd: str):
+def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cwd: str,
+                   ledger: str):
     """One trial on a Ray worker: ("row", row, archive or None) or, when a file of
     the record could not be written, ("write_error", path, reason) (a
     RecordingError does not survive pickling, and the run must stop on it).
     Relative paths of the run (a profile, a cache, a model) mean what they mean
-    in the driver's working folder `cwd`, where this node has it."""
+    in the driver's working folder `cwd`, where this node has it. `ledger`: the
+    run's endpoint-slot actor, which the model backends take their slots from."""
+    from showharness_drake.agent.backends.cluster_slots import LEDGER_ENV
     from showharness_drake.eval.runner import run_trial
     if os.path.isdir(cwd):
         os.chdir(cwd)
+    os.environ[LEDGER_ENV] = ledger
     try:
         scenarios = _scenarios(scenario)
         if transfer == "shared":
@@ -213,6 +221,7 @@ class RayEngine(Engine):
                 "episode_transfer": self.transfer}
 
     def run(self, jobs, workers, scenario_path, vlm_settings, out, on_row, tick):
+        from showharness_drake.agent.backends.cluster_slots import start_ledger
         ray = self._ray
         out = Path(out).resolve()          # the workers' working folder may be another
         shutil.rmtree(out / STAGING, ignore_errors=True)   # left by a run that was killed
@@ -221,12 +230,13 @@ class RayEngine(Engine):
         scenario = _portable_scenario(scenario_path)
         pending = list(reversed(jobs))
         inflight: dict = {}                # ObjectRef -> Job
+        ledger_name, ledger = start_ledger(ray)
         try:
             while pending or inflight:
                 while pending and len(inflight) < workers:
                     job = pending.pop()
                     inflight[task.remote(job, scenario, vlm_settings, str(out), self.transfer,
-                                         os.getcwd())] = job
+                                         os.getcwd(), ledger_name)] = job
                 ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S)
                 if ready:   # and any others done by now
                     ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=0)
@@ -238,6 +248,7 @@ class RayEngine(Engine):
             # interrupted; a resume reruns it. Cancelled tasks are not retried.
             for ref in inflight:
                 ray.cancel(ref)
+            ray.kill(ledger)
         shutil.rmtree(out / STAGING, ignore_errors=True)
 
     def _row(self, ref, job, out: Path) -> dict:

@@ -6,10 +6,10 @@ A profile's base_url may list several URLs separated by commas; every call
 from this process that has a free slot. The cap, max_concurrent_calls per
 endpoint, holds across the threads and processes of one machine: a slot is an
 exclusive flock(2) on one of `cap` files in a folder named after the URL
-under the temporary directory, so the local engine's workers and the Ray
-workers of one node share it. It does not span machines: on a cluster, one
-endpoint sees at most (nodes x cap) calls at once. A process killed mid-call
-releases its slot with its file descriptors.
+under the temporary directory, so the local engine's workers share it. A
+process killed mid-call releases its slot with its file descriptors. Under
+the Ray engine the slots come from the run's ledger actor instead
+(cluster_slots.py), so the cap holds across the machines of the cluster.
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ import threading
 import time
 from pathlib import Path
 from typing import Iterator
+
+from showharness_drake.agent.backends.cluster_slots import ClusterSlots, cluster_slots
 
 # Waiting for a slot polls (flock has no "any one of N" wait); a model call
 # takes seconds, so these steps cost nothing next to it.
@@ -43,19 +45,23 @@ def slot_root() -> Path:
 
 
 class _Endpoint:
-    def __init__(self, url: str, cap: int | None, root: Path):
+    def __init__(self, url: str, cap: int | None, root: Path, cluster: ClusterSlots | None):
         self.url = url
         self.cap = cap
+        self.cluster = cluster
         self.in_flight = 0              # calls from this process, for least-busy
         self.calls = 0                  # calls from this process, ever
-        if cap is not None:
+        if cap is not None and cluster is None:
             self.folder = root / hashlib.sha256(url.encode()).hexdigest()[:20]
             self.folder.mkdir(parents=True, exist_ok=True)
 
     def try_slot(self):
-        """An open file holding one of the endpoint's slots, or None when all are taken."""
+        """A context holding one of the endpoint's slots (an open locked file,
+        or a lease from the cluster's ledger), or None when all are taken."""
         if self.cap is None:
             return contextlib.nullcontext()
+        if self.cluster is not None:
+            return self.cluster.try_slot(self.url, self.cap)
         for index in range(self.cap):
             f = open(self.folder / f"slot-{index}.lock", "a")
             try:
@@ -70,13 +76,14 @@ class _Endpoint:
 class EndpointPool:
     """The endpoints of one backend; `with pool.endpoint() as base_url:` around one call."""
 
-    def __init__(self, urls: list[str], max_concurrent: int | None = None, root: Path | None = None):
+    def __init__(self, urls: list[str], max_concurrent: int | None = None, root: Path | None = None,
+                 cluster: ClusterSlots | None = None):
         if not urls:
             raise ValueError("an endpoint pool needs at least one base URL")
         if max_concurrent is not None and max_concurrent < 1:
             raise ValueError(f"max_concurrent_calls {max_concurrent} must be >= 1")
         root = root or slot_root()
-        self.endpoints = [_Endpoint(u, max_concurrent, root) for u in dict.fromkeys(urls)]
+        self.endpoints = [_Endpoint(u, max_concurrent, root, cluster) for u in dict.fromkeys(urls)]
         self.max_concurrent = max_concurrent
         self._lock = threading.Lock()
         # Each process starts its tie-breaking at its own place, so that many
@@ -126,9 +133,9 @@ _POOLS_LOCK = threading.Lock()
 def shared_pool(urls: list[str], max_concurrent: int | None) -> EndpointPool:
     """The process's one pool for these URLs and cap: a VLM policy makes a new
     backend each episode, and least-busy must see the calls of all of them."""
-    root = slot_root()
-    key = (tuple(urls), max_concurrent, str(root))
+    root, cluster = slot_root(), cluster_slots() if max_concurrent is not None else None
+    key = (tuple(urls), max_concurrent, str(root), cluster.name if cluster else None)
     with _POOLS_LOCK:
         if key not in _POOLS:
-            _POOLS[key] = EndpointPool(urls, max_concurrent, root)
+            _POOLS[key] = EndpointPool(urls, max_concurrent, root, cluster)
         return _POOLS[key]

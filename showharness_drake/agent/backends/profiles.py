@@ -52,7 +52,7 @@ class BackendProfile:
     jpeg_quality: int = 90
     timeout_s: float = 120.0           # the most one attempt may take, connect to last byte
     max_retries: int = 4
-    max_concurrent_calls: int | None = None   # per endpoint, on one machine; None: no cap
+    max_concurrent_calls: int | None = None   # per endpoint (machine; Ray: cluster); None: no cap
     max_wait_s: float = 60.0           # the longest wait between attempts (cuts Retry-After)
     max_response_bytes: int = 4_000_000   # a longer answer body fails the call
     effort: str | None = "medium"      # None | "none" | "low" | "medium" | "high"
