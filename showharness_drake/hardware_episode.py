@@ -253,7 +253,7 @@ class HardwareEpisode:
         frames = {}
         for name in self.station.camera_names:
             try:
-                frames[name] = self.station.camera_drivers[name].latest()
+                frames[name] = self.station.camera_drivers[name].latest(wait=False)
             except DriverFault:     # stalled, failed, or closed with the episode
                 pass
         return frames

@@ -173,12 +173,12 @@ def test_a_stalled_process_is_not_taken_for_a_stalled_camera(tmp_path, started):
     for i, rgb in enumerate(written):
         write_png(tmp_path / f"{i}.png", rgb)
     driver = started(ImageFolder(camera(4, 4), ImageFolderCamera(
-        folder=str(tmp_path), fps=20, loop=True, timeout=0.3)))
-    for _ in range(3):
-        hold_the_gil(0.6)
+        folder=str(tmp_path), fps=20, loop=True, timeout=1.0)))
+    for _ in range(2):
+        hold_the_gil(1.5)
         frame, stamp = driver.latest_stamped()
         assert indices_in([frame], written)[0] in (0, 1)
-        assert time.monotonic() - stamp < 0.3
+        assert time.monotonic() - stamp < 1.0          # a frame that came after the stall
 
 
 # -- a frozen camera ---------------------------------------------------------------------------

@@ -60,7 +60,7 @@ class FlatCamera(CameraDriver):
     def start(self): ...
     def close(self): ...
     def versions(self): return {}
-    def latest(self): return self.frame
+    def latest(self, wait=True): return self.frame
 
 
 def _harness(pose_command: RigidTransform, width: float, z_max: float = 1.0):
@@ -137,7 +137,7 @@ def test_the_feedback_watch_leaves_out_a_stall_but_still_finds_a_starved_lost_li
     watch = FeedbackWatch(stall=0.05)
     watch.heard(0.0)
     t = 0.0
-    for _ in range(40):                   # silent at 200 Hz: over the limit after 0.5 s
+    for _ in range(40):                   # silent for 0.2 s at 200 Hz: all of it counts
         t += 0.005
         silence = watch.silence(t)
     assert 0.19 < silence < 0.21

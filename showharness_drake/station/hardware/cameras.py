@@ -86,7 +86,8 @@ class _CaptureCamera(CameraDriver):
         self._size = (camera.width, camera.height)
         self._device = f"camera {camera.name}"
         self._lock = threading.Lock()
-        self._arrived = threading.Condition(self._lock)     # a new frame, or an error
+        self._arrived = threading.Condition(self._lock)     # a new frame, or the thread's end
+        self._finished = False          # the capture thread has ended
         self._frame: np.ndarray | None = None
         self._stamp = 0.0               # time.monotonic() when self._frame arrived
         self._error: BaseException | None = None
@@ -132,27 +133,28 @@ class _CaptureCamera(CameraDriver):
         except BaseException as e:      # reported by latest(); the thread must not die silently
             with self._lock:
                 self._error = e
-                self._arrived.notify_all()
         finally:
             try:
                 self._release()
             finally:
                 self._first.set()
+                with self._lock:        # a latest() waiting for a frame: none will come
+                    self._finished = True
+                    self._arrived.notify_all()
 
-    def latest(self) -> np.ndarray:
-        return self.latest_stamped()[0]
+    def latest(self, wait: bool = True) -> np.ndarray:
+        return self.latest_stamped(wait)[0]
 
-    def latest_stamped(self) -> tuple[np.ndarray, float]:
+    def latest_stamped(self, wait: bool = True) -> tuple[np.ndarray, float]:
         """latest() and the time.monotonic() at which that frame arrived."""
         timeout = self.config.timeout
         with self._lock:
             asked = time.monotonic()
-            capturing = self._thread is not None and self._thread.is_alive()
-            if self._frame is not None and asked - self._stamp > timeout and capturing:
+            capturing = self._thread is not None and not self._finished
+            if wait and self._frame is not None and asked - self._stamp > timeout and capturing:
                 # Old by this thread's clock, which may itself have been held (the GIL, a
                 # busy process): the capture thread gets one more timeout to deliver.
-                self._arrived.wait_for(lambda: self._stamp >= asked or self._error is not None,
-                                       timeout)
+                self._arrived.wait_for(lambda: self._stamp >= asked or self._finished, timeout)
             frame, stamp, error, ended = self._frame, self._stamp, self._error, self._ended
         if error is not None:
             if isinstance(error, DriverFault):

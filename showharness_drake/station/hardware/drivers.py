@@ -12,6 +12,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import threading
+import time
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -90,12 +91,18 @@ class FeedbackWatch:
             self._done = now
             self._ticked.notify_all()
 
-    def wait_for_a_tick(self, after: float, timeout: float) -> bool:
-        """For another thread (read()): block until the I/O thread finishes a
-        tick begun at or after `after`; False when none did within `timeout`."""
+    def judged(self, stamp: float, timeout: float) -> bool:
+        """For another thread (read()), about a reading the I/O thread stamped:
+        True when it is within `timeout` of now or, older by this thread's clock
+        (which may itself have just been held), once the I/O thread has
+        finished a tick since (its verdict, a fault included, is published);
+        False when the I/O thread did not tick within `timeout`."""
+        now = time.monotonic()
+        if now - stamp <= timeout:
+            return True
         with self._ticked:
             return self._ticked.wait_for(
-                lambda: self._done is not None and self._done >= after, timeout)
+                lambda: self._done is not None and self._done >= now, timeout)
 
 
 class ArmDriver(abc.ABC):
@@ -150,10 +157,12 @@ class CameraDriver(abc.ABC):
         """Open the device and start the capture thread."""
 
     @abc.abstractmethod
-    def latest(self) -> np.ndarray:
+    def latest(self, wait: bool = True) -> np.ndarray:
         """The newest frame, RGB HxWx3 uint8 at the scenario camera's size.
         CameraStalled when no new frame came within the timeout (never a
-        frozen frame)."""
+        frozen frame). `wait`: first give a capture thread that may just have
+        been held (a stalled process) up to one more timeout to deliver;
+        False answers at once (live views)."""
 
     @abc.abstractmethod
     def close(self) -> None:

@@ -133,7 +133,8 @@ class FrankaArm(ArmDriver):
         self.X_T_EE = self._tool_pose(q).inverse() @ self.X_WO @ X_OEE
         self._state = self._reading(state, width, time.monotonic())
         self._last_robot_time = state.time.to_msec()
-        self._watch = FeedbackWatch()
+        # A gap of 3 loop periods between ticks means the process stood still.
+        self._watch = FeedbackWatch(max(0.05, 3 * self.io_period))
         self._watch.heard(time.monotonic())
         self._hand_width = width
         self._stop.clear()
@@ -150,24 +151,21 @@ class FrankaArm(ArmDriver):
             self._enabled = True
 
     def read(self) -> ArmState:
+        state = self._published_state()
+        limit = self._limits.state_timeout
+        if not self._watch.judged(state.stamp, limit):
+            # The loop waits inside franky for a state that does not come.
+            raise DriverFault(self.device, f"no robot state for {time.monotonic() - state.stamp:.2f} s "
+                                           f"(limit {limit:g} s): the connection to the robot is "
+                                           "lost (robot off, cable, network?)")
+        return self._published_state()
+
+    def _published_state(self) -> ArmState:
         self._raise_fault()
         with self._lock:
             state = self._state
         if state is None:
             raise DriverFault(self.device, "read() before connect()")
-        now = time.monotonic()
-        if now - state.stamp > self._limits.state_timeout:
-            # Old by this thread's clock, which may itself have been held (the GIL, a
-            # busy process): the arm loop, which sees every state, judges at its next tick.
-            if not self._watch.wait_for_a_tick(now, self._limits.state_timeout):
-                # The loop waits inside franky for a state that does not come.
-                age = time.monotonic() - state.stamp
-                raise DriverFault(self.device, f"no robot state for {age:.2f} s (limit "
-                                               f"{self._limits.state_timeout:g} s): the connection to the "
-                                               "robot is lost (robot off, cable, network?)")
-            self._raise_fault()
-            with self._lock:
-                state = self._state
         return state
 
     def command_pose(self, X_WT: RigidTransform) -> None:

@@ -112,7 +112,9 @@ class PiperArm(ArmDriver):
         self._thread: threading.Thread | None = None
         self._state: ArmState | None = None
         self._joint_stamp = 0.0          # the SDK's stamp of the newest joint feedback
-        self._watch = FeedbackWatch()
+        # A gap of 3 stream periods between ticks means the process stood still.
+        self._stall = max(0.05, 3 * self._period)
+        self._watch = FeedbackWatch(self._stall)
         self._joint_history: collections.deque = collections.deque()   # (stamp, q) for velocities
         self._q_cmd: np.ndarray | None = None    # the target streamed now
         self._q_goal: np.ndarray | None = None   # where the stream is heading
@@ -161,7 +163,7 @@ class PiperArm(ArmDriver):
         deadline = time.monotonic() + FIRMWARE_WAIT
         while not isinstance(sdk.GetPiperFirmwareVersion(), str) and time.monotonic() < deadline:
             time.sleep(0.01)
-        self._watch = FeedbackWatch()
+        self._watch = FeedbackWatch(self._stall)
         self._poll_feedback(time.monotonic())
         with self._lock:
             self._q_cmd = self._state.q.copy()
@@ -235,16 +237,12 @@ class PiperArm(ArmDriver):
 
     def read(self) -> ArmState:
         state = self._published_state()
-        now = time.monotonic()
-        if now - state.stamp > self._limits.state_timeout:
-            # Old by this thread's clock, which may itself have been held (the GIL, a
-            # busy process): the stream thread, which sees every frame, judges at its next tick.
-            if not self._watch.wait_for_a_tick(now, self._limits.state_timeout):
-                raise DriverFault(self.device, f"the stream thread has not run for "
-                                               f"{now - state.stamp:.2f} s (limit "
-                                               f"{self._limits.state_timeout:g} s)")
-            state = self._published_state()
-        return state
+        limit = self._limits.state_timeout
+        if not self._watch.judged(state.stamp, limit):
+            raise DriverFault(self.device, f"the stream thread did not tick within {limit:g} s; "
+                                           f"the last joint feedback came "
+                                           f"{time.monotonic() - state.stamp:.2f} s ago")
+        return self._published_state()
 
     def _published_state(self) -> ArmState:
         with self._lock:
@@ -351,8 +349,17 @@ class PiperArm(ArmDriver):
         while not self._stop.is_set():
             now = time.monotonic()
             self.stream_ticks.append(now)
-            self._poll_feedback(now)
-            self._send_targets()
+            try:
+                self._poll_feedback(now)
+                self._send_targets()
+            except Exception as e:      # a send on a bus gone down: a fault, never a silent end
+                with self._lock:
+                    if self._fault is None:
+                        self._fault = DriverFault(self.device, f"the stream thread stopped: "
+                                                               f"{type(e).__name__}: {e}")
+                log.error("%s", self._fault)
+                self._watch.tick_done(now)
+                return
             self._watch.tick_done(now)
             next_time += self._period
             delay = next_time - time.monotonic()
