@@ -16,12 +16,17 @@ CHROMIUM = "/usr/lib/chromium/chromium"
 
 
 @contextlib.contextmanager
-def running_gumi(out: Path, *args: str, startup_timeout: float = 120.0):
-    """Yields (url, lines): the URL it printed and its output so far."""
+def running_gumi(out: Path, *args: str, startup_timeout: float = 120.0, answer: str | None = None):
+    """Yields (url, lines): the URL it printed and its output so far.
+    `answer`: typed at its prompt (a hardware rig's confirmation)."""
     command = [sys.executable, "-m", "showharness_drake.cli", "gumi", "--port", "0",
                "--out", str(out), *args]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            stdin=subprocess.PIPE if answer is not None else None,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    if answer is not None:
+        proc.stdin.write(answer)
+        proc.stdin.close()
     lines: list[str] = []
     ready = threading.Event()
 

@@ -5,6 +5,7 @@ through the HardwareStation, and Debian's Chromium presses the keys."""
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -106,8 +107,10 @@ def _connects(scenario_file) -> bool:
 
 
 def test_the_robot_stays_connected_across_episodes_and_ctrl_c_closes_it(scenario_file, tmp_path):
+    """Confirmed at the prompt, on the connection GUMI then keeps."""
     out = tmp_path / "gumi"
-    with running_gumi(out, "--scenario", str(scenario_file), "--yes") as (url, _):
+    with running_gumi(out, "--scenario", str(scenario_file), answer="yes\n") as (url, lines):
+        assert any("franka: tool xyz" in line for line in lines)     # shown before the question
         first = httpx.post(url + "api/step", json={"command": "q"}, timeout=120).json()
         assert first["step"] == 1 and first["history"][0]["status"] == "ok"
         second = httpx.post(url + "api/episode", json={"action": "new"}, timeout=120).json()
@@ -137,3 +140,35 @@ def test_gumi_refuses_what_a_hardware_rig_cannot_do(scenario_file, tmp_path):
     assert declined.returncode == 1 and "nothing moved" in declined.stderr
     assert "franka: tool xyz" in declined.stdout       # it showed where the arm is
     assert not (tmp_path / "g").exists()
+
+
+def test_a_second_ctrl_c_waits_until_the_robot_and_the_folder_are_closed(scenario_file, tmp_path):
+    out = tmp_path / "gumi"
+    proc = subprocess.Popen([sys.executable, "-m", "showharness_drake.cli", "gumi", "--port", "0",
+                             "--out", str(out), "--scenario", str(scenario_file), "--yes"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        url = None
+        for line in proc.stdout:
+            if "GUMI: open" in line:
+                url = line.split("GUMI: open ")[1].split()[0]
+                break
+        assert url, "gumi did not start"
+        state = httpx.post(url + "api/step", json={"command": "q"}, timeout=120).json()
+        assert state["history"][0]["status"] == "ok"
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)            # impatient: while it holds and closes
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    # 130: the second came during the cleanup, which finished first; killed by
+    # SIGINT: it came once the cleanup was done, while Python was exiting.
+    assert proc.returncode in (0, 130, -signal.SIGINT), rest
+    assert "GUMI stopped" in rest
+    assert read_episode(state["episode"]).status == "interrupted"
+    assert _connects(scenario_file)                  # the robot was let go
+

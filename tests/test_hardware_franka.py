@@ -35,7 +35,7 @@ from showharness_drake.policy_registry import make_policy  # noqa: E402
 from showharness_drake.scenario import load_scenario, load_scenario_text  # noqa: E402
 from showharness_drake.station import ports  # noqa: E402
 from showharness_drake.station.factory import make_station  # noqa: E402
-from showharness_drake.station.hardware.drivers import SetpointRefused  # noqa: E402
+from showharness_drake.station.hardware.drivers import DriverFault, SetpointRefused  # noqa: E402
 from showharness_drake.station.hardware.franka import FrankaArm  # noqa: E402
 from showharness_drake.station.hardware.station import HardwareStation  # noqa: E402
 from showharness_drake.station.sim_station import make_control_plant  # noqa: E402
@@ -193,6 +193,27 @@ def test_the_driver_refuses_a_setpoint_jump_and_a_joint_limit_and_nothing_moves(
             driver.command_pose(X_turned)
         after = driver.read()
         assert np.linalg.norm(after.X_WT.translation() - before.X_WT.translation()) < 1e-3
+    finally:
+        driver.close()
+
+
+def test_enabling_again_after_a_fault_reconnects_and_the_arm_moves(scenario):
+    """GUMI's next episode on the same connection: a fault stopped the
+    driver's threads; enable() starts over on a fresh connection."""
+    driver = _driver(scenario)
+    try:
+        driver.enable()
+        X = driver.read().X_WT
+        driver._fail(DriverFault(driver.device, "the robot state stopped advancing (injected)"))
+        with pytest.raises(DriverFault, match="injected"):
+            driver.read()
+        driver.enable()
+        goal = RigidTransform(X.rotation(), X.translation() + [0.0, 0.0, 0.02])
+        driver.command_pose(goal)
+        deadline = time.monotonic() + 10.0
+        while np.linalg.norm(driver.read().X_WT.translation() - goal.translation()) > 2e-3:
+            assert time.monotonic() < deadline, "the reconnected arm did not move"
+            time.sleep(0.05)
     finally:
         driver.close()
 

@@ -39,3 +39,20 @@ def test_a_signal_held_by_another_thread_goes_back_to_the_main_thread():
             time.sleep(0.1)                   # the re-sent signal reaches the main thread
     worker.join()
     assert finished == [True] and stopped.value.signum == signal.SIGINT
+
+
+def test_gumi_stops_whole_when_a_second_ctrl_c_comes_while_it_closes():
+    """`showharness gumi` stops with signals held: a Ctrl-C during the stop
+    (devices closing) waits for it and turns into the exit status."""
+    from showharness_drake.commands.gumi import _stop_holding_signals
+
+    class Closing:
+        closed = False
+
+        def stop(self):
+            threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+            time.sleep(0.3)                  # the devices take their time
+            Closing.closed = True
+    with interrupts.stop_signals_interrupt():
+        assert _stop_holding_signals(Closing()) == 130
+    assert Closing.closed

@@ -88,16 +88,24 @@ def cmd_gumi(args) -> int:
             raise ValueError(f"--condition {args.condition}: conditions are for the simulation; "
                              "a hardware rig runs the default")
         make_policy = _gumi_policy_factory(args, scenario, task)
-        controller = GumiController(scenario, task, Path(args.out), seed=args.seed,
-                                    scenario_path=str(scenario_path), condition=args.condition,
-                                    make_inner_policy=make_policy, rate=args.rate)
-        if scenario.is_hardware and not args.yes and not _confirmed_on_the_devices(scenario):
+        GumiController.check_rate(scenario, args.rate)    # before any device is touched
+        devices = _connected_and_confirmed(scenario, args.yes) if scenario.is_hardware else None
+        if devices is False:
             say("the first motion was not confirmed; nothing moved")
             return 1
         try:
+            controller = GumiController(scenario, task, Path(args.out), seed=args.seed,
+                                        scenario_path=str(scenario_path), condition=args.condition,
+                                        make_inner_policy=make_policy, rate=args.rate,
+                                        devices=devices)
+        except BaseException:
+            if devices is not None:
+                devices.close()
+            raise
+        try:
             controller.start()
-        except BaseException:   # Ctrl-C while a rig connects: its devices close first
-            controller.stop()
+        except BaseException:   # Ctrl-C or a fault while the first episode opens
+            _stop_holding_signals(controller)
             raise
     except (ConfigError, UnknownTaskError, ActionParseError, StationBuildError,
             PortContractError, ValueError) as e:
@@ -111,28 +119,48 @@ def cmd_gumi(args) -> int:
               on_ready=lambda url: print(f"GUMI: open {url}  (episodes -> {args.out}; "
                                          "Ctrl-C to stop)", flush=True))
     except OSError as e:
+        _stop_holding_signals(controller)
         print(f"error: --host {args.host} --port {args.port}: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         pass                         # uvicorn shut down cleanly first, then re-raised Ctrl-C
-    finally:
-        controller.stop()
+    except BaseException:
+        _stop_holding_signals(controller)
+        raise
+    status = _stop_holding_signals(controller)
     print("GUMI stopped; the open episode folder was closed", flush=True)
-    return 0
+    return status
 
 
-def _confirmed_on_the_devices(scenario) -> bool:
-    """Connect once, show every arm's state and ask before the first episode
-    enables anything (the controller then connects for each episode)."""
+def _connected_and_confirmed(scenario, yes: bool):
+    """The rig's station, connected once for the whole session, after every
+    arm's state was shown and the first motion confirmed (`yes`: not asked);
+    False, with the devices closed, when the person declines."""
     from showharness_drake.station.factory import make_station
 
     station = make_station(scenario)
-    station.connect()
     try:
+        station.connect()
         states, _ = station.readings()
-    finally:
+        if yes or confirm_first_motion(states):
+            return station
+    except BaseException:
         station.close()
-    return confirm_first_motion(states)
+        raise
+    station.close()
+    return False
+
+
+def _stop_holding_signals(controller) -> int:
+    """Stop GUMI with stop signals held: a second Ctrl-C waits until the open
+    folder and every device are closed. 0, or 128 + the signal it deferred."""
+    from showharness_drake import interrupts
+    try:
+        with interrupts.held():
+            controller.stop()
+    except interrupts.Interrupted as e:
+        return interrupts.exit_status(e)
+    return 0
 
 
 def _gumi_policy_factory(args, scenario, task):

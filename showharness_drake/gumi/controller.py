@@ -62,9 +62,11 @@ class _Command:
 class GumiController:
     def __init__(self, scenario, task, out_root: Path, seed: int = 0, scenario_path: str = "",
                  condition: str = "default", make_inner_policy=None, rate: float = 1.0,
-                 max_fps: float = 20.0, jpeg_quality: int = 85):
-        if scenario.is_hardware and rate != 1.0:
-            raise ValueError(f"--rate {rate}: a hardware rig runs at wall-clock pace (rate 1)")
+                 max_fps: float = 20.0, jpeg_quality: int = 85, devices=None):
+        """`devices`: a hardware rig's station, already connected (the command
+        confirmed the first motion on it); the controller closes it when it
+        stops. None on hardware: the controller connects when it starts."""
+        self.check_rate(scenario, rate)
         self.scenario, self.task, self.condition = scenario, task, condition
         self.scenario_path = scenario_path
         self.out_root = Path(out_root)
@@ -83,7 +85,7 @@ class GumiController:
         self._state: dict = {}
         self._jpegs: dict[str, bytes] = {}
         self._session = None
-        self._devices = None                 # a hardware rig's station, connected once
+        self._devices = devices              # a hardware rig's station, connected once
         self._policy: TakeoverPolicy | None = None
         self._rows: list[dict] = []
         self._used_folders: set[Path] = set()
@@ -99,6 +101,11 @@ class GumiController:
         self._start_error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="gumi-sim", daemon=True)
 
+    @staticmethod
+    def check_rate(scenario, rate: float) -> None:
+        if scenario.is_hardware and rate != 1.0:
+            raise ValueError(f"--rate {rate}: a hardware rig runs at wall-clock pace (rate 1)")
+
     # -- used by the web side (any thread) ---------------------------------------------------
     def start(self) -> None:
         self._thread.start()
@@ -110,7 +117,11 @@ class GumiController:
         """Close the open episode (and a hardware rig's devices) and end the
         thread; on hardware it waits for the devices however long it takes."""
         self._commands.put(_STOP)
-        self._thread.join(None if self.scenario.is_hardware else timeout)
+        # Short waits: a stop signal the kernel hands to another thread is
+        # only acted on when this (the main) thread next runs Python code.
+        deadline = None if self.scenario.is_hardware else time.monotonic() + timeout
+        while self._thread.is_alive() and (deadline is None or time.monotonic() < deadline):
+            self._thread.join(0.2)
 
     def subscribe(self, callback) -> None:
         """`callback()` runs on the sim thread after every publish."""
@@ -142,7 +153,7 @@ class GumiController:
     def _run(self) -> None:
         try:
             try:
-                if self.scenario.is_hardware:
+                if self.scenario.is_hardware and self._devices is None:
                     self._connect_devices()
                 self._open(self.seed)
             except BaseException as e:
@@ -162,7 +173,8 @@ class GumiController:
             busy = self._busy()
             try:
                 command = (self._commands.get_nowait() if busy else
-                           self._commands.get(timeout=IDLE_REFRESH if self._devices else None))
+                           self._commands.get(timeout=IDLE_REFRESH if self._devices is not None
+                                              else None))
             except queue.Empty:
                 command = None
             if command is _STOP:
@@ -171,20 +183,29 @@ class GumiController:
                 self._handle(command)
             elif not busy:
                 if self._session is not None and self._result is None:
-                    # Idle on a hardware rig: a fault now (lost feedback, a
-                    # reflex) ends the episode at once, not at the next key.
-                    if self._devices is not None and self._session.check_while_paused():
-                        self._end()
-                    self._publish()                 # and its live views
+                    try:
+                        self._idle()
+                    except Exception as e:
+                        self._stopped_by(e)
             else:
                 try:
                     self._slice()
-                except Exception as e:      # the page says so; the folder keeps its steps
-                    self._error = (f"the episode stopped: {type(e).__name__}: {e}; "
-                                   "start a new episode")
-                    self._close(e)
-                    self._release_waiters()
-                    self._publish()
+                except Exception as e:
+                    self._stopped_by(e)
+
+    def _idle(self) -> None:
+        """Waiting for the person on a hardware rig: a fault now (lost feedback,
+        a reflex) ends the episode at once, not at the next key; the live views."""
+        if self._devices is not None and self._session.check_while_paused():
+            self._end()
+        self._publish()
+
+    def _stopped_by(self, error: Exception) -> None:
+        """The page says so; the folder keeps its steps."""
+        self._error = f"the episode stopped: {type(error).__name__}: {error}; start a new episode"
+        self._close(error)
+        self._release_waiters()
+        self._publish()
 
     def _connect_devices(self) -> None:
         """A hardware rig's devices, connected once for every episode of this
@@ -437,7 +458,7 @@ class GumiController:
                 "done": any(row["token"] == "DONE" for row in rows)}
 
     def _publish(self) -> None:
-        # A view that has no new frame (a camera closed with its episode) keeps its last one.
+        # A view that has no new frame (its camera stalled or failed) keeps its last one.
         jpegs = dict(self._jpegs)
         if self._session is not None:
             for view, rgb in self._session.frames().items():

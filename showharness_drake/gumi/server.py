@@ -315,7 +315,16 @@ def bind(host: str, port: int) -> socket.socket:
 
 
 def serve(controller: GumiController, host: str, port: int, token: str | None, on_ready) -> None:
-    """Serve until Ctrl-C (uvicorn's shutdown); `on_ready(url)` once listening."""
+    """Serve until a stop signal, which this raises (KeyboardInterrupt) once
+    uvicorn has shut down; `on_ready(url)` once listening.
+
+    uvicorn runs in a thread of its own, so that the main thread keeps the
+    process's own signal handling (interrupts.py): in the main thread uvicorn
+    would take the signals over and replay them when it ends, and a second
+    Ctrl-C while it shuts down then killed the process after GUMI's cleanup."""
+    import threading
+    import time
+
     import uvicorn
 
     app = create_app(controller, token, host)
@@ -326,5 +335,17 @@ def serve(controller: GumiController, host: str, port: int, token: str | None, o
     config = uvicorn.Config(app, log_level="warning", ws_max_size=MAX_BODY,
                             timeout_graceful_shutdown=3)
     server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="gumi-http",
+                              daemon=True)
+    thread.start()
     on_ready(url)
-    server.run(sockets=[sock])
+    try:
+        while thread.is_alive():
+            thread.join(0.5)
+    except KeyboardInterrupt:
+        server.should_exit = True
+        deadline = time.monotonic() + config.timeout_graceful_shutdown + 5
+        while thread.is_alive() and time.monotonic() < deadline:
+            thread.join(0.2)        # short waits: see GumiController.stop
+        raise
+    raise RuntimeError("the GUMI web server stopped on its own (see the messages above)")

@@ -144,9 +144,19 @@ class FrankaArm(ArmDriver):
             thread.start()
 
     def enable(self) -> None:
-        self._raise_fault()
         if self._robot is None:
             raise DriverFault(self.device, "enable() before connect()")
+        if self._fault is not None:
+            # A fault stopped the I/O threads. Enabling again (GUMI's next
+            # episode on the same connection) starts over on a fresh one: a
+            # fault that persists (robot off, a reflex left) is found there.
+            log.warning("%s: reconnecting after: %s", self.device, self._fault)
+            self.close()
+            with self._lock:
+                self._fault = None
+                self._target, self._width, self._hold = None, None, False
+            self.connect()
+        self.recoveries = []          # one automatic reflex recovery per episode
         with self._lock:
             self._enabled = True
 
@@ -348,7 +358,7 @@ class FrankaArm(ArmDriver):
         return self._gripper.move_async(width, speed)
 
     def _recover(self, error: Exception) -> None:
-        """One automatic recovery from a reflex per connection, then the arm holds."""
+        """One automatic recovery from a reflex per episode (enable()), then the arm holds."""
         if self.recoveries:
             raise DriverFault(self.device, f"a second reflex ({error}); the first was recovered "
                                            f"({self.recoveries[0]}): stopping")
