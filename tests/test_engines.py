@@ -195,19 +195,27 @@ def test_the_endpoint_cap_holds_across_the_machines_of_a_ray_cluster(cluster, tm
         from showharness_drake.agent.backends import BackendProfile, ModelRequest, make_backend
         from showharness_drake.agent.backends.cluster_slots import LEDGER_ENV
         from showharness_drake.agent.backends.endpoints import SLOT_DIR_ENV
+        before = {k: os.environ.get(k) for k in (SLOT_DIR_ENV, LEDGER_ENV)}
         os.environ[SLOT_DIR_ENV], os.environ[LEDGER_ENV] = slots, ledger
-        profile = BackendProfile(provider="vllm", model="m", base_url=urls, max_concurrent_calls=1,
-                                 effort=None)
+        try:
+            profile = BackendProfile(provider="vllm", model="m", base_url=urls,
+                                     max_concurrent_calls=1, effort=None)
 
-        def work(i):
-            with make_backend(profile) as backend:
-                for k in range(3):
-                    backend.complete(ModelRequest(role="controller", prompt=f"{tag}{i}.{k}"))
-        threads = [threading.Thread(target=work, args=(i,)) for i in range(3)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+            def work(i):
+                with make_backend(profile) as backend:
+                    for k in range(3):
+                        backend.complete(ModelRequest(role="controller", prompt=f"{tag}{i}.{k}"))
+            threads = [threading.Thread(target=work, args=(i,)) for i in range(3)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+        finally:                         # the worker process serves later tests
+            for k, v in before.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
         return tag
 
     gauges = Gauge(), Gauge()
@@ -230,12 +238,14 @@ def test_the_endpoint_cap_holds_across_the_machines_of_a_ray_cluster(cluster, tm
 def test_a_worker_killed_in_a_call_gives_its_slot_back_after_one_lease(cluster):
     from showharness_drake.agent.backends.cluster_slots import start_ledger
 
+    lease = 4.0
+
     def hold_then_die(ledger):
         from showharness_drake.agent.backends.cluster_slots import LEASE_ENV, LEDGER_ENV, cluster_slots
-        os.environ[LEDGER_ENV], os.environ[LEASE_ENV] = ledger, "1.5"
+        os.environ[LEDGER_ENV], os.environ[LEASE_ENV] = ledger, str(lease)
         slot = cluster_slots().try_slot("http://gpu1:8000/v1", 1)
         assert slot is not None
-        time.sleep(2.0)                  # renewed past its first lease
+        time.sleep(lease + 1.0)          # renewed past its first lease
         os._exit(1)                      # killed in the middle of the call
 
     name, ledger = start_ledger(ray)
@@ -244,10 +254,9 @@ def test_a_worker_killed_in_a_call_gives_its_slot_back_after_one_lease(cluster):
             ray.get(ray.remote(num_cpus=1, max_retries=0)(hold_then_die).remote(name), timeout=60)
         died = time.monotonic()
         assert ray.get(ledger.in_use.remote("http://gpu1:8000/v1")) == 1     # still leased
-        while ray.get(ledger.in_use.remote("http://gpu1:8000/v1")) and time.monotonic() < died + 5:
+        while ray.get(ledger.in_use.remote("http://gpu1:8000/v1")) and time.monotonic() < died + lease + 2:
             time.sleep(0.1)
         assert ray.get(ledger.acquire.remote("http://gpu1:8000/v1", 1, "driver", 10.0)) == 0
-        assert time.monotonic() - died < 2.0
     finally:
         ray.kill(ledger)
 

@@ -134,4 +134,3 @@ def ft_options(args):
     """The FtOptions of --policy ft, None for any other policy."""
     from showharness_drake.policy_registry import FtOptions
     return FtOptions(args.model_path, args.decoding) if args.policy == "ft" else None
-

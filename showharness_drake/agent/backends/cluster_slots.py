@@ -69,9 +69,13 @@ class SlotLedger:
 
 
 def start_ledger(ray):
-    """The driver's side: a ledger actor for one run. (name, handle); kill it with ray.kill."""
+    """The driver's side: a ledger actor for one run, on the driver's node (a
+    node lost with it would lose the run's slots). (name, handle); kill it with ray.kill."""
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
     name = f"showharness-endpoint-ledger-{uuid.uuid4().hex[:12]}"
-    actor = ray.remote(num_cpus=0, max_restarts=0)(SlotLedger).options(name=name).remote()
+    here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
+    actor = ray.remote(num_cpus=0, max_restarts=0)(SlotLedger).options(
+        name=name, scheduling_strategy=here).remote()
     ray.get(actor.in_use.remote(""))        # up before any worker looks for it
     return name, actor
 
@@ -105,9 +109,10 @@ class ClusterSlots:
     def give_back(self, url: str, index: int) -> None:
         with self._lock:
             self._held.discard((url, index))
-        # Fire and forget: the actor runs one caller's calls in the order sent,
-        # so this process's next acquire sees the slot free.
-        self._ledger.release.remote(url, index, self._holder)
+        try:        # waited for: once the call has ended, every process sees the slot free
+            self._ray.get(self._ledger.release.remote(url, index, self._holder))
+        except self._ray.exceptions.RayError:
+            pass    # the run ended and took its ledger with it
 
     def _renew(self) -> None:
         while True:
@@ -122,6 +127,8 @@ class ClusterSlots:
                                                                    self.lease_s))
                 except self._ray.exceptions.RayError:
                     return          # the run ended and took its ledger with it
+                with self._lock:    # given back meanwhile is not lost
+                    lost = [i for i in lost if (url, i) in self._held]
                 if lost:    # this process stood still for a whole lease
                     log.warning("endpoint %s: %d slot lease(s) expired before renewal; the cap "
                                 "may be passed by that many calls until they end", url, len(lost))

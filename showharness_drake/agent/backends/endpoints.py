@@ -31,6 +31,9 @@ from showharness_drake.agent.backends.cluster_slots import ClusterSlots, cluster
 # takes seconds, so these steps cost nothing next to it.
 POLL_FIRST_S = 0.005
 POLL_MAX_S = 0.05
+# A cluster's waiters poll its one ledger actor: more slowly, so that many
+# waiting workers do not keep it busy.
+CLUSTER_POLL_MAX_S = 0.5
 SLOT_DIR_ENV = "SHOWHARNESS_ENDPOINT_SLOTS"
 
 
@@ -85,6 +88,7 @@ class EndpointPool:
         root = root or slot_root()
         self.endpoints = [_Endpoint(u, max_concurrent, root, cluster) for u in dict.fromkeys(urls)]
         self.max_concurrent = max_concurrent
+        self._poll_max = CLUSTER_POLL_MAX_S if cluster is not None else POLL_MAX_S
         self._lock = threading.Lock()
         # Each process starts its tie-breaking at its own place, so that many
         # workers starting at once do not all choose the first URL.
@@ -112,7 +116,7 @@ class EndpointPool:
                     break
             else:
                 time.sleep(wait)
-                wait = min(POLL_MAX_S, wait * 2)
+                wait = min(self._poll_max, wait * 2)
                 continue
             break
         with self._lock:
