@@ -11,8 +11,8 @@ from peft import PeftModel
 from transformers import Qwen3_5ForConditionalGeneration
 
 from showharness_drake.train.collate import IGNORE, collate, encode_sample
-from showharness_drake.train.loop import train
-from showharness_drake.train.model import (add_lora, load_base_model, load_processor,
+from showharness_drake.train.loop import clipped_step, train
+from showharness_drake.train.model import (DT_RANGE, add_lora, load_base_model, load_processor,
                                            parameter_counts, qwen3_5_2b_config)
 from showharness_drake.train.samples import load_dataset
 from showharness_drake.train.scoring import greedy_trie, probabilities, score_units
@@ -95,6 +95,58 @@ def test_the_tiny_vision_tower_takes_its_depth_width_and_patch_size(demos, tmp_p
     assert tokens == {16: 2 * 16, 8: 2 * 64}              # two 128 px views
     with pytest.raises(ValueError, match="vision_hidden"):
         tiny_checkpoint(tmp_path / "odd", vision_hidden=40)
+
+
+def _time_steps(model) -> list[torch.Tensor]:
+    """softplus(dt_bias) of every Gated DeltaNet layer: each head's decay per
+    token is exp(-A * dt)."""
+    from transformers.models.qwen3_5.modeling_qwen3_5 import Qwen3_5GatedDeltaNet
+    return [torch.nn.functional.softplus(m.dt_bias.detach()) for m in model.modules()
+            if isinstance(m, Qwen3_5GatedDeltaNet)]
+
+
+def test_the_tiny_checkpoint_starts_its_linear_attention_decays_as_mamba_2(checkpoint, tmp_path):
+    """Loaded back from the folder, every linear-attention layer's time step
+    lies in Mamba-2's log-uniform range, spread across heads; transformers'
+    own init (dt_bias = 1, softplus 1.31) forgets within a token or two."""
+    steps = _time_steps(load_base_model(checkpoint))
+    assert len(steps) == 3                                  # 3 of the 4 layers are linear attention
+    everything = torch.cat(steps)
+    assert DT_RANGE[0] * 0.999 <= float(everything.min()) and float(everything.max()) <= DT_RANGE[1] * 1.001
+    assert float(everything.max() / everything.min()) > 3   # drawn per head, not one value
+    plain = _time_steps(load_base_model(tiny_checkpoint(tmp_path / "plain", mamba_dt_init=False)))
+    assert all(torch.allclose(t, torch.nn.functional.softplus(torch.ones(1))) for t in plain)
+    one_to_one = load_base_model(tiny_checkpoint(tmp_path / "half", full_attention_every=2))
+    assert one_to_one.config.text_config.layer_types == ["linear_attention", "full_attention"] * 2
+
+
+def test_gradient_clipping_bounds_the_update_of_a_huge_loss_batch(demos, checkpoint, tmp_path):
+    """One step on a batch whose loss is 10^4 times an ordinary one: clipped,
+    the gradient the optimizer sees has norm max_grad_norm and plain SGD moves
+    the weights by at most lr * max_grad_norm; unclipped, by lr * its norm."""
+    dataset = load_dataset([demos])
+    processor = load_processor(checkpoint, 64)
+    batch = collate([encode_sample(processor, s, dataset.actions) for s in dataset.samples[:4]],
+                    processor.pad_token_id)
+    moved, norms = {}, {}
+    for max_norm in (1.0, 0.0):
+        torch.manual_seed(0)
+        model = add_lora(load_base_model(checkpoint), 8, 16, 0.0, ["lm_head"])
+        params = [p for p in model.parameters() if p.requires_grad]
+        before = torch.cat([p.detach().flatten().clone() for p in params])
+        (model(**batch).loss * 1e4).backward()
+        optimizer = torch.optim.SGD(params, lr=0.1)
+        norms[max_norm] = clipped_step(model, optimizer, max_norm)
+        seen = torch.linalg.vector_norm(torch.cat([p.grad.flatten() for p in params]))
+        assert float(seen) == pytest.approx(max_norm or norms[max_norm], rel=1e-4)
+        moved[max_norm] = float(torch.linalg.vector_norm(torch.cat([p.detach().flatten() for p in params]) - before))
+    assert norms[1.0] == pytest.approx(norms[0.0], rel=1e-5) and norms[0.0] > 100
+    assert moved[1.0] == pytest.approx(0.1 * 1.0, rel=1e-3)
+    assert moved[0.0] == pytest.approx(0.1 * norms[0.0], rel=1e-3)
+    # The loop clips by its config and logs each step's norm before clipping.
+    train(tiny_config(checkpoint, [demos], tmp_path / "run", max_steps=2, max_grad_norm=0.5))
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["grad_norm"] > 0 for r in rows if "grad_norm" in r] == [True, True]
 
 
 def test_on_a_qwen3_5_2b_shaped_model_about_three_percent_is_trainable():

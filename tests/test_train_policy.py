@@ -108,11 +108,12 @@ def test_train_subcommand_trains_and_merges_and_the_merged_model_scores_the_same
     config.write_text(f"model: {trained['checkpoint']}\nlora_rank: 4\nlora_alpha: 8\nimage_size: 64\n"
                       "batch_size: 4\ngrad_accum: 1\nholdout_fraction: 0.5\n")
     code = main(["train", "--config", str(config), "--data", str(trained["demos"]), "--out", str(out),
-                 "--max-steps", "2", "--lora-dropout", "0"])
+                 "--max-steps", "2", "--lora-dropout", "0", "--max-grad-norm", "0.5"])
     assert code == 0, capsys.readouterr().err
     assert "trained 2 steps" in capsys.readouterr().out
     saved = (out / "train_config.yaml").read_text()
     assert "lora_rank: 4" in saved and "max_steps: 2" in saved      # YAML, then flags
+    assert "max_grad_norm: 0.5" in saved
     assert main(["train", "--out", str(out), "--merge-only"]) == 0
     merged = out / "merged"
     assert not (merged / "adapter_config.json").exists() and (merged / "config.json").is_file()
@@ -142,6 +143,8 @@ def test_train_errors_are_one_line_and_exit_2(trained, tmp_path, capsys):
     assert "error: --data" in capsys.readouterr().err
     assert main(["train", "--image-size", "100", "--data", str(trained["demos"])]) == 2
     assert "train.image_size: must be a multiple of 32" in capsys.readouterr().err
+    assert main(["train", "--max-grad-norm", "-1", "--data", str(trained["demos"])]) == 2
+    assert "error: train.max_grad_norm: must be >= 0" in capsys.readouterr().err
     bad = tmp_path / "bad.yaml"
     bad.write_text("lora_rank: big\n")
     assert main(["train", "--config", str(bad), "--data", str(trained["demos"])]) == 2

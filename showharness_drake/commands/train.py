@@ -10,10 +10,10 @@ from showharness_drake.config_errors import ConfigError
 
 # The flags of `showharness train`: each sets the TrainConfig field of the same name.
 TRAIN_FLAGS = {"epochs": float, "max_steps": int, "learning_rate": float, "warmup_ratio": float,
-               "weight_decay": float, "batch_size": int, "grad_accum": int, "lora_rank": int,
-               "lora_alpha": int, "lora_dropout": float, "image_size": int, "history_length": int,
-               "holdout_fraction": float, "save_steps": int, "keep_checkpoints": int, "seed": int,
-               "device": str}
+               "weight_decay": float, "max_grad_norm": float, "batch_size": int, "grad_accum": int,
+               "lora_rank": int, "lora_alpha": int, "lora_dropout": float, "image_size": int,
+               "history_length": int, "holdout_fraction": float, "save_steps": int,
+               "keep_checkpoints": int, "seed": int, "device": str}
 
 
 def add_parser(sub) -> None:

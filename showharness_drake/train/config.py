@@ -22,6 +22,7 @@ class TrainConfig:
     learning_rate: float = 1e-4
     warmup_ratio: float = 0.1
     weight_decay: float = 0.0
+    max_grad_norm: float = 1.0         # clip the gradients' global norm (transformers' Trainer); 0: off
     batch_size: int = 4                # per forward pass
     grad_accum: int = 8                # effective batch = batch_size * grad_accum
     lora_rank: int = 64
@@ -53,6 +54,8 @@ class TrainConfig:
         if self.image_size % 32:
             raise ConfigError("train.image_size", f"must be a multiple of 32 (16 px patches merged "
                                                   f"2 x 2), got {self.image_size}")
+        if not self.max_grad_norm >= 0:
+            raise ConfigError("train.max_grad_norm", f"must be >= 0 (0: no clipping), got {self.max_grad_norm}")
         if self.max_steps < 0 or self.history_length < 0:
             raise ConfigError("train.max_steps", "max_steps and history_length must be >= 0")
 

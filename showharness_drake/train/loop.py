@@ -127,12 +127,12 @@ def train(config: TrainConfig, resume: bool = False, log=print, on_step=None) ->
             (loss * count / sum(tokens)).backward()
             loss_sum += float(loss.detach()) * count
             weight_sum += count
-        optimizer.step()
+        grad_norm = clipped_step(model, optimizer, config.max_grad_norm)
         scheduler.step()
         step += 1
         last_loss = loss_sum / weight_sum
         row = {"step": step, "epoch": step / per_epoch, "loss": last_loss,
-               "lr": scheduler.get_last_lr()[0]}
+               "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm}
         metrics.write(json.dumps(row) + "\n")
         metrics_rows.append(row)
         bar.update(1)
@@ -158,6 +158,22 @@ def train(config: TrainConfig, resume: bool = False, log=print, on_step=None) ->
     return TrainResult(out, step, len(train_set), len(held_out), time.perf_counter() - start,
                        trainable, total, last_loss, evaluation.get("token_accuracy"),
                        evaluation.get("unit_accuracy"))
+
+
+def clipped_step(model, optimizer, max_grad_norm: float) -> float:
+    """One optimizer step with the gradients' global norm clipped to
+    `max_grad_norm` (0: not clipped); returns the norm before clipping. The
+    optimizer then never sees a gradient longer than that: one huge-loss
+    batch cannot fill AdamW's moments with its own direction for the next
+    tens of steps (unclipped, two runs of docs/finetune.md collapsed to one
+    unit for every input mid-training)."""
+    parameters = [p for p in model.parameters() if p.requires_grad and p.grad is not None]
+    if max_grad_norm > 0:
+        norm = torch.nn.utils.clip_grad_norm_(parameters, max_grad_norm)
+    else:
+        norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(p.grad) for p in parameters]))
+    optimizer.step()
+    return float(norm)
 
 
 @torch.no_grad()

@@ -71,18 +71,22 @@ class Processor:
                              f"{len(images)} images")
         out = {}
         if images:
-            resized = [cv2.resize(np.asarray(im), (self.image_size, self.image_size),
-                                  interpolation=cv2.INTER_AREA) for im in images]
-            vision = self.image_processor(images=resized, return_tensors="pt")
-            out = {"pixel_values": vision["pixel_values"], "image_grid_thw": vision["image_grid_thw"]}
+            out = self.encode_views(images)
             merge = self.image_processor.merge_size ** 2
             pieces = text.split(IMAGE_PAD)
             text = pieces[0] + "".join(IMAGE_PAD * int(grid.prod() // merge) + piece
-                                       for grid, piece in zip(vision["image_grid_thw"], pieces[1:]))
+                                       for grid, piece in zip(out["image_grid_thw"], pieces[1:]))
         ids = torch.tensor(self.tokenizer(text, add_special_tokens=False)["input_ids"])
         out["input_ids"] = ids
         out["mm_token_type_ids"] = (ids == self.image_token_id).long()
         return out
+
+    def encode_views(self, images: list[np.ndarray]) -> dict:
+        """pixel_values and image_grid_thw of the views, resized to image_size."""
+        resized = [cv2.resize(np.asarray(im), (self.image_size, self.image_size),
+                              interpolation=cv2.INTER_AREA) for im in images]
+        vision = self.image_processor(images=resized, return_tensors="pt")
+        return {"pixel_values": vision["pixel_values"], "image_grid_thw": vision["image_grid_thw"]}
 
     def answer_ids(self, unit: str) -> list[int]:
         """The answer turn's tokens: the unit, then the end of the turn."""
@@ -183,15 +187,42 @@ def train_tokenizer(texts: list[str], vocab_size: int) -> PreTrainedTokenizerFas
     return wrapped
 
 
+# Mamba-2's range for the linear-attention time step: per-token decays
+# exp(-A * dt) that remember tens to thousands of tokens.
+DT_RANGE = (0.001, 0.1)
+
+
+def init_linear_attention_decays(model, dt_range: tuple[float, float] = DT_RANGE) -> int:
+    """Set every Gated DeltaNet layer's dt_bias as Mamba-2 initialises it:
+    the inverse softplus of a time step drawn log-uniform in `dt_range`.
+    transformers starts dt_bias at ones (softplus 1.3), which with A of
+    0.01-16 makes most heads forget within a token or two, leaving every
+    look-back (the recent moves, some 200 tokens before the answer) to the
+    full-attention layers. Returns the number of layers set."""
+    from transformers.models.qwen3_5.modeling_qwen3_5 import Qwen3_5GatedDeltaNet
+    low, high = np.log(dt_range[0]), np.log(dt_range[1])
+    layers = 0
+    for module in model.modules():
+        if isinstance(module, Qwen3_5GatedDeltaNet):
+            dt = torch.exp(torch.empty_like(module.dt_bias).uniform_(low, high))
+            with torch.no_grad():
+                module.dt_bias.copy_(dt + torch.log(-torch.expm1(-dt)))    # softplus^-1(dt)
+            layers += 1
+    return layers
+
+
 def write_tiny_checkpoint(folder: str | Path, texts: list[str], hidden: int = 64, layers: int = 4,
                           vocab_size: int = 512, seed: int = 0, vision_depth: int = 1,
-                          vision_hidden: int = 32, patch_size: int = 16) -> Path:
+                          vision_hidden: int = 32, patch_size: int = 16,
+                          full_attention_every: int = 4, mamba_dt_init: bool = True) -> Path:
     """A randomly initialised Qwen3.5 VLM (a full-attention layer after every
-    three linear-attention ones, as in the real model), a tokenizer trained
-    on `texts` and an image processor with the vision tower's patch size and
-    a 2 x 2 merge, saved like a hub checkpoint. Each merged token covers
-    2 * patch_size pixels square: the defaults (one 32-wide layer, 16 px
-    patches) keep tests fast; smaller patches give more tokens per view."""
+    three linear-attention ones, as in the real model; `full_attention_every`
+    2 for one to one), a tokenizer trained on `texts` and an image processor
+    with the vision tower's patch size and a 2 x 2 merge, saved like a hub
+    checkpoint. Each merged token covers 2 * patch_size pixels square: the
+    defaults (one 32-wide layer, 16 px patches) keep tests fast; smaller
+    patches give more tokens per view. `mamba_dt_init` (default) starts the
+    linear-attention decays as Mamba-2 does (`init_linear_attention_decays`)."""
     if vision_hidden % 16:
         raise ValueError(f"vision_hidden must be a multiple of 16 (16-wide heads), got {vision_hidden}")
     folder = Path(folder)
@@ -204,6 +235,7 @@ def write_tiny_checkpoint(folder: str | Path, texts: list[str], hidden: int = 64
                          head_dim=head_dim, linear_key_head_dim=hidden // 4,
                          linear_value_head_dim=hidden // 4, linear_num_key_heads=2,
                          linear_num_value_heads=4, max_position_embeddings=4096,
+                         full_attention_interval=full_attention_every,
                          rope_parameters=_rope(head_dim), pad_token_id=ids("<|endoftext|>"),
                          eos_token_id=ids(END_OF_TURN)),
         vision_config=dict(depth=vision_depth, hidden_size=vision_hidden,
@@ -214,6 +246,8 @@ def write_tiny_checkpoint(folder: str | Path, texts: list[str], hidden: int = 64
         vision_start_token_id=ids(VISION_START), vision_end_token_id=ids(VISION_END))
     torch.manual_seed(seed)
     model = Qwen3_5ForConditionalGeneration(config)
+    if mamba_dt_init:
+        init_linear_attention_decays(model)
     model.save_pretrained(folder)
     tokenizer.save_pretrained(folder)
     Qwen2VLImageProcessorPil(patch_size=patch_size, temporal_patch_size=2, merge_size=2,
