@@ -53,6 +53,17 @@ def main() -> None:
                              "16 tokens, at 8 gives 64)")
     parser.add_argument("--train-vision", action="store_true",
                         help="train the random vision tower and projector in full too")
+    parser.add_argument("--full-attention-every", type=int, default=4,
+                        help="a full-attention layer every N layers (4: Qwen3.5's 3:1; 2: one to one)")
+    parser.add_argument("--no-dt-init", action="store_true",
+                        help="keep transformers' dt_bias = 1 in the linear-attention layers "
+                             "(runs 1-12) instead of Mamba-2's initialisation")
+    parser.add_argument("--max-grad-norm", type=float, default=1.0, help="gradient clipping (0: off)")
+    parser.add_argument("--vision-pretrain-epochs", type=int, default=0,
+                        help="first pretrain the vision tower and projector this many epochs to "
+                             "regress the block's and the plate's position relative to the tool "
+                             "from the views (recorded with the demonstrations)")
+    parser.add_argument("--vision-pretrain-lr", type=float, default=1e-3)
     parser.add_argument("--dagger-seeds", type=int, default=0,
                         help="then one DAgger round: the ft policy drives on this many training "
                              "seeds, the oracle labels its states, a fresh model trains on both")
@@ -86,7 +97,8 @@ def main() -> None:
     for seed in range(args.demos):
         folder = work / "demos" / f"seed{seed:03d}"
         if not (folder / "metadata.json").exists():
-            run_episode(scenario, task, make_policy("oracle", scenario, task, seed), seed, folder)
+            run_episode(scenario, task, WithToolRelativePositions(
+                make_policy("oracle", scenario, task, seed)), seed, folder)
     piper = load_scenario(DIAGRAMS_DIR / "piper_sim.yaml") if args.piper_demos else None
     for seed in range(args.piper_demos):
         folder = work / "demos_piper" / f"seed{seed:03d}"
@@ -99,19 +111,28 @@ def main() -> None:
     texts = [minimal_prompt(task.instruction, ["MV_FWD", "GRASP"], units)] * 20 + list(units)
     # One folder per shape: a run's ft_config.json names its base checkpoint.
     shape = (f"h{args.hidden}_l{args.layers}_vd{args.vision_depth}_vh{args.vision_hidden}"
-             f"_p{args.patch_size}")
+             f"_p{args.patch_size}" + (f"_fa{args.full_attention_every}" if args.full_attention_every != 4 else "")
+             + ("" if args.no_dt_init else "_dt"))
     checkpoint = write_tiny_checkpoint(work / f"tiny_{shape}", texts, hidden=args.hidden,
                                        layers=args.layers, vision_depth=args.vision_depth,
-                                       vision_hidden=args.vision_hidden, patch_size=args.patch_size)
+                                       vision_hidden=args.vision_hidden, patch_size=args.patch_size,
+                                       full_attention_every=args.full_attention_every,
+                                       mamba_dt_init=not args.no_dt_init)
+    holdout_fraction = 0.1
+    if args.vision_pretrain_epochs:
+        checkpoint = vision_pretrained(checkpoint, work, args, holdout_fraction)
     run = work / (f"run_{shape}_i{args.image_size}_e{args.epochs:g}_lr{args.learning_rate:g}"
                   f"_r{args.lora_rank}_b{args.batch_size}_hl{args.history_length}"
-                  f"_d{args.demos}p{args.piper_demos}{'_v' if args.train_vision else ''}")
+                  f"_d{args.demos}p{args.piper_demos}{'_v' if args.train_vision else ''}"
+                  + (f"_vp{args.vision_pretrain_epochs}" if args.vision_pretrain_epochs else "")
+                  + (f"_g{args.max_grad_norm:g}" if args.max_grad_norm != 1.0 else ""))
     data = [str(work / "demos")] + ([str(work / "demos_piper")] if args.piper_demos else [])
     config = TrainConfig(model=str(checkpoint), data=data, out=str(run),
                          epochs=args.epochs, learning_rate=args.learning_rate, batch_size=args.batch_size,
                          grad_accum=1, lora_rank=args.lora_rank, lora_alpha=args.lora_rank,
                          lora_dropout=0.0, image_size=args.image_size,
-                         history_length=args.history_length, holdout_fraction=0.1,
+                         history_length=args.history_length, holdout_fraction=holdout_fraction,
+                         max_grad_norm=args.max_grad_norm,
                          modules_to_save=["lm_head", "embed_tokens"] + (["visual"] if args.train_vision else []),
                          save_steps=10_000)
     report_training(train(config, resume=(run / "metrics.jsonl").exists()), run)
@@ -150,6 +171,70 @@ def main() -> None:
                                  learning_rate=rate, epochs=epochs)
     report_training(train(config, resume=(second / "metrics.jsonl").exists()), second)
     closed_loop("ft+dagger", lambda: FtPolicy(second, device="cpu"), second, scenario, task, seeds)
+
+
+class WithToolRelativePositions:
+    """The oracle, whose every decision also notes (in steps.jsonl's `info`)
+    where the block and the plate are relative to the tool, from the
+    simulator's ground truth: the targets of --vision-pretrain-epochs. Only
+    the bench's own demonstrations carry them; the dataset format is as
+    ever."""
+
+    def __init__(self, oracle):
+        self._oracle = oracle
+
+    def __getattr__(self, name):
+        return getattr(self._oracle, name)
+
+    def decide(self, observation):
+        decision = self._oracle.decide(observation)
+        tool = observation.proprio.ee_pose.translation()
+        relative = {body: (observation.privileged[body].translation() - tool).round(4).tolist()
+                    for body in TRACKED_BODIES}
+        return dataclasses.replace(decision, info={**decision.info, "relative_to_tool": relative})
+
+
+TRACKED_BODIES = ("block::block", "plate::plate")
+
+
+def vision_pretrained(checkpoint: Path, work: Path, args, holdout_fraction: float) -> Path:
+    """The tiny checkpoint with its vision tower and projector pretrained to
+    regress the tracked bodies' positions relative to the tool from the
+    views of every demonstration step; the same episodes are held out as in
+    the unit training (same split, same seed)."""
+    from showharness_drake.agent.minimal_prompt import VIEW_ORDER
+    from showharness_drake.data.episodes import find_episodes
+    from showharness_drake.train.samples import load_dataset, split_by_episode
+    from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
+    out = checkpoint.with_name(checkpoint.name + f"_vp{args.vision_pretrain_epochs}_i{args.image_size}"
+                               f"_lr{args.vision_pretrain_lr:g}_d{args.demos}")
+    if (out / "vision_pretrain.json").exists():
+        return out
+    root = work / "demos"
+    items = []
+    for episode in find_episodes(root):
+        views = [v for v in VIEW_ORDER if v in episode.views]
+        for row in episode.steps:
+            relative = row.get("info", {}).get("relative_to_tool")
+            if relative is None:
+                raise SystemExit(f"error: {episode.path} has no relative_to_tool in its steps: "
+                                 f"recorded before --vision-pretrain-epochs existed; delete {root}")
+            items.append(ViewTarget(tuple(episode.frame_path(row, v) for v in views),
+                                    tuple(x for body in TRACKED_BODIES for x in relative[body]),
+                                    f"{root.name}/{episode.path.relative_to(root)}"))
+    # The unit training holds out whole episodes by this very split: check
+    # that no held-out episode's frames are pretrained on.
+    held_units = {s.episode for s in split_by_episode(load_dataset([root]).samples, holdout_fraction, 0)[1]}
+    held_views = {i.episode for i in split_by_episode(items, holdout_fraction, 0)[1]}
+    assert held_units == held_views, (held_units, held_views)
+    started = time.perf_counter()
+    rows = pretrain_vision(checkpoint, out, items, args.image_size, args.vision_pretrain_epochs,
+                           learning_rate=args.vision_pretrain_lr, batch_size=args.batch_size,
+                           holdout_fraction=holdout_fraction)
+    print(f"vision pretraining: {len(items)} steps' views, {args.vision_pretrain_epochs} epochs, "
+          f"held-out error {rows[-1].get('held_out_loss', float('nan')):.3f} of the mean's, "
+          f"{time.perf_counter() - started:.0f}s", flush=True)
+    return out
 
 
 def report_training(result, run: Path) -> None:

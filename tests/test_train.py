@@ -149,6 +149,31 @@ def test_gradient_clipping_bounds_the_update_of_a_huge_loss_batch(demos, checkpo
     assert [r["grad_norm"] > 0 for r in rows if "grad_norm" in r] == [True, True]
 
 
+def test_vision_pretraining_lowers_its_loss_and_changes_only_the_vision_tower(demos, checkpoint, tmp_path):
+    """Regressing the tool's recorded position from a handful of steps' views:
+    the loss falls, and the written checkpoint differs from its base in the
+    vision tower and projector alone."""
+    from showharness_drake.data.episodes import find_episodes
+    from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
+    episode = find_episodes(demos)[0]
+    items = [ViewTarget(tuple(episode.frame_path(row, v) for v in ("agentview", "wrist")),
+                        tuple(row["ee_pose"][:3]), "e0") for row in episode.steps[::3][:8]]
+    rows = pretrain_vision(checkpoint, tmp_path / "pretrained", items, image_size=64, epochs=12,
+                           learning_rate=3e-3, batch_size=4, holdout_fraction=0.0, log=lambda _: None)
+    losses = [r["train_loss"] for r in rows]
+    print("vision pretraining losses:", [round(x, 3) for x in losses])
+    assert losses[-1] < 0.5 * losses[0], losses
+    before = load_base_model(checkpoint).state_dict()
+    after = load_base_model(tmp_path / "pretrained").state_dict()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all(k.startswith("model.visual.") for k in changed)
+    assert any(k.startswith("model.visual.merger.") for k in changed)    # the projector too
+    assert load_processor(tmp_path / "pretrained", 64).tokenizer.chat_template   # a whole checkpoint
+    with pytest.raises(ValueError, match="same number of views"):
+        pretrain_vision(checkpoint, tmp_path / "x", items[:2] + [ViewTarget(items[0].images, (1.0,), "e")],
+                        image_size=64, epochs=1)
+
+
 def test_on_a_qwen3_5_2b_shaped_model_about_three_percent_is_trainable():
     with torch.device("meta"):
         model = Qwen3_5ForConditionalGeneration(qwen3_5_2b_config())
