@@ -3,17 +3,26 @@ demonstrations of block_to_plate in Drake, train a tiny randomly initialised
 Qwen3.5-architecture VLM on them (the same `train` as `showharness train`),
 then drive the robot closed loop with it on unseen seeds, next to the random
 policy. Prints samples, training time, held-out token and unit accuracy,
-closed-loop success and mean steps; with --dagger-seeds, one DAgger round
+closed-loop success and mean steps; with --dagger-seeds, DAgger rounds
 (the ft policy drives on training seeds, the oracle labels its states, a
-fresh model trains on both) and its closed loop.
+fresh model trains on both) and their closed loops. With
+--vision-pretrain-epochs the vision tower and projector first learn, from
+the views, where the block and the plate are relative to the tool (recorded
+with the bench's demonstrations). Finished stages (demonstrations, training
+runs, labels, closed loops) are kept and reused by a later call.
 
     # runs 1-2 and 10-11 of docs/finetune.md (one core: taskset -c 0); run 12 adds
-    # --dagger-learning-rate 1e-3 --dagger-epochs 6 to the third:
+    # --dagger-learning-rate 1e-3 --dagger-epochs 6 to the third; runs 1-12 predate
+    # the dt_bias initialisation and the clipping: add --no-dt-init --max-grad-norm 0:
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 6 --hidden 64 --trials 10
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 6 --hidden 64 --trials 10 \
         --image-size 128 --train-vision
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 8 --hidden 64 --layers 8 \
         --image-size 128 --train-vision --trials 10 --dagger-seeds 10 --dagger-expert-share 0.5
+    # run 13 (session 5): vision pretraining, 2 of 4 layers full attention, batch 4, a DAgger round
+    taskset -c 0 nice -n 5 .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 10 --hidden 64 \
+        --image-size 128 --train-vision --trials 10 --vision-pretrain-epochs 10 --full-attention-every 2 \
+        --batch-size 4 --learning-rate 1e-3 --dagger-seeds 10 --dagger-expert-share 0.5
     # a pilot: wider vision tower, 64 tokens per 128 px view, training only
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 4 --hidden 64 --image-size 128 \
         --train-vision --vision-depth 2 --vision-hidden 64 --patch-size 8 --trials 0
@@ -67,6 +76,8 @@ def main() -> None:
     parser.add_argument("--dagger-seeds", type=int, default=0,
                         help="then one DAgger round: the ft policy drives on this many training "
                              "seeds, the oracle labels its states, a fresh model trains on both")
+    parser.add_argument("--dagger-rounds", type=int, default=1,
+                        help="DAgger rounds: each relabels the states of the previous round's policy")
     parser.add_argument("--dagger-expert-share", type=float, default=0.5,
                         help="share of the DAgger round's translations the oracle executes (beta)")
     parser.add_argument("--dagger-learning-rate", type=float, default=0,
@@ -85,7 +96,6 @@ def main() -> None:
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks import get_task
     from showharness_drake.train.config import TrainConfig
-    from showharness_drake.train.dagger import RelabellingPolicy
     from showharness_drake.train.loop import train
     from showharness_drake.train.model import write_tiny_checkpoint
     from showharness_drake.train.policy import FtPolicy
@@ -144,97 +154,52 @@ def main() -> None:
     if not args.dagger_seeds:
         return
 
-    # DAgger, one round: the ft policy drives on the training seeds, the
-    # oracle labels every state it visits, and a fresh model trains on the
-    # demonstrations plus those labels.
-    labels = run / f"dagger_b{args.dagger_expert_share:g}" / "labels.jsonl"
-    started = time.perf_counter()
-    if not labels.exists():
-        partial = labels.with_suffix(".partial")
-        partial.unlink(missing_ok=True)
-        visited = agreed = 0
-        for seed in range(args.dagger_seeds):
-            policy = RelabellingPolicy(FtPolicy(run, device="cpu"),
-                                       make_policy("oracle", scenario, task, seed),
-                                       partial, f"dagger_seed{seed:03d}",
-                                       expert_share=args.dagger_expert_share, seed=seed)
-            run_episode(scenario, task, policy, seed, None)
-            visited, agreed = visited + policy.relabelled, agreed + policy.agreed
-        partial.rename(labels)
-        print(f"dagger: {visited} states relabelled on {args.dagger_seeds} training seeds, the ft "
-              f"policy agreed with the oracle on {100 * agreed / max(visited, 1):.1f} %, "
-              f"{time.perf_counter() - started:.0f}s", flush=True)
+    # DAgger: in each round the newest ft policy drives on the training
+    # seeds, the oracle labels every state it visits, and a fresh model
+    # trains on the demonstrations plus every round's labels so far.
     rate, epochs = args.dagger_learning_rate or args.learning_rate, args.dagger_epochs or args.epochs
-    second = run.with_name(run.name + f"_dagger{args.dagger_seeds}_b{args.dagger_expert_share:g}"
-                           + (f"_lr{rate:g}_e{epochs:g}" if (rate, epochs) != (args.learning_rate, args.epochs) else ""))
-    config = dataclasses.replace(config, data=data + [str(labels)], out=str(second),
-                                 learning_rate=rate, epochs=epochs)
-    report_training(train(config, resume=(second / "metrics.jsonl").exists()), second)
-    closed_loop("ft+dagger", lambda: FtPolicy(second, device="cpu"), second, scenario, task, seeds)
+    share = args.dagger_expert_share
+    first = run.with_name(run.name + f"_dagger{args.dagger_seeds}_b{share:g}"
+                          + (f"_lr{rate:g}_e{epochs:g}" if (rate, epochs) != (args.learning_rate, args.epochs) else ""))
+    all_labels, driver = [], run
+    for round_ in range(1, args.dagger_rounds + 1):
+        all_labels.append(relabel(driver, round_, args, scenario, task))
+        learner = first if round_ == 1 else first.with_name(first.name + f"_round{round_}")
+        config = dataclasses.replace(config, data=data + [str(l) for l in all_labels], out=str(learner),
+                                     learning_rate=rate, epochs=epochs)
+        report_training(train(config, resume=(learner / "metrics.jsonl").exists()), learner)
+        closed_loop("ft+dagger" if round_ == 1 else f"ft+dagger{round_}",
+                    lambda: FtPolicy(learner, device="cpu"), learner, scenario, task, seeds)
+        driver = learner
 
 
-class WithToolRelativePositions:
-    """The oracle, whose every decision also notes (in steps.jsonl's `info`)
-    where the block and the plate are relative to the tool, from the
-    simulator's ground truth: the targets of --vision-pretrain-epochs. Only
-    the bench's own demonstrations carry them; the dataset format is as
-    ever."""
-
-    def __init__(self, oracle):
-        self._oracle = oracle
-
-    def __getattr__(self, name):
-        return getattr(self._oracle, name)
-
-    def decide(self, observation):
-        decision = self._oracle.decide(observation)
-        tool = observation.proprio.ee_pose.translation()
-        relative = {body: (observation.privileged[body].translation() - tool).round(4).tolist()
-                    for body in TRACKED_BODIES}
-        return dataclasses.replace(decision, info={**decision.info, "relative_to_tool": relative})
-
-
-TRACKED_BODIES = ("block::block", "plate::plate")
-
-
-def vision_pretrained(checkpoint: Path, work: Path, args, holdout_fraction: float) -> Path:
-    """The tiny checkpoint with its vision tower and projector pretrained to
-    regress the tracked bodies' positions relative to the tool from the
-    views of every demonstration step; the same episodes are held out as in
-    the unit training (same split, same seed)."""
-    from showharness_drake.agent.minimal_prompt import VIEW_ORDER
-    from showharness_drake.data.episodes import find_episodes
-    from showharness_drake.train.samples import load_dataset, split_by_episode
-    from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
-    out = checkpoint.with_name(checkpoint.name + f"_vp{args.vision_pretrain_epochs}_i{args.image_size}"
-                               f"_lr{args.vision_pretrain_lr:g}_d{args.demos}")
-    if (out / "vision_pretrain.json").exists():
-        return out
-    root = work / "demos"
-    items = []
-    for episode in find_episodes(root):
-        views = [v for v in VIEW_ORDER if v in episode.views]
-        for row in episode.steps:
-            relative = row.get("info", {}).get("relative_to_tool")
-            if relative is None:
-                raise SystemExit(f"error: {episode.path} has no relative_to_tool in its steps: "
-                                 f"recorded before --vision-pretrain-epochs existed; delete {root}")
-            items.append(ViewTarget(tuple(episode.frame_path(row, v) for v in views),
-                                    tuple(x for body in TRACKED_BODIES for x in relative[body]),
-                                    f"{root.name}/{episode.path.relative_to(root)}"))
-    # The unit training holds out whole episodes by this very split: check
-    # that no held-out episode's frames are pretrained on.
-    held_units = {s.episode for s in split_by_episode(load_dataset([root]).samples, holdout_fraction, 0)[1]}
-    held_views = {i.episode for i in split_by_episode(items, holdout_fraction, 0)[1]}
-    assert held_units == held_views, (held_units, held_views)
+def relabel(driver: Path, round_: int, args, scenario, task) -> Path:
+    """One DAgger round's labels: `driver`'s ft policy drives on the training
+    seeds, the oracle labels each state (kept: a later call reuses them)."""
+    from showharness_drake.episode import run_episode
+    from showharness_drake.policy_registry import make_policy
+    from showharness_drake.train.dagger import RelabellingPolicy
+    from showharness_drake.train.policy import FtPolicy
+    share = args.dagger_expert_share
+    labels = driver / f"dagger_b{share:g}" / "labels.jsonl"
+    if labels.exists():
+        return labels
     started = time.perf_counter()
-    rows = pretrain_vision(checkpoint, out, items, args.image_size, args.vision_pretrain_epochs,
-                           learning_rate=args.vision_pretrain_lr, batch_size=args.batch_size,
-                           holdout_fraction=holdout_fraction)
-    print(f"vision pretraining: {len(items)} steps' views, {args.vision_pretrain_epochs} epochs, "
-          f"held-out error {rows[-1].get('held_out_loss', float('nan')):.3f} of the mean's, "
+    partial = labels.with_suffix(".partial")
+    partial.unlink(missing_ok=True)
+    visited = agreed = 0
+    prefix = "dagger" if round_ == 1 else f"dagger{round_}"     # episode names unique across rounds
+    for seed in range(args.dagger_seeds):
+        policy = RelabellingPolicy(FtPolicy(driver, device="cpu"),
+                                   make_policy("oracle", scenario, task, seed),
+                                   partial, f"{prefix}_seed{seed:03d}", expert_share=share, seed=seed)
+        run_episode(scenario, task, policy, seed, None)
+        visited, agreed = visited + policy.relabelled, agreed + policy.agreed
+    partial.rename(labels)
+    print(f"dagger round {round_}: {visited} states relabelled on {args.dagger_seeds} training seeds, "
+          f"the ft policy agreed with the oracle on {100 * agreed / max(visited, 1):.1f} %, "
           f"{time.perf_counter() - started:.0f}s", flush=True)
-    return out
+    return labels
 
 
 def report_training(result, run: Path) -> None:
@@ -251,7 +216,13 @@ def report_training(result, run: Path) -> None:
 
 
 def closed_loop(name: str, make, run: Path, scenario, task, seeds) -> None:
+    """Episodes on `seeds`, summarised; a later bench call on the same run
+    and seeds prints the saved summary instead of driving them again."""
     from showharness_drake.episode import run_episode
+    summary = run / "episodes" / name / "summary.json"
+    if summary.exists() and json.loads(summary.read_text())["seeds"] == list(seeds):
+        print(json.loads(summary.read_text())["line"] + " (saved)", flush=True)
+        return
     successes, steps, decision = 0, [], []
     started = time.perf_counter()
     for seed in seeds:
@@ -265,9 +236,12 @@ def closed_loop(name: str, make, run: Path, scenario, task, seeds) -> None:
         if hasattr(policy, "stats") and policy.stats()["mean_decision_s"]:
             decision.append(policy.stats()["mean_decision_s"])
     latency = f", {1000 * sum(decision) / len(decision):.0f} ms per decision" if decision else ""
-    print(f"{name}: closed-loop success {successes}/{len(seeds)} "
-          f"({100 * successes / len(seeds):.0f} %), mean steps {sum(steps) / len(steps):.1f}"
-          f"{latency}, {time.perf_counter() - started:.0f}s", flush=True)
+    line = (f"{name}: closed-loop success {successes}/{len(seeds)} "
+            f"({100 * successes / len(seeds):.0f} %), mean steps {sum(steps) / len(steps):.1f}"
+            f"{latency}, {time.perf_counter() - started:.0f}s")
+    print(line, flush=True)
+    summary.write_text(json.dumps({"seeds": list(seeds), "successes": successes, "steps": steps,
+                                   "line": line}))
 
 if __name__ == "__main__":
     main()

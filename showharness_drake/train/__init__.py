@@ -11,6 +11,8 @@ semantic unit per decision from P_min, and drive the robot with it.
     policy.py    the `ft` policy
     merge.py     fold the adapter into the weights (the safe way to serve it)
     dagger.py    DAgger-style relabelling: the ft policy drives, the oracle labels
+    vision_pretrain.py  the vision tower learns ground-truth positions from the
+                 views before the unit training (for randomly initialised models)
 
 Everything that needs torch lives behind `require_ft()`: torch, transformers
 and peft come with the optional extra `.[ft]`.
