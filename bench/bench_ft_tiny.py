@@ -145,7 +145,7 @@ def main() -> None:
                          max_grad_norm=args.max_grad_norm,
                          modules_to_save=["lm_head", "embed_tokens"] + (["visual"] if args.train_vision else []),
                          save_steps=10_000)
-    report_training(train(config, resume=(run / "metrics.jsonl").exists()), run)
+    report_training(train(config, resume=(run / "metrics.jsonl").exists()), config, run)
     if not args.trials:
         return
     seeds = range(1000, 1000 + args.trials)          # never in the demonstrations
@@ -167,7 +167,7 @@ def main() -> None:
         learner = first if round_ == 1 else first.with_name(first.name + f"_round{round_}")
         config = dataclasses.replace(config, data=data + [str(l) for l in all_labels], out=str(learner),
                                      learning_rate=rate, epochs=epochs)
-        report_training(train(config, resume=(learner / "metrics.jsonl").exists()), learner)
+        report_training(train(config, resume=(learner / "metrics.jsonl").exists()), config, learner)
         closed_loop("ft+dagger" if round_ == 1 else f"ft+dagger{round_}",
                     lambda: FtPolicy(learner, device="cpu"), learner, scenario, task, seeds)
         driver = learner
@@ -202,7 +202,71 @@ def relabel(driver: Path, round_: int, args, scenario, task) -> Path:
     return labels
 
 
-def report_training(result, run: Path) -> None:
+class WithToolRelativePositions:
+    """The oracle, whose every decision also notes (in steps.jsonl's `info`)
+    where the block and the plate are relative to the tool, from the
+    simulator's ground truth: the targets of --vision-pretrain-epochs. Only
+    the bench's own demonstrations carry them; the dataset format is as
+    ever."""
+
+    def __init__(self, oracle):
+        self._oracle = oracle
+
+    def __getattr__(self, name):
+        return getattr(self._oracle, name)
+
+    def decide(self, observation):
+        decision = self._oracle.decide(observation)
+        tool = observation.proprio.ee_pose.translation()
+        relative = {body: (observation.privileged[body].translation() - tool).round(4).tolist()
+                    for body in TRACKED_BODIES}
+        return dataclasses.replace(decision, info={**decision.info, "relative_to_tool": relative})
+
+
+TRACKED_BODIES = ("block::block", "plate::plate")
+
+
+def vision_pretrained(checkpoint: Path, work: Path, args, holdout_fraction: float) -> Path:
+    """The tiny checkpoint with its vision tower and projector pretrained to
+    regress the tracked bodies' positions relative to the tool from the
+    views of every demonstration step; the same episodes are held out as in
+    the unit training (same split, same seed)."""
+    from showharness_drake.agent.minimal_prompt import VIEW_ORDER
+    from showharness_drake.data.episodes import find_episodes
+    from showharness_drake.train.samples import load_dataset, split_by_episode
+    from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
+    out = checkpoint.with_name(checkpoint.name + f"_vp{args.vision_pretrain_epochs}_i{args.image_size}"
+                               f"_lr{args.vision_pretrain_lr:g}_d{args.demos}")
+    if (out / "vision_pretrain.json").exists():
+        return out
+    root = work / "demos"
+    items = []
+    for episode in find_episodes(root):
+        views = [v for v in VIEW_ORDER if v in episode.views]
+        for row in episode.steps:
+            relative = row.get("info", {}).get("relative_to_tool")
+            if relative is None:
+                raise SystemExit(f"error: {episode.path} has no relative_to_tool in its steps: "
+                                 f"recorded before --vision-pretrain-epochs existed; delete {root}")
+            items.append(ViewTarget(tuple(episode.frame_path(row, v) for v in views),
+                                    tuple(x for body in TRACKED_BODIES for x in relative[body]),
+                                    f"{root.name}/{episode.path.relative_to(root)}"))
+    # The unit training holds out whole episodes by this very split: check
+    # that no held-out episode's frames are pretrained on.
+    held_units = {s.episode for s in split_by_episode(load_dataset([root]).samples, holdout_fraction, 0)[1]}
+    held_views = {i.episode for i in split_by_episode(items, holdout_fraction, 0)[1]}
+    assert held_units == held_views, (held_units, held_views)
+    started = time.perf_counter()
+    rows = pretrain_vision(checkpoint, out, items, args.image_size, args.vision_pretrain_epochs,
+                           learning_rate=args.vision_pretrain_lr, batch_size=args.batch_size,
+                           holdout_fraction=holdout_fraction)
+    print(f"vision pretraining: {len(items)} steps' views, {args.vision_pretrain_epochs} epochs, "
+          f"held-out error {rows[-1].get('held_out_loss', float('nan')):.3f} of the mean's, "
+          f"{time.perf_counter() - started:.0f}s", flush=True)
+    return out
+
+
+def report_training(result, config, run: Path) -> None:
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     evaluations = [r for r in rows if "token_accuracy" in r]   # also for a finished, resumed run
     last = evaluations[-1]
@@ -213,6 +277,29 @@ def report_training(result, run: Path) -> None:
           f"({result.seconds / max(result.steps, 1):.2f} s per step); held-out token accuracy "
           f"{100 * last['token_accuracy']:.1f} %, unit accuracy "
           f"{100 * last['unit_accuracy']:.1f} %", flush=True)
+    report_view_reliance(config, run)
+
+
+def report_view_reliance(config, run: Path) -> None:
+    """How much the model reads the views: the held-out scores again with each
+    sample's views swapped for another held-out sample's (its own recent
+    moves kept). Equal scores: the views do not steer it."""
+    import random
+    import torch
+    from showharness_drake.train.loop import evaluate
+    from showharness_drake.train.policy import _load
+    from showharness_drake.train.samples import load_dataset, split_by_episode
+    actions = tuple(json.loads((run / "ft_config.json").read_text())["actions"])
+    _, held_out = split_by_episode(load_dataset(config.data, config.history_length).samples,
+                                   config.holdout_fraction, config.seed)
+    others = held_out[:]
+    random.Random(0).shuffle(others)
+    swapped = [dataclasses.replace(s, images=o.images) for s, o in zip(held_out, others)]
+    model, processor = _load(str(run), "cpu")
+    own, other = (evaluate(model, processor, samples, actions, config.batch_size, torch.device("cpu"), False)
+                  for samples in (held_out, swapped))
+    print(f"views swapped between held-out samples: unit accuracy {100 * own['unit_accuracy']:.1f} -> "
+          f"{100 * other['unit_accuracy']:.1f} %, loss {own['loss']:.3f} -> {other['loss']:.3f}", flush=True)
 
 
 def closed_loop(name: str, make, run: Path, scenario, task, seeds) -> None:
