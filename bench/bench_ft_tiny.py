@@ -19,7 +19,8 @@ runs, labels, closed loops) are kept and reused by a later call.
         --image-size 128 --train-vision
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 8 --hidden 64 --layers 8 \
         --image-size 128 --train-vision --trials 10 --dagger-seeds 10 --dagger-expert-share 0.5
-    # run 13 (session 5): vision pretraining, 2 of 4 layers full attention, batch 4, a DAgger round
+    # runs 17-18 (session 5): vision pretraining, 2 of 4 layers full attention, batch 4, a DAgger
+    # round; runs 19-20: --demos 60 --epochs 8
     taskset -c 0 nice -n 5 .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 10 --hidden 64 \
         --image-size 128 --train-vision --trials 10 --vision-pretrain-epochs 10 --full-attention-every 2 \
         --batch-size 4 --learning-rate 1e-3 --dagger-seeds 10 --dagger-expert-share 0.5
