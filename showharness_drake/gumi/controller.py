@@ -16,10 +16,11 @@ On a hardware scenario the episode is a HardwareEpisode (the same calls):
 time runs at wall-clock pace, the arms hold their setpoints while the person
 thinks, and the views stay live meanwhile (refreshed every IDLE_REFRESH s
 from the cameras, when the devices are also checked: a fault while the
-person thinks ends the episode then). The devices are connected once, when the controller
-starts (the command has confirmed the first motion), and closed when it
-stops; each episode enables the arms and opens the hands when it opens and
-holds every arm when it ends, so nothing goes limp between episodes."""
+person thinks ends the episode then). The devices are connected once (by
+the command, which confirms the first motion on them, or when the
+controller starts) and closed when it stops; each episode enables the arms
+and opens the hands when it opens and holds every arm when it ends, so
+nothing goes limp between episodes."""
 
 from __future__ import annotations
 

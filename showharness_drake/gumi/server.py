@@ -320,8 +320,8 @@ def serve(controller: GumiController, host: str, port: int, token: str | None, o
 
     uvicorn runs in a thread of its own, so that the main thread keeps the
     process's own signal handling (interrupts.py): in the main thread uvicorn
-    would take the signals over and replay them when it ends, and a second
-    Ctrl-C while it shuts down then killed the process after GUMI's cleanup."""
+    takes the signals over while it runs and replays them when it ends, out of
+    reach of the held stop that lets a second Ctrl-C wait for the cleanup."""
     import threading
     import time
 
