@@ -4,7 +4,7 @@ Qwen3.5-architecture VLM on them (the same `train` as `showharness train`),
 then drive the robot closed loop with it on unseen seeds, next to the random
 policy. Prints samples, training time, held-out token and unit accuracy,
 closed-loop success and mean steps; with --dagger-seeds, DAgger rounds
-(the ft policy drives on training seeds, the oracle labels its states, a
+(the ft policy drives on seeds of its own, the oracle labels its states, a
 fresh model trains on both) and their closed loops. With
 --vision-pretrain-epochs the vision tower and projector first learn, from
 the views, where the block and the plate are relative to the tool (recorded
@@ -24,6 +24,13 @@ runs, labels, closed loops) are kept and reused by a later call.
     taskset -c 0 nice -n 5 .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 10 --hidden 64 \
         --image-size 128 --train-vision --trials 10 --vision-pretrain-epochs 10 --full-attention-every 2 \
         --batch-size 4 --learning-rate 1e-3 --dagger-seeds 10 --dagger-expert-share 0.5
+    # runs 22-23 (session 6): fine-step demonstrations, no recent moves in the prompt, the
+    # pretrained vision tower kept frozen, a DAgger round on placements of its own; runs 24-25:
+    # --history-length 1 --dagger-epochs 2
+    taskset -c 0 nice -n 5 .venv/bin/python bench/bench_ft_tiny.py --fine-only --demos 60 --epochs 4 \
+        --hidden 64 --image-size 128 --trials 10 --vision-pretrain-epochs 10 --full-attention-every 2 \
+        --batch-size 4 --learning-rate 1e-3 --history-length 0 --dagger-seeds 20 --dagger-first-seed 100 \
+        --dagger-epochs 3
     # a pilot: wider vision tower, 64 tokens per 128 px view, training only
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 4 --hidden 64 --image-size 128 \
         --train-vision --vision-depth 2 --vision-hidden 64 --patch-size 8 --trials 0
@@ -47,6 +54,17 @@ def main() -> None:
     parser.add_argument("--demos", type=int, default=30, help="oracle demonstrations (seeds 0..N-1)")
     parser.add_argument("--piper-demos", type=int, default=0,
                         help="also co-train on this many Piper demonstrations (diagrams/piper_sim.yaml)")
+    parser.add_argument("--fine-only", action="store_true",
+                        help="the oracle demonstrates (and labels) every move at the fine step, as "
+                             "the paper's demonstrations do (2 cm units); the ft policy then moves "
+                             "2 cm too (without it: 4 cm coarse moves with a fine last step, which "
+                             "a policy with one step size overshoots)")
+    parser.add_argument("--max-steps", type=int, default=0,
+                        help="the episodes' unit cap (0: the task's 50, or 100 with --fine-only, "
+                             "whose demonstrations take 43-74 units)")
+    parser.add_argument("--decoding", choices=["score", "trie", "sample"], default="score",
+                        help="the ft policy's decoding in the closed loops and DAgger rounds "
+                             "(sample: each unit drawn by its probability)")
     parser.add_argument("--trials", type=int, default=20, help="closed-loop trials on unseen seeds (0: train only)")
     parser.add_argument("--epochs", type=float, default=20)
     parser.add_argument("--hidden", type=int, default=128)
@@ -75,8 +93,13 @@ def main() -> None:
                              "from the views (recorded with the demonstrations)")
     parser.add_argument("--vision-pretrain-lr", type=float, default=1e-3)
     parser.add_argument("--dagger-seeds", type=int, default=0,
-                        help="then one DAgger round: the ft policy drives on this many training "
-                             "seeds, the oracle labels its states, a fresh model trains on both")
+                        help="then DAgger: in each round the ft policy drives on this many seeds "
+                             "(see --dagger-first-seed), the oracle labels its states, a fresh model "
+                             "trains on the demonstrations and every round's labels")
+    parser.add_argument("--dagger-first-seed", type=int, default=0,
+                        help="round r drives on seeds S+(r-1)N..S+rN-1 (N: --dagger-seeds; the default "
+                             "0 drives round 1 on the demonstrations' own seeds, as runs 11-20 did; "
+                             "--dagger-first-seed 100 gives every round placements no demonstration has)")
     parser.add_argument("--dagger-rounds", type=int, default=1,
                         help="DAgger rounds: each relabels the states of the previous round's policy")
     parser.add_argument("--dagger-expert-share", type=float, default=0.5,
@@ -92,7 +115,7 @@ def main() -> None:
     from showharness_drake.agent.minimal_prompt import BASE_ACTIONS, minimal_prompt
     from showharness_drake.agent.policies import RandomPolicy
     from showharness_drake.episode import run_episode
-    from showharness_drake.policy_registry import make_policy
+    from showharness_drake.policy_registry import OracleOptions, make_policy
     from showharness_drake.paths import DEFAULT_SCENARIO, DIAGRAMS_DIR
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks import get_task
@@ -104,17 +127,22 @@ def main() -> None:
     work = Path(args.work)
     scenario = load_scenario(DEFAULT_SCENARIO)
     task = get_task("block_to_plate")
+    if args.max_steps or args.fine_only:
+        task = dataclasses.replace(task, max_steps=args.max_steps or 100)
+    oracle = OracleOptions(fine_only=args.fine_only)
+    demos = work / ("demos_fine" if args.fine_only else "demos")
+    piper_demos = work / ("demos_piper_fine" if args.fine_only else "demos_piper")
     start = time.perf_counter()
     for seed in range(args.demos):
-        folder = work / "demos" / f"seed{seed:03d}"
+        folder = demos / f"seed{seed:03d}"
         if not (folder / "metadata.json").exists():
             run_episode(scenario, task, WithToolRelativePositions(
-                make_policy("oracle", scenario, task, seed)), seed, folder)
+                make_policy("oracle", scenario, task, seed, oracle)), seed, folder)
     piper = load_scenario(DIAGRAMS_DIR / "piper_sim.yaml") if args.piper_demos else None
     for seed in range(args.piper_demos):
-        folder = work / "demos_piper" / f"seed{seed:03d}"
+        folder = piper_demos / f"seed{seed:03d}"
         if not (folder / "metadata.json").exists():
-            run_episode(piper, task, make_policy("oracle", piper, task, seed), seed, folder)
+            run_episode(piper, task, make_policy("oracle", piper, task, seed, oracle), seed, folder)
     print(f"demonstrations: {args.demos} Franka, {args.piper_demos} Piper in "
           f"{time.perf_counter() - start:.0f}s", flush=True)
 
@@ -131,13 +159,14 @@ def main() -> None:
                                        mamba_dt_init=not args.no_dt_init)
     holdout_fraction = 0.1
     if args.vision_pretrain_epochs:
-        checkpoint = vision_pretrained(checkpoint, work, args, holdout_fraction)
+        checkpoint = vision_pretrained(checkpoint, demos, args, holdout_fraction)
     run = work / (f"run_{shape}_i{args.image_size}_e{args.epochs:g}_lr{args.learning_rate:g}"
                   f"_r{args.lora_rank}_b{args.batch_size}_hl{args.history_length}"
                   f"_d{args.demos}p{args.piper_demos}{'_v' if args.train_vision else ''}"
                   + (f"_vp{args.vision_pretrain_epochs}" if args.vision_pretrain_epochs else "")
-                  + (f"_g{args.max_grad_norm:g}" if args.max_grad_norm != 1.0 else ""))
-    data = [str(work / "demos")] + ([str(work / "demos_piper")] if args.piper_demos else [])
+                  + (f"_g{args.max_grad_norm:g}" if args.max_grad_norm != 1.0 else "")
+                  + ("_fine" if args.fine_only else ""))
+    data = [str(demos)] + ([str(piper_demos)] if args.piper_demos else [])
     config = TrainConfig(model=str(checkpoint), data=data, out=str(run),
                          epochs=args.epochs, learning_rate=args.learning_rate, batch_size=args.batch_size,
                          grad_accum=1, lora_rank=args.lora_rank, lora_alpha=args.lora_rank,
@@ -150,17 +179,21 @@ def main() -> None:
     if not args.trials:
         return
     seeds = range(1000, 1000 + args.trials)          # never in the demonstrations
-    closed_loop("ft", lambda: FtPolicy(run, device="cpu"), run, scenario, task, seeds)
+    tag = "" if args.decoding == "score" else f"-{args.decoding}"
+    closed_loop("ft" + tag, lambda: FtPolicy(run, device="cpu", decoding=args.decoding),
+                run, scenario, task, seeds)
     closed_loop("random", lambda: RandomPolicy(0), run, scenario, task, seeds)
     if not args.dagger_seeds:
         return
 
-    # DAgger: in each round the newest ft policy drives on the training
+    # DAgger: in each round the newest ft policy drives on the round's
     # seeds, the oracle labels every state it visits, and a fresh model
     # trains on the demonstrations plus every round's labels so far.
     rate, epochs = args.dagger_learning_rate or args.learning_rate, args.dagger_epochs or args.epochs
     share = args.dagger_expert_share
     first = run.with_name(run.name + f"_dagger{args.dagger_seeds}_b{share:g}"
+                          + (f"_s{args.dagger_first_seed}" if args.dagger_first_seed else "")
+                          + ("" if args.decoding == "score" else f"_{args.decoding}")
                           + (f"_lr{rate:g}_e{epochs:g}" if (rate, epochs) != (args.learning_rate, args.epochs) else ""))
     all_labels, driver = [], run
     for round_ in range(1, args.dagger_rounds + 1):
@@ -169,20 +202,23 @@ def main() -> None:
         config = dataclasses.replace(config, data=data + [str(l) for l in all_labels], out=str(learner),
                                      learning_rate=rate, epochs=epochs)
         report_training(train(config, resume=(learner / "metrics.jsonl").exists()), config, learner)
-        closed_loop("ft+dagger" if round_ == 1 else f"ft+dagger{round_}",
-                    lambda: FtPolicy(learner, device="cpu"), learner, scenario, task, seeds)
+        closed_loop(("ft+dagger" if round_ == 1 else f"ft+dagger{round_}") + tag,
+                    lambda: FtPolicy(learner, device="cpu", decoding=args.decoding),
+                    learner, scenario, task, seeds)
         driver = learner
 
 
 def relabel(driver: Path, round_: int, args, scenario, task) -> Path:
-    """One DAgger round's labels: `driver`'s ft policy drives on the training
+    """One DAgger round's labels: `driver`'s ft policy drives on the round's
     seeds, the oracle labels each state (kept: a later call reuses them)."""
     from showharness_drake.episode import run_episode
-    from showharness_drake.policy_registry import make_policy
+    from showharness_drake.policy_registry import OracleOptions, make_policy
     from showharness_drake.train.dagger import RelabellingPolicy
     from showharness_drake.train.policy import FtPolicy
     share = args.dagger_expert_share
-    labels = driver / f"dagger_b{share:g}" / "labels.jsonl"
+    first = args.dagger_first_seed + (round_ - 1) * args.dagger_seeds
+    labels = driver / (f"dagger_b{share:g}" + (f"_s{first}" if first else "")
+                       + ("" if args.decoding == "score" else f"_{args.decoding}")) / "labels.jsonl"
     if labels.exists():
         return labels
     started = time.perf_counter()
@@ -190,14 +226,15 @@ def relabel(driver: Path, round_: int, args, scenario, task) -> Path:
     partial.unlink(missing_ok=True)
     visited = agreed = 0
     prefix = "dagger" if round_ == 1 else f"dagger{round_}"     # episode names unique across rounds
-    for seed in range(args.dagger_seeds):
-        policy = RelabellingPolicy(FtPolicy(driver, device="cpu"),
-                                   make_policy("oracle", scenario, task, seed),
+    for seed in range(first, first + args.dagger_seeds):
+        policy = RelabellingPolicy(FtPolicy(driver, device="cpu", decoding=args.decoding),
+                                   make_policy("oracle", scenario, task, seed,
+                                               OracleOptions(fine_only=args.fine_only)),
                                    partial, f"{prefix}_seed{seed:03d}", expert_share=share, seed=seed)
         run_episode(scenario, task, policy, seed, None)
         visited, agreed = visited + policy.relabelled, agreed + policy.agreed
     partial.rename(labels)
-    print(f"dagger round {round_}: {visited} states relabelled on {args.dagger_seeds} training seeds, "
+    print(f"dagger round {round_}: {visited} states relabelled on seeds {first}-{first + args.dagger_seeds - 1}, "
           f"the ft policy agreed with the oracle on {100 * agreed / max(visited, 1):.1f} %, "
           f"{time.perf_counter() - started:.0f}s", flush=True)
     return labels
@@ -227,7 +264,7 @@ class WithToolRelativePositions:
 TRACKED_BODIES = ("block::block", "plate::plate")
 
 
-def vision_pretrained(checkpoint: Path, work: Path, args, holdout_fraction: float) -> Path:
+def vision_pretrained(checkpoint: Path, root: Path, args, holdout_fraction: float) -> Path:
     """The tiny checkpoint with its vision tower and projector pretrained to
     regress the tracked bodies' positions relative to the tool from the
     views of every demonstration step; the same episodes are held out as in
@@ -237,10 +274,10 @@ def vision_pretrained(checkpoint: Path, work: Path, args, holdout_fraction: floa
     from showharness_drake.train.samples import load_dataset, split_by_episode
     from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
     out = checkpoint.with_name(checkpoint.name + f"_vp{args.vision_pretrain_epochs}_i{args.image_size}"
-                               f"_lr{args.vision_pretrain_lr:g}_d{args.demos}")
+                               f"_lr{args.vision_pretrain_lr:g}_d{args.demos}"
+                               + ("_fine" if args.fine_only else ""))
     if (out / "vision_pretrain.json").exists():
         return out
-    root = work / "demos"
     items = []
     for episode in find_episodes(root):
         views = [v for v in VIEW_ORDER if v in episode.views]

@@ -45,6 +45,11 @@ class PolicyContext:
 
 
 @dataclasses.dataclass(frozen=True)
+class OracleOptions:
+    fine_only: bool = False        # every move at the fine step (the paper's demonstrations)
+
+
+@dataclasses.dataclass(frozen=True)
 class ScriptedOptions:
     tokens: tuple[str, ...] = ()   # 'TOKEN', 'TOKEN@coarse', 'TOKEN@0.01'
 
@@ -53,6 +58,7 @@ class ScriptedOptions:
 class FtOptions:
     model_path: str | None = None  # the --out folder of `showharness train` (or its merged/)
     decoding: str = "score"        # score: every unit exactly | trie: greedy within the units
+                                   # | sample: drawn by the scored probabilities
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,7 +139,17 @@ def _oracle(options, ctx: PolicyContext):
     if ctx.task.arms is not None:
         raise UnknownPolicyError(f"task {ctx.task.name!r} is for a rig with arms "
                                  f"{list(ctx.task.arms)}, e.g. diagrams/agilex_dual_sim.yaml")
-    return OraclePolicy.for_task(ctx.embodiment, ctx.task)
+    return OraclePolicy.for_task(ctx.embodiment, ctx.task, fine_only=options.fine_only)
+
+
+def _oracle_arg(text: str) -> OracleOptions:
+    """eval's `oracle` / `oracle:fine`."""
+    if not text:
+        return OracleOptions()
+    if text != "fine":
+        raise UnknownPolicyError(f"oracle:{text}: the oracle takes only oracle:fine "
+                                 "(every move at the fine step)")
+    return OracleOptions(fine_only=True)
 
 
 def _joint_oracle(options, scenario: Scenario, task: TaskSpec, seed: int):
@@ -211,7 +227,7 @@ def _ft_arg(path: str) -> FtOptions:
 
 
 register(PolicyEntry("oracle", "privileged scripted expert: shortest unit sequences from ground truth",
-                     _oracle, joint=_joint_oracle))
+                     _oracle, options=OracleOptions, from_arg=_oracle_arg, joint=_joint_oracle))
 register(PolicyEntry("scripted", "a fixed token list, then DONE", _scripted,
                      options=ScriptedOptions, from_arg=_scripted_arg))
 register(PolicyEntry("random", "uniform over the motion and gripper units (seeded)", _random))

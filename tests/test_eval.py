@@ -257,6 +257,7 @@ def test_suites():
     (["--policy", "scripted:MV_UP,JUMP"], "unknown action 'JUMP'"),
     (["--policy", "scripted:MV_UP@huge"], "policy 'scripted:MV_UP@huge'"),
     (["--policy", "scripted:"], "name the units"),
+    (["--policy", "oracle:coarse"], "the oracle takes only oracle:fine"),
     (["--trials", "0"], "--trials must be at least 1"),
     (["--scenario", "nope.yaml"], "scenario: file not found"),
     (["--policy", "vlm:ollama", "--plugins=+telekinesis"], "telekinesis"),
@@ -267,6 +268,13 @@ def test_cli_bad_input_is_one_error_line(args, message, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and message in err[0]
     assert not (tmp_path / "x").exists()
+
+
+def test_oracle_fine_names_the_fine_step_oracle():
+    from showharness_drake.policy_registry import OracleOptions
+    assert parse_policy("oracle").options == OracleOptions(fine_only=False)
+    assert parse_policy("oracle:fine").options == OracleOptions(fine_only=True)
+    assert parse_policy("oracle:fine").slug != parse_policy("oracle").slug
 
 
 def test_cli_out_that_is_a_file(tmp_path, capsys):

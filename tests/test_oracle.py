@@ -91,6 +91,22 @@ def test_oracle_plays_the_shortest_sequence_in_a_kinematic_world():
     assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
 
 
+def test_the_fine_only_oracle_moves_by_the_fine_step_alone_and_still_places_the_block():
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    mixed = play(KinematicWorld(task, 4, spec), OraclePolicy.for_task(spec, task))
+    world = KinematicWorld(task, 4, spec)
+    fine = play(world, OraclePolicy.for_task(spec, task, fine_only=True), limit=160)
+    assert any(d.step == "coarse" for d in mixed if d.actions[0].is_move)
+    moves = [d for d in fine if d.actions[0].is_move]
+    assert moves and all(d.step == "fine" for d in moves)
+    assert fine[-1].actions[0].unit is Unit.DONE
+    # Every coarse move of the usual play is two fine ones: the same path.
+    travel = lambda ds: sum(2 if d.step == "coarse" else 1 for d in ds if d.actions[0].is_move)
+    assert len(moves) == travel(mixed)
+    block = world.poses["block::block"].translation()
+    assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
+
+
 def test_an_object_that_slips_out_on_the_way_is_fetched_again():
     spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
     world = KinematicWorld(task, 4, spec)

@@ -63,6 +63,34 @@ def test_an_ft_policy_episode_runs_closed_loop_and_leaves_a_full_folder(scenario
     assert calls and all(c["decoding"] == "trie" and c["chosen"] in actions for c in calls)
 
 
+def test_sampling_draws_each_unit_by_its_scored_probability_reproducibly(trained):
+    from collections import Counter
+    from showharness_drake.agent.policy import Observation
+    from showharness_drake.data.episodes import read_rgb
+    from showharness_drake.train.policy import FtPolicy
+    frames = trained["demos"] / "seed0" / "frames"
+    observation = Observation(step=0, time=0.0, task=get_task(TASK).instruction,
+                              images={v: read_rgb(frames / v / "0000.png") for v in ("agentview", "wrist")},
+                              proprio=None, history=())
+    policy = FtPolicy(trained["run"], device="cpu", decoding="sample")
+
+    def draws(seed, count):
+        calls = []
+        policy.attach_logs(calls.append, lambda record: None)
+        policy.reset("", seed)
+        chosen = [policy.decide(observation).actions[0].token for _ in range(count)]
+        assert [c["chosen"] for c in calls] == chosen
+        return chosen, calls[0]["candidates"]
+
+    chosen, probs = draws(3, 150)
+    assert set(chosen) <= set(probs) and max(probs.values()) < 0.9   # a choice to draw from
+    counts = Counter(chosen)
+    for unit, p in probs.items():    # within 4.5 standard deviations of its probability
+        assert abs(counts[unit] / 150 - p) <= 4.5 * (p * (1 - p) / 150) ** 0.5 + 1e-9, (unit, p, counts)
+    assert draws(3, 40)[0] == chosen[:40]        # the episode's seed gives the same draws
+    assert draws(4, 40)[0] != chosen[:40]
+
+
 def test_relabelling_lets_the_ft_policy_drive_and_labels_each_state_with_the_oracle(
         scenario, trained, tmp_path):
     import dataclasses

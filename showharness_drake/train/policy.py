@@ -1,7 +1,8 @@
 """The `ft` policy: a fine-tuned Qwen3.5 (base + LoRA adapter, or a merged
 model) loaded in process that picks each unit by exact scoring of every
 allowed unit (or, with decoding="trie", greedy decoding restricted to the
-units' token sequences) from P_min, built with the same minimal_messages call
+units' token sequences; with decoding="sample", a draw from the scored units'
+probabilities) from P_min, built with the same minimal_messages call
 as the training samples. It always returns a valid unit, and logs the
 candidates' probabilities to calls.jsonl."""
 
@@ -19,7 +20,9 @@ from showharness_drake.agent.minimal_prompt import minimal_messages, recent_move
 from showharness_drake.agent.policy import Decision, Observation, PolicyError, pixel_sha256
 
 FT_CONFIG = "ft_config.json"
-DECODINGS = ("score", "trie")     # exact scoring of every unit | greedy within the units' trie
+# exact scoring of every unit, the most probable taken | greedy within the units'
+# trie | exact scoring, the unit drawn from the probabilities (seeded per episode)
+DECODINGS = ("score", "trie", "sample")
 
 
 class FtModelError(ValueError):
@@ -78,6 +81,10 @@ class FtPolicy:
     def reset(self, task: str, seed: int) -> None:
         self._decisions = 0
         self._seconds = 0.0
+        # A policy that always takes the most probable unit and sees no
+        # history can loop forever between two states (MV_FWD, MV_BACK, ...);
+        # drawing breaks such loops, reproducibly for an episode's seed.
+        self._rng = np.random.default_rng(seed)
 
     def stats(self) -> dict:
         return {"decisions": self._decisions,
@@ -97,10 +104,15 @@ class FtPolicy:
         prompt = self.processor.encode_prompt(messages, images)
         record = {"step": observation.step, "role": "controller", "policy": "ft",
                   "model": self.path, "decoding": self.decoding, "recent_moves": recent}
-        if self.decoding == "score":
+        if self.decoding in ("score", "sample"):
             scores = score_units(self.model, self.processor, prompt, self.actions)
             probs = probabilities(scores)
-            unit = max(probs, key=probs.get)
+            if self.decoding == "score":
+                unit = max(probs, key=probs.get)
+            else:
+                units = list(probs)
+                weights = np.array([probs[u] for u in units])
+                unit = units[self._rng.choice(len(units), p=weights / weights.sum())]
             p = probs[unit]
             record.update(candidates=probs, log_likelihoods=scores)
         else:

@@ -10,10 +10,12 @@ over the object and descend onto it, GRASP, lift to a carry height, move over
 the spot, lower the object onto the support surface, RELEASE, rise clear.
 Sideways moves stay above everything else standing on the table (the goal's
 obstacles). Coarse steps while far, fine steps for the last cell: adaptive
-step falls out of the shortest sequence. It re-plans from the current
-setpoint and object poses at every decision, so an object that moved is
-followed, and an empty grasp (fingers closed on nothing) or an object that
-slipped out of the hand on the way is reopened and retried.
+step falls out of the shortest sequence (`fine_only` plays every move at
+the fine step instead, as the paper's fine-tuning demonstrations do, so
+that a policy that always moves by one step can imitate it). It re-plans
+from the current setpoint and object poses at every decision, so an object
+that moved is followed, and an empty grasp (fingers closed on nothing) or
+an object that slipped out of the hand on the way is reopened and retried.
 
 A unit the interpreter blocked (an arm's reach check: a joint limit, a
 self-collision) is information, not noise: the oracle remembers the cell
@@ -71,7 +73,7 @@ class OraclePolicy:
     privileged = True
 
     def __init__(self, embodiment: EmbodimentSpec, goal: PickPlaceGoal | None = None, *,
-                 plan: GoalPlan | None = None):
+                 plan: GoalPlan | None = None, fine_only: bool = False):
         if abs(embodiment.coarse_step - 2 * embodiment.fine_step) > 1e-9:
             raise ValueError("the oracle plays on a lattice and needs coarse_step = 2 x fine_step")
         if not np.allclose(embodiment.R_E[:, 2], [0.0, 0.0, 1.0]):
@@ -83,13 +85,14 @@ class OraclePolicy:
         self._R = embodiment.R_E
         self._f = embodiment.fine_step
         self._composites = embodiment.composite_moves
+        self._fine_only = fine_only
         self.reset("", 0)
 
     @classmethod
-    def for_task(cls, embodiment: EmbodimentSpec, task) -> "OraclePolicy":
+    def for_task(cls, embodiment: EmbodimentSpec, task, fine_only: bool = False) -> "OraclePolicy":
         if not task.playable:
             raise ValueError(f"task {task.name!r} has no goal an oracle can play")
-        return cls(embodiment, plan=task.next_goal)
+        return cls(embodiment, plan=task.next_goal, fine_only=fine_only)
 
     def reset(self, task: str, seed: int) -> None:
         self._origin = None          # semantic position of lattice cell (0, 0, 0)
@@ -316,7 +319,7 @@ class OraclePolicy:
         # Released: rise clear of the object before anything moves sideways.
         rise = self._rise_cells(setpoint.translation()[2], self._placed_top)
         if rise:
-            k = 2 if rise >= 2 else 1
+            k = 2 if rise >= 2 and not self._fine_only else 1
             self._pending = (single(Unit.MV_UP), (p[0], p[1], p[2] + k), 0)
             return Decision((single(Unit.MV_UP),), "coarse" if k == 2 else "fine",
                             "rise clear of the object")
@@ -324,6 +327,10 @@ class OraclePolicy:
 
     def _move(self, p, move, why: str) -> Decision:
         d, k = move
+        if k == 2 and self._fine_only:
+            # Half of a shortest sequence's coarse move is the first unit of
+            # a shortest fine-step sequence: re-planned from there next time.
+            d, k = tuple(v // 2 for v in d), 1
         action = _unit_for(d)
         self._pending = (action, (p[0] + d[0], p[1] + d[1], p[2] + d[2]), 0)
         return Decision((action,), "coarse" if k == 2 else "fine", why)
