@@ -165,7 +165,8 @@ def main() -> None:
                   f"_d{args.demos}p{args.piper_demos}{'_v' if args.train_vision else ''}"
                   + (f"_vp{args.vision_pretrain_epochs}" if args.vision_pretrain_epochs else "")
                   + (f"_g{args.max_grad_norm:g}" if args.max_grad_norm != 1.0 else "")
-                  + ("_fine" if args.fine_only else ""))
+                  + ("_fine" if args.fine_only else "")
+                  + (f"_cap{args.max_steps}" if args.max_steps else ""))
     data = [str(demos)] + ([str(piper_demos)] if args.piper_demos else [])
     config = TrainConfig(model=str(checkpoint), data=data, out=str(run),
                          epochs=args.epochs, learning_rate=args.learning_rate, batch_size=args.batch_size,
@@ -217,7 +218,7 @@ def relabel(driver: Path, round_: int, args, scenario, task) -> Path:
     from showharness_drake.train.policy import FtPolicy
     share = args.dagger_expert_share
     first = args.dagger_first_seed + (round_ - 1) * args.dagger_seeds
-    labels = driver / (f"dagger_b{share:g}" + (f"_s{first}" if first else "")
+    labels = driver / (f"dagger_b{share:g}" + (f"_s{first}_n{args.dagger_seeds}" if first else "")
                        + ("" if args.decoding == "score" else f"_{args.decoding}")) / "labels.jsonl"
     if labels.exists():
         return labels
@@ -275,7 +276,8 @@ def vision_pretrained(checkpoint: Path, root: Path, args, holdout_fraction: floa
     from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
     out = checkpoint.with_name(checkpoint.name + f"_vp{args.vision_pretrain_epochs}_i{args.image_size}"
                                f"_lr{args.vision_pretrain_lr:g}_d{args.demos}"
-                               + ("_fine" if args.fine_only else ""))
+                               + ("_fine" if args.fine_only else "")
+                  + (f"_cap{args.max_steps}" if args.max_steps else ""))
     if (out / "vision_pretrain.json").exists():
         return out
     items = []

@@ -154,6 +154,9 @@ def _oracle_arg(text: str) -> OracleOptions:
 
 def _joint_oracle(options, scenario: Scenario, task: TaskSpec, seed: int):
     from showharness_drake.agent.policies.joint_oracle import JointOracle
+    if options.fine_only:
+        raise UnknownPolicyError("oracle:fine is for one arm; the oracle of a rig of several "
+                                 "arms plays coarse and fine steps")
     if not task.playable:
         raise UnknownPolicyError(f"task {task.name!r} has no goal an oracle can play")
     try:

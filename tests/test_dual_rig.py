@@ -71,6 +71,12 @@ def test_two_arm_tasks_need_the_two_arm_rig(tmp_path):
         run_episode(franka, task, ScriptedPolicy(["DONE"]), 0)
 
 
+def test_the_fine_step_oracle_is_refused_on_the_rig(rig):
+    from showharness_drake.policy_registry import OracleOptions
+    with pytest.raises(UnknownPolicyError, match="oracle:fine is for one arm"):
+        make_policy("oracle", rig, get_task("tidy_the_table"), 0, OracleOptions(fine_only=True))
+
+
 def test_a_one_arm_policy_cannot_drive_two_arms(rig):
     with pytest.raises(ValueError, match="give it a joint policy"):
         run_episode(rig, get_task("tidy_the_table"), ScriptedPolicy(["DONE"]), 0)

@@ -4,10 +4,10 @@ from collections import deque
 import pytest
 
 from showharness_drake.agent.policies.lattice import (
-    CANDIDATE_MOVES, NoPath, detour_move, guarded_leg_steps, lattice_steps, next_move)
+    CANDIDATE_MOVES, FINE_MOVES, NoPath, detour_move, guarded_leg_steps, lattice_steps, next_move)
 
 
-def bfs(start, goal, guard=None, bound=7, composites=True):
+def bfs(start, goal, guard=None, bound=7, composites=True, fine_only=False):
     """Plain breadth-first search over the same unit set, as ground truth."""
     seen = {start: 0}
     queue = deque([start])
@@ -15,7 +15,7 @@ def bfs(start, goal, guard=None, bound=7, composites=True):
         p = queue.popleft()
         if p == goal:
             return seen[p]
-        for d, _ in CANDIDATE_MOVES[composites]:
+        for d, _ in (FINE_MOVES if fine_only else CANDIDATE_MOVES)[composites]:
             q = tuple(a + b for a, b in zip(p, d))
             if any(abs(v) > bound for v in q) or q in seen:
                 continue
@@ -30,6 +30,8 @@ def bfs(start, goal, guard=None, bound=7, composites=True):
 @pytest.mark.parametrize("goal", list(itertools.product(range(-3, 5), range(-2, 4), range(-3, 3))))
 def test_closed_form_matches_search(goal, composites):
     assert lattice_steps(goal, composites) == bfs((0, 0, 0), goal, composites=composites)
+    assert (lattice_steps(goal, composites, fine_only=True)
+            == bfs((0, 0, 0), goal, composites=composites, fine_only=True))
 
 
 @pytest.mark.parametrize("start,goal,guard", [
@@ -39,6 +41,31 @@ def test_closed_form_matches_search(goal, composites):
 def test_guarded_legs_match_search(start, goal, guard, composites):
     assert (guarded_leg_steps(start, goal, guard, composites)
             == bfs(start, goal, guard, composites=composites))
+    assert (guarded_leg_steps(start, goal, guard, composites, fine_only=True)
+            == bfs(start, goal, guard, composites=composites, fine_only=True))
+
+
+@pytest.mark.parametrize("composites", [True, False])
+def test_fine_only_moves_are_one_cell_and_still_shortest(composites):
+    p, goal, guard = (-3, -3, 3), (0, 0, 0), 2
+    expected = guarded_leg_steps(p, goal, guard, composites, fine_only=True)
+    assert expected == bfs(p, goal, guard, composites=composites, fine_only=True)
+    count = 0
+    while (move := next_move(p, goal, guard, composites=composites, fine_only=True)) is not None:
+        assert move[1] == 1 and max(abs(v) for v in move[0]) == 1
+        p = tuple(a + b for a, b in zip(p, move[0]))
+        count += 1
+    assert p == goal and count == expected
+    # Round a blocked cell on the way, one cell at a time, never into it.
+    blocked = (-1, -1, 3) if composites else (-2, -3, 3)
+    allowed = lambda c: all(abs(v) <= 7 for v in c) and c != blocked
+    p, count = (-3, -3, 3), 0
+    while (move := detour_move(p, goal, guard, allowed, composites, fine_only=True)) is not None:
+        assert move[1] == 1
+        p = tuple(a + b for a, b in zip(p, move[0]))
+        assert allowed(p)
+        count += 1
+    assert p == goal and count >= expected
 
 
 def test_diagonals_shorten_sideways_moves():

@@ -99,10 +99,34 @@ def test_the_fine_only_oracle_moves_by_the_fine_step_alone_and_still_places_the_
     assert any(d.step == "coarse" for d in mixed if d.actions[0].is_move)
     moves = [d for d in fine if d.actions[0].is_move]
     assert moves and all(d.step == "fine" for d in moves)
-    assert fine[-1].actions[0].unit is Unit.DONE
-    # Every coarse move of the usual play is two fine ones: the same path.
+    assert fine[-1].actions[0].unit is Unit.DONE and "task complete" in fine[-1].reasoning
+    # A shortest fine-step sequence, and its count is the one reported.
+    oracle = OraclePolicy.for_task(spec, task, fine_only=True)
+    assert len(play(KinematicWorld(task, 4, spec), oracle, limit=160)) - 1 == oracle.shortest_steps
     travel = lambda ds: sum(2 if d.step == "coarse" else 1 for d in ds if d.actions[0].is_move)
     assert len(moves) == travel(mixed)
+    block = world.poses["block::block"].translation()
+    assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
+
+
+def test_the_fine_only_oracle_plans_round_a_blocked_cell_one_cell_at_a_time():
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    carry = _first_carry_cell(task, 4, spec)
+    start, end = carry[1], carry[-1]
+    wall = start + 0.5 * (end - start)
+
+    def unreachable(X):
+        p = X.translation()
+        on_wall = (abs(p[0] - wall[0]) < 0.011 and abs(p[1] - wall[1]) < 0.011
+                   and p[2] <= start[2] + 0.011)
+        return "joint limit: test_joint would need 200 deg" if on_wall else ""
+
+    world = ReachLimitedWorld(task, 4, spec, unreachable)
+    decisions = play(world, OraclePolicy.for_task(spec, task, fine_only=True), limit=200)
+    assert world.blocked, "the wall was never hit: the test checks nothing"
+    assert decisions[-1].actions[0].unit is Unit.DONE and "task complete" in decisions[-1].reasoning
+    assert all(d.step == "fine" for d in decisions if d.actions[0].is_move)
+    assert len(set(world.blocked_from)) == len(world.blocked_from) <= 3, world.blocked_from
     block = world.poses["block::block"].translation()
     assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
 

@@ -10,6 +10,8 @@ onto and rises from its targets vertically. The oracle plays these shortest
 sequences; the benchmark compares its step count against them.
 `detour_move` is the same question when some cells are known to be blocked
 (the arm's reach check refused a unit into them): a breadth-first search.
+Every function takes `fine_only`: the same questions when every unit moves
+by one cell (the fine step alone).
 """
 
 from __future__ import annotations
@@ -39,41 +41,46 @@ def _lattice_steps_sorted(a: int, b: int, c: int) -> int:
     return int(best)
 
 
-def lattice_steps(d, composites: bool = True) -> int:
+def lattice_steps(d, composites: bool = True, fine_only: bool = False) -> int:
     """Fewest units to move by the integer cell displacement `d` (3 axes),
     with or without composite diagonals."""
     if not composites:
-        return sum(vertical_steps(v) for v in d)
-    return _lattice_steps_sorted(*sorted(abs(int(v)) for v in d))
+        return sum(vertical_steps(v, fine_only) for v in d)
+    counts = sorted(abs(int(v)) for v in d)
+    if fine_only:        # a diagonal moves one cell on each of two axes
+        return sum(counts) - _pairs(counts)
+    return _lattice_steps_sorted(*counts)
 
 
-def vertical_steps(dz: int) -> int:
-    return (abs(int(dz)) + 1) // 2
+def vertical_steps(dz: int, fine_only: bool = False) -> int:
+    return abs(int(dz)) if fine_only else (abs(int(dz)) + 1) // 2
 
 
-def guarded_leg_steps(p, target, guard: int, composites: bool = True) -> int:
+def guarded_leg_steps(p, target, guard: int, composites: bool = True,
+                      fine_only: bool = False) -> int:
     """Fewest units from cell `p` to `target` when sideways motion is allowed
     only at heights >= `guard` (both ends of the unit)."""
     dx, dy = target[0] - p[0], target[1] - p[1]
     if dx == 0 and dy == 0:
-        return vertical_steps(target[2] - p[2])
+        return vertical_steps(target[2] - p[2], fine_only)
     best = math.inf
     starts = [p[2]] if p[2] >= guard else [guard, guard + 1]
     for z_a in starts:
-        rise = vertical_steps(z_a - p[2])
+        rise = vertical_steps(z_a - p[2], fine_only)
         top = max(z_a, target[2], guard) + 2
         for z_w in range(guard, top + 1):
-            cost = (rise + lattice_steps((dx, dy, z_w - z_a), composites)
-                    + vertical_steps(z_w - target[2]))
+            cost = (rise + lattice_steps((dx, dy, z_w - z_a), composites, fine_only)
+                    + vertical_steps(z_w - target[2], fine_only))
             best = min(best, cost)
     return int(best)
 
 
-def candidate_moves(composites: bool = True):
+def candidate_moves(composites: bool = True, fine_only: bool = False):
     """Every translation unit as (cell displacement, size): singles, then
     (if allowed) composites, coarse before fine within each."""
     moves = []
-    for k in (2, 1):
+    sizes = (1,) if fine_only else (2, 1)
+    for k in sizes:
         for axis in range(3):
             for sign in (1, -1):
                 d = [0, 0, 0]
@@ -81,7 +88,7 @@ def candidate_moves(composites: bool = True):
                 moves.append((tuple(d), k))
     if not composites:
         return moves
-    for k in (2, 1):
+    for k in sizes:
         for a, b in ((0, 1), (0, 2), (1, 2)):
             for sa in (1, -1):
                 for sb in (1, -1):
@@ -92,23 +99,29 @@ def candidate_moves(composites: bool = True):
 
 
 CANDIDATE_MOVES = {c: candidate_moves(c) for c in (True, False)}
+FINE_MOVES = {c: candidate_moves(c, fine_only=True) for c in (True, False)}
 
 
-def next_move(p, target, guard: int, allowed=lambda cell: True, composites: bool = True):
+def _moves(composites: bool, fine_only: bool):
+    return (FINE_MOVES if fine_only else CANDIDATE_MOVES)[composites]
+
+
+def next_move(p, target, guard: int, allowed=lambda cell: True, composites: bool = True,
+              fine_only: bool = False):
     """A first unit of some shortest guarded sequence from `p`, as
     (displacement, size), or None when already there (or nothing helps)."""
     p = tuple(p)
-    remaining = guarded_leg_steps(p, target, guard, composites)
+    remaining = guarded_leg_steps(p, target, guard, composites, fine_only)
     if remaining == 0:
         return None
-    for d, k in CANDIDATE_MOVES[composites]:
+    for d, k in _moves(composites, fine_only):
         q = (p[0] + d[0], p[1] + d[1], p[2] + d[2])
         sideways = d[0] != 0 or d[1] != 0
         if sideways and (p[2] < guard or q[2] < guard):
             continue
         if not allowed(q):
             continue
-        if guarded_leg_steps(q, target, guard, composites) == remaining - 1:
+        if guarded_leg_steps(q, target, guard, composites, fine_only) == remaining - 1:
             return d, k
     return None
 
@@ -118,7 +131,7 @@ class NoPath(Exception):
 
 
 def detour_move(p, target, guard: int, allowed, composites: bool = True,
-                max_cells: int = 50_000):
+                max_cells: int = 50_000, fine_only: bool = False):
     """A first unit of a fewest-units guarded sequence from `p` to `target`
     through cells `allowed` says yes to (it must bound the lattice: the
     workspace box), as (displacement, size); None when already there.
@@ -132,7 +145,7 @@ def detour_move(p, target, guard: int, allowed, composites: bool = True,
     queue = deque([p])
     while queue:
         c = queue.popleft()
-        for d, k in CANDIDATE_MOVES[composites]:
+        for d, k in _moves(composites, fine_only):
             q = (c[0] + d[0], c[1] + d[1], c[2] + d[2])
             if q in first:
                 continue

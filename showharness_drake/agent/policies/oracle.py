@@ -190,8 +190,10 @@ class OraclePolicy:
         """The shortest sequence's first unit; around the cells found blocked
         once there are any. Raises NoPath."""
         if not self._blocked_cells:
-            return next_move(p, target, guard, self._inside_workspace, self._composites)
-        return detour_move(p, target, guard, self._allowed, self._composites)
+            return next_move(p, target, guard, self._inside_workspace, self._composites,
+                             self._fine_only)
+        return detour_move(p, target, guard, self._allowed, self._composites,
+                           fine_only=self._fine_only)
 
     def _note_blocked(self, obs: Observation) -> None:
         """Learn from the last unit if the interpreter blocked it."""
@@ -327,10 +329,6 @@ class OraclePolicy:
 
     def _move(self, p, move, why: str) -> Decision:
         d, k = move
-        if k == 2 and self._fine_only:
-            # Half of a shortest sequence's coarse move is the first unit of
-            # a shortest fine-step sequence: re-planned from there next time.
-            d, k = tuple(v // 2 for v in d), 1
         action = _unit_for(d)
         self._pending = (action, (p[0] + d[0], p[1] + d[1], p[2] + d[2]), 0)
         return Decision((action,), "coarse" if k == 2 else "fine", why)
@@ -349,8 +347,10 @@ class OraclePolicy:
             yaw = self._yaw_units(g, poses, hand)
             hand = RotationMatrix(AngleAxis(math.radians(yaw * self._spec.rotation_step_deg),
                                             [0.0, 0.0, 1.0])) @ hand
-            total += (abs(yaw) + guarded_leg_steps(p, grasp, approach_guard, self._composites) + 1
-                      + guarded_leg_steps(grasp, place, carry_guard, self._composites) + 1)
+            total += (abs(yaw) + 1 + guarded_leg_steps(p, grasp, approach_guard, self._composites,
+                                                       self._fine_only)
+                      + 1 + guarded_leg_steps(grasp, place, carry_guard, self._composites,
+                                              self._fine_only))
             # Where the object ends up: its centre over the spot, resting on the surface.
             spot = g.spot(poses)
             X = poses[g.object_body]
@@ -360,7 +360,7 @@ class OraclePolicy:
                                spot[2] + g.object_half_height - centre[2]])
             place_z = self._origin[2] + place[2] * self._f
             rise = self._rise_cells(place_z, spot[2] + 2 * g.object_half_height)
-            total += vertical_steps(rise)
+            total += vertical_steps(rise, self._fine_only)
             p = (place[0], place[1], place[2] + rise)
             done += (g,)
         return total
