@@ -111,17 +111,7 @@ def test_the_fine_only_oracle_moves_by_the_fine_step_alone_and_still_places_the_
 
 def test_the_fine_only_oracle_plans_round_a_blocked_cell_one_cell_at_a_time():
     spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
-    carry = _first_carry_cell(task, 4, spec)
-    start, end = carry[1], carry[-1]
-    wall = start + 0.5 * (end - start)
-
-    def unreachable(X):
-        p = X.translation()
-        on_wall = (abs(p[0] - wall[0]) < 0.011 and abs(p[1] - wall[1]) < 0.011
-                   and p[2] <= start[2] + 0.011)
-        return "joint limit: test_joint would need 200 deg" if on_wall else ""
-
-    world = ReachLimitedWorld(task, 4, spec, unreachable)
+    world = _world_with_a_wall_across_the_carry(task, 4, spec)
     decisions = play(world, OraclePolicy.for_task(spec, task, fine_only=True), limit=200)
     assert world.blocked, "the wall was never hit: the test checks nothing"
     assert decisions[-1].actions[0].unit is Unit.DONE and "task complete" in decisions[-1].reasoning
@@ -193,12 +183,10 @@ def _first_carry_cell(task, seed, spec):
     return held_moves
 
 
-def test_a_blocked_unit_is_planned_around_not_repeated():
-    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
-    unhindered = play(KinematicWorld(task, 4, spec), OraclePolicy.for_task(spec, task))
-    # The arm cannot take one cell column across the straight path, from
-    # the carry height down (over it or round it are free).
-    carry = _first_carry_cell(task, 4, spec)
+def _world_with_a_wall_across_the_carry(task, seed, spec):
+    """The arm cannot take one cell column across the straight carry path,
+    from the carry height down (over it or round it are free)."""
+    carry = _first_carry_cell(task, seed, spec)
     start, end = carry[1], carry[-1]
     wall = start + 0.5 * (end - start)
 
@@ -208,7 +196,13 @@ def test_a_blocked_unit_is_planned_around_not_repeated():
                    and p[2] <= start[2] + 0.011)
         return "joint limit: test_joint would need 200 deg" if on_wall else ""
 
-    world = ReachLimitedWorld(task, 4, spec, unreachable)
+    return ReachLimitedWorld(task, seed, spec, unreachable)
+
+
+def test_a_blocked_unit_is_planned_around_not_repeated():
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    unhindered = play(KinematicWorld(task, 4, spec), OraclePolicy.for_task(spec, task))
+    world = _world_with_a_wall_across_the_carry(task, 4, spec)
     decisions = play(world, OraclePolicy.for_task(spec, task))
     assert world.blocked, "the wall was never hit: the test checks nothing"
     assert decisions[-1].actions[0].unit is Unit.DONE
