@@ -26,7 +26,8 @@ runs, labels, closed loops) are kept and reused by a later call.
         --batch-size 4 --learning-rate 1e-3 --dagger-seeds 10 --dagger-expert-share 0.5
     # runs 22-23 (session 6): fine-step demonstrations, no recent moves in the prompt, the
     # pretrained vision tower kept frozen, a DAgger round on placements of its own; runs 24-25:
-    # --history-length 1 --dagger-epochs 2; run 26: that with --dagger-expert-share 0
+    # --history-length 1 --dagger-epochs 2; runs 26-27: that with --dagger-expert-share 0
+    # --dagger-rounds 2
     taskset -c 0 nice -n 5 .venv/bin/python bench/bench_ft_tiny.py --fine-only --demos 60 --epochs 4 \
         --hidden 64 --image-size 128 --trials 10 --vision-pretrain-epochs 10 --full-attention-every 2 \
         --batch-size 4 --learning-rate 1e-3 --history-length 0 --dagger-seeds 20 --dagger-first-seed 100 \
