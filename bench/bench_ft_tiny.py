@@ -51,6 +51,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def main() -> None:
+    from showharness_drake.train.policy import DECODINGS
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--demos", type=int, default=30, help="oracle demonstrations (seeds 0..N-1)")
     parser.add_argument("--piper-demos", type=int, default=0,
@@ -63,7 +64,7 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=0,
                         help="the episodes' unit cap (0: the task's 50, or 100 with --fine-only, "
                              "whose demonstrations take 43-74 units)")
-    parser.add_argument("--decoding", choices=["score", "trie", "sample"], default="score",
+    parser.add_argument("--decoding", choices=DECODINGS, default="score",
                         help="the ft policy's decoding in the closed loops and DAgger rounds "
                              "(sample: each unit drawn by its probability)")
     parser.add_argument("--trials", type=int, default=20, help="closed-loop trials on unseen seeds (0: train only)")

@@ -124,9 +124,10 @@ def confirm_first_motion(states) -> bool:
 
 def add_ft_options(parser) -> None:
     """--model-path / --decoding for --policy ft (sim, run and gumi alike)."""
+    from showharness_drake.train.policy import DECODINGS      # no torch: that loads on use
     ft = parser.add_argument_group("--policy ft (a VLM fine-tuned with showharness train)")
     ft.add_argument("--model-path", help="the --out folder of `showharness train` (or its merged/)")
-    ft.add_argument("--decoding", choices=["score", "trie", "sample"], default="score",
+    ft.add_argument("--decoding", choices=DECODINGS, default="score",
                     help="score every allowed unit exactly and take the most probable, decode "
                          "greedily within their prefix trie, or score them and draw one by its "
                          "probability (seeded by the episode)")
