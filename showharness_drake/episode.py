@@ -251,7 +251,8 @@ class EpisodeSession:
         self._loop_start = time.perf_counter()
         self._loop_seconds = 0.0
         cfg = scenario.decision
-        self.horizon = (cfg.max_steps + 1) * max(cfg.move_time_budget, cfg.gripper_time_budget) + 1.0
+        self.horizon = cfg.horizon(task.step_cap(cfg.max_steps),
+                                   task.settle_time(cfg.done_settle_time))
 
     def __enter__(self) -> "EpisodeSession":
         return self

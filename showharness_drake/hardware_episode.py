@@ -167,9 +167,8 @@ class HardwareEpisode:
         self._start = self._loop_start = 0.0
         self._result: EpisodeResult | None = None
         cfg = scenario.decision
-        self.horizon = ((task.step_cap(cfg.max_steps) + 1)
-                        * max(cfg.move_time_budget, cfg.gripper_time_budget)
-                        + cfg.done_settle_time + 1.0)
+        self.horizon = cfg.horizon(task.step_cap(cfg.max_steps),
+                                   task.settle_time(cfg.done_settle_time))
 
     # -- the whole run -----------------------------------------------------------------
     def run(self, confirm: Callable[[dict[str, ArmState]], bool] | None = None) -> EpisodeResult:

@@ -184,6 +184,14 @@ class DecisionConfig:
         if self.max_steps <= 0:
             raise ConfigError("decision.max_steps", f"must be positive, got {self.max_steps}")
 
+    def horizon(self, steps: int, done_settle_time: float) -> float:
+        """Seconds that `steps` units can take at the most (each its budget and
+        the check that sees it out, then DONE's settling): an episode still
+        running then is ended, "sim_horizon" in simulation. `steps` is the
+        task's cap, which may be past this config's."""
+        unit = max(self.move_time_budget, self.gripper_time_budget) + self.check_period
+        return (steps + 1) * unit + done_settle_time + 1.0
+
 
 @dataclasses.dataclass
 class SupportSurface:

@@ -1,6 +1,7 @@
 """Closed-loop episodes through the whole diagram: DecisionSystem -> interpreter
 -> controllers -> MultibodyPlant -> cameras -> DecisionSystem."""
 
+import dataclasses
 import json
 
 import cv2
@@ -127,6 +128,17 @@ def test_oracle_plays_capability_tasks_with_their_step_and_rotations(scenario, t
         assert moves <= {0.01, 0.02}  # never the default 4 cm coarse step
     else:
         assert sum(r["kind"] == "rotate" for r in rows) >= 5
+
+
+def test_a_task_cap_past_the_scenarios_keeps_the_simulation_going(scenario, tmp_path):
+    # The scenario's cap would give under 7 s of simulation; the task allows 40
+    # units, and 30 moves of about 0.3 s each, then DONE, need more.
+    scenario.decision.max_steps = 2
+    task = dataclasses.replace(get_task("block_to_plate"), max_steps=40)
+    tokens = ["MV_UP", "MV_DOWN"] * 15 + ["DONE"]
+    result = run_episode(scenario, task, ScriptedPolicy(tokens), 0, tmp_path / "long")
+    assert result.reason == "done" and result.steps == 31, result
+    assert result.sim_time > scenario.decision.horizon(2, scenario.decision.done_settle_time)
 
 
 def test_the_decision_system_ends_the_simulation_itself(scenario):

@@ -128,17 +128,31 @@ def test_a_trial_on_a_killed_worker_is_rerun_never_duplicated(cluster, tmp_path,
     assert not glob.glob(str(Path(tempfile.gettempdir()) / f"{TRIAL_TMP_PREFIX}{killed[0]}-*"))
 
 
-def test_ctrl_c_cancels_the_trials_and_the_run_resumes(cluster, tmp_path):
+def _a_trial_has_just_begun(out: Path) -> bool:
+    for steps in out.glob("episodes/*/*/*/trial_*/steps.jsonl"):
+        try:
+            if 1 <= steps.read_text().count("\n") <= 3:
+                return True
+        except OSError:
+            continue
+    return False
+
+
+@pytest.mark.parametrize("transfer", ["archive", "shared"])
+def test_ctrl_c_stops_the_trials_and_the_run_resumes(cluster, tmp_path, transfer):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "showharness_drake.cli", "eval", "--suite", "smoke", "--policy",
            LONG_SCRIPT, "--trials", "4", "--seed", "3", "--out", str(out), "--engine", "ray",
-           "--address", cluster]
+           "--address", cluster, "--episode-transfer", transfer]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     results = out / "results.jsonl"
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and proc.poll() is None:
-        if results.exists() and results.read_text().count("\n") >= 1:
+        # A row is written and (where it can be seen) a trial is early in its
+        # 11 steps: the stop must cut that one short.
+        if (results.exists() and results.read_text().count("\n") >= 1
+                and (transfer == "archive" or _a_trial_has_just_begun(out))):
             break
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)       # what a terminal's Ctrl-C does
@@ -147,10 +161,14 @@ def test_ctrl_c_cancels_the_trials_and_the_run_resumes(cluster, tmp_path):
     assert "interrupted:" in err and "--engine ray --address" in err and "Traceback" not in err
     kept = read_results(results)
     assert 1 <= len(kept) < 4
-    deadline = time.monotonic() + 30         # the outstanding trials were cancelled
+    deadline = time.monotonic() + 30         # the outstanding trials were stopped
     while _trial_processes() and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not _trial_processes()
+    if transfer == "shared":   # recorded under --out: a trial cut short closed its folder so
+        statuses = [json.loads(m.read_text())["status"]
+                    for m in out.glob("episodes/*/*/*/trial_*/metadata.json")]
+        assert "interrupted" in statuses, statuses
     rows = _run(out, LONG_SCRIPT, 4, engine=RayEngine())
     assert rows.ran == 4 - len(kept) and rows.reused == len(kept)
     written = read_results(results)

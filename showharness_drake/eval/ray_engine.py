@@ -10,6 +10,15 @@ task yields one result however often it ran, so a row is never written twice.
 Past the retries the trial gets an error row (error_kind worker_died), which
 --retry-errors runs again.
 
+Ctrl-C (any stop of the driver's loop) does not ray.cancel the trials: a
+cancel that meets a task finishing at that moment can abort the driver inside
+Ray (with Ray 2.61 here: "Check failed: ... Tried to complete task that was
+not pending", a race between the cancel and the task's reply). The driver
+sets the run's stop flag (an actor) instead; each trial's watcher thread sees
+it within STOP_POLL_S and interrupts the trial's main thread as Ray's cancel
+would, the trial closes its episode as interrupted and its task returns
+normally. Only a trial still running STOP_WAIT_S later is force-cancelled.
+
 A model endpoint's max_concurrent_calls holds across the whole cluster: the
 driver starts a ledger actor for the run (agent/backends/cluster_slots.py)
 and every trial takes its endpoint slots from it.
@@ -35,6 +44,8 @@ import shutil
 import socket
 import tarfile
 import tempfile
+import threading
+import time
 import uuid
 from pathlib import Path
 
@@ -51,6 +62,11 @@ POLL_S = 0.5
 STAGING = ".incoming"
 TASK_NAME = "showharness_trial"
 CONNECT_CHECK_S = 5.0
+# How often a trial looks at the run's stop flag, and how long the driver waits
+# for its stopped trials to close their episodes before it force-cancels them.
+STOP_POLL_S = 0.2
+STOP_WAIT_S = 30.0
+INTERRUPTED = "interrupted"      # what a stopped trial's task returns
 
 
 def _import_ray():
@@ -112,14 +128,90 @@ def _pack(folder: Path) -> bytes | None:
     return buffer.getvalue()
 
 
+class StopFlag:
+    """The run's stop flag (the actor's state): set once by the driver, read by the trials."""
+
+    def __init__(self):
+        self._set = False
+
+    def set(self) -> None:
+        self._set = True
+
+    def is_set(self) -> bool:
+        return self._set
+
+
+def _start_stop_flag(ray):
+    """The driver's side: the run's stop flag, on the driver's node (as the ledger)."""
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+    here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
+    return ray.remote(num_cpus=0, max_restarts=0)(StopFlag).options(
+        scheduling_strategy=here).remote()
+
+
+class _StopWatcher:
+    """A thread that interrupts this process's main thread (the trial's) once
+    the run's stop flag is set, until stop() is called."""
+
+    def __init__(self, flag):
+        self.fired = False
+        self._flag = flag
+        self._lock = threading.Lock()
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="showharness-stop-watcher",
+                                        daemon=True)
+        self._thread.start()
+
+    def _watch(self) -> None:
+        import _thread
+
+        import ray
+        while not self._stopped.wait(STOP_POLL_S):
+            try:
+                if not ray.get(self._flag.is_set.remote(), timeout=STOP_WAIT_S):
+                    continue
+            except Exception:     # the flag went with the driver, whose end stops this job
+                return
+            with self._lock:
+                if not self._stopped.is_set():
+                    self.fired = True
+                    _thread.interrupt_main()     # a KeyboardInterrupt, as Ray's cancel delivers
+            return
+
+    def stop(self) -> None:
+        """No interrupt after this returns; one already fired lands before it returns."""
+        with self._lock:
+            self._stopped.set()
+        self._thread.join(timeout=STOP_WAIT_S)
+        if self.fired:
+            for _ in range(20):       # an interrupt is raised at the next bytecodes run here
+                time.sleep(0.005)
+
+
 def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cwd: str,
-                   ledger: str):
-    """One trial on a Ray worker: ("row", row, archive or None) or, when a file of
+                   ledger: str, stop_flag):
+    """One trial on a Ray worker: ("row", row, archive or None); when a file of
     the record could not be written, ("write_error", path, reason) (a
-    RecordingError does not survive pickling, and the run must stop on it).
-    Relative paths of the run (a profile, a cache, a model) mean what they mean
-    in the driver's working folder `cwd`, where this node has it. `ledger`: the
-    run's endpoint-slot actor, which the model backends take their slots from."""
+    RecordingError does not survive pickling, and the run must stop on it);
+    (INTERRUPTED,) when the run's `stop_flag` stopped it (its episode closed as
+    interrupted). Relative paths of the run (a profile, a cache, a model) mean
+    what they mean in the driver's working folder `cwd`, where this node has it.
+    `ledger`: the run's endpoint-slot actor, which the model backends take their
+    slots from."""
+    watcher = _StopWatcher(stop_flag)
+    result = (INTERRUPTED,)
+    try:
+        try:
+            result = _run_trial_here(job, scenario, vlm_settings, out, transfer, cwd, ledger)
+        finally:
+            watcher.stop()
+    except KeyboardInterrupt:
+        if not watcher.fired:
+            raise
+    return result
+
+
+def _run_trial_here(job, scenario, vlm_settings, out, transfer, cwd, ledger):
     from showharness_drake.agent.backends.cluster_slots import LEDGER_ENV
     from showharness_drake.eval.runner import run_trial
     if os.path.isdir(cwd):
@@ -231,27 +323,56 @@ class RayEngine(Engine):
         pending = list(reversed(jobs))
         inflight: dict = {}                # ObjectRef -> Job
         ledger_name, ledger = start_ledger(ray)
+        stop_flag = _start_stop_flag(ray)
+        interrupted = False
         try:
             while pending or inflight:
                 while pending and len(inflight) < workers:
                     job = pending.pop()
                     inflight[task.remote(job, scenario, vlm_settings, str(out), self.transfer,
-                                         os.getcwd(), ledger_name)] = job
+                                         os.getcwd(), ledger_name, stop_flag)] = job
                 ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S)
                 if ready:   # and any others done by now
                     ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=0)
                 for ref in ready:
-                    on_row(self._row(ref, inflight.pop(ref), out))
+                    row = self._row(ref, inflight.pop(ref), out)
+                    if row is not None:
+                        on_row(row)
                 tick()
+        except KeyboardInterrupt:
+            interrupted = True
+            raise
         finally:
-            # KeyboardInterrupt inside each trial: it closes its episode as
-            # interrupted; a resume reruns it. Cancelled tasks are not retried.
-            for ref in inflight:
-                ray.cancel(ref)
-            ray.kill(ledger)
+            try:
+                if inflight:
+                    self._stop_trials(inflight, stop_flag, out, on_row if interrupted else None)
+            finally:
+                ray.kill(ledger)
+                ray.kill(stop_flag)
         shutil.rmtree(out / STAGING, ignore_errors=True)
 
-    def _row(self, ref, job, out: Path) -> dict:
+    def _stop_trials(self, inflight: dict, stop_flag, out: Path, keep) -> None:
+        """Stop the outstanding trials through the run's stop flag and wait for
+        them; a trial that finished meanwhile is handed to `keep` (after Ctrl-C:
+        its row is kept) or dropped (the run failed: a resume reruns it)."""
+        ray = self._ray
+        ray.get(stop_flag.set.remote())
+        deadline = time.monotonic() + STOP_WAIT_S
+        while inflight and time.monotonic() < deadline:
+            ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=POLL_S)
+            for ref in ready:
+                job = inflight.pop(ref)
+                try:
+                    row = self._row(ref, job, out)
+                except Exception:
+                    continue               # the run is stopping anyway
+                if row is not None and keep is not None:
+                    keep(row)
+        for ref in inflight:   # stuck past STOP_WAIT_S (in native code, say)
+            ray.cancel(ref, force=True)
+
+    def _row(self, ref, job, out: Path) -> dict | None:
+        """The trial's row (its folder unpacked under `out`); None for a stopped trial."""
         from showharness_drake.eval.runner import EvalRuntimeError, _died_row
         ray = self._ray
         try:
@@ -265,6 +386,8 @@ class RayEngine(Engine):
             return {**_died_row(job, None),
                     "detail": f"Ray lost this trial {TASK_RETRIES + 1} times: "
                               f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"}
+        if kind == INTERRUPTED:
+            return None
         if kind == "write_error":
             raise RecordingError(*payload)
         row, archive = payload
