@@ -32,6 +32,11 @@ runs, labels, closed loops) are kept and reused by a later call.
         --hidden 64 --image-size 128 --trials 10 --vision-pretrain-epochs 10 --full-attention-every 2 \
         --batch-size 4 --learning-rate 1e-3 --history-length 0 --dagger-seeds 20 --dagger-first-seed 100 \
         --dagger-epochs 3
+    # session 7: the vision pretraining alone (its held-out error per axis, in cm), the targets
+    # clipped to +-3 cm; run 28: the runs 22-23 command above with --vision-pretrain-clip 0.03
+    taskset -c 1 nice -n 5 .venv/bin/python bench/bench_ft_tiny.py --fine-only --demos 60 --hidden 64 \
+        --image-size 128 --full-attention-every 2 --batch-size 4 --vision-pretrain-epochs 10 \
+        --vision-pretrain-clip 0.03 --vision-pretrain-only
     # a pilot: wider vision tower, 64 tokens per 128 px view, training only
     nice .venv/bin/python bench/bench_ft_tiny.py --demos 20 --epochs 4 --hidden 64 --image-size 128 \
         --train-vision --vision-depth 2 --vision-hidden 64 --patch-size 8 --trials 0
@@ -94,6 +99,11 @@ def main() -> None:
                              "regress the block's and the plate's position relative to the tool "
                              "from the views (recorded with the demonstrations)")
     parser.add_argument("--vision-pretrain-lr", type=float, default=1e-3)
+    parser.add_argument("--vision-pretrain-clip", type=float, default=0.0,
+                        help="clip each relative position to +-this many metres first, so that the "
+                             "error counts near the object (0: off)")
+    parser.add_argument("--vision-pretrain-only", action="store_true",
+                        help="stop after the vision pretraining (its held-out error per axis)")
     parser.add_argument("--dagger-seeds", type=int, default=0,
                         help="then DAgger: in each round the ft policy drives on this many seeds "
                              "(see --dagger-first-seed), the oracle labels its states, a fresh model "
@@ -111,6 +121,8 @@ def main() -> None:
     parser.add_argument("--dagger-epochs", type=float, default=0, help="the DAgger round's epochs (0: --epochs)")
     parser.add_argument("--work", default="runs/bench_ft_tiny", help="demos, checkpoint, run, episodes")
     args = parser.parse_args()
+    if (args.vision_pretrain_only or args.vision_pretrain_clip) and not args.vision_pretrain_epochs:
+        parser.error("--vision-pretrain-only and --vision-pretrain-clip need --vision-pretrain-epochs")
 
     import torch
     torch.set_num_threads(1)
@@ -162,10 +174,14 @@ def main() -> None:
     holdout_fraction = 0.1
     if args.vision_pretrain_epochs:
         checkpoint = vision_pretrained(checkpoint, demos, args, holdout_fraction)
+        report_vision_pretraining(checkpoint)
+        if args.vision_pretrain_only:
+            return
     run = work / (f"run_{shape}_i{args.image_size}_e{args.epochs:g}_lr{args.learning_rate:g}"
                   f"_r{args.lora_rank}_b{args.batch_size}_hl{args.history_length}"
                   f"_d{args.demos}p{args.piper_demos}{'_v' if args.train_vision else ''}"
                   + (f"_vp{args.vision_pretrain_epochs}" if args.vision_pretrain_epochs else "")
+                  + (f"_vc{args.vision_pretrain_clip:g}" if args.vision_pretrain_clip else "")
                   + (f"_g{args.max_grad_norm:g}" if args.max_grad_norm != 1.0 else "")
                   + ("_fine" if args.fine_only else "")
                   + (f"_cap{args.max_steps}" if args.max_steps else ""))
@@ -279,7 +295,8 @@ def vision_pretrained(checkpoint: Path, root: Path, args, holdout_fraction: floa
     out = checkpoint.with_name(checkpoint.name + f"_vp{args.vision_pretrain_epochs}_i{args.image_size}"
                                f"_lr{args.vision_pretrain_lr:g}_d{args.demos}"
                                + ("_fine" if args.fine_only else "")
-                  + (f"_cap{args.max_steps}" if args.max_steps else ""))
+                  + (f"_cap{args.max_steps}" if args.max_steps else "")
+                  + (f"_clip{args.vision_pretrain_clip:g}" if args.vision_pretrain_clip else ""))
     if (out / "vision_pretrain.json").exists():
         return out
     items = []
@@ -301,11 +318,22 @@ def vision_pretrained(checkpoint: Path, root: Path, args, holdout_fraction: floa
     started = time.perf_counter()
     rows = pretrain_vision(checkpoint, out, items, args.image_size, args.vision_pretrain_epochs,
                            learning_rate=args.vision_pretrain_lr, batch_size=args.batch_size,
-                           holdout_fraction=holdout_fraction)
+                           holdout_fraction=holdout_fraction,
+                           target_clip=args.vision_pretrain_clip or None)
     print(f"vision pretraining: {len(items)} steps' views, {args.vision_pretrain_epochs} epochs, "
           f"held-out error {rows[-1].get('held_out_loss', float('nan')):.3f} of the mean's, "
           f"{time.perf_counter() - started:.0f}s", flush=True)
     return out
+
+
+def report_vision_pretraining(pretrained: Path) -> None:
+    """The held-out root-mean-square error of each relative position, in cm."""
+    last = json.loads((pretrained / "vision_pretrain.json").read_text())["epochs"][-1]
+    if "held_out_rms" in last:
+        rms = iter(last["held_out_rms"])
+        print("vision pretraining held-out RMS error (x, y, z): " + "; ".join(
+            f"{body.split('::')[0]} " + ", ".join(f"{100 * next(rms):.1f}" for _ in "xyz") + " cm"
+            for body in TRACKED_BODIES), flush=True)
 
 
 def report_training(result, config, run: Path) -> None:

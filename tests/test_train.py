@@ -174,6 +174,40 @@ def test_vision_pretraining_lowers_its_loss_and_changes_only_the_vision_tower(de
                         image_size=64, epochs=1)
 
 
+def test_vision_pretraining_reports_each_values_error_in_its_units_and_clips(demos, checkpoint, tmp_path):
+    """held_out_rms is each target value's held-out error in the targets' units:
+    divided by the (clipped) training targets' spread, its mean square is the
+    held-out loss. With target_clip the spread is the clipped targets'."""
+    from showharness_drake.data.episodes import find_episodes
+    from showharness_drake.train.samples import split_by_episode
+    from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
+    episode = find_episodes(demos)[0]
+    rows = episode.steps[::2][:12]
+    tool = torch.tensor([row["ee_pose"][:3] for row in rows])
+    # The tool's offset from its mean position: several cm, so a 2 cm clip bites.
+    items = [ViewTarget(tuple(episode.frame_path(row, v) for v in ("agentview", "wrist")),
+                        tuple(xyz.tolist()), f"e{k // 2}")
+             for k, (row, xyz) in enumerate(zip(rows, tool - tool.mean(0)))]
+    train_items, _ = split_by_episode(items, 0.25, 0)
+    for clip in (None, 0.02):
+        values = torch.tensor([i.target for i in train_items])
+        if clip is not None:
+            assert bool((values.abs() > clip).any())
+            values = values.clamp(-clip, clip)
+        assert values.std(0).min() > 1e-4          # every value varies
+        rows = pretrain_vision(checkpoint, tmp_path / f"p{clip}", items, image_size=64, epochs=2,
+                               batch_size=4, holdout_fraction=0.25, target_clip=clip,
+                               log=lambda _: None)
+        rms = torch.tensor(rows[-1]["held_out_rms"])
+        assert rms.shape == (3,) and bool(torch.isfinite(rms).all())
+        relative = ((rms / values.std(0)) ** 2).mean()
+        assert float(relative) == pytest.approx(rows[-1]["held_out_loss"], rel=1e-3)
+        written = json.loads((tmp_path / f"p{clip}" / "vision_pretrain.json").read_text())
+        assert written["target_clip"] == clip
+    with pytest.raises(ValueError, match="target_clip must be positive"):
+        pretrain_vision(checkpoint, tmp_path / "x", items, image_size=64, epochs=1, target_clip=0.0)
+
+
 def test_on_a_qwen3_5_2b_shaped_model_about_three_percent_is_trainable():
     with torch.device("meta"):
         model = Qwen3_5ForConditionalGeneration(qwen3_5_2b_config())

@@ -40,21 +40,32 @@ class ViewTarget:
 def pretrain_vision(base: str | Path, out: str | Path, items: list[ViewTarget], image_size: int,
                     epochs: int, learning_rate: float = 1e-3, batch_size: int = 8,
                     holdout_fraction: float = 0.1, max_grad_norm: float = 1.0, seed: int = 0,
-                    log=print) -> list[dict]:
+                    target_clip: float | None = None, log=print) -> list[dict]:
     """Train `base`'s vision tower and projector to regress each item's target
     (standardised) from its views; write the whole model, tokenizer and image
     processor to `out`. Returns one row per epoch: the training loss and the
-    held-out mean squared error, both relative to predicting the mean (1.0)."""
+    held-out mean squared error, both relative to predicting the mean (1.0),
+    and the held-out root-mean-square error of each target value in the
+    targets' own units (`held_out_rms`). `target_clip` clips every target
+    value to [-clip, clip] first: the error then counts near zero (the tool
+    close to the object), where the decisions that need precision are made."""
     if not items:
         raise ValueError("vision pretraining needs at least one (views, target) item")
     if len({len(i.target) for i in items}) != 1 or len({len(i.images) for i in items}) != 1:
         raise ValueError("every item needs the same number of views and of target values")
+    if target_clip is not None and target_clip <= 0:
+        raise ValueError(f"target_clip must be positive, got {target_clip}")
     train_items, held_out = split_by_episode(items, holdout_fraction, seed)
     folder = checkpoint_folder(str(base))
     processor = load_processor(folder, image_size)
     model = load_base_model(folder)
     visual = model.model.visual
-    targets = torch.tensor([i.target for i in train_items], dtype=torch.float32)
+
+    def target_of(batch: list[ViewTarget]) -> torch.Tensor:
+        values = torch.tensor([i.target for i in batch], dtype=torch.float32)
+        return values if target_clip is None else values.clamp(-target_clip, target_clip)
+
+    targets = target_of(train_items)
     mean, std = targets.mean(0), targets.std(0).clamp_min(1e-6)
     # Decoded and resized once, not every epoch (resizing to the same size again is exact).
     by_item = {id(i): [cv2.resize(read_rgb(p), (image_size, image_size), interpolation=cv2.INTER_AREA)
@@ -67,7 +78,7 @@ def pretrain_vision(base: str | Path, out: str | Path, items: list[ViewTarget], 
         return torch.stack(tokens).reshape(len(batch), -1)      # [items, views * tokens * width]
 
     def standardised(batch: list[ViewTarget]) -> torch.Tensor:
-        return (torch.tensor([i.target for i in batch], dtype=torch.float32) - mean) / std
+        return (target_of(batch) - mean) / std
 
     torch.manual_seed(seed)
     with torch.no_grad():
@@ -98,11 +109,12 @@ def pretrain_vision(base: str | Path, out: str | Path, items: list[ViewTarget], 
         if held_out:
             visual.eval()
             with torch.no_grad():
-                errors = [torch.nn.functional.mse_loss(head(features(held_out[k:k + batch_size])),
-                                                       standardised(held_out[k:k + batch_size]),
-                                                       reduction="sum")
-                          for k in range(0, len(held_out), batch_size)]
-            row["held_out_loss"] = float(sum(errors)) / (len(held_out) * len(items[0].target))
+                squared = sum(((head(features(held_out[k:k + batch_size]))
+                                - standardised(held_out[k:k + batch_size])) ** 2).sum(0)
+                              for k in range(0, len(held_out), batch_size))
+            row["held_out_loss"] = float(squared.mean()) / len(held_out)
+            row["held_out_rms"] = [round(float(x), 5)
+                                   for x in (squared / len(held_out)).sqrt() * std]
         rows.append(row)
         log(f"vision pretraining epoch {epoch}: loss {row['train_loss']:.3f}"
             + (f", held-out {row['held_out_loss']:.3f}" if held_out else "")
@@ -115,7 +127,7 @@ def pretrain_vision(base: str | Path, out: str | Path, items: list[ViewTarget], 
     (partial / "vision_pretrain.json").write_text(json.dumps(
         {"base": str(folder), "items": len(items), "train_items": len(train_items),
          "held_out_items": len(held_out), "image_size": image_size, "learning_rate": learning_rate,
-         "epochs": rows}, indent=1))
+         "target_clip": target_clip, "epochs": rows}, indent=1))
     shutil.rmtree(out, ignore_errors=True)
     partial.rename(out)                  # a checkpoint is there whole or not at all
     return rows
