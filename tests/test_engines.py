@@ -177,6 +177,40 @@ def test_ctrl_c_stops_the_trials_and_the_run_resumes(cluster, tmp_path, transfer
         assert json.loads((out / r["episode"] / "metadata.json").read_text())["status"] == "finished"
 
 
+def test_ctrl_c_during_a_model_call_stops_the_trial_when_the_call_returns(cluster, tmp_path):
+    """A trial waiting on its model is stopped once the answer is in: the
+    driver says it waits, the folder closes as interrupted, no row is kept."""
+    from fake_providers import FakeOpenAIServer
+    asked, slow_s = threading.Event(), 4.0
+
+    def answer(request):
+        if asked.is_set() or len(calls) == 2:     # the third call answers late
+            asked.set()
+            time.sleep(slow_s)
+        calls.append(1)
+        return '{"decision":"MV_UP","reasoning":"up"}'
+
+    calls: list = []
+    out = tmp_path / "run"
+    with FakeOpenAIServer(answer) as server:
+        profile = tmp_path / "local.yaml"
+        profile.write_text(f"provider: openai\nbase_url: {server.base_url}\nmodel: local-test\n"
+                           "api_key_env: null\n")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "showharness_drake.cli", "eval", "--suite", "smoke", "--policy",
+             f"vlm:{profile}", "--plugins", "none", "--trials", "1", "--out", str(out),
+             "--engine", "ray", "--address", cluster, "--episode-transfer", "shared"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        assert asked.wait(90), proc.communicate(timeout=30)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "waiting for 1 trial(s) to close their episodes" in err and "Traceback" not in err
+    assert not (out / "results.jsonl").exists() or not read_results(out / "results.jsonl")
+    [meta] = out.glob("episodes/*/*/*/trial_*/metadata.json")
+    assert json.loads(meta.read_text())["status"] == "interrupted"
+
+
 @pytest.mark.parametrize("args,message", [
     (["--address", "auto"], "--address names a Ray cluster: it needs --engine ray"),
     (["--episode-transfer", "shared"], "--episode-transfer applies to --engine ray only"),

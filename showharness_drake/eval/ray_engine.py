@@ -42,6 +42,7 @@ import logging
 import os
 import shutil
 import socket
+import sys
 import tarfile
 import tempfile
 import threading
@@ -66,6 +67,7 @@ CONNECT_CHECK_S = 5.0
 # for its stopped trials to close their episodes before it force-cancels them.
 STOP_POLL_S = 0.2
 STOP_WAIT_S = 30.0
+STOP_NOTICE_S = 2.0      # a wait longer than this is said on stderr
 INTERRUPTED = "interrupted"      # what a stopped trial's task returns
 
 
@@ -357,8 +359,15 @@ class RayEngine(Engine):
         its row is kept) or dropped (the run failed: a resume reruns it)."""
         ray = self._ray
         ray.get(stop_flag.set.remote())
-        deadline = time.monotonic() + STOP_WAIT_S
-        while inflight and time.monotonic() < deadline:
+        started = time.monotonic()
+        told = False
+        while inflight and time.monotonic() < started + STOP_WAIT_S:
+            if not told and time.monotonic() > started + STOP_NOTICE_S:
+                # A trial waiting on a model call stops when the call returns.
+                print(f"\nwaiting for {len(inflight)} trial(s) to close their episodes (at most "
+                      f"{STOP_WAIT_S:.0f} s; Ctrl-C again stops waiting)", file=sys.stderr,
+                      flush=True)
+                told = True
             ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=POLL_S)
             for ref in ready:
                 job = inflight.pop(ref)
