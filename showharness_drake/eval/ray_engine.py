@@ -358,7 +358,12 @@ class RayEngine(Engine):
         them; a trial that finished meanwhile is handed to `keep` (after Ctrl-C:
         its row is kept) or dropped (the run failed: a resume reruns it)."""
         ray = self._ray
-        ray.get(stop_flag.set.remote())
+        try:
+            ray.get(stop_flag.set.remote(), timeout=STOP_WAIT_S)
+        except ray.exceptions.RayError:      # the flag's actor is gone: no one would see it
+            for ref in inflight:
+                ray.cancel(ref, force=True)
+            return
         started = time.monotonic()
         told = False
         while inflight and time.monotonic() < started + STOP_WAIT_S:
