@@ -27,7 +27,9 @@ $(VENV)/.installed-test: pyproject.toml setup.py | $(BIN)/python
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(BIN)/showharness sim --scenario diagrams/franka_sim.yaml --task block_to_plate --policy oracle --seed 0
+	@$(BIN)/showharness sim --scenario diagrams/franka_sim.yaml --task block_to_plate --policy oracle --seed 0; \
+	status=$$?; echo; echo "showharness is installed in $(VENV): run 'source $(VENV)/bin/activate' to put it on your PATH"; \
+	exit $$status
 
 system-packages:
 	@if [ ! -x $(CHROMIUM) ] || [ ! -d $(FONTS) ] || ! command -v Xvfb >/dev/null \

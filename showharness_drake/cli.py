@@ -22,9 +22,18 @@ from showharness_drake.commands import eval as eval_suite  # the module name is 
 from showharness_drake.commands.common import say
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("showharness-drake")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="showharness", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     # The order here is the order `showharness --help` lists them in.
     for command in (sim, eval_suite, gumi, run, dataset, train, analyze):

@@ -41,6 +41,14 @@ def test_console_script_is_installed():
     assert result.returncode == 0 and "sim" in result.stdout
 
 
+def test_version_names_the_installed_release():
+    from importlib.metadata import version
+    result = subprocess.run([sys.executable, "-m", "showharness_drake.cli", "--version"],
+                            capture_output=True, text=True)
+    assert result.returncode == 0
+    assert result.stdout.strip() == f"showharness {version('showharness-drake')}"
+
+
 def test_cli_vlm_policy_over_a_loopback_server(tmp_path, capsys):
     from fake_providers import FakeOpenAIServer
     answers = iter(['{"decision":"MV_UP","reasoning":"up"}', '{"decision":"DONE","reasoning":"done"}'])
