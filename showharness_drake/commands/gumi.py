@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
@@ -114,6 +115,7 @@ def cmd_gumi(args) -> int:
     except DriverFault as e:          # a device that does not answer, before the page opens
         say(f"error: {e}")
         return 1
+    stop = None
     try:
         serve(controller, args.host, args.port, token,
               on_ready=lambda url: print(f"GUMI: open {url}  (episodes -> {args.out}; "
@@ -122,14 +124,23 @@ def cmd_gumi(args) -> int:
         _stop_holding_signals(controller)
         print(f"error: --host {args.host} --port {args.port}: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        pass                         # uvicorn shut down cleanly first, then re-raised Ctrl-C
+    except KeyboardInterrupt as e:
+        stop = e                     # uvicorn shut down cleanly first, then re-raised it
     except BaseException:
         _stop_holding_signals(controller)
         raise
     status = _stop_holding_signals(controller)
     print("GUMI stopped; the open episode folder was closed", flush=True)
-    return status
+    return status or _stopped_status(stop)
+
+
+def _stopped_status(stop: KeyboardInterrupt | None) -> int:
+    """Ctrl-C is how a person ends GUMI: 0. SIGTERM and SIGHUP (a scheduler,
+    `docker stop`, the terminal gone) exit 128 + N, as every command does."""
+    from showharness_drake import interrupts
+    if stop is None or interrupts.exit_status(stop) == 128 + signal.SIGINT:
+        return 0
+    return interrupts.exit_status(stop)
 
 
 def _connected_and_confirmed(scenario, yes: bool):

@@ -41,8 +41,7 @@ from showharness_drake.actions import parse_action
 from showharness_drake.agent.policy import Decision
 from showharness_drake.data.recorder import write_json_atomic
 from showharness_drake.gumi.keys import Unit
-from showharness_drake.gumi.takeover import (
-    DRIVING, PAUSED, TAKEN_OVER, JointTakeoverPolicy, TakeoverPolicy)
+from showharness_drake.gumi.takeover import DRIVING, JointTakeoverPolicy, TakeoverPolicy
 
 SLICE = 0.05                 # s of simulated time between two published views
 IDLE_REFRESH = 0.2           # s between two live views of a hardware rig while it holds
@@ -100,6 +99,8 @@ class GumiController:
         self._frame_seq = 0
         self._ready = threading.Event()
         self._start_error: BaseException | None = None
+        # The stop signal that ends the session: named in the open episode's result.
+        self.stop_reason: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="gumi-sim", daemon=True)
 
     @staticmethod
@@ -164,7 +165,7 @@ class GumiController:
             self._ready.set()
             self._serve_commands()
         finally:
-            self._close()
+            self._close(self.stop_reason)
             for future in self._idle_waiters:
                 future.cancel()
             self._close_devices()
@@ -290,29 +291,19 @@ class GumiController:
                                  if arm not in self._finished()})
         return True
 
-    def _do_arm(self, arm):
-        if arm not in self.arms:
-            raise GumiError(f"unknown arm {arm!r}; the arms are {', '.join(self.arms)}")
+    # The arguments were checked by gumi/messages.py; these check the session.
+    def _do_arm(self, arm: str):
         self._selected = arm
 
     def _finished(self) -> set[str]:
         """The arms that said DONE this episode."""
         return {row["arm"] for row in self._rows if row["token"] == "DONE"}
 
-    def _do_step_size(self, value):
-        if value not in ("fine", "coarse"):
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise GumiError(f"step size must be fine, coarse or metres, got {value!r}") from None
-            if not 0.001 <= value <= 0.1:
-                raise GumiError(f"a step of {value} m is outside 0.001..0.1")
+    def _do_step_size(self, value: str | float):
         self._step_size = value
 
     def _do_mode(self, mode: str):
         self._require_running()
-        if mode not in (DRIVING, PAUSED, TAKEN_OVER):
-            raise GumiError(f"mode must be one of {DRIVING}, {PAUSED}, {TAKEN_OVER}, got {mode!r}")
         try:
             self._policy.set_mode(mode)
         except ValueError as e:
@@ -323,7 +314,7 @@ class GumiController:
         with DONE first; the mark is written once it has ended."""
         if self._session is None:
             raise GumiError("no episode is open; start a new one")
-        self._pending_mark = {"success": None if success is None else bool(success)}
+        self._pending_mark = {"success": success}
         if self._result is None:
             done = Decision((parse_action("DONE"),), "fine")
             self._policy.submit({arm: done for arm in self.arms if arm not in self._finished()}
@@ -341,7 +332,7 @@ class GumiController:
 
     def _do_new(self, seed: int | None = None):
         self._close()
-        self._open(self.seed + 1 if seed is None else int(seed))
+        self._open(self.seed + 1 if seed is None else seed)
 
     def _require_running(self) -> None:
         if self._session is None:

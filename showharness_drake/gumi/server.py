@@ -6,11 +6,14 @@ this package) and its WebSocket, plus the original tool's HTTP API:
     GET  /api/state           the session: step, cap, last unit's outcome, history, and
                               per arm (`arms`) its gripper width and last unit, ...
     GET  /snapshot/<view>     the view's current frame (JPEG)
+    POST /api/arm             {"arm": "left"}
     POST /api/episode         {"action": "mark", "success": true} | save | discard | new
     GET  /docs                the OpenAPI page
 
+Every message, from the page or over HTTP, is checked by gumi/messages.py.
 Safety: one controlling client at a time (the first page that connects;
-others watch until it leaves); bodies and command strings are size limited;
+others watch until it leaves); bodies (counted as they arrive, whatever the
+framing), WebSocket messages and command strings are size limited;
 requests from another origin (or another Host, against DNS rebinding) are
 refused; with a token (required off loopback) every HTTP and WebSocket
 request must carry it (Authorization: Bearer, ?token=, or the cookie the page
@@ -28,14 +31,16 @@ import socket
 from importlib import resources
 from urllib.parse import urlsplit
 
-from fastapi import Body, FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
+from fastapi import FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from showharness_drake.gumi.controller import GumiController, GumiError
-from showharness_drake.gumi.keys import MAX_COMMAND_CHARS, CommandError, parse_command
+from showharness_drake.gumi.messages import MessageError, check_message
 
-MAX_BODY = 4096                     # bytes of any request body or WebSocket message
+# Bytes of any request body or WebSocket message, counted as they arrive
+# (FastAPI's max_body_size, uvicorn's ws_max_size), whatever the framing.
+MAX_BODY = 4096
 STEP_TIMEOUT = 300.0                # s an HTTP step may wait for its units
 TOKEN_COOKIE = "gumi_token"
 EPISODE_ACTIONS = ("mark", "save", "discard", "new")
@@ -106,9 +111,13 @@ def create_app(controller: GumiController, token: str | None, bound_host: str):
         # uvicorn re-raises the signal (SIGTERM's default ends the process).
         await asyncio.to_thread(controller.stop)
 
-    app = FastAPI(title="GUMI", version="1", lifespan=lifespan,
+    app = FastAPI(title="GUMI", version="1", lifespan=lifespan, max_body_size=MAX_BODY,
                   description="Play the robot from a browser in the semantic action space, "
                               "record demonstrations (showharness gumi).")
+
+    @app.exception_handler(413)
+    async def too_large(request: Request, error):
+        return _too_large()
 
     @app.middleware("http")
     async def guard(request: Request, call_next):
@@ -121,10 +130,6 @@ def create_app(controller: GumiController, token: str | None, bound_host: str):
             return JSONResponse({"detail": "this GUMI needs its token: open the URL it printed "
                                            "(?token=...) or send Authorization: Bearer <token>"},
                                 status_code=401)
-        length = request.headers.get("content-length", "0")
-        if not length.isdigit() or int(length) > MAX_BODY:
-            return JSONResponse({"detail": f"request body over {MAX_BODY} bytes (or a malformed "
-                                           "Content-Length)"}, status_code=413)
         response = await call_next(request)
         if token is not None and request.query_params.get("token"):
             response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
@@ -134,7 +139,7 @@ def create_app(controller: GumiController, token: str | None, bound_host: str):
         future = controller.submit(kind, **args)
         try:
             return await asyncio.wait_for(asyncio.wrap_future(future), timeout)
-        except (GumiError, CommandError) as e:
+        except GumiError as e:
             raise HTTPException(status_code=409, detail=str(e)) from None
 
     def check_control(request: Request) -> None:
@@ -153,54 +158,46 @@ def create_app(controller: GumiController, token: str | None, bound_host: str):
         current, _ = controller.snapshot()
         return dict(current, clients=len(clients.order), controller_client=clients.controller)
 
+    async def fields_of(request: Request) -> dict:
+        """The JSON object a request carries."""
+        try:
+            fields = json.loads(await request.body())
+        except ValueError as e:               # not JSON, or not UTF-8
+            raise HTTPException(status_code=400, detail=f"the body is not JSON: {e}") from None
+        if not isinstance(fields, dict):
+            raise HTTPException(status_code=422, detail="send a JSON object")
+        return fields
+
+    async def carry_out(kind, fields: dict) -> dict:
+        """Check the message (as the WebSocket does), then run it."""
+        try:
+            command, args = check_message(kind, fields, controller.arms)
+        except MessageError as e:
+            raise HTTPException(status_code=422, detail=str(e)) from None
+        return await run(command, timeout=STEP_TIMEOUT, **args)
+
     @app.post("/api/step", summary="Execute a chunk of units such as 'w*3 a g'")
     async def step(request: Request):
         check_control(request)
-        raw = (await request.body())[:MAX_BODY + 1]
-        if len(raw) > MAX_BODY:
-            raise HTTPException(status_code=413, detail=f"request body over {MAX_BODY} bytes")
-        text = raw.decode("utf-8", errors="replace")
         if request.headers.get("content-type", "").startswith("application/json"):
-            try:
-                body = json.loads(text)
-            except json.JSONDecodeError as e:
-                raise HTTPException(status_code=400, detail=f"the body is not JSON: {e}") from None
-            text = body.get("command", body.get("tokens")) if isinstance(body, dict) else None
-            if not isinstance(text, str):
-                raise HTTPException(status_code=422, detail='send {"command": "w*3 a g"}')
-        try:
-            units = parse_command(text, controller.arms)
-        except CommandError as e:
-            raise HTTPException(status_code=422, detail=str(e)) from None
-        return await run("step", timeout=STEP_TIMEOUT, units=units)
+            return await carry_out("step", await fields_of(request))
+        # The original tool posts the bare string.
+        return await carry_out("step", {"command": (await request.body()).decode(errors="replace")})
 
     @app.post("/api/arm", summary="Select the arm unaddressed units go to (rigs of several arms)")
-    async def select_arm(request: Request, body: dict = Body(...)):
+    async def select_arm(request: Request):
         check_control(request)
-        arm = body.get("arm")
-        if arm not in controller.arms:
-            raise HTTPException(status_code=422, detail=(
-                f"unknown arm {arm!r}; the arms are {', '.join(controller.arms)}"))
-        return await run("arm", arm=arm)
+        return await carry_out("arm", await fields_of(request))
 
-    @app.post("/api/episode", summary="mark (success true/false), save, discard or new (seed)")
-    async def episode(request: Request, body: dict = Body(...)):
+    @app.post("/api/episode", summary="mark (success true/false/null), save, discard or new (seed)")
+    async def episode(request: Request):
         check_control(request)
-        action = body.get("action")
-        if action not in EPISODE_ACTIONS:
-            raise HTTPException(status_code=422, detail=f"action must be one of {EPISODE_ACTIONS}")
-        if action == "mark":
-            if not isinstance(body.get("success"), bool):
-                raise HTTPException(status_code=422, detail='mark needs "success": true or false')
-            return await run("mark", timeout=STEP_TIMEOUT, success=body["success"])
-        if action == "save":
-            return await run("mark", timeout=STEP_TIMEOUT, success=None)
-        if action == "new":
-            seed = body.get("seed")
-            if seed is not None and not isinstance(seed, int):
-                raise HTTPException(status_code=422, detail="seed must be an integer")
-            return await run("new", seed=seed)
-        return await run("discard")
+        fields = await fields_of(request)
+        action = fields.pop("action", None)
+        if not isinstance(action, str) or action not in EPISODE_ACTIONS:
+            raise HTTPException(status_code=422, detail=(
+                f"action must be one of {', '.join(EPISODE_ACTIONS)}, got {action!r}"))
+        return await carry_out(action, fields)
 
     @app.get("/snapshot/{view}", summary="The view's current frame (JPEG)",
              response_class=Response)
@@ -231,8 +228,10 @@ def create_app(controller: GumiController, token: str | None, bound_host: str):
             await ws.send_json({"type": "hello", "client": client, "views": controller.views,
                                 "arms": list(controller.arms)})
             while True:
-                text = await ws.receive_text()
-                reply = await _handle_message(text, client, clients, controller)
+                message = await ws.receive()
+                if message["type"] == "websocket.disconnect":
+                    break
+                reply = _handle_message(message.get("text"), client, clients, controller)
                 if reply is not None:
                     await ws.send_json(reply)
                 changed.set()
@@ -266,42 +265,61 @@ async def _send_updates(ws, controller, clients, client, changed):
         return                                      # the page went away
 
 
-async def _handle_message(text: str, client: int, clients: _Clients, controller) -> dict | None:
-    if len(text) > MAX_BODY:
-        return {"type": "error", "message": f"message over {MAX_BODY} bytes"}
+def _handle_message(text: str | None, client: int, clients: _Clients, controller) -> dict | None:
+    """A page's message (uvicorn closed the socket already if it was over
+    MAX_BODY), checked as its HTTP route checks it, then queued."""
     try:
-        message = json.loads(text)
-        kind = message["type"]
-    except (json.JSONDecodeError, KeyError, TypeError):
+        fields = json.loads(text) if text is not None else None
+    except json.JSONDecodeError:
+        fields = None
+    if not isinstance(fields, dict) or "type" not in fields:
         return {"type": "error", "message": 'send JSON such as {"type": "step", "command": "w"}'}
     if clients.controller != client:
         return {"type": "error", "message": "another page is in control; you are watching"}
     try:
-        if kind == "step":
-            command = message.get("command", "")
-            if len(command) > MAX_COMMAND_CHARS:
-                raise CommandError(f"the command is over {MAX_COMMAND_CHARS} characters")
-            future = controller.submit("step", units=parse_command(command, controller.arms))
-        elif kind == "arm":
-            future = controller.submit("arm", arm=message.get("arm"))
-        elif kind == "step_size":
-            future = controller.submit("step_size", value=message.get("value"))
-        elif kind == "mode":
-            future = controller.submit("mode", mode=message.get("mode"))
-        elif kind == "mark":
-            future = controller.submit("mark", success=message.get("success"))
-        elif kind == "new":
-            future = controller.submit("new", seed=message.get("seed"))
-        elif kind == "discard":
-            future = controller.submit("discard")
-        else:
-            return {"type": "error", "message": f"unknown message type {kind!r}"}
-    except CommandError as e:
+        command, args = check_message(fields.pop("type"), fields, controller.arms)
+    except MessageError as e:
         return {"type": "error", "message": str(e)}
+    future = controller.submit(command, **args)
     # Errors the sim thread finds (a unit after the end, a bad step size) come
     # back as the state's `error`; a page never waits for a unit to finish.
     future.add_done_callback(lambda f: f.exception())
     return None
+
+
+def limited_bodies(app):
+    """`app` (whose FastAPI counts the body bytes as they arrive, refusing past
+    MAX_BODY) refusing a declared Content-Length over MAX_BODY before it runs,
+    and closing the connection after a response to a request whose body it
+    did not read to the end (a 413, a 404, a 405): kept alive, uvicorn would
+    go on reading (and dropping) the rest of the upload, however long."""
+    async def limited(scope, receive, send):
+        if scope["type"] != "http":
+            return await app(scope, receive, send)
+        headers = dict(scope["headers"])
+        length = headers.get(b"content-length", b"0")
+        unread = b"transfer-encoding" in headers or length != b"0"
+
+        async def receive_noting():
+            nonlocal unread
+            message = await receive()
+            if message["type"] != "http.request" or not message.get("more_body", False):
+                unread = False
+            return message
+
+        async def send_closing(message):
+            if message["type"] == "http.response.start" and unread:
+                message = dict(message, headers=[*message.get("headers", ()),
+                                                 (b"connection", b"close")])
+            await send(message)
+        if length.isdigit() and int(length) > MAX_BODY:
+            return await _too_large()(scope, receive, send_closing)
+        await app(scope, receive_noting, send_closing)
+    return limited
+
+
+def _too_large() -> JSONResponse:
+    return JSONResponse({"detail": f"request body over {MAX_BODY} bytes"}, status_code=413)
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -332,7 +350,7 @@ def serve(controller: GumiController, host: str, port: int, token: str | None, o
     actual = sock.getsockname()[1]
     shown = f"[{host}]" if ":" in host else host
     url = f"http://{shown}:{actual}/" + (f"?token={token}" if token else "")
-    config = uvicorn.Config(app, log_level="warning", ws_max_size=MAX_BODY,
+    config = uvicorn.Config(limited_bodies(app), log_level="warning", ws_max_size=MAX_BODY,
                             timeout_graceful_shutdown=3)
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="gumi-http",
@@ -342,7 +360,8 @@ def serve(controller: GumiController, host: str, port: int, token: str | None, o
     try:
         while thread.is_alive():
             thread.join(0.5)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
+        controller.stop_reason = stop
         server.should_exit = True
         deadline = time.monotonic() + config.timeout_graceful_shutdown + 5
         while thread.is_alive() and time.monotonic() < deadline:
