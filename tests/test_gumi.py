@@ -226,6 +226,10 @@ def test_bad_options_are_one_error_line(capsys):
     assert "--model-path" in capsys.readouterr().err
     assert main(["gumi", "--tokens", "MV_UP", "--port", "0"]) == 2    # tokens for a person?
     assert "--policy scripted" in capsys.readouterr().err
+    for seed in ("-1", str(2 ** 32)):                  # the seeds /api/episode takes
+        assert main(["gumi", "--seed", seed, "--port", "0"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: --seed") and err.count("\n") == 1
 
 
 @pytest.fixture(scope="module")

@@ -149,7 +149,7 @@ BAD_PAGE_MESSAGES = [
     *[("step_size", {"value": bad}) for bad in ("huge", "0.01", 0, 0.5, -0.01, 1e999, True,
                                                 None, [])],
     *[("mode", {"mode": bad}) for bad in ("drive", "", 1, None, True, ["policy"])],
-    ("teleport", {}), (7, {}), (None, {}),
+    ("teleport", {}), (7, {}), (None, {}), (["step"], {"command": "w"}),
 ]
 UNCHANGED = ("episode", "seed", "step", "running", "executing", "queued", "mode", "arm",
              "step_size", "mark", "outcome")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 from pathlib import Path
@@ -65,6 +66,7 @@ def cmd_gumi(args) -> int:
 
     try:
         from showharness_drake.gumi.controller import GumiController
+        from showharness_drake.gumi.messages import MAX_SEED
         from showharness_drake.gumi.server import is_loopback, serve
     except ImportError as e:
         print(f'error: gumi needs FastAPI and uvicorn ({e}); pip install -e ".[gumi]"',
@@ -75,6 +77,9 @@ def cmd_gumi(args) -> int:
         token = secrets.token_urlsafe(16)
         print(f"--host {args.host} is not loopback: every request must carry a token; "
               f"generated one: {token}", flush=True)
+    if not 0 <= args.seed <= MAX_SEED:
+        print(f"error: --seed must be an integer 0..{MAX_SEED}, got {args.seed}", file=sys.stderr)
+        return 2
     if args.rate <= 0:
         print(f"error: --rate must be positive, got {args.rate}", file=sys.stderr)
         return 2
@@ -130,7 +135,8 @@ def cmd_gumi(args) -> int:
         _stop_holding_signals(controller)
         raise
     status = _stop_holding_signals(controller)
-    print("GUMI stopped; the open episode folder was closed", flush=True)
+    with contextlib.suppress(OSError):      # after SIGHUP the terminal may be gone
+        print("GUMI stopped; the open episode folder was closed", flush=True)
     return status or _stopped_status(stop)
 
 

@@ -27,7 +27,7 @@ class MessageError(ValueError):
 
 def check_message(kind, fields: dict, arms: tuple[str, ...]) -> tuple[str, dict]:
     """The controller command (kind, arguments) a message asks for."""
-    if kind not in _CHECKS:
+    if not isinstance(kind, str) or kind not in _CHECKS:
         raise MessageError(f"unknown message {kind!r}; one of {', '.join(_CHECKS)}")
     check, allowed = _CHECKS[kind]
     unknown = sorted(set(fields) - allowed)
