@@ -72,14 +72,14 @@ def cmd_gumi(args) -> int:
         print(f'error: gumi needs FastAPI and uvicorn ({e}); pip install -e ".[gumi]"',
               file=sys.stderr)
         return 2
+    if not 0 <= args.seed <= MAX_SEED:
+        print(f"error: --seed must be an integer 0..{MAX_SEED}, got {args.seed}", file=sys.stderr)
+        return 2
     token = args.token
     if not is_loopback(args.host) and not token:
         token = secrets.token_urlsafe(16)
         print(f"--host {args.host} is not loopback: every request must carry a token; "
               f"generated one: {token}", flush=True)
-    if not 0 <= args.seed <= MAX_SEED:
-        print(f"error: --seed must be an integer 0..{MAX_SEED}, got {args.seed}", file=sys.stderr)
-        return 2
     if args.rate <= 0:
         print(f"error: --rate must be positive, got {args.rate}", file=sys.stderr)
         return 2
