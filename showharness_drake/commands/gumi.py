@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
 from pathlib import Path
 
@@ -64,10 +66,14 @@ def cmd_gumi(args) -> int:
 
     try:
         from showharness_drake.gumi.controller import GumiController
+        from showharness_drake.gumi.messages import MAX_SEED
         from showharness_drake.gumi.server import is_loopback, serve
     except ImportError as e:
         print(f'error: gumi needs FastAPI and uvicorn ({e}); pip install -e ".[gumi]"',
               file=sys.stderr)
+        return 2
+    if not 0 <= args.seed <= MAX_SEED:
+        print(f"error: --seed must be an integer 0..{MAX_SEED}, got {args.seed}", file=sys.stderr)
         return 2
     token = args.token
     if not is_loopback(args.host) and not token:
@@ -114,6 +120,7 @@ def cmd_gumi(args) -> int:
     except DriverFault as e:          # a device that does not answer, before the page opens
         say(f"error: {e}")
         return 1
+    stop = None
     try:
         serve(controller, args.host, args.port, token,
               on_ready=lambda url: print(f"GUMI: open {url}  (episodes -> {args.out}; "
@@ -122,14 +129,24 @@ def cmd_gumi(args) -> int:
         _stop_holding_signals(controller)
         print(f"error: --host {args.host} --port {args.port}: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        pass                         # uvicorn shut down cleanly first, then re-raised Ctrl-C
+    except KeyboardInterrupt as e:
+        stop = e                     # uvicorn shut down cleanly first, then re-raised it
     except BaseException:
         _stop_holding_signals(controller)
         raise
     status = _stop_holding_signals(controller)
-    print("GUMI stopped; the open episode folder was closed", flush=True)
-    return status
+    with contextlib.suppress(OSError):      # after SIGHUP the terminal may be gone
+        print("GUMI stopped; the open episode folder was closed", flush=True)
+    return status or _stopped_status(stop)
+
+
+def _stopped_status(stop: KeyboardInterrupt | None) -> int:
+    """Ctrl-C is how a person ends GUMI: 0. SIGTERM and SIGHUP (a scheduler,
+    `docker stop`, the terminal gone) exit 128 + N, as every command does."""
+    from showharness_drake import interrupts
+    if stop is None or interrupts.exit_status(stop) == 128 + signal.SIGINT:
+        return 0
+    return interrupts.exit_status(stop)
 
 
 def _connected_and_confirmed(scenario, yes: bool):
