@@ -186,8 +186,10 @@ def test_bad_input_names_the_folder_and_leaves_nothing(episodes_root, tmp_path, 
     shutil.copytree(episodes_root / "seed2", broken / "b")
     (broken / "b/frames/wrist/0004.png").write_bytes(b"not a png")
     out = tmp_path / "out" / "lr"
-    with pytest.raises(FileNotFoundError, match="0004.png"):
-        main(["dataset", "export", str(broken), "--format", "lerobot", "--out", str(out)])
+    assert main(["dataset", "export", str(broken), "--format", "lerobot", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and err.count("\n") == 1
+    assert f"{broken / 'b'}/steps.jsonl line 5: frames.wrist" in err and "0004.png" in err
     assert not out.exists() and list((tmp_path / "out").iterdir()) == []
 
 

@@ -51,13 +51,13 @@ def add_parser(sub) -> None:
 
 
 def cmd_dataset(args) -> int:
-    from showharness_drake.data.episodes import NotAnEpisodeError
+    from showharness_drake.data.episodes import EpisodeError
     from showharness_drake.data.export import ExportError
     from showharness_drake.eval import EvalError, EvalRuntimeError
 
     try:
         return _DATASET_ACTIONS[args.dataset_command](args)
-    except (NotAnEpisodeError, ExportError, EvalError, ActionParseError) as e:
+    except (EpisodeError, ExportError, EvalError, ActionParseError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except EvalRuntimeError as e:
@@ -105,6 +105,11 @@ def _dataset_export(args) -> int:
         from showharness_drake.data.rollouts import export_rollouts
         counts = export_rollouts(episodes, args.out)
     print(f"{args.format}: " + ", ".join(f"{v} {k}" for k, v in counts.items()) + f" -> {args.out}")
+    for episode in episodes:
+        if episode.truncated_tail:     # what a killed run leaves; exported, and marked
+            print(f"note: {episode.path}/steps.jsonl ends in a half-written row (the run was "
+                  f"killed mid-write); its {len(episode.steps)} whole steps were exported, "
+                  "marked incomplete", file=sys.stderr)
     return 0
 
 

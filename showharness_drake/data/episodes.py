@@ -10,9 +10,14 @@ files themselves:
         image = episode.frame(step, "wrist")  # RGB uint8, the view before the unit
     episode.complete                          # False for a run that crashed or was interrupted
 
-A folder that is not an episode raises NotAnEpisodeError naming it. A
-truncated episode (a crash mid-run) reads with every whole step row, and says
-so in `complete` / `truncated_tail`.
+A folder that is not an episode raises NotAnEpisodeError naming it; a
+damaged one (a row that is not JSON or has a field of the wrong type,
+metadata.json that is not an object, a missing frame) raises EpisodeError
+naming the folder, the file and the line. A truncated episode (a crash
+mid-run) reads with every whole step row, and says so in `complete` /
+`truncated_tail`. Every file an episode names is reached through
+`frame_path` / `final_frame_path`, which keep it inside the episode folder
+(data/episode_files.py).
 """
 
 from __future__ import annotations
@@ -25,8 +30,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from showharness_drake.data.episode_files import EpisodeError, check_metadata, check_row, inside
 
-class NotAnEpisodeError(ValueError):
+
+class NotAnEpisodeError(EpisodeError):
     """The folder holds no episode (no metadata.json or steps.jsonl)."""
 
 
@@ -36,6 +43,7 @@ class Episode:
     metadata: dict
     steps: list[dict]
     truncated_tail: bool        # steps.jsonl ended in a partial row (dropped here)
+    lines: list[int] = dataclasses.field(default_factory=list)   # steps.jsonl line of each step
 
     @property
     def instruction(self) -> str:
@@ -81,21 +89,43 @@ class Episode:
         """A stable name for manifests: the folder's name."""
         return self.path.name
 
+    def where(self, step: dict | int) -> str:
+        """`<folder>/steps.jsonl line N`: where a step's row was read, for errors."""
+        index = step if isinstance(step, int) else next(
+            (i for i, row in enumerate(self.steps) if row is step), None)
+        if index is None or not -len(self.lines) <= index < len(self.lines):
+            return f"{self.path}/steps.jsonl step {step.get('step') if isinstance(step, dict) else step}"
+        return f"{self.path}/steps.jsonl line {self.lines[index]}"
+
     def frame_path(self, step: dict | int, view: str) -> Path:
+        """The view's frame file, resolved and checked to be a file inside
+        the episode folder (EpisodeError naming the row otherwise)."""
         row = self.steps[step] if isinstance(step, int) else step
-        try:
-            return self.path / row["frames"][view]
-        except KeyError:
-            raise KeyError(f"{self.path}: step {row.get('step')} has no frame of view {view!r} "
-                           f"(views: {sorted(row.get('frames', {}))})") from None
+        frames = row.get("frames") or {}
+        if view not in frames:
+            raise EpisodeError(f"{self.where(step)}: no frame of view {view!r} "
+                               f"(the row has {sorted(frames)}, metadata.json cameras {self.views})")
+        return inside(self.path, frames[view], f"{self.where(step)}: frames.{view}")
 
     def frame(self, step: dict | int, view: str) -> np.ndarray:
         """The view's RGB frame before the step's unit executed."""
-        return read_rgb(self.frame_path(step, view))
+        path = self.frame_path(step, view)
+        try:
+            return read_rgb(path)
+        except FileNotFoundError:
+            raise EpisodeError(f"{self.where(step)}: frames.{view} {path} is not a readable "
+                               "image") from None
+
+    def final_frame_path(self, view: str) -> Path | None:
+        """frames/<view>/final.png (the view when the episode ended), checked
+        like `frame_path`; None when the episode has none."""
+        relative = f"frames/{view}/final.png"
+        path = inside(self.path, relative, f"{self.path}/{relative}", must_exist=False)
+        return path if path.is_file() else None
 
     def final_frame(self, view: str) -> np.ndarray | None:
-        path = self.path / "frames" / view / "final.png"
-        return read_rgb(path) if path.is_file() else None
+        path = self.final_frame_path(view)
+        return read_rgb(path) if path else None
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -116,23 +146,39 @@ def read_episode(path: str | Path) -> Episode:
         raise NotAnEpisodeError(
             f"{path} is not an episode folder (it needs metadata.json and steps.jsonl, "
             "as `showharness sim` writes them)")
+    where = f"{path}/metadata.json"
     try:
-        metadata = json.loads((path / "metadata.json").read_text())
-    except json.JSONDecodeError as e:
-        raise NotAnEpisodeError(f"{path}/metadata.json is not valid JSON: {e}") from None
-    steps, truncated = [], False
-    lines = (path / "steps.jsonl").read_text().split("\n")
+        metadata = json.loads(_read(path, "metadata.json"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise EpisodeError(f"{where} is not valid JSON: {e}") from None
+    check_metadata(metadata, where)
+    steps, numbers, truncated = [], [], False
+    lines = _read(path, "steps.jsonl").split(b"\n")
     for number, line in enumerate(lines, 1):
         if not line.strip():
             continue
+        where = f"{path}/steps.jsonl line {number}"
         try:
-            steps.append(json.loads(line))
-        except json.JSONDecodeError:
-            if number == len(lines) or all(not rest.strip() for rest in lines[number:]):
+            row = json.loads(line)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            if all(not rest.strip() for rest in lines[number:]):
                 truncated = True      # the last row was being written when the run died
                 break
-            raise NotAnEpisodeError(f"{path}/steps.jsonl line {number} is not valid JSON") from None
-    return Episode(path, metadata, steps, truncated)
+            raise EpisodeError(f"{where} is not valid JSON (and not the last row, which a "
+                               "crash can leave half-written)") from None
+        steps.append(check_row(row, where))
+        numbers.append(number)
+    return Episode(path, metadata, steps, truncated, numbers)
+
+
+def _read(folder: Path, name: str) -> bytes:
+    """One of the episode's own files (itself confined: metadata.json may be a
+    symlink only to a file inside the folder)."""
+    file = inside(folder, name, f"{folder}/{name}")
+    try:
+        return file.read_bytes()
+    except OSError as e:
+        raise EpisodeError(f"{folder}/{name} cannot be read: {e.strerror or e}") from None
 
 
 def find_episodes(root: str | Path) -> list[Episode]:
@@ -140,6 +186,12 @@ def find_episodes(root: str | Path) -> list[Episode]:
     root = Path(root)
     if is_episode(root):
         return [read_episode(root)]
+    # Recorded rows without metadata.json are a damaged episode, not "no
+    # episode"; an empty steps.jsonl alone is a run killed before its first write.
+    for steps in sorted(root.rglob("steps.jsonl")):
+        if not (steps.parent / "metadata.json").exists() and steps.is_file() and steps.stat().st_size:
+            raise EpisodeError(f"{steps.parent}/metadata.json is missing (the folder has "
+                               "recorded steps); an episode needs both files")
     found = sorted(p.parent for p in root.rglob("metadata.json") if is_episode(p.parent))
     if not found:
         raise NotAnEpisodeError(f"{root} holds no episode folders")

@@ -28,6 +28,15 @@ def select_episodes(root: str | Path, only_success: bool = False) -> list[Episod
     return episodes
 
 
+def require_views(episodes: list[Episode]) -> None:
+    """Every exported episode names its cameras: without them a row has no
+    images, and a model trained on it learns from text alone."""
+    for episode in episodes:
+        if not episode.views:
+            raise ExportError(f"{episode.path}/metadata.json names no cameras, so its steps "
+                              "have no frames to export; record it again or leave it out")
+
+
 def canonical_token(token: str) -> str:
     """One spelling per unit: a diagonal's two moves in vocabulary order, so
     MV_LEFT+MV_FWD and MV_FWD+MV_LEFT index the same entry."""

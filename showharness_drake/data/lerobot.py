@@ -13,7 +13,7 @@ import numpy as np
 
 from showharness_drake.data.episodes import Episode
 from showharness_drake.data.export import (ExportError, atomic_output, canonical_token,
-                                           unit_vocabulary)
+                                           require_views, unit_vocabulary)
 
 CODEBASE_VERSION = "v3.0"
 CHUNK = "chunk-000/file-000"
@@ -69,6 +69,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
     episodes = [e for e in episodes if e.steps]
     if not episodes:
         raise ExportError("no episode with an executed step to export")
+    require_views(episodes)
     views, shapes, joints = _shape_of(episodes)
     vocabulary = unit_vocabulary()
     index_of = {w: i for i, w in enumerate(vocabulary)}
@@ -89,8 +90,8 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
                 try:
                     action = index_of[canonical_token(step["token"])]
                 except (KeyError, ValueError):
-                    raise ExportError(f"{episode.path}: step {step.get('step')} has the unit "
-                                      f"{step.get('token')!r}, outside the vocabulary") from None
+                    raise ExportError(f"{episode.where(step)}: the unit {step.get('token')!r} "
+                                      "is outside the vocabulary") from None
                 target = step.get("ee_target") or [float("nan")] * 6
                 columns["observation.state"].append(_state(step, joints))
                 columns["action"].append(action)

@@ -17,15 +17,18 @@ from pathlib import Path
 
 from showharness_drake.actions import ActionParseError, parse_action
 from showharness_drake.agent.decision import StepRecord
+from showharness_drake.data.episode_files import EpisodeError, inside
 from showharness_drake.data.episodes import Episode, read_rgb
-from showharness_drake.data.export import ExportError, atomic_output
+from showharness_drake.data.export import ExportError, atomic_output, require_views
 from showharness_drake.data.recorder import EpisodeRecorder
 
 FORMAT = "showharness-rollouts"
 VIEWS = ("agentview", "wrist")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def export_rollouts(episodes: list[Episode], out: str | Path) -> dict:
+    require_views(episodes)
     frames = 0
     with atomic_output(out, is_dir=True) as root:
         for number, episode in enumerate(episodes):
@@ -41,7 +44,8 @@ def export_rollouts(episodes: list[Episode], out: str | Path) -> dict:
                            "gripper_width": step["gripper_width"], "time": step.get("time")}
                     for view in views:
                         name = f"{view}/{index:04d}.png"
-                        shutil.copyfile(episode.frame_path(step, view), folder / name)
+                        shutil.copyfile(_png(episode.frame_path(step, view), episode.where(step)),
+                                        folder / name)
                         row[view] = name
                         frames += 1
                     f.write(json.dumps(row) + "\n")
@@ -56,6 +60,14 @@ def export_rollouts(episodes: list[Episode], out: str | Path) -> dict:
     return {"rollouts": len(episodes), "frames": frames}
 
 
+def _png(path: Path, where: str) -> Path:
+    """`path`, when it holds a PNG (what the layout promises its readers)."""
+    with open(path, "rb") as f:
+        if f.read(len(PNG_SIGNATURE)) != PNG_SIGNATURE:
+            raise ExportError(f"{where}: the frame {path} is not a PNG image")
+    return path
+
+
 def find_rollouts(root: str | Path) -> list[Path]:
     root = Path(root)
     if (root / "actions.jsonl").is_file():
@@ -67,19 +79,30 @@ def find_rollouts(root: str | Path) -> list[Path]:
     return found
 
 
-def _read_rows(folder: Path) -> list[dict]:
+def _read_rows(folder: Path) -> list[tuple[int, dict]]:
+    """(line number, row) of each actions.jsonl row."""
     rows = []
-    for number, line in enumerate((folder / "actions.jsonl").read_text().splitlines(), 1):
+    for number, line in enumerate((folder / "actions.jsonl").read_bytes().splitlines(), 1):
         if not line.strip():
             continue
         try:
             row = json.loads(line)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, UnicodeDecodeError):
             raise ExportError(f"{folder}/actions.jsonl line {number} is not valid JSON") from None
+        where = f"{folder}/actions.jsonl line {number}"
+        if not isinstance(row, dict):
+            raise ExportError(f"{where}: a row is a JSON object, not {type(row).__name__}")
         for key in ("token", "ee_pose", "gripper_width"):
             if key not in row:
-                raise ExportError(f"{folder}/actions.jsonl line {number}: no field {key!r}")
-        rows.append(row)
+                raise ExportError(f"{where}: no field {key!r}")
+        if not isinstance(row["token"], str):
+            raise ExportError(f"{where}: token is {row['token']!r}, not a unit token")
+        if not (isinstance(row["ee_pose"], list) and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in row["ee_pose"])):
+            raise ExportError(f"{where}: ee_pose is {row['ee_pose']!r}, not a list of numbers")
+        if isinstance(row["gripper_width"], bool) or not isinstance(row["gripper_width"], (int, float)):
+            raise ExportError(f"{where}: gripper_width is {row['gripper_width']!r}, not a number")
+        rows.append((number, row))
     return rows
 
 
@@ -90,29 +113,42 @@ def import_rollouts(root: str | Path, out: str | Path, task: str = "") -> dict:
     for folder in folders:             # read everything before writing anything
         meta_path = folder / "metadata.json"
         try:
-            meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        except json.JSONDecodeError as e:
+            meta = json.loads(meta_path.read_bytes()) if meta_path.is_file() else {}
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise ExportError(f"{meta_path} is not valid JSON: {e}") from None
-        rows = _read_rows(folder)
-        for row in rows:
+        if not isinstance(meta, dict):
+            raise ExportError(f"{meta_path}: not a JSON object ({type(meta).__name__})")
+        numbered = _read_rows(folder)
+        views = [v for v in VIEWS if numbered and v in numbered[0][1]] or [
+            v for v in VIEWS if (folder / v).is_dir()]
+        checked = []                   # (where, row, its frames' paths) per row
+        for index, (number, row) in enumerate(numbered):
+            where = f"{folder}/actions.jsonl line {number}"
             try:
                 parse_action(row["token"])
+                # The frame paths, like an episode's, stay inside the rollout folder.
+                paths = {v: inside(folder, row.get(v, f"{v}/{index:04d}.png"), f"{where}: {v}")
+                         for v in views}
             except ActionParseError as e:
-                raise ExportError(f"{folder}/actions.jsonl step {row.get('step')}: {e}") from None
-        views = [v for v in VIEWS if rows and v in rows[0]] or [
-            v for v in VIEWS if (folder / v).is_dir()]
-        plan.append((folder, meta, rows, views))
+                raise ExportError(f"{where}: {e}") from None
+            except EpisodeError as e:
+                raise ExportError(str(e)) from None
+            checked.append((where, row, paths))
+        plan.append((folder, meta, checked, views))
     steps = 0
     with atomic_output(out, is_dir=True) as tmp:
-        for folder, meta, rows, views in plan:
+        for folder, meta, checked, views in plan:
             instruction = meta.get("instruction") or meta.get("task_description") or meta.get("task", "")
             recorder = EpisodeRecorder(tmp / folder.name, {
                 "task": task or meta.get("task_name") or meta.get("task", ""),
                 "instruction": instruction, "policy": meta.get("policy") or "imported",
                 "seed": meta.get("seed"), "cameras": views, "imported_from": str(folder),
                 "source_format": FORMAT}, views=views)
-            for index, row in enumerate(rows):
-                frames = {v: read_rgb(folder / row.get(v, f"{v}/{index:04d}.png")) for v in views}
+            for index, (where, row, paths) in enumerate(checked):
+                try:
+                    frames = {v: read_rgb(path) for v, path in paths.items()}
+                except FileNotFoundError as e:
+                    raise ExportError(f"{where}: {e}") from None
                 action = parse_action(row["token"])
                 record = StepRecord(
                     step=index, token=action.token, kind=row.get("kind") or action.kind,
@@ -125,6 +161,6 @@ def import_rollouts(root: str | Path, out: str | Path, task: str = "") -> dict:
                 recorder.on_step_end(record)
                 steps += 1
             success = meta.get("success")
-            recorder.close({"success": success, "reason": "imported", "steps": len(rows)},
+            recorder.close({"success": success, "reason": "imported", "steps": len(checked)},
                            status="finished" if meta.get("complete", True) else "interrupted")
     return {"episodes": len(plan), "steps": steps}

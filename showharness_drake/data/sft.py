@@ -11,7 +11,7 @@ from pathlib import Path
 
 from showharness_drake.agent.minimal_prompt import VIEW_ORDER, minimal_messages, recent_moves
 from showharness_drake.data.episodes import Episode
-from showharness_drake.data.export import ExportError, atomic_output, prompt_actions
+from showharness_drake.data.export import ExportError, atomic_output, prompt_actions, require_views
 
 DONE = "DONE"
 
@@ -59,8 +59,8 @@ def sft_rows(episodes: list[Episode], base: Path, root: Path):
             yield row(index, step["token"], [episode.frame_path(step, v) for v in views],
                       episode.source(step))
         if episode.success and (not tokens or tokens[-1] != DONE):
-            finals = [episode.path / "frames" / v / "final.png" for v in views]
-            if all(p.is_file() for p in finals):
+            finals = [episode.final_frame_path(v) for v in views]
+            if all(finals):
                 source = episode.source(-1) if tokens else episode.metadata.get("policy", "")
                 yield row(len(tokens), DONE, finals, source, terminal=True)
 
@@ -70,6 +70,7 @@ def export_sft(episodes: list[Episode], out: str | Path, root: str | Path) -> di
     out = Path(out)
     if out.suffix != ".jsonl":
         raise ExportError(f"--out {out}: the sft export is one JSONL file; name it *.jsonl")
+    require_views(episodes)
     counts = {"rows": 0, "episodes": len(episodes), "done_rows": 0}
     with atomic_output(out, is_dir=False) as tmp:
         with open(tmp, "w") as f:

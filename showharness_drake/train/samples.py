@@ -28,7 +28,7 @@ from pathlib import Path
 
 from showharness_drake.agent.minimal_prompt import (
     BASE_ACTIONS, HISTORY_LENGTH, VIEW_ORDER, minimal_messages, recent_moves)
-from showharness_drake.data.episodes import NotAnEpisodeError, find_episodes
+from showharness_drake.data.episodes import EpisodeError, find_episodes
 
 
 class DatasetError(ValueError):
@@ -87,7 +87,10 @@ def load_dataset(sources: list[str | Path], history_length: int = HISTORY_LENGTH
             found, entry = _from_jsonl(source, history_length)
             listed |= set(entry.pop("actions"))
         elif source.is_dir():
-            found, entry = _from_episodes(source, history_length, successful_only)
+            try:                       # a damaged episode is named with its file and line
+                found, entry = _from_episodes(source, history_length, successful_only)
+            except EpisodeError as e:
+                raise DatasetError(f"--data {source}: {e}") from None
         else:
             raise DatasetError(f"--data {source}: not an episode folder tree or a .jsonl file")
         samples += found
@@ -98,10 +101,7 @@ def load_dataset(sources: list[str | Path], history_length: int = HISTORY_LENGTH
 
 
 def _from_episodes(root: Path, history_length: int, successful_only: bool):
-    try:
-        episodes = find_episodes(root)
-    except NotAnEpisodeError as e:
-        raise DatasetError(f"--data {root}: {e}") from None
+    episodes = find_episodes(root)
     samples, used, skipped = [], [], []
     for episode in episodes:
         if successful_only and episode.success is not True:
@@ -119,8 +119,8 @@ def _from_episodes(root: Path, history_length: int, successful_only: bool):
                                   row["token"], group,
                                   row.get("step_size") if row.get("kind") == "move" else None))
             tokens.append(row["token"])
-        final = [episode.path / "frames" / v / "final.png" for v in views]
-        if episode.success and (not tokens or tokens[-1] != "DONE") and all(p.is_file() for p in final):
+        final = [episode.final_frame_path(v) for v in views]
+        if episode.success and (not tokens or tokens[-1] != "DONE") and all(final):
             samples.append(Sample(episode.instruction, tuple(recent_moves(tokens, history_length)),
                                   tuple(final), "DONE", group))
         used.append({"id": group, "steps": len(episode.steps), "success": episode.success,
