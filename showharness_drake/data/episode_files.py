@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from pathlib import Path, PurePosixPath
 
+from showharness_drake.actions import ActionParseError, parse_action
+
 
 class EpisodeError(ValueError):
     """An episode folder cannot be read as it is (the message names the
@@ -97,7 +99,6 @@ def check_row(row, where: str) -> dict:
             continue
         if not check(row[field]):
             raise EpisodeError(f"{where}: {field} is {row[field]!r}, not {what}")
-    from showharness_drake.actions import ActionParseError, parse_action
     try:
         parse_action(row["token"])
     except ActionParseError as e:

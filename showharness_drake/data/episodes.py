@@ -186,13 +186,16 @@ def find_episodes(root: str | Path) -> list[Episode]:
     root = Path(root)
     if is_episode(root):
         return [read_episode(root)]
-    # Recorded rows without metadata.json are a damaged episode, not "no
-    # episode"; an empty steps.jsonl alone is a run killed before its first write.
+    found = []
     for steps in sorted(root.rglob("steps.jsonl")):
-        if not (steps.parent / "metadata.json").exists() and steps.is_file() and steps.stat().st_size:
+        if is_episode(steps.parent):
+            found.append(steps.parent)
+        elif steps.is_file() and steps.stat().st_size:
+            # Recorded rows without metadata.json: a damaged episode, not "no
+            # episode" (an empty steps.jsonl alone is a run killed before its
+            # first write, and holds nothing to lose).
             raise EpisodeError(f"{steps.parent}/metadata.json is missing (the folder has "
                                "recorded steps); an episode needs both files")
-    found = sorted(p.parent for p in root.rglob("metadata.json") if is_episode(p.parent))
     if not found:
         raise NotAnEpisodeError(f"{root} holds no episode folders")
-    return [read_episode(p) for p in found]
+    return [read_episode(p) for p in sorted(found)]
