@@ -11,7 +11,10 @@ EpisodeError naming the folder, the file and the line.
 
 from __future__ import annotations
 
-from pathlib import Path, PurePosixPath
+import os
+import re
+from collections.abc import Callable
+from pathlib import Path
 
 from showharness_drake.actions import ActionParseError, parse_action
 
@@ -21,10 +24,13 @@ class EpisodeError(ValueError):
     folder, the file and, for a row, its line)."""
 
 
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
 def odd_characters(text: str) -> str | None:
     """Why `text` cannot be a file name here (NUL, control characters, bytes
     that are not UTF-8), or None."""
-    if any(ord(c) < 0x20 or ord(c) == 0x7F for c in text):
+    if _CONTROL.search(text):
         return "a control character (NUL, newline, ...)"
     try:
         text.encode("utf-8")
@@ -33,33 +39,48 @@ def odd_characters(text: str) -> str | None:
     return None
 
 
-def inside(folder: Path, relative: object, where: str, must_exist: bool = True) -> Path:
+def inside(folder: Path, relative: object, where: str | Callable[[], str],
+           must_exist: bool = True, resolved_dirs: dict | None = None) -> Path:
     """`folder / relative`, resolved (symlinks followed), when it is a plain
     relative path that stays inside `folder`; else EpisodeError naming
-    `where`. With `must_exist` it must also be a regular file."""
+    `where` (a callable is only called then). With `must_exist` it must also
+    be a regular file. `resolved_dirs` caches the resolved subfolders across
+    calls (an episode's thousands of frames sit in a few folders); strings,
+    not Path objects, because this runs once per frame."""
+    def place() -> str:
+        return where() if callable(where) else where
+
     def refuse(why: str):
-        raise EpisodeError(f"{where}: {why}; the files it names must stay inside {folder}")
+        raise EpisodeError(f"{place()}: {why}; the files it names must stay inside {folder}")
 
     if not isinstance(relative, str) or not relative:
         refuse(f"the path {relative!r} is not a non-empty string")
     odd = odd_characters(relative)
     if odd:
         refuse(f"the path {relative!r} holds {odd}")
-    if PurePosixPath(relative).is_absolute() or Path(relative).is_absolute():
+    if os.path.isabs(relative):
         refuse(f"the path {relative!r} is absolute")
-    if ".." in PurePosixPath(relative).parts:
+    if ".." in relative.split("/"):
         refuse(f"the path {relative!r} climbs out with '..'")
+    dirs = {} if resolved_dirs is None else resolved_dirs
+    parent, name = os.path.split(relative)
     try:
-        root = folder.resolve()
-        resolved = (folder / relative).resolve()
-    except (OSError, RuntimeError) as e:          # a symlink loop (RuntimeError before 3.13)
+        if "" not in dirs:
+            dirs[""] = os.path.realpath(folder)
+        root = dirs[""]
+        if parent not in dirs:
+            dirs[parent] = os.path.realpath(os.path.join(root, parent))
+        resolved = os.path.join(dirs[parent], name)
+        if os.path.islink(resolved):
+            resolved = os.path.realpath(resolved)
+    except OSError as e:
         refuse(f"the path {relative!r} cannot be resolved ({e})")
-    if not resolved.is_relative_to(root):
+    if resolved != root and not resolved.startswith(root.rstrip(os.sep) + os.sep):
         refuse(f"the path {relative!r} leads through a symlink to {resolved}")
-    if must_exist and not resolved.is_file():
-        what = "is not a regular file" if resolved.exists() else "does not exist"
-        raise EpisodeError(f"{where}: {relative} {what}")
-    return resolved
+    if must_exist and not os.path.isfile(resolved):
+        what = "is not a regular file" if os.path.lexists(resolved) else "does not exist"
+        raise EpisodeError(f"{place()}: {relative} {what}")
+    return Path(resolved)
 
 
 def _number(value) -> bool:

@@ -89,6 +89,10 @@ class Episode:
         """A stable name for manifests: the folder's name."""
         return self.path.name
 
+    @cached_property
+    def _resolved_dirs(self) -> dict:
+        return {}          # inside()'s cache of this folder's resolved subfolders
+
     def where(self, step: dict | int) -> str:
         """`<folder>/steps.jsonl line N`: where a step's row was read, for errors."""
         index = step if isinstance(step, int) else next(
@@ -105,7 +109,8 @@ class Episode:
         if view not in frames:
             raise EpisodeError(f"{self.where(step)}: no frame of view {view!r} "
                                f"(the row has {sorted(frames)}, metadata.json cameras {self.views})")
-        return inside(self.path, frames[view], f"{self.where(step)}: frames.{view}")
+        return inside(self.path, frames[view], lambda: f"{self.where(step)}: frames.{view}",
+                      resolved_dirs=self._resolved_dirs)
 
     def frame(self, step: dict | int, view: str) -> np.ndarray:
         """The view's RGB frame before the step's unit executed."""
@@ -120,7 +125,8 @@ class Episode:
         """frames/<view>/final.png (the view when the episode ended), checked
         like `frame_path`; None when the episode has none."""
         relative = f"frames/{view}/final.png"
-        path = inside(self.path, relative, f"{self.path}/{relative}", must_exist=False)
+        path = inside(self.path, relative, f"{self.path}/{relative}", must_exist=False,
+                      resolved_dirs=self._resolved_dirs)
         return path if path.is_file() else None
 
     def final_frame(self, view: str) -> np.ndarray | None:
