@@ -26,7 +26,7 @@ from showharness_drake.data.recorder import EpisodeRecorder
 from showharness_drake.interpreter import SemanticInterpreter
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
-from showharness_drake.station.reach import ReachabilityCheck
+from showharness_drake.station.safety_projection import arm_reach_check
 from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.collisions import ArmCollisionMonitor
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
@@ -80,7 +80,7 @@ def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
             f"{arm.name}.interpreter", SemanticInterpreter(
                 arm.embodiment, arm.name, update_period=decision_config.check_period,
                 update_offset=scenario.plant_config.time_step or 0.001,
-                reach_check=_reach_check(station, arm) if arm.embodiment.check_reach else None,
+                reach_check=_reach_check(scenario, arm) if arm.embodiment.check_reach else None,
                 num_joints=len(arm.arm_joints)))
         wire_arm(builder, arm.name, st, interpreter, decision, monitor)
     for camera in station.camera_names:
@@ -112,11 +112,10 @@ def _collision_monitor(station: SimStation, config) -> ArmCollisionMonitor:
     return ArmCollisionMonitor(plant, arm_bodies, finger_bodies, period=config.check_period)
 
 
-def _reach_check(station: SimStation, arm):
-    """The arm's IK reachability check as the interpreter asks it: "" or why not."""
-    handles = station.arms[arm.name]
-    check = ReachabilityCheck(handles.control_plant, arm.tcp_frame, extra_seeds=[arm.home],
-                              collision_model=handles.collision_model)
+def _reach_check(scenario: Scenario, arm):
+    """The arm's reach check (the one the hardware harness asks too) as the
+    interpreter asks it: "" or why not."""
+    check = arm_reach_check(scenario, arm)
     return lambda X, q: check.check(X, q).reason
 
 

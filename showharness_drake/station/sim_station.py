@@ -214,9 +214,6 @@ class ArmHandles:
     control_plant: MultibodyPlant
     arm_q_indices: list[int]     # into the plant's full position vector
     finger_q_indices: list[int]
-    # The arm against itself, for the arms that check reach or solve IK per
-    # unit (None for the others).
-    collision_model: ArmCollisionModel | None = None
 
 
 @dataclasses.dataclass
@@ -380,9 +377,6 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
     except RuntimeError:
         raise StationBuildError(f"arm {name!r}: no model instance {arm.model_instance!r}") from None
     control_plant = make_control_plant(scenario, arm)
-    collision_model = (make_collision_model(scenario, arm)
-                       if arm.embodiment.check_reach or isinstance(arm.controller, IkJointTargetsConfig)
-                       else None)
     arm_q = _position_indices(plant, instance, arm.arm_joints)
     finger_q = _position_indices(plant, instance, arm.finger_joints)
     nq, nv = plant.num_positions(), plant.num_velocities()
@@ -417,7 +411,8 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
         joint_targets = None   # the torque controller tracks them
     else:
         ik = builder.AddNamedSystem(f"{name}.ik_joint_targets", IkJointTargets(
-            control_plant, tool, arm.home, cfg.move_time, collision_model=collision_model))
+            control_plant, tool, arm.home, cfg.move_time,
+            collision_model=make_collision_model(scenario, arm)))
         builder.Connect(arm_state.get_output_port(), ik.GetInputPort("arm_state"))
         builder.ExportInput(ik.GetInputPort("X_desired"), ports.arm_port(name, "ee_pose_command"))
         joint_targets = ik.GetOutputPort("joint_positions")
@@ -493,7 +488,7 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
     builder.Connect(arm_state.get_output_port(), wrench.GetInputPort("arm_state"))
     builder.Connect(contact_arm.get_output_port(), wrench.GetInputPort("contact_torque"))
     builder.ExportOutput(wrench.get_output_port(), ports.arm_port(name, "wrench_estimated"))
-    return ArmHandles(arm, instance, control_plant, arm_q, finger_q, collision_model)
+    return ArmHandles(arm, instance, control_plant, arm_q, finger_q)
 
 
 def make_diff_ik(control_plant: MultibodyPlant, tool: str, cfg, arm: ArmConfig):

@@ -1,8 +1,9 @@
 """An AgileX Piper through piper_sdk (`C_PiperInterface_V2`) over python-can.
 
 The interpreter's tool setpoint becomes joint targets by the inverse
-kinematics the simulated Piper uses (ReachabilityCheck on the arm's control
-plant, seeded at the joints the arm holds), checked against the joint limits
+kinematics the simulated Piper uses (the reach check of
+station/safety_projection.py: the arm's control plant and self-collision
+model, seeded at the joints the arm holds), checked against the joint limits
 less the driver's margin, and streamed by this driver's own thread at the
 configured rate, each step capped by the joint-speed and tool-speed limits
 (the arm runs in CAN control, MOVE J, and follows each small step). The same
@@ -34,7 +35,7 @@ from showharness_drake.station.hardware import safety
 from showharness_drake.station.hardware.config import PiperCanDriver
 from showharness_drake.station.hardware.drivers import (
     ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)
-from showharness_drake.station.reach import ReachabilityCheck
+from showharness_drake.station.safety_projection import arm_reach_check
 from showharness_drake.station.sim_station import make_control_plant
 
 log = logging.getLogger(__name__)
@@ -97,12 +98,12 @@ class PiperArm(ArmDriver):
         # Used by the stream thread only (and connect(), before it starts).
         self._kinematics = _Kinematics(plant, arm.tcp_frame, index)
         self._plant_index = index
-        # As the simulated Piper's IkJointTargets: the same check and
-        # tolerances, home as the fallback seed; its limit margin a hair
-        # wider than the driver's own check, so every solution passes it.
-        self._ik = ReachabilityCheck(
-            plant, arm.tcp_frame, extra_seeds=[self._kinematics.to_plant(arm.home)],
-            position_tolerance=1e-4, orientation_tolerance_deg=0.05,
+        # As the simulated Piper's IkJointTargets: the same check (the arm's
+        # self-collision model included) and tolerances, home as the fallback
+        # seed; its limit margin a hair wider than the driver's own check, so
+        # every solution passes it.
+        self._ik = arm_reach_check(
+            scenario, arm, position_tolerance=1e-4, orientation_tolerance_deg=0.05,
             limit_margin_deg=self._limits.joint_limit_margin_deg + 0.1)
         self._period = 1.0 / config.stream_rate
 

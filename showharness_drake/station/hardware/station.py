@@ -90,8 +90,7 @@ class HardwareStation(LeafSystem):
     kind = "hardware"
 
     def __init__(self, scenario: Scenario, arm_drivers: dict[str, ArmDriver],
-                 camera_drivers: dict[str, CameraDriver], publish_period: float,
-                 control_plants: dict | None = None):
+                 camera_drivers: dict[str, CameraDriver], publish_period: float):
         super().__init__()
         self.set_name("hardware_station")
         self.scenario = scenario
@@ -99,8 +98,6 @@ class HardwareStation(LeafSystem):
         self.camera_drivers = dict(camera_drivers)
         self.camera_names = [c.name for c in scenario.cameras]
         self.arm_names = [a.name for a in scenario.arms]
-        # The arm models the interpreter's reach check computes IK on.
-        self.control_plants = dict(control_plants or {})
         self.publish_period = publish_period
         self._num_joints = {a.name: len(a.arm_joints) for a in scenario.arms}
         sizes = {c.name: (c.width, c.height) for c in scenario.cameras}
@@ -153,7 +150,7 @@ class HardwareStation(LeafSystem):
         not): a system belongs to one diagram, and the next episode's harness
         is a new diagram around the same devices."""
         return HardwareStation(self.scenario, self.arm_drivers, self.camera_drivers,
-                               self.publish_period, self.control_plants)
+                               self.publish_period)
 
     # -- lifecycle (the episode calls these; none moves an arm but enable's hold) ------
     def connect(self) -> None:
@@ -335,16 +332,13 @@ def build_hardware_station(scenario: Scenario, publish_period: float | None = No
     is connected yet). `publish_period` defaults to half the decision's check
     period, so each check sees a reading at most that old."""
     from showharness_drake.station.hardware import make_arm_driver, make_camera_driver
-    from showharness_drake.station.sim_station import make_control_plant
-
     if not scenario.is_hardware:
         raise ValueError("build_hardware_station needs a hardware scenario (drivers named)")
     arms = {arm.name: make_arm_driver(scenario, arm) for arm in scenario.arms}
     cameras = {camera.name: make_camera_driver(camera, scenario.camera_drivers[camera.name])
                for camera in scenario.cameras}
-    plants = {arm.name: make_control_plant(scenario, arm) for arm in scenario.arms}
     period = publish_period or scenario.decision.check_period / 2
-    station = HardwareStation(scenario, arms, cameras, period, plants)
+    station = HardwareStation(scenario, arms, cameras, period)
     ports.check_station_ports(station, station.arm_names, station.camera_names, hardware=True)
     return station
 
