@@ -46,10 +46,11 @@ arms:
     fine_step: 0.02
     coarse_step: 0.04
     rotation_step_deg: 15.0
-    # Its side of the table and the middle; the reach check blocks what the
-    # arm cannot take.
+    # Its side of the table and the middle, as in agilex_dual_sim.yaml: at
+    # most the Piper's safety envelope (models/agilex/piper.envelope.yaml)
+    # with this base weld. The reach check blocks what the arm cannot take.
     workspace:
-      min: [0.32, -0.06, 0.0]
+      min: [0.40, -0.06, 0.0]
       max: [0.76, 0.50, 0.24]
     # Lowest tool-centre height: the fingertips reach 15 mm below it.
     table_floor: 0.02
@@ -92,10 +93,11 @@ arms:
     fine_step: 0.02
     coarse_step: 0.04
     rotation_step_deg: 15.0
-    # Its side of the table and the middle; the reach check blocks what the
-    # arm cannot take.
+    # Its side of the table and the middle, as in agilex_dual_sim.yaml: at
+    # most the Piper's safety envelope (models/agilex/piper.envelope.yaml)
+    # with this base weld. The reach check blocks what the arm cannot take.
     workspace:
-      min: [0.32, -0.50, 0.0]
+      min: [0.40, -0.50, 0.0]
       max: [0.76, 0.06, 0.24]
     # Lowest tool-centre height: the fingertips reach 15 mm below it.
     table_floor: 0.02

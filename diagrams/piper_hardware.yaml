@@ -40,10 +40,14 @@ arms:
     fine_step: 0.02
     coarse_step: 0.04
     rotation_step_deg: 15.0
-    # The box the tool-down Piper reaches around the table's task area; the
-    # reach check blocks its corners the arm cannot take.
+    # The box of piper_sim.yaml: the Piper's safety envelope
+    # (models/agilex/piper.envelope.yaml) with this base weld, which a
+    # hardware scenario may narrow but never widen; nearer the base than
+    # x = 0.40 the gripper meets the base's column. The reach check (with the
+    # arm's self-collision model, as in simulation) blocks the corners the
+    # arm cannot take with the tool as it is.
     workspace:
-      min: [0.32, -0.32, 0.0]
+      min: [0.40, -0.32, 0.0]
       max: [0.76, 0.32, 0.24]
     # Lowest tool-centre height: the fingertips reach 15 mm below it.
     table_floor: 0.02

@@ -22,6 +22,7 @@ from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.config_errors import ConfigError, check_range, load_typed
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.paths import resolve_scenario
+from showharness_drake.safety_envelope import check_scenario_envelopes
 from showharness_drake.station.hardware.config import ArmDriverConfig, CameraDriverConfig
 
 RENDERERS = ("auto", "vtk", "gl")  # see station/renderers.py
@@ -271,6 +272,8 @@ class Scenario:
                 raise ConfigError(f"scenario.arms.{arm.name}.views",
                                   f"{unknown} are not cameras of this scenario {names}")
         self._check_hardware(names)
+        # The robot's envelope bounds every scenario's box, simulated or hardware.
+        check_scenario_envelopes(self)
 
     def _check_hardware(self, camera_names: list[str]) -> None:
         """All real or all simulated: a station is one or the other."""
