@@ -123,6 +123,9 @@ def test_the_base_placement_comes_from_the_scenarios_weld(scenario):
     weld = "    child: fr3::panda_link0\n"
     text = FRANKY_SIM_SCENARIO.read_text().replace(weld, weld + (
         "    X_PC: { translation: [0.1, -0.2, 0.0], rotation: !Rpy { deg: [0, 0, 90] } }\n"))
+    # The box turns with the base: the robot's safety envelope is in its base frame.
+    text = (text.replace("min: [0.30, -0.35, 0.05]", "min: [-0.25, 0.10, 0.05]")
+            .replace("max: [0.75, 0.35, 0.60]", "max: [0.45, 0.55, 0.60]"))
     placed = load_scenario_text(text)
     driver = _driver(dataclasses.replace(scenario, directives=placed.directives))
     try:
