@@ -110,6 +110,6 @@ def _check_box(box: WorkspaceBox, envelope: WorkspaceBox, X_WB: RigidTransform,
     for c in itertools.product(*zip(lo, hi)):
         p = X_BW @ np.array(c)
         if np.any(p < e_lo - _TOLERANCE) or np.any(p > e_hi + _TOLERANCE):
-            raise ConfigError(field, f"its corner {list(c)} m lies past the arm's safety envelope "
+            raise ConfigError(field, f"its corner {[float(v) for v in c]} m lies past the arm's safety envelope "
                                      f"(turned with the base weld; {source}): a scenario may "
                                      f"narrow the envelope, never widen it")

@@ -211,6 +211,22 @@ def test_the_envelope_moves_with_the_base_weld():
         load_scenario_text(stayed)
 
 
+def test_a_base_turned_off_the_world_axes_turns_the_envelope_with_it():
+    """Yawed 30 deg, the envelope is no world box: the packaged box (its
+    near corners now beside the base) is refused, a box well inside the
+    turned envelope loads."""
+    text = (DIAGRAMS_DIR / "piper_hardware.yaml").read_text().replace(
+        "translation: [0.30, 0.0, 0.14]",
+        "translation: [0.30, 0.0, 0.14]\n      rotation: !Rpy { deg: [0, 0, 30] }", 1)
+    with pytest.raises(ConfigError, match=r"scenario\.arms\[0\]\.embodiment\.workspace: its "
+                                          r"corner .* past the arm's safety envelope"):
+        load_scenario_text(text)
+    # Ahead of the turned base: 0.25 m out along its x is (0.517, 0.125) in the world.
+    inside = (text.replace("min: [0.40, -0.32, 0.0]", "min: [0.47, 0.08, 0.0]")
+              .replace("max: [0.76, 0.32, 0.24]", "max: [0.56, 0.17, 0.24]"))
+    assert load_scenario_text(inside).arms[0].embodiment.workspace.min == [0.47, 0.08, 0.0]
+
+
 def test_a_hardware_arm_whose_model_has_no_envelope_is_refused(tmp_path):
     model = tmp_path / "my_piper.sdf"
     model.write_text("<sdf version='1.9'/>")   # never parsed: loading refuses first
