@@ -172,7 +172,7 @@ def test_train_errors_are_one_line_and_exit_2(trained, tmp_path, capsys):
     assert main(["train", "--image-size", "100", "--data", str(trained["demos"])]) == 2
     assert "train.image_size: must be a multiple of 32" in capsys.readouterr().err
     assert main(["train", "--max-grad-norm", "-1", "--data", str(trained["demos"])]) == 2
-    assert "error: train.max_grad_norm: must be >= 0" in capsys.readouterr().err
+    assert "error: train.max_grad_norm: must be in [0, 1000] (0: no clipping)" in capsys.readouterr().err
     bad = tmp_path / "bad.yaml"
     bad.write_text("lora_rank: big\n")
     assert main(["train", "--config", str(bad), "--data", str(trained["demos"])]) == 2

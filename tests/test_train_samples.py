@@ -106,3 +106,63 @@ def test_held_out_episodes_are_whole(demos):
     assert train and held
     assert not {s.episode for s in train} & {s.episode for s in held}
     assert len(train) + len(held) == len(samples)
+
+
+def _record_with_cameras(root, keep, rename=None):
+    """Oracle demonstrations in Drake with some of the cameras only (or one renamed)."""
+    import copy
+    import dataclasses
+    from showharness_drake.paths import DEFAULT_SCENARIO
+    from showharness_drake.scenario import load_scenario
+    scenario = load_scenario(DEFAULT_SCENARIO)
+    cameras = [copy.copy(c) for c in scenario.cameras if c.name in keep]   # pydrake CameraConfig
+    for camera in cameras:
+        camera.name = rename or camera.name
+    scenario = dataclasses.replace(scenario, cameras=cameras, reference_view=cameras[0].name)
+    return record_demos(scenario, root, [1])
+
+
+def test_samples_that_disagree_on_the_views_are_refused_naming_an_episode_of_each(demos, tmp_path):
+    one_view = _record_with_cameras(tmp_path / "one_view", keep={"agentview"})
+    assert load_dataset([one_view]).views == ("agentview",)         # alone, one view is fine
+    assert load_dataset([demos]).views == ("agentview", "wrist")
+    with pytest.raises(DatasetError) as caught:
+        load_dataset([demos, one_view])
+    message = str(caught.value)
+    assert message.startswith("--data: the samples disagree on the camera views")
+    assert f"episode {demos.name}/seed0 shows ['agentview', 'wrist']" in message
+    assert "episode one_view/seed1 shows ['agentview']" in message
+    # The same from the sft export of the one-view episode beside two-view folders.
+    from showharness_drake.data.episodes import find_episodes
+    from showharness_drake.data.sft import export_sft
+    exported = tmp_path / "one_view_sft.jsonl"
+    export_sft(find_episodes(one_view), exported, one_view)
+    assert load_dataset([exported]).views == ("agentview",)
+    with pytest.raises(DatasetError, match=r"disagree on the camera views .*episode seed1 shows \['agentview'\]"):
+        load_dataset([demos, exported])
+
+
+def test_a_dataset_without_any_image_is_refused(tmp_path):
+    front_only = _record_with_cameras(tmp_path / "front", keep={"agentview"}, rename="front")
+    with pytest.raises(DatasetError, match=r"none of the views \['agentview', 'wrist'\] was recorded "
+                                           r"\(cameras: \['front'\]\)"):
+        load_dataset([front_only])
+    rows = tmp_path / "text_only.jsonl"           # P_min rows written without their views
+    text_only = [{"messages": minimal_messages("Pick up the block.", [], 0, answer=answer), "images": [],
+                  "episode": "e"} for answer in ("MV_FWD", "DONE")]
+    rows.write_text("".join(json.dumps(row) + "\n" for row in text_only))
+    with pytest.raises(DatasetError, match="no sample has an image; the model is prompted with the "
+                                           "camera views"):
+        load_dataset([rows])
+
+
+def test_a_step_without_a_frame_of_a_recorded_view_is_one_error(demos, tmp_path):
+    import shutil
+    copy = tmp_path / demos.name
+    shutil.copytree(demos, copy)
+    steps = copy / "seed0" / "steps.jsonl"
+    rows = [json.loads(line) for line in steps.read_text().splitlines()]
+    del rows[4]["frames"]["wrist"]
+    steps.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with pytest.raises(DatasetError, match=r"seed0: step 4 has no frame of view 'wrist'"):
+        load_dataset([copy])

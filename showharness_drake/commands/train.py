@@ -26,7 +26,12 @@ def add_parser(sub) -> None:
                                     "local cache (default Qwen/Qwen3.5-2B)")
     tr.add_argument("--out", help="run folder (default runs/ft/run)")
     tr.add_argument("--config", help="a YAML training config (fields of train/config.py); flags win")
-    tr.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    tr.add_argument("--resume", action="store_true",
+                    help="continue from the newest checkpoint in --out, under the run's recorded "
+                         "settings and data")
+    tr.add_argument("--accept-changes", action="store_true",
+                    help="with --resume: continue under settings or data that differ from the "
+                         "run's, recording them in OUT/resumes.jsonl")
     tr.add_argument("--merge", action="store_true", help="also write OUT/merged: adapter folded in")
     tr.add_argument("--merge-only", action="store_true", help="merge the finished run in --out, no training")
     tr.add_argument("--no-bf16", action="store_true", help="train in float32 on a GPU too")
@@ -47,10 +52,12 @@ def cmd_train(args) -> int:
                          bf16=False if args.no_bf16 else None,
                          successful_only=False if args.include_failed else None)
         config = load_config(args.config, overrides)
+        if args.accept_changes and not args.resume:
+            raise ConfigError("--accept-changes", "only goes with --resume")
     except (ConfigError, FtUnavailableError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    from showharness_drake.train.loop import TrainError, train
+    from showharness_drake.train.loop import DivergedError, TrainError, train
     from showharness_drake.train.merge import merge_adapter
     from showharness_drake.train.model import CheckpointError
     from showharness_drake.train.policy import FtModelError
@@ -59,11 +66,14 @@ def cmd_train(args) -> int:
         if args.merge_only:
             print(f"merged: {merge_adapter(config.out)}")
             return 0
-        result = train(config, resume=args.resume)
+        result = train(config, resume=args.resume, accept_changes=args.accept_changes)
         merged = merge_adapter(result.out) if args.merge else None
     except (DatasetError, CheckpointError, TrainError, FtModelError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except DivergedError as e:          # a failed run, not a bad command
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"\ninterrupted; continue with the same command and --resume "
               f"(checkpoints in {Path(config.out) / 'checkpoints'})", file=sys.stderr)

@@ -6,10 +6,37 @@ effective batch 32. A YAML file (`--config`) sets any of them; flags win."""
 # No `from __future__ import annotations`: pydrake's typed YAML loading reads
 # the field types themselves.
 import dataclasses
+import re
 from pathlib import Path
 
 from showharness_drake.agent.minimal_prompt import HISTORY_LENGTH
 from showharness_drake.config_errors import ConfigError, load_typed
+
+
+# (low, low included, high, high included) of every numeric field: wide enough
+# for any sensible run (the paper's lr is 1e-4, the tiny models' up to 5e-3),
+# narrow enough that a slip (1e30, -1, NaN) is refused before anything loads.
+# Integer bounds make an integer field.
+RANGES = {
+    "epochs": (0.0, False, 10_000.0, True),
+    "max_steps": (0, True, 10_000_000, True),
+    "learning_rate": (0.0, False, 0.1, True),
+    "warmup_ratio": (0.0, True, 1.0, False),
+    "weight_decay": (0.0, True, 1.0, True),
+    "max_grad_norm": (0.0, True, 1000.0, True),
+    "batch_size": (1, True, 1024, True),
+    "grad_accum": (1, True, 4096, True),
+    "lora_rank": (1, True, 1024, True),
+    "lora_alpha": (1, True, 8192, True),
+    "lora_dropout": (0.0, True, 1.0, False),
+    "image_size": (32, True, 2048, True),
+    "history_length": (0, True, 50, True),
+    "holdout_fraction": (0.0, True, 1.0, False),
+    "save_steps": (1, True, 10_000_000, True),
+    "keep_checkpoints": (1, True, 1000, True),
+    "seed": (0, True, 2**32 - 1, True),
+}
+RANGE_NOTES = {"max_steps": " (0: run the epochs)", "max_grad_norm": " (0: no clipping)"}
 
 
 @dataclasses.dataclass
@@ -43,25 +70,35 @@ class TrainConfig:
     device: str = "auto"               # auto | cpu | cuda | cuda:N
 
     def validate(self) -> None:
-        positive = ("epochs", "learning_rate", "batch_size", "grad_accum", "lora_rank",
-                    "lora_alpha", "image_size", "save_steps", "keep_checkpoints")
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"train.{name}", f"must be > 0, got {getattr(self, name)}")
-        for name in ("warmup_ratio", "holdout_fraction", "lora_dropout"):
-            if not 0 <= getattr(self, name) < 1:
-                raise ConfigError(f"train.{name}", f"must be in [0, 1), got {getattr(self, name)}")
+        """Every number in its range (RANGES), before any data or model loads."""
+        for name, (low, low_in, high, high_in) in RANGES.items():
+            value = getattr(self, name)
+            interval = f"{'[' if low_in else '('}{_number(low)}, {_number(high)}{']' if high_in else ')'}"
+            whole = isinstance(low, int) and isinstance(high, int)
+            if isinstance(value, bool) or not isinstance(value, int if whole else (int, float)):
+                raise ConfigError(f"train.{name}", f"must be {'an integer' if whole else 'a number'} "
+                                                   f"in {interval}, got {value!r}")
+            above = value >= low if low_in else value > low
+            below = value <= high if high_in else value < high
+            if not (above and below):          # NaN fails both comparisons, so it lands here too
+                raise ConfigError(f"train.{name}", f"must be in {interval}{RANGE_NOTES.get(name, '')}, "
+                                                   f"got {value}")
         if self.image_size % 32:
             raise ConfigError("train.image_size", f"must be a multiple of 32 (16 px patches merged "
                                                   f"2 x 2), got {self.image_size}")
-        if not self.max_grad_norm >= 0:
-            raise ConfigError("train.max_grad_norm", f"must be >= 0 (0: no clipping), got {self.max_grad_norm}")
-        if self.max_steps < 0 or self.history_length < 0:
-            raise ConfigError("train.max_steps", "max_steps and history_length must be >= 0")
+        if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", self.device):
+            raise ConfigError("train.device", f"must be auto, cpu, cuda or cuda:N, got {self.device!r}")
+        for name in ("model", "out"):
+            if not getattr(self, name).strip():
+                raise ConfigError(f"train.{name}", "must not be empty")
 
     @property
     def effective_batch(self) -> int:
         return self.batch_size * self.grad_accum
+
+
+def _number(bound) -> str:
+    return str(bound) if isinstance(bound, int) else f"{bound:g}"
 
 
 def load_config(path: str | Path | None, overrides: dict) -> TrainConfig:

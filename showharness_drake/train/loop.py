@@ -28,19 +28,19 @@ import torch
 from tqdm import tqdm
 from transformers import get_cosine_schedule_with_warmup
 
-from showharness_drake.agent.minimal_prompt import VIEW_ORDER
 from pydrake.common.yaml import yaml_dump
 from showharness_drake.train.collate import answer_token_stats, collate, encode_sample
 from showharness_drake.train.config import TrainConfig
+from showharness_drake.train.guards import (DivergedError, NonFinite, TrainError, diverged_message,
+                                            require_finite_loss, require_finite_norm,
+                                            require_finite_state)
 from showharness_drake.train.model import (add_lora, checkpoint_folder, load_base_model,
                                            load_processor, parameter_counts)
+from showharness_drake.train.resume import check_resume, record_resume
 from showharness_drake.train.samples import load_dataset, split_by_episode
 
 FT_CONFIG = "ft_config.json"
-
-
-class TrainError(ValueError):
-    """The run cannot start as asked (an existing run with other settings, ...)."""
+__all__ = ["DivergedError", "TrainError", "train"]
 
 
 def pick_device(name: str) -> torch.device:
@@ -63,13 +63,26 @@ class TrainResult:
     held_out_unit_accuracy: float | None
 
 
-def train(config: TrainConfig, resume: bool = False, log=print, on_step=None) -> TrainResult:
+def train(config: TrainConfig, resume: bool = False, log=print, on_step=None,
+          accept_changes: bool = False) -> TrainResult:
     """Train (or, with `resume`, continue from the newest checkpoint in
-    OUT/checkpoints). `on_step(row)` is called after every optimizer step,
-    once its checkpoint (if any) is on disk."""
+    OUT/checkpoints, under the run's recorded settings and data unless
+    `accept_changes`: train/resume.py). `on_step(row)` is called after every
+    optimizer step, once its checkpoint (if any) is on disk. A non-finite
+    loss, gradient or weight raises DivergedError (train/guards.py)."""
     start = time.perf_counter()
+    config.validate()
     out = Path(config.out)
+    checkpoints = out / "checkpoints"
+    existing = (out / "metrics.jsonl").exists() or _latest(checkpoints) is not None
+    if existing and not resume:
+        raise TrainError(f"--out {out} already holds a run; pass --resume to continue it "
+                         "or choose another --out")
     dataset = load_dataset(config.data, config.history_length, config.successful_only)
+    fingerprint = dataset.fingerprint()
+    found = _checkpoint_steps(checkpoints)
+    change_record = (check_resume(out, config, fingerprint, found[-1][0] if found else 0,
+                                  accept_changes, log) if existing else None)
     train_set, held_out = split_by_episode(dataset.samples, config.holdout_fraction, config.seed)
     actions = dataset.actions
     device = pick_device(config.device)
@@ -91,73 +104,100 @@ def train(config: TrainConfig, resume: bool = False, log=print, on_step=None) ->
                                   lr=config.learning_rate, weight_decay=config.weight_decay)
     scheduler = get_cosine_schedule_with_warmup(optimizer, round(config.warmup_ratio * total_steps),
                                                 total_steps)
-    step, metrics_rows = 0, []
-    checkpoints = out / "checkpoints"
-    if resume and _latest(checkpoints):
-        step = _load_state(_latest(checkpoints), model, optimizer, scheduler)
+    step = 0
+    if existing:
+        if _latest(checkpoints):
+            step = _load_state(_latest(checkpoints), model, optimizer, scheduler)
         _drop_rows_after(out / "metrics.jsonl", step)
-        log(f"resumed from {_latest(checkpoints)} at step {step} of {total_steps}")
-    elif (out / "metrics.jsonl").exists() or _latest(checkpoints):
-        raise TrainError(f"--out {out} already holds a run; pass --resume to continue it "
-                         "or choose another --out")
+        log(f"resumed from {_latest(checkpoints) or 'no checkpoint (the start)'} at step {step} "
+            f"of {total_steps}")
     out.mkdir(parents=True, exist_ok=True)
-    _write_run_files(out, config, dataset, train_set, held_out, actions, base, processor)
-    metrics = open(out / "metrics.jsonl", "a", buffering=1)
+    _write_run_files(out, config, dataset, fingerprint, train_set, held_out, actions, base, processor)
+    if change_record is not None:
+        record_resume(out, change_record)
+    with open(out / "metrics.jsonl", "a", buffering=1) as metrics:
+        step, last_loss, evaluation = _steps(config, model, processor, optimizer, scheduler,
+                                             train_set, held_out, actions, device, autocast, step,
+                                             total_steps, per_epoch, metrics, checkpoints, on_step)
+    try:
+        require_finite_state(model)
+    except NonFinite as e:
+        raise DivergedError(_diverged(config, step, total_steps, e, checkpoints)) from None
+    model.save_pretrained(out)
+    plot_metrics(out / "metrics.jsonl", out / "loss_curve.png")
+    return TrainResult(out, step, len(train_set), len(held_out), time.perf_counter() - start,
+                       trainable, total, last_loss, evaluation.get("token_accuracy"),
+                       evaluation.get("unit_accuracy"))
 
+
+def _diverged(config, step, total_steps, error, checkpoints) -> str:
+    return diverged_message(step, total_steps, str(error), _latest(checkpoints),
+                            config.learning_rate, config.max_grad_norm)
+
+
+def _steps(config, model, processor, optimizer, scheduler, train_set, held_out, actions, device,
+           autocast, step, total_steps, per_epoch, metrics, checkpoints, on_step):
+    """The optimizer steps from `step` to `total_steps`: (step, last loss, last evaluation)."""
     encode = lambda s: encode_sample(processor, s, actions)
     pad = processor.pad_token_id
     model.train()
     bar = tqdm(total=total_steps, initial=step, desc="train", unit="step", file=sys.stderr,
                dynamic_ncols=True, disable=None)
     last_loss, evaluation = None, {}
-    while step < total_steps:
-        epoch, position = divmod(step, per_epoch)
-        order = _epoch_order(len(train_set), config.seed, epoch)
-        chunk = order[position * config.effective_batch:(position + 1) * config.effective_batch]
-        optimizer.zero_grad(set_to_none=True)
-        loss_sum, weight_sum = 0.0, 0
-        # Each micro-batch is weighted by its answer tokens, so the step's loss
-        # is the mean over the effective batch's answer tokens.
-        micro = [chunk[i:i + config.batch_size] for i in range(0, len(chunk), config.batch_size)]
-        tokens = [sum(len(processor.answer_ids(train_set[j].answer)) for j in m) for m in micro]
-        for indices, count in zip(micro, tokens):
-            batch = {k: v.to(device) for k, v in collate([encode(train_set[j]) for j in indices], pad).items()}
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=autocast):
-                loss = model(**batch).loss
-            (loss * count / sum(tokens)).backward()
-            loss_sum += float(loss.detach()) * count
-            weight_sum += count
-        grad_norm = clipped_step(model, optimizer, config.max_grad_norm)
-        scheduler.step()
-        step += 1
-        last_loss = loss_sum / weight_sum
-        row = {"step": step, "epoch": step / per_epoch, "loss": last_loss,
-               "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm}
-        metrics.write(json.dumps(row) + "\n")
-        metrics_rows.append(row)
-        bar.update(1)
-        bar.set_postfix(loss=f"{last_loss:.4f}", epoch=f"{step / per_epoch:.2f}")
-        epoch_end = step % per_epoch == 0 or step == total_steps
-        if epoch_end and held_out:
-            evaluation = evaluate(model, processor, held_out, actions, config.batch_size, device, autocast)
-            model.train()
-            evaluation = {"step": step, "epoch": step / per_epoch, **evaluation}
-            metrics.write(json.dumps(evaluation) + "\n")
-            bar.write(f"epoch {step / per_epoch:.2f}: held-out token accuracy "
-                      f"{100 * evaluation['token_accuracy']:.1f} %, unit accuracy "
-                      f"{100 * evaluation['unit_accuracy']:.1f} %, loss {evaluation['loss']:.4f}")
-        if epoch_end or step % config.save_steps == 0:
-            _save_state(checkpoints / f"step-{step}", model, optimizer, scheduler, step)
-            _prune(checkpoints, config.keep_checkpoints)
-        if on_step:
-            on_step(row)
-    bar.close()
-    metrics.close()
-    model.save_pretrained(out)
-    plot_metrics(out / "metrics.jsonl", out / "loss_curve.png")
-    return TrainResult(out, step, len(train_set), len(held_out), time.perf_counter() - start,
-                       trainable, total, last_loss, evaluation.get("token_accuracy"),
-                       evaluation.get("unit_accuracy"))
+    try:
+        while step < total_steps:
+            at = step + 1
+            epoch, position = divmod(step, per_epoch)
+            order = _epoch_order(len(train_set), config.seed, epoch)
+            chunk = order[position * config.effective_batch:(position + 1) * config.effective_batch]
+            optimizer.zero_grad(set_to_none=True)
+            loss_sum, weight_sum = 0.0, 0
+            # Each micro-batch is weighted by its answer tokens, so the step's loss
+            # is the mean over the effective batch's answer tokens.
+            micro = [chunk[i:i + config.batch_size] for i in range(0, len(chunk), config.batch_size)]
+            tokens = [sum(len(processor.answer_ids(train_set[j].answer)) for j in m) for m in micro]
+            for number, (indices, count) in enumerate(zip(micro, tokens), 1):
+                batch = collate([encode(train_set[j]) for j in indices], pad)
+                batch = {k: v.to(device) for k, v in batch.items()}
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=autocast):
+                    loss = model(**batch).loss
+                value = float(loss.detach())
+                require_finite_loss(value, number, [train_set[j].episode for j in indices])
+                (loss * count / sum(tokens)).backward()
+                loss_sum += value * count
+                weight_sum += count
+            grad_norm = clipped_step(model, optimizer, config.max_grad_norm)
+            scheduler.step()
+            step += 1
+            epoch_end = step % per_epoch == 0 or step == total_steps
+            save = epoch_end or step % config.save_steps == 0
+            if save:                # checked before anything of the step is written
+                require_finite_state(model, optimizer)
+            last_loss = loss_sum / weight_sum
+            row = {"step": step, "epoch": step / per_epoch, "loss": last_loss,
+                   "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm}
+            metrics.write(json.dumps(row) + "\n")
+            bar.update(1)
+            bar.set_postfix(loss=f"{last_loss:.4f}", epoch=f"{step / per_epoch:.2f}")
+            if epoch_end and held_out:
+                evaluation = evaluate(model, processor, held_out, actions, config.batch_size, device,
+                                      autocast)
+                model.train()
+                evaluation = {"step": step, "epoch": step / per_epoch, **evaluation}
+                metrics.write(json.dumps(evaluation) + "\n")
+                bar.write(f"epoch {step / per_epoch:.2f}: held-out token accuracy "
+                          f"{100 * evaluation['token_accuracy']:.1f} %, unit accuracy "
+                          f"{100 * evaluation['unit_accuracy']:.1f} %, loss {evaluation['loss']:.4f}")
+            if save:
+                _save_state(checkpoints / f"step-{step}", model, optimizer, scheduler, step)
+                _prune(checkpoints, config.keep_checkpoints)
+            if on_step:
+                on_step(row)
+    except NonFinite as e:
+        raise DivergedError(_diverged(config, at, total_steps, e, checkpoints)) from None
+    finally:
+        bar.close()
+    return step, last_loss, evaluation
 
 
 def clipped_step(model, optimizer, max_grad_norm: float) -> float:
@@ -166,12 +206,14 @@ def clipped_step(model, optimizer, max_grad_norm: float) -> float:
     optimizer then never sees a gradient longer than that: one huge-loss
     batch cannot fill AdamW's moments with its own direction for the next
     tens of steps (unclipped, two runs of docs/finetune.md collapsed to one
-    unit for every input mid-training)."""
+    unit for every input mid-training). A non-finite norm raises NonFinite
+    and the weights stay as they were."""
     parameters = [p for p in model.parameters() if p.requires_grad and p.grad is not None]
     if max_grad_norm > 0:
         norm = torch.nn.utils.clip_grad_norm_(parameters, max_grad_norm)
     else:
         norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(p.grad) for p in parameters]))
+    require_finite_norm(norm)       # before the step: a NaN gradient never reaches the weights
     optimizer.step()
     return float(norm)
 
@@ -203,14 +245,15 @@ def _epoch_order(n: int, seed: int, epoch: int) -> list[int]:
     return order
 
 
-def _write_run_files(out, config, dataset, train_set, held_out, actions, base, processor) -> None:
-    views = len(train_set[0].images)
+def _write_run_files(out, config, dataset, fingerprint, train_set, held_out, actions, base,
+                     processor) -> None:
     (out / "train_config.yaml").write_text(yaml_dump(dataclasses.asdict(config)))
-    manifest = dict(dataset.manifest, train_samples=len(train_set), held_out_samples=len(held_out),
+    manifest = dict(dataset.manifest, fingerprint=fingerprint, train_samples=len(train_set),
+                    held_out_samples=len(held_out),
                     held_out_episodes=sorted({s.episode for s in held_out}))
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     (out / FT_CONFIG).write_text(json.dumps({
-        "base_model": base, "actions": list(actions), "views": list(VIEW_ORDER[:views]),
+        "base_model": base, "actions": list(actions), "views": list(dataset.views),
         "image_size": config.image_size, "history_length": config.history_length,
         "move_step": dataset.move_step}, indent=1))
     processor.save(out)

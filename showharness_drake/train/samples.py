@@ -43,6 +43,7 @@ class Sample:
     answer: str                      # the unit to predict
     episode: str                     # the group held-out splits keep together
     step_size: float | None = None   # metres the demonstrator moved by (a move of an episode)
+    views: tuple[str, ...] = ()      # the camera of each image, in the same order
 
     def messages(self, actions: tuple[str, ...], with_answer: bool = True) -> list[dict]:
         return minimal_messages(self.task, list(self.recent), len(self.images), actions,
@@ -66,6 +67,30 @@ class Dataset:
         extra = [w for w in order if w in used and w not in BASE_ACTIONS]
         extra += sorted(used - set(order) - set(BASE_ACTIONS))   # other spellings, stably
         return BASE_ACTIONS + tuple(extra)
+
+    @property
+    def views(self) -> tuple[str, ...]:
+        """The camera views every sample shows (load_dataset made sure they agree)."""
+        return self.samples[0].views
+
+    def fingerprint(self) -> str:
+        """sha256 over every sample in order (its text, views and each image's
+        bytes) and the listed actions: the data's identity for --resume, the
+        same wherever the folders are moved to."""
+        digest, seen = hashlib.sha256(), {}
+        for s in self.samples:
+            digest.update(json.dumps([s.task, s.recent, s.answer, s.episode, s.views,
+                                      s.step_size]).encode())
+            for image in s.images:
+                if image not in seen:
+                    try:
+                        seen[image] = hashlib.sha256(image.read_bytes()).digest()
+                    except OSError as e:
+                        raise DatasetError(f"--data: cannot read the frame {image}: "
+                                           f"{e.strerror}") from None
+                digest.update(seen[image])
+        digest.update(json.dumps(sorted(self.listed_actions)).encode())
+        return digest.hexdigest()
 
     @property
     def move_step(self) -> float | None:
@@ -94,6 +119,7 @@ def load_dataset(sources: list[str | Path], history_length: int = HISTORY_LENGTH
         entries.append(entry)
     if not samples:
         raise DatasetError(f"--data: no training samples in {[str(s) for s in sources]}")
+    _require_one_set_of_views(samples)
     return Dataset(samples, {"sources": entries, "samples": len(samples)}, frozenset(listed))
 
 
@@ -114,15 +140,19 @@ def _from_episodes(root: Path, history_length: int, successful_only: bool):
         group = f"{root.name}/{episode.path.relative_to(root) if episode.path != root else episode.id}"
         tokens: list[str] = []
         for row in episode.steps:
+            try:
+                frames = tuple(episode.frame_path(row, v) for v in views)
+            except KeyError as e:             # a step without a frame of one recorded view
+                raise DatasetError(f"--data {e.args[0]}") from None
             samples.append(Sample(episode.instruction, tuple(recent_moves(tokens, history_length)),
-                                  tuple(episode.frame_path(row, v) for v in views),
-                                  row["token"], group,
-                                  row.get("step_size") if row.get("kind") == "move" else None))
+                                  frames, row["token"], group,
+                                  row.get("step_size") if row.get("kind") == "move" else None,
+                                  tuple(views)))
             tokens.append(row["token"])
         final = [episode.path / "frames" / v / "final.png" for v in views]
         if episode.success and (not tokens or tokens[-1] != "DONE") and all(p.is_file() for p in final):
             samples.append(Sample(episode.instruction, tuple(recent_moves(tokens, history_length)),
-                                  tuple(final), "DONE", group))
+                                  tuple(final), "DONE", group, views=tuple(views)))
         used.append({"id": group, "steps": len(episode.steps), "success": episode.success,
                      "sha256": _file_sha256(episode.path / "steps.jsonl")})
     return samples, {"path": str(root), "kind": "episodes", "episodes": used, "skipped": skipped}
@@ -164,15 +194,41 @@ def _from_jsonl(path: Path, history_length: int):
         slots = sum(1 for c in user["content"] if c["type"] == "image")
         if slots != len(images):
             raise DatasetError(f"{where}: {slots} image slots but {len(images)} image paths")
+        # The export names each image's camera; a row without `views` has its
+        # images in VIEW_ORDER, as minimal_messages lays them out.
+        views = row.get("views", list(VIEW_ORDER[:len(images)]))
+        if not isinstance(views, list) or len(views) != len(images):
+            raise DatasetError(f"{where}: `views` {views!r} does not name one camera per image "
+                               f"({len(images)} images)")
         missing = [str(p) for p in images if not p.is_file()]
         if missing:
             raise DatasetError(f"{where}: image file(s) not found: {missing}")
         sample = Sample(instruction, tuple(moves[:history_length]), tuple(images), answer,
-                        row.get("episode", f"{path.name}#{number}"))
+                        row.get("episode", f"{path.name}#{number}"), views=tuple(views))
         samples.append(sample)
     return samples, {"path": str(path), "kind": "sft_jsonl", "rows": len(samples),
                      "episodes": sorted({s.episode for s in samples}),
                      "sha256": _file_sha256(path), "actions": sorted(listed)}
+
+
+def _require_one_set_of_views(samples: list[Sample]) -> None:
+    """The model is prompted with one fixed set of views at every decision
+    (ft_config.json's `views`): samples that show other cameras, or none,
+    would teach it prompts it is never given."""
+    kinds: dict[tuple[str, ...], str] = {}
+    for sample in samples:
+        kinds.setdefault(sample.views, sample.episode)
+    if len(kinds) > 1:
+        each = "; ".join(f"episode {episode} shows {list(views) or 'no image'}"
+                         for views, episode in kinds.items())
+        raise DatasetError(f"--data: the samples disagree on the camera views ({each}); the model "
+                           "is prompted with one set of views at every decision: train on "
+                           "episodes recorded with the same cameras")
+    if () in kinds:
+        raise DatasetError(f"--data: no sample has an image; the model is prompted with the "
+                           f"camera views (P_min: {', '.join(VIEW_ORDER)}) at every decision: "
+                           "train on episodes recorded with those cameras or rows that carry "
+                           "their images")
 
 
 def split_by_episode(samples: list[Sample], holdout_fraction: float, seed: int):
