@@ -40,7 +40,6 @@ from showharness_drake.train.resume import check_resume, record_resume
 from showharness_drake.train.samples import load_dataset, split_by_episode
 
 FT_CONFIG = "ft_config.json"
-__all__ = ["DivergedError", "TrainError", "train"]
 
 
 def pick_device(name: str) -> torch.device:
