@@ -14,7 +14,7 @@ from showharness_drake.train.collate import IGNORE, collate, encode_sample
 from showharness_drake.train.loop import clipped_step, train
 from showharness_drake.train.model import (DT_RANGE, add_lora, load_base_model, load_processor,
                                            parameter_counts, qwen3_5_2b_config)
-from showharness_drake.train.samples import load_dataset
+from showharness_drake.train.samples import DatasetError, load_dataset
 from showharness_drake.train.scoring import greedy_trie, probabilities, score_units
 
 
@@ -54,6 +54,20 @@ def test_the_loss_is_the_cross_entropy_of_the_answer_tokens_alone(demos, checkpo
     assert abs(float(output.loss) - float(by_hand)) < 1e-5
     # Padding and prompt tokens do not count: the mean has exactly the answers' terms.
     assert (batch["labels"] != IGNORE).sum() == len(terms)
+
+
+def test_a_frame_that_cannot_be_decoded_any_more_is_one_error_naming_the_episode(demos, checkpoint,
+                                                                               tmp_path):
+    import shutil
+    copy = tmp_path / "demos"
+    shutil.copytree(demos, copy)
+    dataset = load_dataset([copy])
+    processor = load_processor(checkpoint, 64)
+    sample = dataset.samples[0]
+    sample.images[0].write_bytes(b"not a png any more")
+    with pytest.raises(DatasetError, match=rf"{sample.episode}: cannot read the frame .*"
+                                           rf"{sample.images[0].name}"):
+        encode_sample(processor, sample, dataset.actions)
 
 
 def test_training_changes_only_the_lora_weights(demos, checkpoint, tmp_path, capsys):

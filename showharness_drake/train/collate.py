@@ -8,13 +8,16 @@ import torch
 
 from showharness_drake.data.episodes import read_rgb
 from showharness_drake.train.model import Processor
-from showharness_drake.train.samples import Sample
+from showharness_drake.train.samples import DatasetError, Sample
 
 IGNORE = -100
 
 
 def encode_sample(processor: Processor, sample: Sample, actions: tuple[str, ...]) -> dict:
-    images = [read_rgb(path) for path in sample.images]
+    try:
+        images = [read_rgb(path) for path in sample.images]
+    except FileNotFoundError as e:  # removed or not an image since the dataset was loaded
+        raise DatasetError(f"{sample.episode}: {e}") from None
     prompt = processor.encode_prompt(sample.messages(actions, with_answer=False), images)
     answer = torch.tensor(processor.answer_ids(sample.answer))
     ids = prompt["input_ids"]

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from transformers import get_cosine_schedule_with_warmup
 
 from pydrake.common.yaml import yaml_dump
+from showharness_drake.data.durable import strict_json
 from showharness_drake.train.collate import answer_token_stats, collate, encode_sample
 from showharness_drake.train.config import TrainConfig
 from showharness_drake.train.guards import (DivergedError, NonFinite, TrainError, diverged_message,
@@ -175,7 +176,7 @@ def _steps(config, model, processor, optimizer, scheduler, train_set, held_out, 
             last_loss = loss_sum / weight_sum
             row = {"step": step, "epoch": step / per_epoch, "loss": last_loss,
                    "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm}
-            metrics.write(json.dumps(row) + "\n")
+            metrics.write(strict_json(row) + "\n")
             bar.update(1)
             bar.set_postfix(loss=f"{last_loss:.4f}", epoch=f"{step / per_epoch:.2f}")
             if epoch_end and held_out:
@@ -183,7 +184,7 @@ def _steps(config, model, processor, optimizer, scheduler, train_set, held_out, 
                                       autocast)
                 model.train()
                 evaluation = {"step": step, "epoch": step / per_epoch, **evaluation}
-                metrics.write(json.dumps(evaluation) + "\n")
+                metrics.write(strict_json(evaluation) + "\n")
                 bar.write(f"epoch {step / per_epoch:.2f}: held-out token accuracy "
                           f"{100 * evaluation['token_accuracy']:.1f} %, unit accuracy "
                           f"{100 * evaluation['unit_accuracy']:.1f} %, loss {evaluation['loss']:.4f}")
