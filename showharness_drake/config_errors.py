@@ -17,6 +17,8 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
+from showharness_drake.yaml_limits import YamlTooLarge, check_file_size, check_yaml_limits
+
 
 class ConfigError(ValueError):
     """A configuration value is missing, malformed or out of range."""
@@ -31,8 +33,15 @@ def load_typed(schema, source: Path | str, root: str):
 
     Refused, with the field named: unknown fields, values of the wrong type,
     duplicate keys, any float that is NaN or infinite anywhere in the loaded
-    tree, and whatever a dataclass's own `validate()` rejects."""
+    tree, and whatever a dataclass's own `validate()` rejects. Before any of
+    that, a text over the size limits (yaml_limits: alias bombs, deep nesting,
+    huge files) is refused, so every step below does bounded work."""
     text = _read_file(source, root) if isinstance(source, Path) else source
+    try:
+        check_yaml_limits(text)
+    except YamlTooLarge as e:
+        what = source if isinstance(source, Path) else "the YAML text"
+        raise ConfigError(root, f"{what} {e}") from None
     try:
         raw = yaml_load(data=text) if text.strip() else {}
     except Exception as e:  # yaml syntax error: the parser's message has the line
@@ -60,7 +69,10 @@ def _read_file(path: Path, root: str) -> str:
     if not path.is_file():
         raise ConfigError(root, f"file not found: {path}")
     try:
+        check_file_size(path.stat().st_size)  # before reading it all into memory
         data = path.read_bytes()
+    except YamlTooLarge as e:
+        raise ConfigError(root, f"{path} {e}") from None
     except OSError as e:
         raise ConfigError(root, f"cannot read {path}: {e.strerror}") from None
     if not data.strip():
