@@ -17,6 +17,12 @@ import numpy as np
 from showharness_drake.config_errors import ConfigError, check_range, load_typed
 
 
+MAX_STEP = 0.2        # m, any translation step or per-step limit
+# m, any workspace corner coordinate: no supported arm reaches 1 m (Panda
+# 0.855 m, Piper 0.626 m), with room for a base placed off the origin.
+MAX_WORKSPACE = 2.0
+
+
 @dataclasses.dataclass
 class WorkspaceBox:
     """Axis-aligned box in the motion frame that the setpoint may not leave (m)."""
@@ -89,8 +95,9 @@ class EmbodimentSpec:
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
             raise ConfigError("embodiment.semantic_to_motion",
                               "must be orthonormal (a rotation, or a rotation with a mirror)")
+        # A unit is a bounded step of a few cm: 20 cm is a third of the Piper's reach.
         for name in ("fine_step", "coarse_step", "max_translation_per_step"):
-            check_range(f"embodiment.{name}", getattr(self, name), above=0)
+            check_range(f"embodiment.{name}", getattr(self, name), above=0, at_most=MAX_STEP)
         for name in ("rotation_step_deg", "max_rotation_per_step_deg"):
             check_range(f"embodiment.{name}", getattr(self, name), above=0, at_most=180)
         check_range("embodiment.max_tilt_deg", self.max_tilt_deg, at_least=0, at_most=180)
@@ -103,7 +110,8 @@ class EmbodimentSpec:
             raise ConfigError("embodiment.workspace", "min and max must be 3-vectors")
         for name, corner in (("min", lo), ("max", hi)):
             for i, value in enumerate(corner):
-                check_range(f"embodiment.workspace.{name}[{i}]", value)
+                check_range(f"embodiment.workspace.{name}[{i}]", value,
+                            at_least=-MAX_WORKSPACE, at_most=MAX_WORKSPACE)
         if np.any(lo >= hi):
             raise ConfigError("embodiment.workspace", f"min {lo.tolist()} must be below max "
                                                       f"{hi.tolist()} on every axis")

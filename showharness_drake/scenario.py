@@ -78,15 +78,17 @@ def controller_name(controller) -> str:
 def _check_controller(controller, where: str) -> None:
     """Gains that make sense: positive stiffness, non-negative damping."""
     if isinstance(controller, CartesianImpedance):
-        for name in ("translational_frequency", "rotational_frequency", "damping_ratio"):
-            check_range(f"{where}.{name}", getattr(controller, name), above=0)
+        # Past 100 rad/s the loop is no longer slow against the plant's step.
+        for name in ("translational_frequency", "rotational_frequency"):
+            check_range(f"{where}.{name}", getattr(controller, name), above=0, at_most=100)
+        check_range(f"{where}.damping_ratio", controller.damping_ratio, above=0, at_most=10)
         for name in ("nullspace_stiffness", "nullspace_damping"):
             check_range(f"{where}.{name}", getattr(controller, name), at_least=0)
         return
     if isinstance(controller, IkJointTargets):
-        check_range(f"{where}.move_time", controller.move_time, at_least=0)
+        check_range(f"{where}.move_time", controller.move_time, at_least=0, at_most=10)
     else:
-        check_range(f"{where}.time_step", controller.time_step, above=0)
+        check_range(f"{where}.time_step", controller.time_step, above=0, at_most=0.1)
     for i, (kp, kd) in enumerate(zip(controller.joint_kp, controller.joint_kd)):
         check_range(f"{where}.joint_kp[{i}]", kp, above=0)
         check_range(f"{where}.joint_kd[{i}]", kd, at_least=0)
@@ -102,7 +104,8 @@ class GripperConfig:
     kd: float = 10.0
 
     def check(self, where: str):  # called by ArmConfig.validate, which knows the path
-        check_range(f"{where}.force_limit", self.force_limit, above=0)
+        # The Franka Hand's continuous grasp force; the Piper's gripper is weaker.
+        check_range(f"{where}.force_limit", self.force_limit, above=0, at_most=70)
         check_range(f"{where}.kp", self.kp, above=0)
         check_range(f"{where}.kd", self.kd, at_least=0)
 
@@ -171,16 +174,20 @@ class DecisionConfig:
     max_steps: int = 50
 
     def validate(self):
-        check_range("decision.check_period", self.check_period, above=0)
-        for name in ("position_tolerance", "rotation_tolerance_deg", "speed_tolerance",
-                     "gripper_speed_tolerance"):
-            check_range(f"decision.{name}", getattr(self, name), above=0)
-        # A budget shorter than one check would time every unit out unseen.
+        # The loop watches the arm once a period: at most twice a second.
+        check_range("decision.check_period", self.check_period, above=0, at_most=0.5)
+        # Looser than a fine step (2 cm, 15 deg) counts a unit settled before it moved.
+        for name, most in (("position_tolerance", 0.02), ("rotation_tolerance_deg", 15),
+                           ("speed_tolerance", 0.1), ("gripper_speed_tolerance", 0.1)):
+            check_range(f"decision.{name}", getattr(self, name), above=0, at_most=most)
+        # A budget shorter than one check would time every unit out unseen; a
+        # minute is past any unit's motion, so a stuck arm is noticed.
         for name in ("move_time_budget", "gripper_time_budget"):
-            check_range(f"decision.{name}", getattr(self, name), at_least=self.check_period)
+            check_range(f"decision.{name}", getattr(self, name), at_least=self.check_period,
+                        at_most=60)
         check_range("decision.gripper_min_time", self.gripper_min_time, at_least=0,
                     at_most=self.gripper_time_budget)
-        check_range("decision.done_settle_time", self.done_settle_time, at_least=0)
+        check_range("decision.done_settle_time", self.done_settle_time, at_least=0, at_most=30)
         if self.max_steps <= 0:
             raise ConfigError("decision.max_steps", f"must be positive, got {self.max_steps}")
 

@@ -26,7 +26,9 @@ class DriverLimits:
     """What a driver enforces on its own, whatever the policy and the
     interpreter ask (station/hardware/safety.py). A setpoint beyond a jump
     limit, or joint targets within the margin of a joint limit, are refused
-    and logged; motion toward an accepted setpoint is rate limited."""
+    and logged; motion toward an accepted setpoint is rate limited. Each
+    field has a range (LIMIT_RANGES): a limit past the hardware's own is no
+    limit at all."""
 
     max_tool_speed: float = 0.10            # m/s of the tool frame
     max_tool_rotation_speed_deg: float = 45.0   # deg/s of the tool frame
@@ -40,8 +42,27 @@ class DriverLimits:
 
     def validate(self) -> None:
         for field in dataclasses.fields(self):
-            bound = {"at_least": 0} if field.name == "joint_limit_margin_deg" else {"above": 0}
-            check_range(f"limits.{field.name}", getattr(self, field.name), **bound)
+            check_range(f"limits.{field.name}", getattr(self, field.name),
+                        **LIMIT_RANGES[field.name])
+
+
+# The ranges of DriverLimits, shared by every arm, so the bounds are those of
+# the supported arm that allows the least: the Panda's Cartesian limits
+# (1.7 m/s, 2.5 rad/s = 143 deg/s; the FR3 allows more) and the Piper's
+# slowest joints (J1 and J3, 3.14 rad/s = 180 deg/s, models/agilex/piper.sdf).
+LIMIT_RANGES = {
+    "max_tool_speed": dict(above=0, at_most=1.7),
+    "max_tool_rotation_speed_deg": dict(above=0, at_most=143.0),
+    # A unit is 2-4 cm (embodiment max_translation_per_step <= 0.2 m): a
+    # setpoint further away than that and its tracking lag is no step.
+    "max_setpoint_jump": dict(above=0, at_most=0.25),
+    "max_setpoint_rotation_jump_deg": dict(above=0, at_most=90.0),
+    "max_joint_speed_deg": dict(above=0, at_most=180.0),
+    # 30 deg still leaves the Piper's narrowest joint (J5, +-70 deg) 80 deg.
+    "joint_limit_margin_deg": dict(at_least=0, at_most=30.0),
+    # 2 s without feedback is a lost arm, whatever the link.
+    "state_timeout": dict(above=0, at_most=2.0),
+}
 
 
 @dataclasses.dataclass
@@ -61,7 +82,8 @@ class FrankyDriver:
         if not self.host:
             raise ConfigError("driver.host", "is required (the robot's address)")
         check_range("driver.dynamics_factor", self.dynamics_factor, above=0, at_most=1)
-        check_range("driver.gripper_speed", self.gripper_speed, above=0)
+        # The Franka Hand moves each finger at up to 0.05 m/s: 0.1 m/s of width.
+        check_range("driver.gripper_speed", self.gripper_speed, above=0, at_most=0.1)
 
 
 @dataclasses.dataclass
@@ -79,7 +101,9 @@ class PiperCanDriver:
         for field in ("interface", "channel"):
             if not getattr(self, field):
                 raise ConfigError(f"driver.{field}", "is required")
-        check_range("driver.stream_rate", self.stream_rate, above=0, at_most=1000)
+        # The speed caps are per stream period: at 50 Hz and 180 deg/s a target
+        # moves a joint at most 3.6 deg; a slower stream would move it in jumps.
+        check_range("driver.stream_rate", self.stream_rate, at_least=50, at_most=1000)
         check_range("driver.gripper_effort", self.gripper_effort, at_least=0, at_most=5)
 
 
@@ -99,8 +123,8 @@ class RealSenseCamera:
     def validate(self) -> None:
         if not (self.serial or self.playback):
             raise ConfigError("camera", "!RealSenseCamera needs a serial or a playback file")
-        check_range("camera.fps", self.fps, above=0)
-        check_range("camera.timeout", self.timeout, above=0)
+        check_range("camera.fps", self.fps, above=0, at_most=90)   # the D4xx's fastest stream
+        _check_timeout(self.timeout)
         if not self.playback:           # a recording's rate is known once it is open
             _check_timeout_covers_a_frame(self.timeout, self.fps)
 
@@ -117,7 +141,7 @@ class OpenCvCamera:
     def validate(self) -> None:
         if (self.device >= 0) == bool(self.file):
             raise ConfigError("camera", "!OpenCvCamera needs exactly one of device (>= 0) or file")
-        check_range("camera.timeout", self.timeout, above=0)
+        _check_timeout(self.timeout)
 
 
 @dataclasses.dataclass
@@ -134,9 +158,14 @@ class ImageFolderCamera:
     def validate(self) -> None:
         if not self.folder:
             raise ConfigError("camera.folder", "is required")
-        check_range("camera.fps", self.fps, above=0)
-        check_range("camera.timeout", self.timeout, above=0)
+        check_range("camera.fps", self.fps, above=0, at_most=240)
+        _check_timeout(self.timeout)
         _check_timeout_covers_a_frame(self.timeout, self.fps)
+
+
+def _check_timeout(timeout: float) -> None:
+    # A camera silent for longer would leave the policy deciding on an old view.
+    check_range("camera.timeout", timeout, above=0, at_most=5.0)
 
 
 def _check_timeout_covers_a_frame(timeout: float, fps: float) -> None:
