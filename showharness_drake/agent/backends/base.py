@@ -20,6 +20,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from showharness_drake.agent.backends import json_limits
+
 RESPONSE_KINDS = ("text", "json", "token")
 # "none" asks for thinking to be switched off where the provider has a switch;
 # None means "send nothing, the provider's default applies".
@@ -231,15 +233,24 @@ def extract_json_object(text: str) -> dict | None:
 
 
 def _scan_for_object(text: str) -> dict | None:
+    """An object nested past json_limits.MAX_DEPTH is no answer: one the
+    decoder could not finish ends the scan (each '{' inside it would recurse
+    as deep again), one it did is skipped whole."""
     start = text.find("{")
     while start != -1:
         try:
-            value, _ = _DECODER.raw_decode(text, start)
+            value, end = _DECODER.raw_decode(text, start)
         except json.JSONDecodeError:
-            value = None
+            value, end = None, start + 1
+        except RecursionError:
+            return None
         if isinstance(value, dict):
-            return value
-        start = text.find("{", start + 1)
+            try:
+                json_limits.check_depth(value)
+                return value
+            except json_limits.TooDeepError:
+                pass
+        start = text.find("{", max(end, start + 1))
     return None
 
 

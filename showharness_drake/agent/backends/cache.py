@@ -18,6 +18,7 @@ import tempfile
 import urllib.parse
 from pathlib import Path
 
+from showharness_drake.agent.backends import json_limits
 from showharness_drake.data.durable import strict_json
 
 CACHE_MODES = ("readwrite", "replay")
@@ -78,8 +79,8 @@ class ResponseCache:
         """The stored entry, or None (a missing or unreadable file is a miss)."""
         p = self.path(key)
         try:
-            entry = json.loads(p.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+            entry = json_limits.loads(p.read_text(encoding="utf-8"))
+        except (OSError, ValueError):   # a JSON bomb of a file too
             self.misses += 1
             return None
         if not isinstance(entry, dict) or entry.get("key") != key or "raw" not in entry:

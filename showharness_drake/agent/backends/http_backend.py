@@ -46,6 +46,7 @@ from showharness_drake.agent.backends.base import (
     ServerError,
     Usage,
 )
+from showharness_drake.agent.backends import json_limits
 from showharness_drake.agent.backends.cache import ResponseCache, request_hash
 from showharness_drake.agent.backends.deadline import Deadlines, DeadlineTransport
 from showharness_drake.agent.backends.endpoints import shared_pool
@@ -148,8 +149,8 @@ def redact_body(data: bytes, secret: str | None) -> bytes:
     if not secret or len(secret) < MIN_SECRET_CHARS:
         return data
     try:
-        value = json.loads(data)
-    except ValueError:
+        value = json_limits.loads(data)
+    except ValueError:      # not JSON, or too deep to walk: scrubbed as text
         return data.decode("utf-8", errors="replace").replace(secret, REDACTED).encode("utf-8")
     return json.dumps(redact_value(value, secret), ensure_ascii=False).encode("utf-8")
 
@@ -162,7 +163,7 @@ def provider_error_message(response: httpx.Response) -> str:
     """The provider's own error message (OpenAI, Gemini and Anthropic all nest
     it as error.message), else the start of the body."""
     try:
-        body = response.json()
+        body = json_limits.loads(response.content)
     except ValueError:
         return response.text.strip()[:500]
     if isinstance(body, dict):
@@ -484,14 +485,17 @@ class HTTPBackend(abc.ABC):
         return f"HTTP {what.status_code}"   # type: ignore[union-attr]
 
     def _decode(self, resp: httpx.Response) -> dict:
+        what = "is not a JSON object"
         try:
-            raw = resp.json()
+            raw = json_limits.loads(resp.content)
+        except json_limits.TooDeepError as e:   # the server's fault, as a broken body
+            raw, what = None, str(e)
         except ValueError:
             raw = None
         if not isinstance(raw, dict):
             raise MalformedAnswerError(
-                f"{self.provider} answered HTTP {resp.status_code} with a body that is not a "
-                f"JSON object ({resp.headers.get('content-type', 'no content type')}, "
+                f"{self.provider} answered HTTP {resp.status_code} with a body that {what} "
+                f"({resp.headers.get('content-type', 'no content type')}, "
                 f"{len(resp.content)} bytes): {resp.text[:200]!r}. Check that base_url "
                 f"({redact_url(self.base_url)}) points at the API itself, not a proxy or web page.",
                 raw_text=resp.text[:5000], provider=self.provider, status=resp.status_code)
