@@ -29,6 +29,18 @@ def check_common_options(args) -> None:
         raise ValueError(f"--seed must be 0 or more, got {args.seed}")
     if args.cache:
         check_writable_folder(args.cache, "--cache")
+    check_plugins_option(args)
+
+
+def check_plugins_option(args) -> None:
+    """A misspelt --plugins is refused whatever the policy: a policy without
+    plugins ignores the flag, so the typo would otherwise pass unseen."""
+    from showharness_drake.agent.plugins import UnknownPluginError, parse_plugin_list
+    if getattr(args, "plugins", None) is not None:
+        try:
+            parse_plugin_list(args.plugins)
+        except UnknownPluginError as e:
+            raise ValueError(f"--plugins {args.plugins}: {e}") from None
 
 
 def say(line: str) -> None:

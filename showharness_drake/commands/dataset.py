@@ -6,7 +6,8 @@ import sys
 from pathlib import Path
 
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import add_scenario_option, add_engine_options, engine_from_args
+from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
+                                               check_plugins_option, engine_from_args)
 
 
 def add_parser(sub) -> None:
@@ -75,6 +76,11 @@ def _dataset_collect(args) -> int:
 
     if args.episodes < 1:
         print(f"error: --episodes must be at least 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    try:
+        check_plugins_option(args)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
         return 2
     vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache,
                       max_concurrent_calls=args.max_concurrent_model_calls)

@@ -7,7 +7,8 @@ from pathlib import Path
 
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (
-    add_ft_options, add_scenario_option, confirm_first_motion, ft_options, say)
+    add_ft_options, add_scenario_option, check_plugins_option, confirm_first_motion, ft_options,
+    say)
 from showharness_drake.config_errors import ConfigError
 
 
@@ -80,6 +81,7 @@ def cmd_gumi(args) -> int:
     try:
         if args.tokens and args.policy != "scripted":
             raise ValueError(f"--tokens plays only with --policy scripted, not --policy {args.policy}")
+        check_plugins_option(args)
         scenario_path = resolve_scenario(args.scenario)
         scenario = load_scenario(scenario_path)
         task = get_task(args.task)

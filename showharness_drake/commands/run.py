@@ -9,8 +9,8 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (
-    add_ft_options, add_vlm_options, confirm_first_motion, ft_options, policy_names,
-    progress_printer, say)
+    add_ft_options, add_vlm_options, check_plugins_option, confirm_first_motion, ft_options,
+    policy_names, progress_printer, say)
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
@@ -65,6 +65,7 @@ def cmd_run(args) -> int:
             raise ValueError(f"--seed must be 0 or more, got {args.seed}")
         if args.tokens and args.policy != "scripted":
             raise ValueError(f"--tokens plays only with --policy scripted, not --policy {args.policy}")
+        check_plugins_option(args)
         scenario_path = resolve_scenario(args.scenario)
         scenario = load_scenario(scenario_path)
         if not scenario.is_hardware:

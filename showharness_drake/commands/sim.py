@@ -9,8 +9,9 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
-                                               add_vlm_options, check_common_options, ft_options,
-                                               policy_names, progress_printer, say)
+                                               add_vlm_options, check_common_options,
+                                               check_plugins_option, ft_options, policy_names,
+                                               progress_printer, say)
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import FolderError, RecordingError, check_writable_folder
 
@@ -57,7 +58,12 @@ def cmd_sim(args) -> int:
     from showharness_drake.agent.vlm_settings import VlmSettings
     from showharness_drake.train import FtUnavailableError
 
-    if args.list_plugins:
+    if args.list_plugins:      # the other options do not matter to the listing
+        try:
+            check_plugins_option(args)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         return list_plugins(args.plugins)
     vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
                       plugins=args.plugins, effort=args.effort, cache=args.cache,

@@ -42,6 +42,9 @@ def parse_plugin_list(text: str | None, base=DEFAULT_ENABLED) -> frozenset[str]:
             continue
         name = item.lstrip("+-")
         if name not in PLUGIN_CLASSES:
+            if not name:
+                raise UnknownPluginError(f"{item!r} names no plugin; plugins are "
+                                         f"{', '.join(PLUGIN_NAMES)}")
             raise UnknownPluginError(
                 f"unknown plugin {name!r}; plugins are {', '.join(PLUGIN_NAMES)}")
         if item.startswith("-"):
