@@ -29,10 +29,22 @@ def check_file_size(size: int) -> None:
         raise YamlTooLarge(f"is {size} bytes; a configuration file may have at most {MAX_BYTES}")
 
 
+# libyaml's parser first: it refuses a bomb in milliseconds. Then the pure
+# Python one that the loaders use, so what is measured is what they will see
+# (a text within the limits costs it no more than the loading after it).
+_PARSERS = tuple(dict.fromkeys(
+    loader for loader in (getattr(yaml, "CSafeLoader", None), yaml.SafeLoader) if loader))
+
+
 def check_yaml_limits(text: str) -> None:
     """Raise YamlTooLarge if `text` is over a limit; a syntax error is left to
     the loader, which names its line."""
     check_file_size(len(text.encode("utf-8", "surrogatepass")))
+    for parser in _PARSERS:
+        _measure(text, parser)
+
+
+def _measure(text: str, parser) -> None:
     open_nodes: list[list] = []          # [expanded size, expanded height, anchor]
     finished: dict[str, tuple[int, int]] = {}
     total = 0
@@ -50,7 +62,7 @@ def check_yaml_limits(text: str) -> None:
             open_nodes[-1][1] = max(open_nodes[-1][1], height + 1)
 
     try:
-        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        for event in yaml.parse(text, Loader=parser):
             if isinstance(event, yaml.CollectionStartEvent):
                 add(1, 1)
                 open_nodes.append([total, 1, event.anchor])
@@ -68,8 +80,9 @@ def check_yaml_limits(text: str) -> None:
                 if event.anchor in finished:
                     add(*finished[event.anchor])
                 elif any(node[2] == event.anchor for node in open_nodes):
-                    raise YamlTooLarge(f"holds alias *{event.anchor} (line {event.start_mark.line + 1}) "
-                                       "inside its own anchor, a tree without end")
+                    line = event.start_mark.line + 1
+                    raise YamlTooLarge(f"holds alias *{event.anchor} (line {line}) inside its own "
+                                       "anchor, a tree without end")
                 # else an undefined alias: the loader reports it with its line
     except yaml.YAMLError:
         return
