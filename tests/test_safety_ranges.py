@@ -125,6 +125,18 @@ def test_every_numeric_safety_field_is_in_the_table():
                 assert field.name in covered, f"{cls.__name__}.{field.name}"
 
 
+@pytest.mark.parametrize("time_step,refused", [(0.1, False), (0.11, True), (1.0e+9, True)])
+def test_a_diff_ik_time_step_past_its_bound_is_refused(time_step, refused):
+    """The one controller no packaged scenario uses: its block is swapped in."""
+    text = with_value(resolve_scenario("franka_sim").read_text(), f"{ARM}.controller",
+                      f"!DiffIkJointPd {{time_step: {time_step!r}, joint_kp: [600, 600, 600, 600, "
+                      "250, 150, 50], joint_kd: [50, 50, 50, 50, 15, 12, 5]}\n  ")
+    if refused:
+        assert refusal(text).field == f"scenario.{ARM}.controller.time_step"
+    else:
+        load_scenario_text(text)
+
+
 def test_a_slow_joint_stream_is_refused():
     """The speed caps hold per stream period: a slow stream moves in jumps."""
     text = with_value(resolve_scenario("piper_hardware").read_text(),
