@@ -43,7 +43,7 @@ import showharness_drake.station.hardware as hardware  # noqa: E402
 from showharness_drake import interrupts  # noqa: E402
 from showharness_drake.hardware_episode import HardwareEpisode  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
-from showharness_drake.tasks.spec import get_task  # noqa: E402
+from showharness_drake.tasks.registry import get_task  # noqa: E402
 
 MOVES = ["MV_UP", "MV_DOWN", "MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT"]
 BLOCK_S = 2.0

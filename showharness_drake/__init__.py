@@ -17,7 +17,7 @@ __version__ = "0.1.0"
 
 _API = {
     "load_scenario": "showharness_drake.scenario",
-    "get_task": "showharness_drake.tasks.spec",
+    "get_task": "showharness_drake.tasks.registry",
     "make_policy": "showharness_drake.policy_registry",
     "VlmSettings": "showharness_drake.agent.vlm_settings",
     "run_episode": "showharness_drake.episode",

@@ -31,7 +31,7 @@ from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.collisions import ArmCollisionMonitor
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
 from showharness_drake.tasks.variations import apply_variation
-from showharness_drake.tasks.spec import TaskSpec
+from showharness_drake.tasks.task_types import TaskSpec
 
 
 # The episode ended because the policy's model server failed (5xx, timeouts,

@@ -44,7 +44,7 @@ from showharness_drake.paths import DEFAULT_SCENARIO_NAME, DEFAULT_TWO_ARM_SCENA
 from showharness_drake.scenario import Scenario, load_scenario
 from showharness_drake.station import ports
 from showharness_drake.tasks.scene import scenario_for_task
-from showharness_drake.tasks.spec import TASKS, get_task
+from showharness_drake.tasks.registry import TASKS, get_task
 from showharness_drake.tasks.variations import with_interface
 
 NAMESPACE = "showharness"
@@ -100,7 +100,7 @@ def action_table(embodiment: EmbodimentSpec, rotation: bool,
 class ShowHarnessEnv(gym.Env):
     """One task of the suite as a Gymnasium environment.
 
-    task       a task name (tasks/spec.py), also fixed by the registered id
+    task       a task name (tasks/registry.py), also fixed by the registered id
     scenario   a packaged scenario name, a YAML path or a Scenario
     condition  an environment variation or diagonal_moves (tasks/variations.py)
     rotation   offer ROTATE_CW / ROTATE_CCW; None: where the task needs them

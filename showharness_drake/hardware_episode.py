@@ -50,7 +50,7 @@ from showharness_drake.station.factory import make_station
 from showharness_drake.station.hardware.drivers import ArmState, DriverFault
 from showharness_drake.station.hardware.station import HardwareStation
 from showharness_drake.station.safety_projection import arm_reach_check
-from showharness_drake.tasks.spec import TaskSpec
+from showharness_drake.tasks.task_types import TaskSpec
 
 END_DRIVER_FAULT = "driver_fault"
 END_HORIZON = "horizon"

@@ -25,7 +25,7 @@ from typing import Any, Callable
 from showharness_drake.agent.vlm_settings import VlmSettings
 from showharness_drake.scenario import Scenario
 from showharness_drake.tasks.scene import scenario_for_task
-from showharness_drake.tasks.spec import TaskSpec
+from showharness_drake.tasks.task_types import TaskSpec
 
 
 class UnknownPolicyError(ValueError):

@@ -20,7 +20,7 @@ from showharness_drake.eval import (Cell, EvalError, read_results, run_suite, su
 from showharness_drake.eval.runner import parse_policy
 from showharness_drake.eval.suites import SUITES, check_condition
 from showharness_drake.paths import DEFAULT_SCENARIO
-from showharness_drake.tasks.spec import TASKS
+from showharness_drake.tasks.registry import TASKS
 
 UP, DOWN = "scripted:MV_UP,DONE", "scripted:MV_DOWN,DONE"
 CELLS = [Cell("block_to_plate")]

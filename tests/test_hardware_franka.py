@@ -39,7 +39,7 @@ from showharness_drake.station.hardware.drivers import DriverFault, SetpointRefu
 from showharness_drake.station.hardware.franka import FrankaArm  # noqa: E402
 from showharness_drake.station.hardware.station import HardwareStation  # noqa: E402
 from showharness_drake.station.sim_station import make_control_plant  # noqa: E402
-from showharness_drake.tasks.spec import get_task  # noqa: E402
+from showharness_drake.tasks.registry import get_task  # noqa: E402
 
 
 @pytest.fixture

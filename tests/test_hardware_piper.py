@@ -28,7 +28,7 @@ from showharness_drake.scenario import load_scenario
 from showharness_drake.station.hardware import make_arm_driver
 from showharness_drake.station.hardware.drivers import DriverFault, SetpointRefused
 from showharness_drake.station.sim_station import make_control_plant
-from showharness_drake.tasks.spec import get_task
+from showharness_drake.tasks.registry import get_task
 
 # The Piper gripper's tool centre, 0.120 m out of the flange (models/agilex/README.md).
 TCP_OFFSET = 0.120

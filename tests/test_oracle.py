@@ -14,7 +14,7 @@ from showharness_drake.embodiment import EmbodimentSpec, HandGeometry
 from showharness_drake.interpreter import ground
 from showharness_drake.tasks import get_task
 from showharness_drake.tasks.catalogue import OBJECTS, RECEPTACLES
-from showharness_drake.tasks.spec import resting_pose
+from showharness_drake.tasks.layout import resting_pose
 
 DOWN = RollPitchYaw(np.pi, 0, 0)
 

@@ -27,7 +27,7 @@ from showharness_drake.interpreter import STATUS_BLOCKED, ground
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.scenario import load_scenario, load_scenario_text
 from showharness_drake.agent.policies import ScriptedPolicy
-from showharness_drake.tasks.spec import get_task
+from showharness_drake.tasks.registry import get_task
 
 CLI = [sys.executable, "-m", "showharness_drake.cli"]
 LONG_SCRIPT = ["MV_UP", "MV_DOWN"] * 20

@@ -3,11 +3,13 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from showharness_drake.tasks import TASKS, get_task
+from showharness_drake.tasks.capability import (
+    CUP_SET_ASIDE, CUPS, LETTER_SLOTS, LETTERS, PUT_AWAY_ORDER)
 from showharness_drake.tasks.catalogue import OBJECTS, RECEPTACLES
+from showharness_drake.tasks.layout import resting_pose
+from showharness_drake.tasks.registry import UnknownTaskError
 from showharness_drake.tasks.scene import scenario_for_task
-from showharness_drake.tasks.spec import (
-    CUP_SET_ASIDE, CUPS, LETTER_SLOTS, LETTERS, PUT_AWAY_ORDER, UnknownTaskError, WorldState,
-    resting_pose)
+from showharness_drake.tasks.task_types import WorldState
 
 
 def state(task, obj_xyz, rec_xyz=None, tcp_z=0.12, width=0.08, speed=0.0, tcp_xy=None,

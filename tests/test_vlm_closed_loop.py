@@ -23,7 +23,7 @@ from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.episode import run_episode
 from showharness_drake.agent.plugins import DEFAULT_ENABLED
 from showharness_drake.tasks import get_task
-from showharness_drake.tasks.spec import CUPS
+from showharness_drake.tasks.capability import CUPS
 
 
 

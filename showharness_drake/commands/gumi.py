@@ -63,7 +63,7 @@ def cmd_gumi(args) -> int:
     from showharness_drake.station.hardware.drivers import DriverFault
     from showharness_drake.station.ports import PortContractError
     from showharness_drake.station.sim_station import StationBuildError
-    from showharness_drake.tasks.spec import UnknownTaskError, get_task
+    from showharness_drake.tasks.registry import UnknownTaskError, get_task
 
     try:
         from showharness_drake.gumi.controller import GumiController

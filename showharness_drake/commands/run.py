@@ -53,7 +53,7 @@ def cmd_run(args) -> int:
     from showharness_drake.scenario import load_scenario
     from showharness_drake.station.hardware.drivers import DriverFault
     from showharness_drake.station.ports import PortContractError
-    from showharness_drake.tasks.spec import UnknownTaskError, get_task
+    from showharness_drake.tasks.registry import UnknownTaskError, get_task
     from showharness_drake.train import FtUnavailableError
 
     vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,

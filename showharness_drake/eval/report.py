@@ -72,7 +72,7 @@ class CellStats:
 
 
 def _held_out(task: str) -> bool:
-    from showharness_drake.tasks.spec import TASKS
+    from showharness_drake.tasks.registry import TASKS
     return bool(getattr(TASKS.get(task), "held_out", False))
 
 

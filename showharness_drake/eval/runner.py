@@ -209,7 +209,7 @@ def run_trial(scenarios: "_Scenarios", job: Job, out: Path, vlm_settings=None) -
     policy's model server failing, becomes a row with reason 'error' (not scored)."""
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.episode import END_INFRASTRUCTURE, run_episode
-    from showharness_drake.tasks.spec import get_task
+    from showharness_drake.tasks.registry import get_task
 
     folder = Path(out) / job.episode
     if folder.exists():                     # left by an interrupted run
@@ -584,7 +584,7 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
     `progress_words`: the progress lines' command and noun ("collect", "episodes")."""
     from showharness_drake.paths import DEFAULT_SCENARIO, resolve_scenario
     from showharness_drake.scenario import load_scenario
-    from showharness_drake.tasks.spec import TASKS
+    from showharness_drake.tasks.registry import TASKS
 
     out = Path(out)
     if trials < 1:

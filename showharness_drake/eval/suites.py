@@ -16,7 +16,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-from showharness_drake.tasks.spec import CAPABILITY_TASKS, CROSS_TASK_OBJECTS, get_task
+from showharness_drake.tasks.capability import CAPABILITY_TASKS
+from showharness_drake.tasks.pick_place import CROSS_TASK_OBJECTS
+from showharness_drake.tasks.registry import get_task
 from showharness_drake.tasks.variations import (
     CONDITIONS, INTERFACE_CONDITIONS, SHIFT_LEVELS, VARIATIONS)
 

@@ -22,9 +22,10 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from showharness_drake.tasks.catalogue import OBJECTS, RECEPTACLES
-from showharness_drake.tasks.spec import (
-    MAX_PLACEMENT_TRIES, TaskSpec, WorldState, _fixed_layout, fixed_sequence, goal_for,
-    resting_in, resting_pose)
+from showharness_drake.tasks.layout import (
+    fixed_layout_check, fixed_sequence, goal_for, resting_pose)
+from showharness_drake.tasks.predicates import resting_in
+from showharness_drake.tasks.task_types import MAX_PLACEMENT_TRIES, TaskSpec, WorldState
 
 ARMS = ("left", "right")
 SIDE = {"left": 1.0, "right": -1.0}          # the sign of y on each arm's side
@@ -75,7 +76,7 @@ def tidy_the_table_task(bowl=RIG_BOWL) -> TaskSpec:
     bench_rig_profile.py compares the catalogue's)."""
     bowls = {arm: bowl.instance(f"bowl_{arm}", f"the {arm} bowl") for arm in ARMS}
     objects = {arm: tuple(OBJECTS[n] for n in names) for arm, names in TIDY_OBJECTS.items()}
-    check_region = _fixed_layout("tidy_the_table")
+    check_region = fixed_layout_check("tidy_the_table")
 
     def placement(rng, region=None):
         check_region(region)
@@ -120,7 +121,7 @@ def tidy_the_table_task(bowl=RIG_BOWL) -> TaskSpec:
 
 def pass_the_banana_task() -> TaskSpec:
     banana, plate = OBJECTS["banana"], RECEPTACLES["plate"]
-    check_region = _fixed_layout("pass_the_banana")
+    check_region = fixed_layout_check("pass_the_banana")
 
     def placement(rng, region=None):
         check_region(region)

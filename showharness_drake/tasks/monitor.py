@@ -15,7 +15,7 @@ from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from showharness_drake.station import ports
-from showharness_drake.tasks.spec import HandState, TaskSpec, WorldState
+from showharness_drake.tasks.task_types import HandState, TaskSpec, WorldState
 
 # Objects are put away many seconds apart; a coarse sample keeps it cheap.
 ARRIVAL_PERIOD = 0.1

@@ -9,7 +9,7 @@ import dataclasses
 from pydrake.multibody.parsing import AddModel, ModelDirective
 
 from showharness_drake.scenario import Scenario
-from showharness_drake.tasks.spec import TaskSpec
+from showharness_drake.tasks.task_types import TaskSpec
 
 
 def scenario_for_task(scenario: Scenario, task: TaskSpec) -> Scenario:

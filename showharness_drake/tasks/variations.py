@@ -34,7 +34,8 @@ from pydrake.multibody.parsing import AddModel, AddWeld, ModelDirective
 
 from showharness_drake.scenario import Scenario
 from showharness_drake.tasks.catalogue import OBJECTS
-from showharness_drake.tasks.spec import PlacementRegion, TaskSpec
+from showharness_drake.tasks.scene import scenario_for_task
+from showharness_drake.tasks.task_types import PlacementRegion, TaskSpec
 
 VISUAL_VARIATIONS = ("background", "lighting", "viewpoint")
 SHIFT_LEVELS = {"shift_s1": (0.0, 0.5), "shift_s2": (0.5, 0.775), "shift_s3": (0.775, 0.95)}
@@ -164,7 +165,6 @@ def with_interface(scenario: Scenario, condition: str) -> Scenario:
 def apply_variation(scenario: Scenario, task: TaskSpec, variation: str,
                     seed: int) -> tuple[Scenario, dict[str, RigidTransform]]:
     """The trial's scenario (with the task's scene) and object placement."""
-    from showharness_drake.tasks.scene import scenario_for_task
     if variation not in CONDITIONS:
         raise UnknownVariationError(
             f"unknown condition {variation!r}; choose one of {', '.join(CONDITIONS)}")

@@ -40,7 +40,7 @@ from showharness_drake.agent.policies.lattice import (
     NoPath, detour_move, guarded_leg_steps, next_move, vertical_steps)
 from showharness_drake.agent.policy import Decision, Observation
 from showharness_drake.embodiment import EmbodimentSpec
-from showharness_drake.tasks.spec import GoalPlan, PickPlaceGoal
+from showharness_drake.tasks.task_types import GoalPlan, PickPlaceGoal
 
 # The hand's geometry (pad centres and fingertips below the tool centre)
 # comes from the embodiment's `hand`; these margins are the plan's own.
