@@ -7,18 +7,32 @@ the episode `interrupted`, eval stops its workers and says how to resume)
 runs for all three. The command then exits with 128 + the signal number, as a
 shell reports a process the signal killed.
 
+Only the first stop signal raises. Once it has, the process is on its way
+out and its cleanup must not be cut: every further stop signal, of any kind,
+at any moment until the process exits, is counted and nothing else. The hard
+way out of a cleanup that hangs: a stop signal FORCE_AFTER_S or more after
+the first, outside a `held()` block, ends the process at once (os._exit,
+128 + that signal), leaving what was open as a kill would.
+
 `held()` defers a stop signal across a few lines that must not be cut short
-(a row being appended, the episode folder being finalized); the signal is
-raised when the block ends.
+(a row being appended, the episode folder being finalized, a rig's devices
+closing); the signal is delivered when the block ends. The forced exit waits
+for those blocks too.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import os
 import signal
 import threading
+import time
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+# A further stop signal this long after the first ends a cleanup that hangs;
+# one sooner (a burst: a double Ctrl-C, `docker stop` after Ctrl-C) waits.
+FORCE_AFTER_S = 2.0
 
 
 class Interrupted(KeyboardInterrupt):
@@ -35,31 +49,85 @@ def exit_status(interrupt: KeyboardInterrupt) -> int:
 _held = 0
 _pending: list[int] = []
 _lock = threading.Lock()
+_stopping: tuple[int, float] | None = None   # the stop signal raised, and when
+_further = 0                                 # stop signals since then
+
+
+def deferred(signum: int) -> bool:
+    """Inside a held() block: note `signum` for the block's end and say True.
+    For any handler of a stop signal (the eval workers' SIGTERM too)."""
+    with _lock:
+        if _held:
+            _pending.append(signum)
+            return True
+    return False
 
 
 def _on_signal(signum, frame):
-    if _held:
-        _pending.append(signum)
+    global _stopping, _further
+    if _stopping is not None:
+        _further += 1
+        _while_stopping(signum)
         return
+    if deferred(signum):
+        return
+    _stopping = (signum, time.monotonic())
     raise Interrupted(signum)
+
+
+def _while_stopping(signum: int) -> None:
+    first, since = _stopping
+    waited = time.monotonic() - since
+    name, first_name = signal.Signals(signum).name, signal.Signals(first).name
+    if waited >= FORCE_AFTER_S and not _held:
+        _say(f"\n{name} {waited:.0f} s into the stop: exiting now; the episode or trial being "
+             "closed is left as after a kill (a resume reruns it)\n")
+        os._exit(128 + signum)
+    if _further == 1:
+        _say(f"\n{name}: still stopping after {first_name}; this cleanup is not cut short "
+             f"(another stop signal from {FORCE_AFTER_S:.0f} s on ends it at once)\n")
+
+
+def _say(text: str) -> None:
+    # Not print(): the main thread may be inside a write to sys.stderr, and
+    # a buffered stream refuses a reentrant write with an error.
+    try:
+        os.write(2, text.encode())
+    except OSError:
+        pass
+
+
+@atexit.register
+def _ignore_while_exiting() -> None:
+    # The interpreter puts the default handlers back after the exit functions
+    # and then takes its time freeing a simulation: a signal there would kill
+    # a process that has already cleaned up and chosen its exit status.
+    if _stopping is not None:
+        for s in STOP_SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
 
 
 @contextlib.contextmanager
 def stop_signals_interrupt():
-    """While the block runs, every stop signal raises Interrupted (main thread only)."""
+    """While the block runs, the first stop signal raises Interrupted (main
+    thread only). After a stop the handler stays, and the signals are ignored
+    once the exit functions have run: the process is not killed half-way out."""
+    global _stopping, _further
+    _stopping, _further = None, 0
     previous = {s: signal.signal(s, _on_signal) for s in STOP_SIGNALS}
     try:
         yield
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        if _stopping is None:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
 
 
 @contextlib.contextmanager
 def held():
-    """Defer stop signals until the block ends (then raise the first one).
-    Another thread (GUMI's, closing a rig's devices) hands a deferred signal
-    back to the main thread, whose cleanup it is meant for."""
+    """Defer stop signals until the block ends, then deliver the first one to
+    this process's own handler (in the main thread, whose cleanup it is meant
+    for, also when another thread held it: GUMI's, closing a rig's devices)."""
     global _held
     with _lock:
         _held += 1
@@ -72,6 +140,4 @@ def held():
             if signum is not None:
                 _pending.clear()
     if signum is not None:
-        if threading.current_thread() is threading.main_thread():
-            raise Interrupted(signum)
         signal.raise_signal(signum)

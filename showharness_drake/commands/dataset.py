@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import add_scenario_option, add_engine_options, engine_from_args
 
@@ -63,10 +64,10 @@ def cmd_dataset(args) -> int:
     except EvalRuntimeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         print("\ninterrupted; nothing half-written was left (exports are moved into place "
               "at the end; collect resumes with the same command)", file=sys.stderr)
-        return 130
+        return interrupts.exit_status(e)
 
 
 def _dataset_collect(args) -> int:

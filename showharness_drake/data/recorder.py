@@ -167,12 +167,18 @@ class EpisodeRecorder(EpisodeListener):
         """Finalize the video and write the result into metadata.json. Every
         part is tried even when an earlier one fails (the disk may be full);
         the first failure is raised at the end as a RecordingError."""
-        if self._closed:
-            return
-        self._closed = True
-        failures = []
-        self._flush_video_frame()
+        # Held from the first line: a stop signal that comes while the episode
+        # finishes (the last video frame, the index, metadata.json) is raised
+        # once the folder is whole, and the interrupted path finds it closed.
         with interrupts.held():
+            if self._closed:
+                return
+            self._closed = True
+            failures = []
+            try:
+                self._flush_video_frame()
+            except RecordingError as e:
+                failures.append(e)
             for log in (self._steps, *self._logs.values()):
                 log.close()
             video = None

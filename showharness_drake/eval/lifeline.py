@@ -9,7 +9,8 @@ waits for, each holding a simulation (~400 MB). So a worker ends itself:
 - everywhere a watchdog thread checks once a second that the parent is still
   its parent, and sends that SIGTERM itself;
 
-SIGTERM raises SystemExit, so the trial in progress closes its episode folder
+SIGTERM raises SystemExit (after the row or the folder close it came in,
+interrupts.held), so the trial in progress closes its episode folder
 as `interrupted` (a resume deletes and reruns it); a worker that cannot get
 there within `grace_s` (stuck in native code) is ended with os._exit.
 """
@@ -23,12 +24,16 @@ import sys
 import threading
 import time
 
+from showharness_drake import interrupts
+
 PR_SET_PDEATHSIG = 1        # <linux/prctl.h>
 WATCH_PERIOD_S = 1.0
 EXIT_CODE = 128 + signal.SIGTERM
 
 
 def _terminated(signum, frame):
+    if interrupts.deferred(signum):   # a row or the folder's close: delivered when it ends
+        return
     # Once: a second SIGTERM (the watchdog's) must not cut the cleanup short.
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise SystemExit(EXIT_CODE)
