@@ -42,8 +42,12 @@ class Interrupted(KeyboardInterrupt):
 
 
 def exit_status(interrupt: KeyboardInterrupt) -> int:
-    """128 + the signal number; a bare KeyboardInterrupt counts as SIGINT."""
-    return 128 + getattr(interrupt, "signum", signal.SIGINT)
+    """128 + the signal number. A bare KeyboardInterrupt is the stop signal
+    being handled (Ray's ray.get/wait raise a new one for the Interrupted they
+    caught), or else SIGINT."""
+    if hasattr(interrupt, "signum"):
+        return 128 + interrupt.signum
+    return 128 + (_stopping[0] if _stopping is not None else signal.SIGINT)
 
 
 _held = 0

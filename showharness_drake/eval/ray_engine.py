@@ -36,11 +36,13 @@ Ray is the optional `scale` extra, imported only when this engine starts.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import logging
 import os
 import shutil
+import signal
 import socket
 import sys
 import tarfile
@@ -50,7 +52,9 @@ import time
 import uuid
 from pathlib import Path
 
+from showharness_drake import interrupts
 from showharness_drake.data.durable import RecordingError, write_json_atomic
+from showharness_drake.eval import ray_keeper
 from showharness_drake.eval.engines import Engine
 
 EPISODE_TRANSFERS = ("archive", "shared")
@@ -272,6 +276,24 @@ def _check_reachable(address: str | None) -> None:
                         "Ray head node up (ray start --head) and is this its GCS port?") from None
 
 
+@contextlib.contextmanager
+def _stop_signals_kept():
+    """ray.init replaces the SIGTERM handler (the driver's with sys.exit; a
+    started node's with one that kills the node's processes under the running
+    driver, which then aborts in Ray's core). Put the command's handlers back,
+    so SIGTERM and SIGHUP stop the run as Ctrl-C does (interrupts.py)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    handlers = {s: signal.getsignal(s) for s in interrupts.STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in handlers.items():
+            if handler is not None:
+                signal.signal(s, handler)
+
+
 class RayEngine(Engine):
     name = "ray"
 
@@ -284,6 +306,7 @@ class RayEngine(Engine):
         self.transfer = episode_transfer
         self._ray = None
         self._started_ray = False
+        self._keeper = None                # ray_keeper's process, for a Ray started here
 
     def start(self) -> None:
         from showharness_drake.eval.runner import EvalError
@@ -292,14 +315,20 @@ class RayEngine(Engine):
         _check_reachable(self.address)
         if ray.is_initialized():           # a script or a test connected already
             return
+        if self.address is None:           # a Ray of this machine, for this run only
+            self._keeper = ray_keeper.start()
         try:
-            if self.address is None:       # a Ray of this machine, for this run only
-                ray.init(include_dashboard=False, logging_level=logging.WARNING)
-            else:
-                ray.init(address=self.address, logging_level=logging.WARNING)
-        except (ConnectionError, ValueError, RuntimeError) as e:
-            raise EvalError(f"--address {self.address}: cannot connect to a Ray cluster: "
-                            f"{e}") from None
+            with _stop_signals_kept():
+                if self.address is None:
+                    ray.init(include_dashboard=False, logging_level=logging.WARNING)
+                else:
+                    ray.init(address=self.address, logging_level=logging.WARNING)
+        except BaseException as e:
+            ray_keeper.stop(self._keeper)
+            if isinstance(e, (ConnectionError, ValueError, RuntimeError)):
+                raise EvalError(f"--address {self.address}: cannot connect to a Ray cluster: "
+                                f"{e}") from None
+            raise
         self._started_ray = True
 
     def default_workers(self) -> int:
@@ -309,6 +338,8 @@ class RayEngine(Engine):
         if self._started_ray:
             self._ray.shutdown()
             self._started_ray = False
+        ray_keeper.stop(self._keeper)
+        self._keeper = None
 
     def describe(self) -> dict:
         return {"engine": self.name, "address": self.address or "local",
@@ -370,8 +401,8 @@ class RayEngine(Engine):
             if not told and time.monotonic() > started + STOP_NOTICE_S:
                 # A trial waiting on a model call stops when the call returns.
                 print(f"\nwaiting for {len(inflight)} trial(s) to close their episodes (at most "
-                      f"{STOP_WAIT_S:.0f} s; Ctrl-C again stops waiting)", file=sys.stderr,
-                      flush=True)
+                      f"{STOP_WAIT_S:.0f} s; Ctrl-C again ends the driver at once)",
+                      file=sys.stderr, flush=True)
                 told = True
             ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=POLL_S)
             for ref in ready:
