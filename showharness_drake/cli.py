@@ -22,6 +22,9 @@ from showharness_drake.commands import eval as eval_suite  # the module name is 
 from showharness_drake.commands.common import say
 
 
+RIG_COMMANDS = ("gumi", "run")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="showharness", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -35,7 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     # SIGTERM and SIGHUP take Ctrl-C's path: the same cleanup, exit 128 + signal.
-    with interrupts.stop_signals_interrupt():
+    # A command that may drive a rig has no hard exit: its arms must be told
+    # to hold and its devices closed, however many signals come.
+    with interrupts.stop_signals_interrupt(hard_exit=args.command not in RIG_COMMANDS):
         try:
             return args.func(args)
         except KeyboardInterrupt as e:  # before a run started: nothing to clean up

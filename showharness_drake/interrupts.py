@@ -12,7 +12,8 @@ out and its cleanup must not be cut: every further stop signal, of any kind,
 at any moment until the process exits, is counted and nothing else. The hard
 way out of a cleanup that hangs: a stop signal FORCE_AFTER_S or more after
 the first, outside a `held()` block, ends the process at once (os._exit,
-128 + that signal), leaving what was open as a kill would.
+128 + that signal), leaving what was open as a kill would; not for the
+commands that drive a rig (stop_signals_interrupt(hard_exit=False)).
 
 `held()` defers a stop signal across a few lines that must not be cut short
 (a row being appended, the episode folder being finalized, a rig's devices
@@ -55,6 +56,7 @@ _pending: list[int] = []
 _lock = threading.Lock()
 _stopping: tuple[int, float] | None = None   # the stop signal raised, and when
 _further = 0                                 # stop signals since then
+_force_after: float | None = FORCE_AFTER_S   # None: no hard exit (a rig is driven)
 
 
 def deferred(signum: int) -> bool:
@@ -83,13 +85,15 @@ def _while_stopping(signum: int) -> None:
     first, since = _stopping
     waited = time.monotonic() - since
     name, first_name = signal.Signals(signum).name, signal.Signals(first).name
-    if waited >= FORCE_AFTER_S and not _held:
+    if _force_after is not None and waited >= _force_after and not _held:
         _say(f"\n{name} {waited:.0f} s into the stop: exiting now; the episode or trial being "
              "closed is left as after a kill (a resume reruns it)\n")
         os._exit(128 + signum)
     if _further == 1:
-        _say(f"\n{name}: still stopping after {first_name}; this cleanup is not cut short "
-             f"(another stop signal from {FORCE_AFTER_S:.0f} s on ends it at once)\n")
+        later = (f" (another stop signal from {_force_after:.0f} s on ends it at once)"
+                 if _force_after is not None else "")
+        _say(f"\n{name}: still stopping after {first_name}; this cleanup is not cut "
+             f"short{later}\n")
 
 
 def _say(text: str) -> None:
@@ -112,12 +116,15 @@ def _ignore_while_exiting() -> None:
 
 
 @contextlib.contextmanager
-def stop_signals_interrupt():
+def stop_signals_interrupt(hard_exit: bool = True):
     """While the block runs, the first stop signal raises Interrupted (main
     thread only). After a stop the handler stays, and the signals are ignored
-    once the exit functions have run: the process is not killed half-way out."""
-    global _stopping, _further
+    once the exit functions have run: the process is not killed half-way out.
+    `hard_exit` False: no stop signal ever cuts the cleanup (a command that
+    drives a rig must tell every arm to hold and close its devices)."""
+    global _stopping, _further, _force_after
     _stopping, _further = None, 0
+    _force_after = FORCE_AFTER_S if hard_exit else None
     previous = {s: signal.signal(s, _on_signal) for s in STOP_SIGNALS}
     try:
         yield

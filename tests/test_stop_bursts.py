@@ -169,13 +169,15 @@ def test_dataset_collect_exits_with_the_signal_it_got(tmp_path):
     _assert_closed(path.parent)
 
 
-def test_a_stop_signal_long_after_the_first_ends_a_hung_cleanup(tmp_path):
+@pytest.mark.parametrize("hard_exit", [True, False], ids=["sim-or-eval", "rig-command"])
+def test_a_stop_signal_long_after_the_first_ends_a_hung_cleanup(hard_exit):
     """The way out of a cleanup that hangs: a stop signal FORCE_AFTER_S after
-    the first exits at once; one inside a held() block still waits for it."""
+    the first exits at once; one inside a held() block still waits for it,
+    and a command that drives a rig (gumi, run) has no such way out."""
     script = (
-        "import os, signal, sys, time\n"
+        "import time\n"
         "from showharness_drake import interrupts\n"
-        "with interrupts.stop_signals_interrupt():\n"
+        f"with interrupts.stop_signals_interrupt(hard_exit={hard_exit}):\n"
         "    try:\n"
         "        print('ready', flush=True); time.sleep(60)\n"
         "    except KeyboardInterrupt:\n"
@@ -185,13 +187,22 @@ def test_a_stop_signal_long_after_the_first_ends_a_hung_cleanup(tmp_path):
         "        time.sleep(60)                       # the hung part\n")
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    assert proc.stdout.readline() == "ready\n"
-    started = time.monotonic()
-    os.kill(proc.pid, signal.SIGINT)
-    time.sleep(interrupts.FORCE_AFTER_S + 0.3)
-    os.kill(proc.pid, signal.SIGTERM)              # late, but inside the held block: waits
-    assert proc.stdout.readline() == "held block done\n"
-    os.kill(proc.pid, signal.SIGTERM)              # now it ends at once
-    _, err = proc.communicate(timeout=10)
-    assert proc.returncode == 128 + signal.SIGTERM, err
-    assert "exiting now" in err and time.monotonic() - started < 10
+    try:
+        assert proc.stdout.readline() == "ready\n"
+        started = time.monotonic()
+        os.kill(proc.pid, signal.SIGINT)
+        time.sleep(interrupts.FORCE_AFTER_S + 0.3)
+        os.kill(proc.pid, signal.SIGTERM)          # late, but inside the held block: waits
+        assert proc.stdout.readline() == "held block done\n"
+        os.kill(proc.pid, signal.SIGTERM)          # now it ends at once, if it may
+        if not hard_exit:
+            with pytest.raises(subprocess.TimeoutExpired):
+                proc.wait(timeout=1.5)
+            return
+        _, err = proc.communicate(timeout=10)
+        assert proc.returncode == 128 + signal.SIGTERM, err
+        assert "exiting now" in err and time.monotonic() - started < 10
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()

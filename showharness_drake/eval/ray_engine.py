@@ -19,6 +19,11 @@ it within STOP_POLL_S and interrupts the trial's main thread as Ray's cancel
 would, the trial closes its episode as interrupted and its task returns
 normally. Only a trial still running STOP_WAIT_S later is force-cancelled.
 
+SIGTERM and SIGHUP take Ctrl-C's path too: ray.init's own SIGTERM handler is
+replaced again by the command's (_stop_signals_kept). A Ray this driver
+started goes with the driver, even one killed with SIGKILL (ray_keeper.py);
+a cluster joined with --address is left alone.
+
 A model endpoint's max_concurrent_calls holds across the whole cluster: the
 driver starts a ledger actor for the run (agent/backends/cluster_slots.py)
 and every trial takes its endpoint slots from it.
