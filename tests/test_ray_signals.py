@@ -117,19 +117,23 @@ def _title(pid) -> str:
         return "?"
 
 
-@pytest.mark.parametrize("own, signum", [
-    (True, signal.SIGTERM),      # the Ray it started: Ray's own SIGTERM handler aborted it
-    (False, signal.SIGTERM),     # --address: Ray's handler exited 15 before the trials stopped
-    (False, signal.SIGHUP),
-], ids=["own-SIGTERM", "address-SIGTERM", "address-SIGHUP"])
+@pytest.mark.parametrize("own, signals", [
+    (True, [signal.SIGTERM]),    # the Ray it started: Ray's own SIGTERM handler aborted it
+    (False, [signal.SIGTERM]),   # --address: Ray's handler exited 15 before the trials stopped
+    # a burst: SIGHUP first (and the lowest number, should they meet), 20 ms apart
+    (False, [signal.SIGHUP, signal.SIGTERM, signal.SIGINT]),
+], ids=["own-SIGTERM", "address-SIGTERM", "address-SIGHUP-TERM-INT"])
 def test_sigterm_or_sighup_stops_a_ray_driver_as_ctrl_c_does(cluster, tmp_path, ray_tmp, own,
-                                                            signum):
+                                                            signals):
     out = tmp_path / "run"
     proc = _driver(out, None if own else cluster, ray_tmp)
     started = _processes_of(ray_tmp)
-    os.kill(proc.pid, signum)                   # the driver alone: `docker stop`, `kill`
+    for i, signum in enumerate(signals):        # the driver alone: `docker stop`, `kill`
+        if i:
+            time.sleep(0.02)
+        os.kill(proc.pid, signum)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 128 + signum, err
+    assert proc.returncode == 128 + signals[0], err
     assert "resume with: showharness eval" in err and "interrupted:" in err, err
     for noise in ("Traceback", "Check failed", "SIGTERM received", "Aborted"):
         assert noise not in err, err
