@@ -32,8 +32,10 @@ GRACE_S = 3.0
 
 def start() -> subprocess.Popen:
     """The keeper of this process's tree (call it before ray.init)."""
+    # No inherited stdout/stderr: a pipe the driver writes to (`| tee`) ends with the driver.
     return subprocess.Popen([sys.executable, "-S", os.path.abspath(__file__), str(os.getpid())],
-                            stdin=subprocess.DEVNULL, start_new_session=True)
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
 
 
 def stop(keeper: subprocess.Popen | None) -> None:
