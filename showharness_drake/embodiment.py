@@ -74,6 +74,10 @@ class EmbodimentSpec:
     # Check every unit's pose with inverse kinematics and block one the arm
     # cannot take (a 6-joint arm cannot follow every pose inside its box).
     check_reach: bool = False
+    # The most any joint may turn in one unit (deg), on an arm that solves IK
+    # per unit: a solution further from the held joints is another branch (a
+    # wrist flip) and the unit is blocked (station/unit_motion.py).
+    max_joint_step_deg: float = 60.0
 
     def __post_init__(self):
         self.validate()
@@ -93,6 +97,7 @@ class EmbodimentSpec:
             check_range(f"embodiment.{name}", getattr(self, name), above=0)
         for name in ("rotation_step_deg", "max_rotation_per_step_deg"):
             check_range(f"embodiment.{name}", getattr(self, name), above=0, at_most=180)
+        check_range("embodiment.max_joint_step_deg", self.max_joint_step_deg, above=0, at_most=360)
         check_range("embodiment.max_tilt_deg", self.max_tilt_deg, at_least=0, at_most=180)
         axes = list(self.rotation_axes)
         if not axes or len(set(axes)) != len(axes) or not set(axes) <= {"x", "y", "z"}:

@@ -26,7 +26,7 @@ from showharness_drake.data.recorder import EpisodeRecorder
 from showharness_drake.interpreter import SemanticInterpreter
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
-from showharness_drake.station.reach import ReachabilityCheck
+from showharness_drake.station.unit_motion import UnitMotion
 from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.collisions import ArmCollisionMonitor
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
@@ -115,9 +115,8 @@ def _collision_monitor(station: SimStation, config) -> ArmCollisionMonitor:
 def _reach_check(station: SimStation, arm):
     """The arm's IK reachability check as the interpreter asks it: "" or why not."""
     handles = station.arms[arm.name]
-    check = ReachabilityCheck(handles.control_plant, arm.tcp_frame, extra_seeds=[arm.home],
-                              collision_model=handles.collision_model)
-    return lambda X, q: check.check(X, q).reason
+    return UnitMotion.for_arm(handles.control_plant, arm.tcp_frame, arm.home, arm.embodiment,
+                              collision_model=handles.collision_model).reach_check()
 
 
 def wire_arm(builder, arm: str, station, interpreter, decision, monitor=None) -> None:

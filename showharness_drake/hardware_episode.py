@@ -49,7 +49,7 @@ from showharness_drake.station import ports
 from showharness_drake.station.factory import make_station
 from showharness_drake.station.hardware.drivers import ArmState, DriverFault
 from showharness_drake.station.hardware.station import HardwareStation
-from showharness_drake.station.reach import ReachabilityCheck
+from showharness_drake.station.unit_motion import UnitMotion
 from showharness_drake.tasks.spec import TaskSpec
 
 END_DRIVER_FAULT = "driver_fault"
@@ -91,9 +91,8 @@ def build_hardware_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     for arm in scenario.arms:
         reach = None
         if arm.embodiment.check_reach:
-            check = ReachabilityCheck(station.control_plants[arm.name], arm.tcp_frame,
-                                      extra_seeds=[arm.home])
-            reach = lambda X, q, check=check: check.check(X, q).reason
+            reach = UnitMotion.for_arm(station.control_plants[arm.name], arm.tcp_frame,
+                                       arm.home, arm.embodiment).reach_check()
         # Half a publish period after the DecisionSystem: the station forwards
         # a new setpoint at its next update.
         interpreter = interpreters[arm.name] = builder.AddNamedSystem(

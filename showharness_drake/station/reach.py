@@ -78,25 +78,43 @@ class ReachabilityCheck:
                 raise ValueError(f"extra_seeds: expected {plant.num_positions()} "
                                  f"joint positions, got {seed.shape}")
 
-    def check(self, X_target: RigidTransform, q_seed) -> Reach:
-        q, colliding = self._search(X_target, q_seed)
+    def check(self, X_target: RigidTransform, q_seed, within=None) -> Reach:
+        """`within`: (lower, upper) joint bounds a solution must also keep (a
+        box around the held joints, say); the diagnosis of a failure ignores them."""
+        q, colliding = self._search(X_target, q_seed, within)
         if q is not None:
             return Reach(True, q, "")
         if colliding is not None:
             return Reach(False, None, self._self_collision_reason(colliding))
         return Reach(False, None, self._diagnose(X_target, self._seeds(q_seed)))
 
-    def solution(self, X_target: RigidTransform, q_seed) -> np.ndarray | None:
+    def solution(self, X_target: RigidTransform, q_seed, within=None) -> np.ndarray | None:
         """The joint solution nearest the seed, or None; `check` without the
         diagnosis (one solve per seed), for sweeps over many targets."""
-        return self._search(X_target, q_seed)[0]
+        return self._search(X_target, q_seed, within)[0]
 
-    def _search(self, X_target, q_seed):
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self._names)
+
+    def tool_pose(self, q) -> RigidTransform:
+        """The tool frame's pose at joint positions `q` (forward kinematics)."""
+        return self._tool_pose(np.asarray(q, float))
+
+    def _search(self, X_target, q_seed, within=None):
         """(a clear solution or None, a solution that meets every requirement
         but the arm's clearance from itself, or None)."""
+        lower, upper = self._inner_lower, self._inner_upper
+        if within is not None:
+            lower = np.maximum(lower, within[0])
+            upper = np.minimum(upper, within[1])
+            if np.any(lower > upper):
+                return None, None
         colliding = None
         for seed in self._seeds(q_seed):
-            q = self._solve(X_target, seed, limits=True, orientation=True)
+            # A seed outside the bounds (home, far from the held joints) starts at their edge.
+            seed = np.clip(seed, lower, upper)
+            q = self._solve(X_target, seed, limits=(lower, upper), orientation=True)
             if q is None:
                 continue
             if self._clear(q, self._collision.margin if self._collision else 0.0):
@@ -104,7 +122,7 @@ class ReachabilityCheck:
             # The same pose with the arm held apart from itself, from the
             # colliding solution (nearest) and from the seed.
             for start in (q, seed):
-                q_clear = self._solve(X_target, start, limits=True, orientation=True,
+                q_clear = self._solve(X_target, start, limits=(lower, upper), orientation=True,
                                       self_collision=True)
                 # The solver meets the bound to its tolerance: accept 90 % of it.
                 if q_clear is not None and self._clear(q_clear, 0.9 * self._collision.margin):
@@ -131,9 +149,10 @@ class ReachabilityCheck:
                              f"positions, got {q_seed.shape}")
         return [np.clip(q_seed, self._inner_lower, self._inner_upper)] + self._extra_seeds
 
-    def _solve(self, X_target, seed, *, limits: bool, orientation: bool,
+    def _solve(self, X_target, seed, *, limits, orientation: bool,
                self_collision: bool = False):
-        """The joint vector meeting the requested constraints nearest the seed, or None."""
+        """The joint vector meeting the requested constraints nearest the seed, or
+        None. `limits`: True (the margin-shrunk limits), False, or (lower, upper)."""
         ik = InverseKinematics(self._plant, self._context, with_joint_limits=False)
         if self_collision:
             margin = self._collision.margin
@@ -145,8 +164,10 @@ class ReachabilityCheck:
         if orientation:
             ik.AddOrientationConstraint(self._world, X_target.rotation(), self._tool,
                                         RotationMatrix(), self._orientation_tolerance)
-        if limits:
-            ik.prog().AddBoundingBoxConstraint(self._inner_lower, self._inner_upper, q)
+        if limits is True:
+            limits = (self._inner_lower, self._inner_upper)
+        if limits is not False:
+            ik.prog().AddBoundingBoxConstraint(limits[0], limits[1], q)
         ik.prog().AddQuadraticErrorCost(np.eye(len(seed)), seed, q)
         ik.prog().SetInitialGuess(q, seed)
         result = Solve(ik.prog())

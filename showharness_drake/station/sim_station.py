@@ -417,7 +417,8 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
         joint_targets = None   # the torque controller tracks them
     else:
         ik = builder.AddNamedSystem(f"{name}.ik_joint_targets", IkJointTargets(
-            control_plant, tool, arm.home, cfg.move_time, collision_model=collision_model))
+            control_plant, tool, arm.home, cfg.move_time, arm.embodiment,
+            collision_model=collision_model))
         builder.Connect(arm_state.get_output_port(), ik.GetInputPort("arm_state"))
         builder.ExportInput(ik.GetInputPort("X_desired"), ports.arm_port(name, "ee_pose_command"))
         joint_targets = ik.GetOutputPort("joint_positions")

@@ -12,6 +12,10 @@ to their limits there and stayed stuck for the rest of an episode (seen in
 1 of 2 two-arm episodes). A position-level solve seeded at the held
 configuration steps through it with j4 and j6 where they were, and costs one
 solve per unit instead of a QP every 5 ms.
+
+The solve and the check of the joint line the ramp follows are the
+interpreter's (station/unit_motion.py): no branch flip, the tool centre in
+the workspace box all along the line, not only at its end.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from showharness_drake.station.reach import ReachabilityCheck
+from showharness_drake.station.unit_motion import UnitMotion
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,17 +50,16 @@ class IkJointTargets(LeafSystem):
     """Inputs ``X_desired`` (RigidTransform, the tool pose command) and
     ``arm_state`` [q; v]; output ``joint_positions``, the servos' targets."""
 
-    def __init__(self, control_plant, tool_frame: str, home, move_time: float,
+    def __init__(self, control_plant, tool_frame: str, home, move_time: float, embodiment,
                  poll_period: float = 0.01, collision_model=None):
-        """`collision_model` (station/self_collision.py): solutions keep the
+        """`embodiment`: its workspace box and joint-step bound hold along the
+        ramp. `collision_model` (station/self_collision.py): solutions keep the
         arm clear of itself, as the interpreter's reach check does."""
         super().__init__()
         self._n = control_plant.num_positions()
         self._move_time = float(move_time)
-        # Ten times tighter than a unit counts as settled (1 mm, 0.5 deg).
-        self._ik = ReachabilityCheck(control_plant, tool_frame, extra_seeds=[home],
-                                     position_tolerance=1e-4, orientation_tolerance_deg=0.05,
-                                     collision_model=collision_model)
+        self._motion = UnitMotion.for_arm(control_plant, tool_frame, home, embodiment,
+                                          collision_model=collision_model)
         self._pose = self.DeclareAbstractInputPort("X_desired", AbstractValue.Make(RigidTransform()))
         self._state_port = self.DeclareVectorInputPort("arm_state", 2 * self._n)
         initial = _Ramp(None, np.zeros(self._n), np.zeros(self._n), 0.0)
@@ -83,11 +86,11 @@ class IkJointTargets(LeafSystem):
             return EventStatus.DidNothing()
         t = context.get_time()
         held = self._targets(ramp, t)
-        q = self._ik.solution(X, ramp.q_to)
+        q = self._motion.plan(X, held, ramp.q_to).q
         if q is None:
             # The interpreter's reach check blocks such units; a command that
-            # slips through (it sees measured joints) keeps the last targets.
-            q = ramp.q_to
+            # slips through (it sees measured joints) keeps the targets held.
+            q = held
         # A copy: the input's value lives in a cache entry that is overwritten in place.
         state.get_mutable_abstract_state(self._ramp).set_value(_Ramp(RigidTransform(X), held, q, t))
         return EventStatus.Succeeded()

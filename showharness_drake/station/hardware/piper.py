@@ -1,8 +1,9 @@
 """An AgileX Piper through piper_sdk (`C_PiperInterface_V2`) over python-can.
 
 The interpreter's tool setpoint becomes joint targets by the inverse
-kinematics the simulated Piper uses (ReachabilityCheck on the arm's control
-plant, seeded at the joints the arm holds), checked against the joint limits
+kinematics the simulated Piper uses (station/unit_motion.py on the arm's
+control plant, seeded at the joints the arm holds, no branch flip, the tool
+in the workspace box along the joint line), checked against the joint limits
 less the driver's margin, and streamed by this driver's own thread at the
 configured rate, each step capped by the joint-speed and tool-speed limits
 (the arm runs in CAN control, MOVE J, and follows each small step). The same
@@ -34,7 +35,7 @@ from showharness_drake.station.hardware import safety
 from showharness_drake.station.hardware.config import PiperCanDriver
 from showharness_drake.station.hardware.drivers import (
     ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)
-from showharness_drake.station.reach import ReachabilityCheck
+from showharness_drake.station.unit_motion import UnitMotion
 from showharness_drake.station.sim_station import make_control_plant
 
 log = logging.getLogger(__name__)
@@ -97,12 +98,12 @@ class PiperArm(ArmDriver):
         # Used by the stream thread only (and connect(), before it starts).
         self._kinematics = _Kinematics(plant, arm.tcp_frame, index)
         self._plant_index = index
-        # As the simulated Piper's IkJointTargets: the same check and
-        # tolerances, home as the fallback seed; its limit margin a hair
-        # wider than the driver's own check, so every solution passes it.
-        self._ik = ReachabilityCheck(
-            plant, arm.tcp_frame, extra_seeds=[self._kinematics.to_plant(arm.home)],
-            position_tolerance=1e-4, orientation_tolerance_deg=0.05,
+        # As the simulated Piper's IkJointTargets: the same plan (no branch
+        # flip, the tool in the box along the joint line the stream follows),
+        # home as the fallback seed; its limit margin a hair wider than the
+        # driver's own check, so every solution passes it.
+        self._motion = UnitMotion.for_arm(
+            plant, arm.tcp_frame, self._kinematics.to_plant(arm.home), arm.embodiment,
             limit_margin_deg=self._limits.joint_limit_margin_deg + 0.1)
         self._period = 1.0 / config.stream_rate
 
@@ -273,12 +274,14 @@ class PiperArm(ArmDriver):
         self._last_setpoint, self._last_refusal = RigidTransform(X_WT), None
 
     def _joint_targets_for(self, X_WT, state: ArmState) -> np.ndarray:
-        """The IK solution for the setpoint, seeded at the held goal; SetpointRefused
-        beyond the jump limits, out of reach, or within the joint-limit margin."""
+        """The IK solution for the setpoint, seeded at the held goal, its joint
+        line from the streamed target checked; SetpointRefused beyond the jump
+        limits, out of reach, off that line's rules, or within the joint-limit margin."""
         safety.check_setpoint(self.device, state.X_WT, X_WT, self._limits)
         with self._lock:
             seed = self._kinematics.to_plant(self._q_goal)
-        reach = self._ik.check(X_WT, seed)
+            held = self._kinematics.to_plant(self._q_cmd)
+        reach = self._motion.plan(X_WT, held, seed)
         if not reach.ok:
             raise SetpointRefused(self.device, f"no joint solution for the setpoint: {reach.reason}")
         q = reach.q[self._plant_index]

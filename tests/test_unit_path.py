@@ -1,0 +1,118 @@
+"""The path of a unit on the simulated Piper, not only its end: the tool
+centre point stays in the workspace box at every plant step while a unit
+executes, no joint turns past the embodiment's per-unit bound (no wrist flip),
+and an arm that starts outside the box is only brought back
+(station/unit_motion.py, interpreter.ground)."""
+
+import copy
+import json
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings, strategies as st
+from pydrake.systems.framework import EventStatus
+
+from showharness_drake.agent.policies import ScriptedPolicy
+from showharness_drake.episode import EpisodeSession
+from showharness_drake.scenario import load_scenario
+from showharness_drake.tasks import get_task
+
+# The servos' static error at a setpoint on the box's face is ~0.25 mm.
+BOX_SLACK = 1e-3
+# While a unit runs the servos lag the ramp (they get no velocity target), and
+# the joints lag unequally: a 15 deg tilt that starts on the box's face swings
+# the tool centre up to ~2.5 mm off the planned joint line (which keeps 0.5 mm).
+LAG_SLACK = 3e-3
+# No joint turns further in one unit (embodiment.max_joint_step_deg on piper_sim).
+MAX_TURN_DEG = 60.0
+
+
+@pytest.fixture(scope="module")
+def piper():
+    scenario = copy.deepcopy(load_scenario("piper_sim"))
+    for camera in scenario.cameras:      # the path is under test, not the pictures
+        camera.width = camera.height = 32
+    return scenario
+
+
+def trace(scenario, tokens, out):
+    """Run `tokens`; (the steps.jsonl rows, [(time, tcp xyz, arm q)] at every plant step)."""
+    session = EpisodeSession(scenario, get_task("block_to_plate"), ScriptedPolicy(tokens), 0, out)
+    plant, arm = session.harness.station.plant, scenario.arms[0]
+    tcp = plant.GetFrameByName(arm.tcp_frame)
+    joints = [plant.GetJointByName(j).position_start() for j in arm.arm_joints]
+    log = []
+
+    def record(root):
+        context = plant.GetMyContextFromRoot(root)
+        log.append((root.get_time(), tcp.CalcPoseInWorld(context).translation().copy(),
+                    plant.GetPositions(context)[joints].copy()))
+        return EventStatus.Succeeded()
+
+    session.simulator.set_monitor(record)
+    with session:
+        session.advance()
+        session.finish()
+    rows = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    return rows, log
+
+
+def per_unit(rows, log):
+    """For each row: its plant steps (tcp positions, joint positions) until the next unit."""
+    times = [r["time"] for r in rows] + [np.inf]
+    for k, row in enumerate(rows):
+        steps = [(p, q) for t, p, q in log if times[k] <= t < times[k + 1]]
+        yield row, np.array([p for p, _ in steps]), np.array([q for _, q in steps])
+
+
+def outside_mm(scenario, P) -> float:
+    lo, hi = scenario.arms[0].embodiment.workspace_bounds()
+    return 1000 * float(np.max(np.maximum(lo - P, P - hi)))
+
+
+def assert_path_kept(scenario, rows, log, box_slack=BOX_SLACK):
+    for row, P, Q in per_unit(rows, log):
+        what = (row["step"], row["token"], row["status"])
+        assert outside_mm(scenario, P) <= 1000 * box_slack, (what, outside_mm(scenario, P))
+        turn = np.degrees(np.max(np.abs(Q - Q[0]), axis=0))
+        assert turn.max() <= MAX_TURN_DEG + 1.0, (what, turn.round(1).tolist())
+
+
+# Found by a search over random unit sequences: the last unit's IK answered
+# with another branch of the arm. Before the path rules, A turned piper_joint4
+# 146 deg (and joint6 141 deg) in one 4 cm MV_DOWN; B turned joint6 106 deg
+# and carried the tool centre 5.7 mm past the workspace's x min.
+REPRODUCING = {
+    "A": ["ROTATE_CW", "ROTATE_CW:y", "MV_LEFT@fine", "ROTATE_CW", "MV_RIGHT@coarse",
+          "MV_BACK@fine", "ROTATE_CCW:x", "MV_FWD@coarse", "MV_BACK@coarse", "ROTATE_CW:y",
+          "MV_BACK@coarse", "MV_FWD@coarse", "MV_DOWN@coarse"],
+    "B": ["MV_DOWN@coarse", "MV_DOWN@coarse", "ROTATE_CCW", "MV_RIGHT@coarse", "ROTATE_CW",
+          "ROTATE_CW:x", "ROTATE_CW:y", "ROTATE_CW:x", "ROTATE_CW:y", "MV_BACK@coarse",
+          "ROTATE_CW:x", "ROTATE_CW:y", "MV_FWD@coarse", "ROTATE_CCW:x", "ROTATE_CCW:x",
+          "MV_DOWN@fine"],
+}
+
+
+@pytest.mark.parametrize("case", sorted(REPRODUCING))
+def test_a_unit_whose_ik_flips_the_wrist_is_blocked_and_the_path_stays_in_the_box(
+        piper, tmp_path, case):
+    tokens = REPRODUCING[case]
+    rows, log = trace(piper, tokens, tmp_path / "ep")
+    assert_path_kept(piper, rows, log)
+    last = rows[len(tokens) - 1]
+    assert last["status"] == "blocked", last["token"]
+    assert last["reason"].startswith("the arm cannot reach it: "), last["reason"]
+
+
+UNITS = ["MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN", "ROTATE_CW", "ROTATE_CCW",
+         "ROTATE_CW:x", "ROTATE_CCW:x", "ROTATE_CW:y", "ROTATE_CCW:y"]
+
+
+@settings(max_examples=5, deadline=None, derandomize=True, phases=[Phase.generate],
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.sampled_from(UNITS), st.sampled_from(["fine", "coarse"])),
+                min_size=16, max_size=16))
+def test_random_units_keep_the_tool_in_the_box_at_every_plant_step(piper, tmp_path_factory, units):
+    tokens = [f"{u}@{s}" if u.startswith("MV_") else u for u, s in units]
+    rows, log = trace(piper, tokens, tmp_path_factory.mktemp("random") / "ep")
+    assert_path_kept(piper, rows, log, box_slack=LAG_SLACK)
