@@ -11,7 +11,9 @@ Pi_E here is: clip a translation longer than the per-step limit, clip a
 rotation larger than the per-step limit, and *block* (leave the setpoint
 unchanged) any unit that would take the setpoint out of the workspace box,
 below the table floor, or tilt the hand past max_tilt_deg, and a composite
-diagonal when the embodiment has them off. Every unit yields a
+diagonal when the embodiment has them off. A setpoint outside the box (an
+arm that started there) admits only moves that bring it back: nearer the box,
+further out on no axis. Every unit yields a
 StepResult saying what was commanded, what was applied, and why they differ.
 """
 
@@ -115,6 +117,13 @@ def _ground(spec: EmbodimentSpec, setpoint: RigidTransform, action: Action, step
     x = setpoint.translation()
     Q = setpoint.rotation()
     status, reasons = STATUS_OK, []
+    lo, hi = spec.workspace_bounds()
+    outside = _outside(x, lo, hi)
+    if outside.any() and not action.is_move:
+        return setpoint, StepResult(
+            **base, commanded_translation=zero, applied_translation=zero,
+            commanded_rotation_deg=0.0, applied_rotation_deg=0.0, status=STATUS_BLOCKED,
+            reason=_outside_reason(spec, x, outside))
 
     if action.is_move:
         dx_cmd = step * (R_E @ action.translation_direction())
@@ -131,14 +140,16 @@ def _ground(spec: EmbodimentSpec, setpoint: RigidTransform, action: Action, step
             reasons.append(f"translation {norm:.3f} m clipped to the per-step limit "
                            f"{spec.max_translation_per_step:.3f} m")
         x_new = x + dx
-        lo, hi = spec.workspace_bounds()
         violations = [] if np.all(np.isfinite(x_new)) else [f"setpoint {x_new.tolist()} is not finite"]
+        # Further out on no axis (from inside: not out at all).
         for i, axis in enumerate("xyz"):
             if x_new[i] < lo[i] - 1e-9 and dx[i] < 0:
                 what = "table floor" if i == 2 and lo[2] == spec.table_floor else f"workspace {axis} min"
                 violations.append(f"{axis} {x_new[i]:.3f} m below the {what} {lo[i]:.3f} m")
             if x_new[i] > hi[i] + 1e-9 and dx[i] > 0:
                 violations.append(f"{axis} {x_new[i]:.3f} m above the workspace {axis} max {hi[i]:.3f} m")
+        if outside.any() and (violations or not _outside(x_new, lo, hi).sum() < outside.sum() - 1e-9):
+            violations.append(_outside_reason(spec, x, outside))
         if violations:
             return setpoint, StepResult(
                 **base, commanded_translation=tuple(map(float, dx_cmd)), applied_translation=zero,
@@ -172,6 +183,28 @@ def _ground(spec: EmbodimentSpec, setpoint: RigidTransform, action: Action, step
         **base, commanded_translation=zero, applied_translation=zero,
         commanded_rotation_deg=signed, applied_rotation_deg=applied,
         status=status, reason="; ".join(reasons))
+
+
+def _outside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """How far `x` is outside the box on each axis (m, 0 inside; a setpoint
+    on a face, to rounding, is inside)."""
+    out = np.maximum(lo - x, x - hi)
+    return np.where(out > 1e-9, out, 0.0)
+
+
+def _outside_reason(spec: EmbodimentSpec, x: np.ndarray, outside: np.ndarray) -> str:
+    lo, hi = spec.workspace_bounds()
+    where = []
+    for i, axis in enumerate("xyz"):
+        if outside[i] > 0:
+            below = x[i] < lo[i]
+            what = ("table floor" if below and i == 2 and lo[2] == spec.table_floor
+                    else f"workspace {axis} " + ("min" if below else "max"))
+            side, bound = ("below", lo[i]) if below else ("above", hi[i])
+            where.append(f"{axis} {x[i]:.3f} m is {1000 * outside[i]:.1f} mm {side} the {what} "
+                         f"{bound:.3f} m")
+    return ("the hand is outside the safe workspace (" + "; ".join(where)
+            + "): only moves that bring it back toward the box are admitted")
 
 
 class ReachCheck(Protocol):

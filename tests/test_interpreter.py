@@ -98,3 +98,55 @@ def test_interpreter_system_applies_each_command_once(spec):
     np.testing.assert_allclose(X.translation(), [0.5, 0.0, 0.32])
     assert interp.GetOutputPort("franka.step_result").Eval(ctx).seq == 1
     assert interp.GetOutputPort("franka.gripper_command").Eval(ctx)[0] == spec.gripper_open_width
+
+
+def _outside(spec, x):
+    lo, hi = spec.workspace_bounds()
+    return np.maximum(np.maximum(lo - x, x - hi), 0.0)
+
+
+# (axis, side of the box the hand starts on, the one unit that brings it back).
+OUTSIDE = [(0, "min", "MV_FWD"), (0, "max", "MV_BACK"), (1, "min", "MV_RIGHT"),
+           (1, "max", "MV_LEFT"), (2, "min", "MV_UP"), (2, "max", "MV_DOWN")]
+UNITS = ["MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN", "ROTATE_CW", "ROTATE_CCW",
+         "ROTATE_CW:x", "ROTATE_CCW:x", "ROTATE_CW:y", "ROTATE_CCW:y"]
+
+
+@pytest.mark.parametrize("axis,side,back", OUTSIDE)
+def test_a_hand_outside_the_box_is_only_brought_back(spec, axis, side, back):
+    # An arm that starts 50 mm outside one face (below the table floor for z min).
+    lo, hi = spec.workspace_bounds()
+    x0 = (lo + hi) / 2
+    x0[axis] = lo[axis] - 0.05 if side == "min" else hi[axis] + 0.05
+    X0 = RigidTransform(DOWN, x0)
+    admitted = []
+    for token in UNITS:
+        step = 15.0 if token.startswith("ROTATE") else 0.02
+        X, r = ground(spec, X0, parse_action(token), step, AXIS)
+        if r.status in ("ok", "clipped"):
+            admitted.append(token)
+            before, after = _outside(spec, x0), _outside(spec, X.translation())
+            assert np.all(after <= before + 1e-12) and after.sum() < before.sum(), token
+        else:
+            assert r.blocked and X.IsExactlyEqualTo(X0), token
+            what = "table floor" if (axis, side) == (2, "min") else f"workspace {'xyz'[axis]} {side}"
+            assert f"{'xyz'[axis]} {x0[axis]:.3f} m is 50.0 mm" in r.reason and what in r.reason, r.reason
+    assert admitted == [back]
+    # Gripper units still work out there; once back inside, everything is as before.
+    assert ground(spec, X0, parse_action("GRASP"), 0.02, AXIS)[1].status == "gripper"
+    X = X0
+    for _ in range(3):
+        X, r = ground(spec, X, parse_action(back), 0.02, AXIS)
+        assert r.status == "ok"
+    assert not _outside(spec, X.translation()).any()
+    assert ground(spec, X, parse_action("ROTATE_CW"), 15.0, AXIS)[1].status == "ok"
+
+
+def test_a_diagonal_from_outside_must_not_go_further_out_on_any_axis():
+    spec = EmbodimentSpec(composite_moves=True)
+    X0 = start(x=0.15)                       # 50 mm short of x min
+    _, r = ground(spec, X0, parse_action("MV_FWD+MV_LEFT"), 0.02, AXIS)
+    assert r.status == "ok"                  # back on x, inside on y
+    X1 = start(x=0.15, y=-0.39)
+    _, r = ground(spec, X1, parse_action("MV_FWD+MV_LEFT"), 0.02, AXIS)
+    assert r.blocked and "y -0.410 m below the workspace y min" in r.reason

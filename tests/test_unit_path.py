@@ -116,3 +116,26 @@ def test_random_units_keep_the_tool_in_the_box_at_every_plant_step(piper, tmp_pa
     tokens = [f"{u}@{s}" if u.startswith("MV_") else u for u, s in units]
     rows, log = trace(piper, tokens, tmp_path_factory.mktemp("random") / "ep")
     assert_path_kept(piper, rows, log, box_slack=LAG_SLACK)
+
+
+def test_an_arm_that_starts_outside_the_box_is_only_driven_back(piper, tmp_path):
+    # The box's x min moved past home (x 0.44): the arm starts 60 mm outside.
+    # Semantic back is +x on this view, toward the box.
+    scenario = copy.deepcopy(piper)
+    scenario.arms[0].embodiment.workspace.min[0] = 0.50
+    tokens = ["MV_LEFT", "ROTATE_CW", "MV_FWD", "MV_BACK@coarse", "MV_UP", "ROTATE_CW:y",
+              "MV_BACK", "MV_LEFT", "ROTATE_CW"]
+    rows, log = trace(scenario, tokens, tmp_path / "ep")
+    assert [r["status"] for r in rows[:len(tokens)]] == [
+        "blocked", "blocked", "blocked", "ok", "blocked", "blocked", "ok", "ok", "ok"]
+    assert "x 0.440 m is 60.0 mm below the workspace x min 0.500 m" in rows[0]["reason"]
+    assert "x 0.480 m is 20.0 mm below" in rows[4]["reason"]
+    # At every plant step: never further out on x than it started, inside on y and z.
+    lo, hi = scenario.arms[0].embodiment.workspace_bounds()
+    P = np.array([p for _, p, _ in log])
+    start_x = rows[0]["ee_pose"][0]
+    assert P[:, 0].min() >= start_x - BOX_SLACK
+    assert np.all(P[:, 1:] >= lo[1:] - BOX_SLACK) and np.all(P[:, 1:] <= hi[1:] + BOX_SLACK)
+    # Back inside from the seventh unit on, and kept there.
+    inside_from = rows[7]["time"]
+    assert outside_mm(scenario, np.array([p for t, p, _ in log if t >= inside_from])) <= 1000 * BOX_SLACK
