@@ -52,7 +52,8 @@ def wait_until(predicate, timeout: float, period: float = 0.01) -> bool:
 class Rig:
     """Doubles and drivers for the arms of a hardware scenario, on virtual channels."""
 
-    def __init__(self, scenario_name: str, **limits):
+    def __init__(self, scenario_name: str, start=None, **limits):
+        """`start`: the joints every double starts at (default: each arm's home)."""
         self.scenario = load_scenario(resolve_scenario(scenario_name))
         self.doubles, self.drivers = {}, {}
         for arm in self.scenario.arms:
@@ -60,7 +61,7 @@ class Rig:
             arm.driver = dataclasses.replace(
                 arm.driver, interface="virtual", channel=channel,
                 limits=dataclasses.replace(arm.driver.limits, **limits))
-            self.doubles[arm.name] = PiperCanDouble(channel, arm.home).start()
+            self.doubles[arm.name] = PiperCanDouble(channel, arm.home if start is None else start).start()
             self.drivers[arm.name] = make_arm_driver(self.scenario, arm)
 
     def start(self, enable: bool = True) -> "Rig":
@@ -81,8 +82,8 @@ class Rig:
 def rig_factory():
     rigs = []
 
-    def make(scenario_name="piper_hardware", enable=True, **limits) -> Rig:
-        rig = Rig(scenario_name, **limits)
+    def make(scenario_name="piper_hardware", enable=True, start=None, **limits) -> Rig:
+        rig = Rig(scenario_name, start, **limits)
         rigs.append(rig)
         return rig.start(enable)
 
@@ -154,6 +155,20 @@ def test_a_setpoint_past_a_joint_limit_is_refused_and_nothing_moves(rig_factory)
     driver.command_pose(tilted(10))
     assert wait_until(lambda: np.max(np.abs(double.q - rig.scenario.arms[0].home)) > 0.05, 2.0)
     assert double.clamped_targets == 0
+
+
+def test_a_setpoint_whose_only_solution_flips_the_wrist_is_refused_and_nothing_moves(rig_factory):
+    # Found by a search over the driver's plant: from these joints the only
+    # solution 4 cm straight down (found from home, the IK's fallback seed)
+    # turns joint 4 by 113 deg and joint 6 by 110 deg: a wrist flip the
+    # stream would have swept through.
+    q0 = np.radians([-34.7, 72.0, -7.9, -61.5, 19.2, 76.8])
+    rig = rig_factory(start=q0)
+    driver, double = rig.drivers["piper"], rig.doubles["piper"]
+    with pytest.raises(SetpointRefused, match=r"joint jump: .* turns piper_joint4 113\.\d deg in one unit"):
+        driver.command_pose(moved(driver.read().X_WT, (0.0, 0.0, -0.04)))
+    time.sleep(0.2)
+    assert np.allclose(double.q, q0, atol=1e-4)
 
 
 def test_a_setpoint_jump_past_the_driver_limit_is_refused(rig_factory):
