@@ -139,3 +139,64 @@ def test_an_arm_that_starts_outside_the_box_is_only_driven_back(piper, tmp_path)
     # Back inside from the seventh unit on, and kept there.
     inside_from = rows[7]["time"]
     assert outside_mm(scenario, np.array([p for t, p, _ in log if t >= inside_from])) <= 1000 * BOX_SLACK
+
+
+# -- the plan itself, on the arm's control plant -----------------------------
+
+@pytest.fixture(scope="module")
+def motion(piper):
+    from showharness_drake.station.sim_station import make_control_plant
+    from showharness_drake.station.unit_motion import UnitMotion
+    arm = piper.arms[0]
+    return UnitMotion.for_arm(make_control_plant(piper, arm), arm.tcp_frame, arm.home,
+                              arm.embodiment), arm
+
+
+def _turned(X, axis, deg):
+    from pydrake.common.eigen_geometry import AngleAxis
+    from pydrake.math import RigidTransform, RotationMatrix
+    return RigidTransform(RotationMatrix(AngleAxis(np.radians(deg), np.asarray(axis, float)))
+                          @ X.rotation(), X.translation())
+
+
+def test_a_wrist_roll_past_its_limit_is_refused_not_taken_the_long_way_round(motion):
+    # Home with joint 6 turned to 110 deg of its 120: a further 30 deg about
+    # the tool axis is past the limit; the other way round would be 330 deg.
+    plan, arm = motion
+    q = np.array(arm.home, float)
+    q[5] = np.radians(110.0)
+    X = plan.ik.tool_pose(q)
+    for deg in (30.0, -30.0):
+        r = plan.plan(_turned(X, X.rotation().matrix()[:, 2], deg), q)
+        if r.ok:
+            assert np.degrees(np.max(np.abs(r.q - q))) <= arm.embodiment.max_joint_step_deg
+        else:
+            assert "piper_joint6" in r.reason, r.reason
+    assert not plan.plan(_turned(X, X.rotation().matrix()[:, 2], 30.0), q).ok
+    assert plan.plan(_turned(X, X.rotation().matrix()[:, 2], -30.0), q).ok
+
+
+def test_every_admitted_joint_line_keeps_the_tool_in_the_box(motion):
+    # Tilts and turns that start on the box's faces: the joint line bows out
+    # of the box for some; those are refused by their path, the rest keep it
+    # at every one of 200 samples.
+    plan, arm = motion
+    lo, hi = arm.embodiment.workspace_bounds()
+    q_home = np.array(arm.home, float)
+    X_home = plan.ik.tool_pose(q_home)
+    refused_by_path = admitted = 0
+    for corner in ([lo[0], 0.0, 0.18], [hi[0] - 0.1, 0.0, lo[2]], [lo[0], hi[1] - 0.1, 0.18]):
+        q = plan.ik.solution(type(X_home)(X_home.rotation(), corner), q_home)
+        assert q is not None, corner
+        X = plan.ik.tool_pose(q)
+        for axis in ([1, 0, 0], [0, 1, 0], [0, 0, 1]):
+            for deg in (15.0, -15.0, 30.0, -30.0):
+                r = plan.plan(_turned(X, axis, deg), q)
+                if not r.ok:
+                    refused_by_path += r.reason.startswith("path: ")
+                    continue
+                admitted += 1
+                for s in np.linspace(0.0, 1.0, 201):
+                    p = plan.ik.tool_pose(q + s * (r.q - q)).translation()
+                    assert np.all(p >= lo - 5e-4) and np.all(p <= hi + 5e-4), (corner, axis, deg, s)
+    assert admitted >= 10 and refused_by_path >= 1

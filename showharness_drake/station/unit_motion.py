@@ -50,6 +50,10 @@ class UnitMotion:
             orientation_tolerance_deg=ORIENTATION_TOLERANCE_DEG,
             limit_margin_deg=limit_margin_deg, collision_model=collision_model), spec)
 
+    @property
+    def ik(self) -> ReachabilityCheck:
+        return self._ik
+
     def plan(self, X_target: RigidTransform, q_held, q_seed=None) -> Reach:
         """The joint targets for the tool pose `X_target` from the held joints
         `q_held` (the IK seeded at `q_seed`, default the held joints), or why not."""
