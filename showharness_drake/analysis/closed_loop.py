@@ -120,7 +120,8 @@ def build_closed_loop(scenario: Scenario, arm: ArmConfig, q_op,
         targets = setpoint.get_output_port()
         source = "constant joint targets"
     elif isinstance(cfg, IkJointTargets):
-        ik = builder.AddSystem(IkJointRamp(control_plant, arm.tcp_frame, arm.home, cfg.move_time))
+        ik = builder.AddSystem(IkJointRamp(control_plant, arm.tcp_frame, arm.home, cfg.move_time,
+                                             arm.embodiment))
         setpoint = builder.AddSystem(ConstantValueSource(AbstractValue.Make(pose_command)))
         builder.Connect(setpoint.get_output_port(), ik.GetInputPort("X_desired"))
         builder.Connect(state, ik.GetInputPort("arm_state"))
