@@ -89,8 +89,8 @@ class IkJointTargets(LeafSystem):
         q = self._motion.plan(X, held, ramp.q_to).q
         if q is None:
             # The interpreter's reach check blocks such units; a command that
-            # slips through (it sees measured joints) keeps the targets held.
-            q = held
+            # slips through (it sees measured joints) keeps the last targets.
+            q = ramp.q_to
         # A copy: the input's value lives in a cache entry that is overwritten in place.
         state.get_mutable_abstract_state(self._ramp).set_value(_Ramp(RigidTransform(X), held, q, t))
         return EventStatus.Succeeded()
