@@ -150,3 +150,10 @@ def test_a_diagonal_from_outside_must_not_go_further_out_on_any_axis():
     X1 = start(x=0.15, y=-0.39)
     _, r = ground(spec, X1, parse_action("MV_FWD+MV_LEFT"), 0.02, AXIS)
     assert r.blocked and "y -0.410 m below the workspace y min" in r.reason
+
+
+@pytest.mark.parametrize("value", [0.0, -5.0, 400.0, float("nan")])
+def test_a_joint_step_bound_out_of_range_names_the_field(value):
+    from showharness_drake.config_errors import ConfigError
+    with pytest.raises(ConfigError, match="embodiment.max_joint_step_deg"):
+        EmbodimentSpec(max_joint_step_deg=value)
