@@ -26,7 +26,7 @@ from showharness_drake.data.recorder import EpisodeRecorder
 from showharness_drake.interpreter import SemanticInterpreter
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
-from showharness_drake.station.safety_projection import arm_reach_check
+from showharness_drake.station.safety_projection import arm_unit_motion
 from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.collisions import ArmCollisionMonitor
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
@@ -113,10 +113,9 @@ def _collision_monitor(station: SimStation, config) -> ArmCollisionMonitor:
 
 
 def _reach_check(scenario: Scenario, arm):
-    """The arm's reach check (the one the hardware harness asks too) as the
-    interpreter asks it: "" or why not."""
-    check = arm_reach_check(scenario, arm)
-    return lambda X, q: check.check(X, q).reason
+    """The arm's reach check (the one the hardware harness and the Piper
+    driver plan with too) as the interpreter asks it: "" or why not."""
+    return arm_unit_motion(scenario, arm).reach_check()
 
 
 def wire_arm(builder, arm: str, station, interpreter, decision, monitor=None) -> None:

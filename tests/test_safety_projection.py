@@ -26,7 +26,7 @@ from showharness_drake.paths import DIAGRAMS_DIR
 from showharness_drake.safety_envelope import SafetyEnvelope, envelope_path
 from showharness_drake.scenario import load_scenario, load_scenario_text
 from showharness_drake.station.hardware.drivers import SetpointRefused
-from showharness_drake.station.safety_projection import arm_reach_check
+from showharness_drake.station.safety_projection import arm_unit_motion
 from showharness_drake.station.sim_station import make_collision_model
 
 # The units of the reliability probe's finding: forward to the box's near
@@ -96,7 +96,7 @@ def test_the_driver_refuses_a_self_colliding_setpoint_on_its_own(tmp_path):
         time.sleep(0.1)
         # The tool tilted 15 deg about world y each way at x = 0.40: the one the
         # shared reach check calls a self-collision is the one to send.
-        check = arm_reach_check(rig.scenario, arm)
+        check = arm_unit_motion(rig.scenario, arm).ik
         q_now = driver.read().q
         tilted = [RigidTransform(RotationMatrix.MakeYRotation(np.radians(a)) @ X_near.rotation(),
                                  X_near.translation()) for a in (15.0, -15.0)]

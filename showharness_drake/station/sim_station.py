@@ -411,7 +411,7 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
         joint_targets = None   # the torque controller tracks them
     else:
         ik = builder.AddNamedSystem(f"{name}.ik_joint_targets", IkJointTargets(
-            control_plant, tool, arm.home, cfg.move_time,
+            control_plant, tool, arm.home, cfg.move_time, arm.embodiment,
             collision_model=make_collision_model(scenario, arm)))
         builder.Connect(arm_state.get_output_port(), ik.GetInputPort("arm_state"))
         builder.ExportInput(ik.GetInputPort("X_desired"), ports.arm_port(name, "ee_pose_command"))
