@@ -9,32 +9,46 @@ import dataclasses
 
 import numpy as np
 
+from showharness_drake.agent.representation import MODES
 from showharness_drake.embodiment import EmbodimentSpec
+
+ARMS_FORMS = ("joint", "independent")
+EFFORTS = ("low", "medium", "high")
+
+
+def _flag(default, help: str, **argparse_options):
+    """A field that is also a command-line flag of every VLM subcommand
+    (commands/vlm_flags.py): its help text and argparse extras (choices)."""
+    return dataclasses.field(default=default, metadata={"help": help, **argparse_options})
 
 
 @dataclasses.dataclass
 class VlmSettings:
     """Command-line choices for --policy vlm."""
 
-    backend: str = "openai"            # a profile name in diagrams/backends/ or a YAML path
-    model: str | None = None
-    base_url: str | None = None
-    plugins: str | None = None         # see agent.plugins.parse_plugin_list
-    effort: str | None = None          # low | medium | high (None: the profile's)
-    cache: str | None = None           # read-through response cache directory
-    replay: str | None = None          # replay from this cache; no network at all
-    representation: str = "names_conventions"
-    rotation: bool = False
-    demo_video: str | None = None      # a demonstration video for in-context planning
+    backend: str = _flag("openai", "a packaged provider profile (diagrams/backends/: openai, vllm, "
+                         "sglang, ollama, openrouter, gemini, gemini_openai, anthropic) or a YAML path")
+    model: str | None = _flag(None, "override the profile's model")
+    base_url: str | None = _flag(None, "override the profile's base URL")
+    # See agent.plugins.parse_plugin_list.
+    plugins: str | None = _flag(None, "'default', 'all', 'none', a list, or edits like "
+                                "-action_chunking,+visual_prompt (write --plugins=-name)")
+    effort: str | None = _flag(None, "thinking effort", choices=EFFORTS)  # None: the profile's
+    cache: str | None = _flag(None, "cache model responses in this directory")  # read-through
+    replay: str | None = _flag(None, "replay an episode from this cache with no network calls")
+    representation: str = _flag("names_conventions", "how the action alphabet is shown",
+                                choices=MODES)
+    rotation: bool = _flag(False, "offer ROTATE_CW / ROTATE_CCW (tasks that need them always do)")
+    demo_video: str | None = _flag(None, "a demonstration video the planner learns the procedure "
+                                   "from")
     demo_frames: int = 8
     # On a rig of several arms: "joint", one model call naming a unit per arm
     # (agent/joint_vlm_policy.py), or "independent", one single-arm agent per arm.
-    arms: str = "joint"
-    # A cap on concurrent calls per endpoint (None: the profile's max_concurrent_calls).
+    arms: str = _flag("joint", "two-arm rigs: one model call naming a unit per arm (joint, the "
+                      "paper's), or one single-arm agent per arm (independent)", choices=ARMS_FORMS)
+    # A cap on concurrent calls per endpoint (None: the profile's max_concurrent_calls);
+    # the engines' --max-concurrent-model-calls, not a flag of its own.
     max_concurrent_calls: int | None = None
-
-
-ARMS_FORMS = ("joint", "independent")
 
 
 def _backend(settings: VlmSettings):

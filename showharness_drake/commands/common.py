@@ -51,23 +51,6 @@ def say(line: str) -> None:
         pass
 
 
-def add_vlm_options(group) -> None:
-    """The harness options a VLM policy takes, in `sim` and in `eval`."""
-    group.add_argument("--plugins", help="'default', 'all', 'none', a list, or edits like "
-                                         "-action_chunking,+visual_prompt (write --plugins=-name)")
-    group.add_argument("--effort", choices=["low", "medium", "high"], help="thinking effort")
-    group.add_argument("--cache", help="cache model responses in this directory")
-    group.add_argument("--representation", default="names_conventions",
-                       choices=["names_conventions", "names_only", "symbols_conventions",
-                                "symbols_only"], help="how the action alphabet is shown")
-    group.add_argument("--rotation", action="store_true",
-                       help="offer ROTATE_CW / ROTATE_CCW (tasks that need them always do)")
-    group.add_argument("--demo-video", help="a demonstration video the planner learns the procedure from")
-    group.add_argument("--arms", choices=["joint", "independent"], default="joint",
-                       help="two-arm rigs: one model call naming a unit per arm (joint, the paper's), "
-                            "or one single-arm agent per arm (independent)")
-
-
 def positive_int(text: str) -> int:
     value = int(text)
     if value < 1:

@@ -8,6 +8,7 @@ from pathlib import Path
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
                                                check_plugins_option, engine_from_args)
+from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 
 
 def add_parser(sub) -> None:
@@ -30,9 +31,7 @@ def add_parser(sub) -> None:
     co.add_argument("--out", required=True, help="dataset folder (an existing one is resumed)")
     add_scenario_option(co)
     co.add_argument("--keep-failed", action="store_true", help="keep the failed episodes too")
-    co.add_argument("--plugins", help="for vlm policies, as in eval")
-    co.add_argument("--effort", choices=["low", "medium", "high"])
-    co.add_argument("--cache", help="cache model responses in this directory")
+    add_vlm_flags(co.add_argument_group("vlm:<profile> policies"), profile=False)
     add_engine_options(co)
     ex = actions.add_parser("export", help="export episode folders to another format")
     ex.add_argument("source", help="a folder of episode folders (or one episode)")
@@ -71,7 +70,6 @@ def cmd_dataset(args) -> int:
 
 
 def _dataset_collect(args) -> int:
-    from showharness_drake.agent.vlm_settings import VlmSettings
     from showharness_drake.data.collect import collect
 
     if args.episodes < 1:
@@ -82,8 +80,7 @@ def _dataset_collect(args) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache,
-                      max_concurrent_calls=args.max_concurrent_model_calls)
+    vlm = vlm_settings_from_args(args)
     result = collect(args.task or ["block_to_plate"], args.condition or ["default"], args.policy,
                      args.episodes, args.seed, args.workers, Path(args.out),
                      scenario_path=args.scenario, keep_failed=args.keep_failed, vlm_settings=vlm,

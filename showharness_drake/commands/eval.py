@@ -8,8 +8,9 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
-                                               add_vlm_options, check_common_options,
-                                               engine_flags, engine_from_args, say)
+                                               check_common_options, engine_flags,
+                                               engine_from_args, say)
+from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
 
@@ -32,7 +33,8 @@ def add_parser(sub) -> None:
     add_scenario_option(ev)
     ev.add_argument("--retry-errors", action="store_true",
                     help="when resuming, run again the trials that raised (error rows)")
-    add_vlm_options(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"))
+    add_vlm_flags(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"),
+                  profile=False)
     add_engine_options(ev)
     ev.set_defaults(func=cmd_eval)
 
@@ -56,11 +58,7 @@ def cmd_eval(args) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    from showharness_drake.agent.vlm_settings import VlmSettings
-    vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache,
-                      representation=args.representation, rotation=args.rotation,
-                      demo_video=args.demo_video, arms=args.arms,
-                      max_concurrent_calls=args.max_concurrent_model_calls)
+    vlm = vlm_settings_from_args(args)
     try:
         rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
                          workers=args.workers, out=out, scenario_path=args.scenario,

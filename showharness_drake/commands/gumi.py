@@ -11,6 +11,7 @@ from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (
     add_ft_options, add_scenario_option, check_plugins_option, confirm_first_motion, ft_options,
     say)
+from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
 
 
@@ -44,12 +45,7 @@ def add_parser(sub) -> None:
                          "random, scripted, ...")
     gu.add_argument("--tokens", nargs="+", help="units for --policy scripted")
     vlm = gu.add_argument_group("--policy vlm")
-    vlm.add_argument("--backend", default="openai", help="provider profile, as in sim")
-    vlm.add_argument("--model")
-    vlm.add_argument("--base-url")
-    vlm.add_argument("--plugins")
-    vlm.add_argument("--effort", choices=["low", "medium", "high"])
-    vlm.add_argument("--cache", help="cache model responses in this directory")
+    add_vlm_flags(vlm, profile=True)
     add_ft_options(gu)
     gu.set_defaults(func=cmd_gumi)
 
@@ -189,13 +185,11 @@ def _gumi_policy_factory(args, scenario, task):
         return None
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
-    from showharness_drake.agent.vlm_settings import VlmSettings
     from showharness_drake.policy_registry import UnknownPolicyError, make_policy
     from showharness_drake.tasks.variations import with_interface
     from showharness_drake.train import FtUnavailableError
 
-    vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
-                      plugins=args.plugins, effort=args.effort, cache=args.cache)
+    vlm = vlm_settings_from_args(args)
     scenario = with_interface(scenario, args.condition)
 
     def build(seed: int):

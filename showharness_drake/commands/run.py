@@ -9,8 +9,9 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (
-    add_ft_options, add_vlm_options, check_plugins_option, confirm_first_motion, ft_options,
-    policy_names, progress_printer, say)
+    add_ft_options, check_plugins_option, confirm_first_motion, ft_options, policy_names,
+    progress_printer, say)
+from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
@@ -33,10 +34,7 @@ def add_parser(sub) -> None:
     ru.add_argument("--dry-run", action="store_true", help="connect, print, one frame per camera; move nothing")
     ru.add_argument("--yes", action="store_true", help="start moving without the confirmation prompt")
     vlm = ru.add_argument_group("--policy vlm")
-    vlm.add_argument("--backend", default="openai", help="a provider profile, as in sim")
-    vlm.add_argument("--model", help="override the profile's model")
-    vlm.add_argument("--base-url", help="override the profile's base URL")
-    add_vlm_options(vlm)
+    add_vlm_flags(vlm, profile=True)
     add_ft_options(ru)
     ru.set_defaults(func=cmd_run)
 
@@ -44,7 +42,6 @@ def add_parser(sub) -> None:
 def cmd_run(args) -> int:
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
-    from showharness_drake.agent.vlm_settings import VlmSettings
     from showharness_drake.data.recorder import EpisodeFolderTaken
     from showharness_drake.hardware_episode import (END_DRIVER_FAULT, ConfirmationDeclined,
                                                     HardwareEpisode)
@@ -56,10 +53,7 @@ def cmd_run(args) -> int:
     from showharness_drake.tasks.spec import UnknownTaskError, get_task
     from showharness_drake.train import FtUnavailableError
 
-    vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
-                      plugins=args.plugins, effort=args.effort, cache=args.cache,
-                      representation=args.representation, rotation=args.rotation,
-                      demo_video=args.demo_video, arms=args.arms)
+    vlm = vlm_settings_from_args(args)
     try:
         if args.seed < 0:
             raise ValueError(f"--seed must be 0 or more, got {args.seed}")

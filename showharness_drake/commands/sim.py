@@ -9,9 +9,9 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
-                                               add_vlm_options, check_common_options,
-                                               check_plugins_option, ft_options, policy_names,
-                                               progress_printer, say)
+                                               check_common_options, check_plugins_option,
+                                               ft_options, policy_names, progress_printer, say)
+from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import FolderError, RecordingError, check_writable_folder
 
@@ -30,14 +30,8 @@ def add_parser(sub) -> None:
                           "shift_s1..s3) or interface condition (diagonal_moves)")
     sim.add_argument("--meshcat", action="store_true", help="open Drake's Meshcat 3D view")
     vlm = sim.add_argument_group("--policy vlm (zero-shot VLM agent)")
-    vlm.add_argument("--backend", default="openai",
-                     help="a packaged provider profile (diagrams/backends/: openai, vllm, sglang, "
-                          "ollama, openrouter, gemini, gemini_openai, anthropic) or a YAML path")
-    vlm.add_argument("--model", help="override the profile's model")
-    vlm.add_argument("--base-url", help="override the profile's base URL")
-    add_vlm_options(vlm)
+    add_vlm_flags(vlm, profile=True, replay=True)
     vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
-    vlm.add_argument("--replay", help="replay an episode from this cache with no network calls")
     add_ft_options(sim)
     sim.set_defaults(func=cmd_sim)
 
@@ -55,7 +49,6 @@ def cmd_sim(args) -> int:
 
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
-    from showharness_drake.agent.vlm_settings import VlmSettings
     from showharness_drake.train import FtUnavailableError
 
     if args.list_plugins:      # the other options do not matter to the listing
@@ -65,10 +58,7 @@ def cmd_sim(args) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 2
         return list_plugins(args.plugins)
-    vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
-                      plugins=args.plugins, effort=args.effort, cache=args.cache,
-                      replay=args.replay, representation=args.representation,
-                      rotation=args.rotation, demo_video=args.demo_video, arms=args.arms)
+    vlm = vlm_settings_from_args(args)
     try:
         check_common_options(args)
         if args.tokens and args.policy != "scripted":
