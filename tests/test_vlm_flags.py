@@ -83,3 +83,14 @@ def test_an_unreadable_demo_video_is_one_error_line_before_anything_runs(tmp_pat
     assert done.returncode == 2 and len(lines) == 1, done.stdout + done.stderr
     assert lines[0].startswith("error: ") and f"--demo-video: cannot read a video from {video}" in lines[0]
     assert not any(out.glob("*/steps.jsonl"))
+
+
+def test_eval_resume_line_types_every_vlm_flag_again():
+    from pathlib import Path
+
+    from showharness_drake.commands.eval import resume_command
+
+    args = build_parser().parse_args(["eval", "--policy", "vlm:vllm", "--out", "o", *SHARED])
+    again = build_parser().parse_args(resume_command(args, Path("o")))
+    assert vlm_settings_from_args(again) == vlm_settings_from_args(args)
+    assert vlm_settings_from_args(again).arms == "independent"

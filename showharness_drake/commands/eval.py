@@ -10,7 +10,8 @@ from showharness_drake import interrupts
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
                                                check_common_options, engine_flags,
                                                engine_from_args, say)
-from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
+from showharness_drake.commands.vlm_flags import (add_vlm_flags, vlm_flags_typed,
+                                                  vlm_settings_from_args)
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
 
@@ -71,21 +72,7 @@ def cmd_eval(args) -> int:
              "space and run the same command again to resume")
         return 2
     except KeyboardInterrupt as e:
-        again = ["eval", "--suite", args.suite]
-        for policy in args.policy or ["oracle"]:
-            again += ["--policy", policy]
-        again += ["--trials", str(args.trials), "--seed", str(args.seed)]
-        if args.workers is not None:
-            again += ["--workers", str(args.workers)]
-        again += ["--out", str(out), "--scenario", str(args.scenario), *engine_flags(args)]
-        for flag in ("plugins", "effort", "cache", "demo_video"):
-            if getattr(args, flag):
-                again += [f"--{flag.replace('_', '-')}={getattr(args, flag)}"]
-        if args.representation != "names_conventions":
-            again += ["--representation", args.representation]
-        if args.rotation:
-            again += ["--rotation"]
-        say(f"resume with: showharness {shlex.join(again)}")
+        say(f"resume with: showharness {shlex.join(resume_command(args, out))}")
         return interrupts.exit_status(e)
     try:
         paths = write_report(rows, out)
@@ -101,3 +88,15 @@ def cmd_eval(args) -> int:
     print(f"results: {out / 'results.jsonl'}  table: {paths['summary.md']}  "
           f"plots: {paths['success_per_task.png']}, {paths['steps_per_task.png']}")
     return 0
+
+
+def resume_command(args, out: Path) -> list[str]:
+    """The arguments that resume this run: the same cells, trials, engine and VLM flags."""
+    again = ["eval", "--suite", args.suite]
+    for policy in args.policy or ["oracle"]:
+        again += ["--policy", policy]
+    again += ["--trials", str(args.trials), "--seed", str(args.seed)]
+    if args.workers is not None:
+        again += ["--workers", str(args.workers)]
+    again += ["--out", str(out), "--scenario", str(args.scenario), *engine_flags(args)]
+    return again + vlm_flags_typed(args)

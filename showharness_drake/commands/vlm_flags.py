@@ -36,6 +36,18 @@ def add_vlm_flags(group, *, profile: bool, replay: bool = False) -> None:
         group.add_argument(f"--{field.name.replace('_', '-')}", **options)
 
 
+def vlm_flags_typed(args) -> list[str]:
+    """The VLM flags given other than their defaults, for a resume command
+    line (`--flag=value`: a value such as -action_chunking stays attached)."""
+    flags = []
+    for field in _flag_fields(True, True):
+        value = getattr(args, field.name, field.default)
+        if value != field.default:
+            name = f"--{field.name.replace('_', '-')}"
+            flags.append(name if value is True else f"{name}={value}")
+    return flags
+
+
 def vlm_settings_from_args(args) -> VlmSettings:
     """The settings of the VLM flags this command has (the others keep their
     defaults), with the engines' --max-concurrent-model-calls where it has them."""
