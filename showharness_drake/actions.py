@@ -198,10 +198,6 @@ def _parse_single_unit(word: str, whole: str) -> Unit:
     return unit
 
 
-def composite(a: Unit, b: Unit) -> Action:
-    return Action((a, b))
-
-
 def single(unit: Unit, axis: str | None = None) -> Action:
     if unit in ROTATION_UNITS and axis is None:
         axis = DEFAULT_ROTATION_AXIS

@@ -4,17 +4,16 @@ Everything the interpreter g_E needs and nothing about controllers: R_E, the
 step sizes, the safe workspace and per-step limits, the gripper widths, and
 the hand geometry the grasp-planning policies need. Each arm of a scenario
 carries its own.
-Loaded from YAML (as part of a scenario, or on its own) with yaml_load_typed.
+Loaded from YAML, as part of a scenario, with yaml_load_typed.
 """
 
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 
-from showharness_drake.config_errors import ConfigError, check_range, load_typed
+from showharness_drake.config_errors import ConfigError, check_range
 
 
 MAX_STEP = 0.2        # m, any translation step or per-step limit
@@ -150,5 +149,3 @@ def parse_step(size: str | float) -> str | float:
         raise ValueError(f"step size must be a finite positive number, got {size!r}")
     return value
 
-def load_embodiment(path: str | Path) -> EmbodimentSpec:
-    return load_typed(EmbodimentSpec, Path(path), root="embodiment")

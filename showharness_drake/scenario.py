@@ -384,5 +384,3 @@ def load_scenario(path: str | Path) -> Scenario:
     return load_typed(Scenario, resolve_scenario(path), root="scenario")
 
 
-def load_scenario_text(text: str) -> Scenario:
-    return load_typed(Scenario, text, root="scenario")

@@ -6,6 +6,11 @@ from hypothesis import given, strategies as st
 from showharness_drake.agent.answers import MalformedAnswer, parse_answer
 from showharness_drake.agent.plan import Plan, PlanError
 
+
+def plan_from_json(data, allow_questions: bool) -> Plan:
+    return Plan(Plan.items_from_json(data, allow_questions))
+
+
 ALPHABET = ("MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN", "GRASP", "RELEASE", "DONE")
 
 
@@ -62,18 +67,18 @@ def test_plan_validation_and_questions():
     stage = {"id": "g", "target": "block", "affordance": "body", "motion": "GRASP",
              "description": "d", "completion": "c"}
     with pytest.raises(PlanError, match="subgoals"):
-        Plan.from_json({"steps": []}, allow_questions=False)
+        plan_from_json({"steps": []}, allow_questions=False)
     with pytest.raises(PlanError, match="lacks"):
-        Plan.from_json({"subgoals": [{"id": "x"}]}, allow_questions=False)
+        plan_from_json({"subgoals": [{"id": "x"}]}, allow_questions=False)
     question = {"id": "which", "question": "which cup hides the block?",
                 "options": ["left", "middle", "right"]}
     with pytest.raises(PlanError, match="situated"):
-        Plan.from_json({"subgoals": [question]}, allow_questions=False)
+        plan_from_json({"subgoals": [question]}, allow_questions=False)
     with pytest.raises(PlanError, match="options"):
-        Plan.from_json({"subgoals": [dict(question, options={"left": [stage]})]}, allow_questions=True)
+        plan_from_json({"subgoals": [dict(question, options={"left": [stage]})]}, allow_questions=True)
     with pytest.raises(PlanError, match="only one question"):
-        Plan.from_json({"subgoals": [question, dict(question, id="again")]}, allow_questions=True)
-    plan = Plan.from_json({"subgoals": [stage, dict(stage, id="lift", motion="LIFT"), question]},
+        plan_from_json({"subgoals": [question, dict(question, id="again")]}, allow_questions=True)
+    plan = plan_from_json({"subgoals": [stage, dict(stage, id="lift", motion="LIFT"), question]},
                           allow_questions=True)
     assert not plan.on_last_stage and plan.open_question().options == ("left", "middle", "right")
     plan.advance()
@@ -91,7 +96,7 @@ def test_plan_validation_and_questions():
     assert plan.current().id == "end" and plan.on_last_stage
     assert plan.roll_back_to_grasp() and plan.current().id == "r"
     # A question without foreseen answers is fine: the images will tell.
-    assert Plan.from_json({"subgoals": [{"id": "q", "question": "is the block visible?"}]},
+    assert plan_from_json({"subgoals": [{"id": "q", "question": "is the block visible?"}]},
                           allow_questions=True).open_question().options == ()
 
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
+from config_helpers import load_scenario_text
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.paths import resolve_scenario
-from showharness_drake.scenario import load_scenario_text
 from showharness_drake.station.hardware import safety
 from showharness_drake.station.hardware.config import DriverLimits, FrankyDriver, OpenCvCamera
 from showharness_drake.station.hardware.drivers import SetpointRefused

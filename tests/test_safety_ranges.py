@@ -9,9 +9,10 @@ import dataclasses
 import pytest
 import yaml
 
+from config_helpers import load_scenario_text
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.paths import resolve_scenario
-from showharness_drake.scenario import DecisionConfig, load_scenario, load_scenario_text
+from showharness_drake.scenario import DecisionConfig, load_scenario
 from showharness_drake.station.hardware import config as hardware
 
 ARM = "arms[0]"

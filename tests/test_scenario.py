@@ -2,10 +2,10 @@ from pathlib import Path
 
 import pytest
 
+from config_helpers import load_embodiment, load_scenario_text
 from showharness_drake.config_errors import ConfigError
-from showharness_drake.embodiment import load_embodiment
 from showharness_drake.paths import DEFAULT_SCENARIO
-from showharness_drake.scenario import load_scenario, load_scenario_text
+from showharness_drake.scenario import load_scenario
 
 
 def test_default_scenario_loads(scenario):

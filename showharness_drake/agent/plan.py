@@ -67,10 +67,6 @@ class Plan:
     index: int = 0
 
     @staticmethod
-    def from_json(data, allow_questions: bool) -> "Plan":
-        return Plan(Plan.items_from_json(data, allow_questions))
-
-    @staticmethod
     def items_from_json(data, allow_questions: bool) -> list:
         if not isinstance(data, dict) or not isinstance(data.get("subgoals"), list) \
                 or not data["subgoals"]:

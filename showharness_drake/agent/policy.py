@@ -79,23 +79,10 @@ class Policy(Protocol):
         """Choose the next unit(s). Called only by the DecisionSystem."""
 
 
-@runtime_checkable
-class JointPolicy(Protocol):
-    """Drives several arms at once: one decision per arm each step (an arm left
-    out of the answer holds still). A two-arm rig needs one; `arms` names the
-    arms it drives."""
-
-    name: str
-    privileged: bool
-    arms: tuple[str, ...]
-
-    def reset(self, task: str, seed: int) -> None: ...
-
-    def decide_joint(self, observations: dict[str, Observation]) -> dict[str, Decision]:
-        """`observations` holds the arms still acting (an arm that said DONE is gone)."""
-
-
 def is_joint_policy(policy) -> bool:
+    """One that drives several arms at once (`arms`, `reset`, and
+    `decide_joint({arm: Observation}) -> {arm: Decision}` over the arms still
+    acting; an arm left out of the answer holds still)."""
     return callable(getattr(policy, "decide_joint", None))
 
 

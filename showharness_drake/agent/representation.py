@@ -44,9 +44,6 @@ class Representation:
     def unit_of(self, shown: str) -> str:
         return self._to_unit[shown]
 
-    def shown_of(self, unit: str) -> str:
-        return self._to_shown[unit]
-
     def symbol_values(self) -> dict[str, str]:
         """Placeholders {MV_LEFT} ... for the conventions text."""
         return dict(self._symbol)
