@@ -232,7 +232,7 @@ def relabel(driver: Path, round_: int, args, scenario, task) -> Path:
     seeds, the oracle labels each state (kept: a later call reuses them)."""
     from showharness_drake.episode import run_episode
     from showharness_drake.policy_registry import OracleOptions, make_policy
-    from showharness_drake.train.dagger import RelabellingPolicy
+    from ft_dagger import RelabellingPolicy          # beside this file
     from showharness_drake.train.policy import FtPolicy
     share = args.dagger_expert_share
     first = args.dagger_first_seed + (round_ - 1) * args.dagger_seeds
@@ -291,7 +291,7 @@ def vision_pretrained(checkpoint: Path, root: Path, args, holdout_fraction: floa
     from showharness_drake.agent.minimal_prompt import VIEW_ORDER
     from showharness_drake.data.episodes import find_episodes
     from showharness_drake.train.samples import load_dataset, split_by_episode
-    from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
+    from ft_vision_pretrain import ViewTarget, pretrain_vision   # beside this file
     out = checkpoint.with_name(checkpoint.name + f"_vp{args.vision_pretrain_epochs}_i{args.image_size}"
                                f"_lr{args.vision_pretrain_lr:g}_d{args.demos}"
                                + ("_fine" if args.fine_only else "")

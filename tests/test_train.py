@@ -2,6 +2,8 @@
 architecture from a small config) on real oracle demonstrations."""
 
 import json
+import sys
+from pathlib import Path
 
 import pytest
 from ft_helpers import record_demos, tiny_checkpoint, tiny_config
@@ -16,6 +18,8 @@ from showharness_drake.train.model import (DT_RANGE, add_lora, load_base_model, 
                                            parameter_counts, qwen3_5_2b_config)
 from showharness_drake.train.samples import DatasetError, load_dataset
 from showharness_drake.train.scoring import greedy_trie, probabilities, score_units
+
+sys.path.append(str(Path(__file__).resolve().parents[1] / "bench"))   # ft_vision_pretrain
 
 
 @pytest.fixture(scope="module")
@@ -168,7 +172,7 @@ def test_vision_pretraining_lowers_its_loss_and_changes_only_the_vision_tower(de
     the loss falls, and the written checkpoint differs from its base in the
     vision tower and projector alone."""
     from showharness_drake.data.episodes import find_episodes
-    from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
+    from ft_vision_pretrain import ViewTarget, pretrain_vision
     episode = find_episodes(demos)[0]
     items = [ViewTarget(tuple(episode.frame_path(row, v) for v in ("agentview", "wrist")),
                         tuple(row["ee_pose"][:3]), "e0") for row in episode.steps[::3][:8]]
@@ -194,7 +198,7 @@ def test_vision_pretraining_reports_each_values_error_in_its_units_and_clips(dem
     held-out loss. With target_clip the spread is the clipped targets'."""
     from showharness_drake.data.episodes import find_episodes
     from showharness_drake.train.samples import split_by_episode
-    from showharness_drake.train.vision_pretrain import ViewTarget, pretrain_vision
+    from ft_vision_pretrain import ViewTarget, pretrain_vision
     episode = find_episodes(demos)[0]
     rows = episode.steps[::2][:12]
     tool = torch.tensor([row["ee_pose"][:3] for row in rows])

@@ -2,6 +2,8 @@
 subcommand: runs, clear errors, merging."""
 
 import json
+import sys
+from pathlib import Path
 
 import pytest
 from ft_helpers import TASK, record_demos, tiny_checkpoint, tiny_config
@@ -14,6 +16,8 @@ from showharness_drake.policy_registry import FtOptions, make_policy
 from showharness_drake.eval.runner import EvalError, parse_policy
 from showharness_drake.tasks import get_task
 from showharness_drake.train.loop import train
+
+sys.path.append(str(Path(__file__).resolve().parents[1] / "bench"))   # ft_dagger
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +98,7 @@ def test_sampling_draws_each_unit_by_its_scored_probability_reproducibly(trained
 def test_relabelling_lets_the_ft_policy_drive_and_labels_each_state_with_the_oracle(
         scenario, trained, tmp_path):
     import dataclasses
-    from showharness_drake.train.dagger import RelabellingPolicy
+    from ft_dagger import RelabellingPolicy
     from showharness_drake.train.policy import FtPolicy
     from showharness_drake.train.samples import load_dataset
     task = dataclasses.replace(get_task(TASK), max_steps=6)

@@ -10,9 +10,9 @@ semantic unit per decision from P_min, and drive the robot with it.
     scoring.py   exact scoring of every allowed unit (the policy's decoder)
     policy.py    the `ft` policy
     merge.py     fold the adapter into the weights (the safe way to serve it)
-    dagger.py    DAgger-style relabelling: the ft policy drives, the oracle labels
-    vision_pretrain.py  the vision tower learns ground-truth positions from the
-                 views before the unit training (for randomly initialised models)
+
+DAgger-style relabelling and vision pretraining are experiments of the tiny
+bench and live beside it (bench/ft_dagger.py, bench/ft_vision_pretrain.py).
 
 Everything that needs torch lives behind `require_ft()`: torch, transformers
 and peft come with the optional extra `.[ft]`.

@@ -2,7 +2,8 @@
 every state it visits what it would do there, and each (state, oracle unit)
 pair becomes an sft JSONL row (the layout `train --data` reads, written next
 to the views it was shown), so the next round learns to recover from its own
-mistakes rather than only from the demonstrations' states.
+mistakes rather than only from the demonstrations' states. An experiment of
+bench_ft_tiny.py (--dagger-seeds), kept beside it.
 
 The oracle tracks its own phase (approach, grasping, carry, released): that
 stays true only while its gripper, turn and DONE units are the ones executed,

@@ -10,7 +10,8 @@ recorded with the demonstrations (e.g. the block and the plate relative to
 the tool). The head is linear over the flattened tokens, so what is learnt
 must sit in the tokens themselves, where the language model reads them; the
 head is thrown away and the tower written into a new checkpoint folder that
-`train` takes as its base model.
+`train` takes as its base model. An experiment of bench_ft_tiny.py
+(--vision-pretrain-epochs), kept beside it.
 """
 
 from __future__ import annotations
