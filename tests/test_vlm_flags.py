@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from showharness_drake.agent.joint_vlm_policy import JointVlmPolicy
+from showharness_drake.agent.policies.independent import IndependentArms
 from showharness_drake.agent.vlm_settings import VlmSettings
 from showharness_drake.cli import build_parser
 from showharness_drake.commands.vlm_flags import vlm_settings_from_args
@@ -56,18 +58,26 @@ def test_engine_commands_cap_concurrent_calls_through_the_settings():
         assert vlm_settings_from_args(args).max_concurrent_calls == 3
 
 
-def test_gumi_builds_the_watched_agent_with_the_representation_asked_for():
+def _watched_by_gumi(*flags):
     from showharness_drake.commands.gumi import _gumi_policy_factory
     from showharness_drake.paths import resolve_scenario
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks.spec import get_task
 
-    args = build_parser().parse_args(["gumi", "--policy", "vlm", "--backend", "vllm",
-                                      "--representation", "symbols_only", "--plugins", "none"])
+    args = build_parser().parse_args(["gumi", "--policy", "vlm", "--backend", "vllm", *flags])
     scenario = load_scenario(resolve_scenario(args.scenario))
-    policy = _gumi_policy_factory(args, scenario, get_task(args.task))(0)
-    assert policy.representation.mode == "symbols_only"
-    assert dataclasses.asdict(vlm_settings_from_args(args))["representation"] == "symbols_only"
+    return _gumi_policy_factory(args, scenario, get_task(args.task))(0)
+
+
+def test_gumi_builds_the_watched_agent_with_the_flags_asked_for():
+    assert _watched_by_gumi().representation.mode == "names_conventions"
+    assert _watched_by_gumi("--representation", "symbols_only").representation.mode == "symbols_only"
+    assert not any(u.startswith("ROTATE") for u in _watched_by_gumi().representation.units)
+    assert any(u.startswith("ROTATE") for u in _watched_by_gumi("--rotation").representation.units)
+    dual = ["--scenario", "agilex_dual_sim", "--task", "pass_the_banana"]
+    assert isinstance(_watched_by_gumi(*dual), JointVlmPolicy)
+    independent = _watched_by_gumi(*dual, "--arms", "independent")
+    assert isinstance(independent, IndependentArms) and len(independent.arms) == 2
 
 
 @pytest.mark.parametrize("argv", [
