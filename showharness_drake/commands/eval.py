@@ -8,8 +8,10 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
-                                               add_vlm_options, check_common_options,
-                                               engine_flags, engine_from_args, say)
+                                               check_common_options, engine_flags,
+                                               engine_from_args, say)
+from showharness_drake.commands.vlm_flags import (add_vlm_flags, vlm_flags_typed,
+                                                  vlm_settings_from_args)
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
 
@@ -32,7 +34,8 @@ def add_parser(sub) -> None:
     add_scenario_option(ev)
     ev.add_argument("--retry-errors", action="store_true",
                     help="when resuming, run again the trials that raised (error rows)")
-    add_vlm_options(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"))
+    add_vlm_flags(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"),
+                  profile=False)
     add_engine_options(ev)
     ev.set_defaults(func=cmd_eval)
 
@@ -56,11 +59,7 @@ def cmd_eval(args) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    from showharness_drake.agent.vlm_settings import VlmSettings
-    vlm = VlmSettings(plugins=args.plugins, effort=args.effort, cache=args.cache,
-                      representation=args.representation, rotation=args.rotation,
-                      demo_video=args.demo_video, arms=args.arms,
-                      max_concurrent_calls=args.max_concurrent_model_calls)
+    vlm = vlm_settings_from_args(args)
     try:
         rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
                          workers=args.workers, out=out, scenario_path=args.scenario,
@@ -73,21 +72,7 @@ def cmd_eval(args) -> int:
              "space and run the same command again to resume")
         return 2
     except KeyboardInterrupt as e:
-        again = ["eval", "--suite", args.suite]
-        for policy in args.policy or ["oracle"]:
-            again += ["--policy", policy]
-        again += ["--trials", str(args.trials), "--seed", str(args.seed)]
-        if args.workers is not None:
-            again += ["--workers", str(args.workers)]
-        again += ["--out", str(out), "--scenario", str(args.scenario), *engine_flags(args)]
-        for flag in ("plugins", "effort", "cache", "demo_video"):
-            if getattr(args, flag):
-                again += [f"--{flag.replace('_', '-')}={getattr(args, flag)}"]
-        if args.representation != "names_conventions":
-            again += ["--representation", args.representation]
-        if args.rotation:
-            again += ["--rotation"]
-        say(f"resume with: showharness {shlex.join(again)}")
+        say(f"resume with: showharness {shlex.join(resume_command(args, out))}")
         return interrupts.exit_status(e)
     try:
         paths = write_report(rows, out)
@@ -103,3 +88,15 @@ def cmd_eval(args) -> int:
     print(f"results: {out / 'results.jsonl'}  table: {paths['summary.md']}  "
           f"plots: {paths['success_per_task.png']}, {paths['steps_per_task.png']}")
     return 0
+
+
+def resume_command(args, out: Path) -> list[str]:
+    """The arguments that resume this run: the same cells, trials, engine and VLM flags."""
+    again = ["eval", "--suite", args.suite]
+    for policy in args.policy or ["oracle"]:
+        again += ["--policy", policy]
+    again += ["--trials", str(args.trials), "--seed", str(args.seed)]
+    if args.workers is not None:
+        again += ["--workers", str(args.workers)]
+    again += ["--out", str(out), "--scenario", str(args.scenario), *engine_flags(args)]
+    return again + vlm_flags_typed(args)
