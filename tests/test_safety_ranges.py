@@ -34,7 +34,6 @@ FIELDS = [(s, f"{ARM}.driver.limits.{name}", float(bound["at_most"]))
       for name in ("fine_step", "coarse_step", "max_translation_per_step")],
     *[("franka_sim", f"{ARM}.embodiment.{name}", 180.0)
       for name in ("rotation_step_deg", "max_rotation_per_step_deg", "max_tilt_deg")],
-    ("franka_sim", f"{ARM}.embodiment.workspace.max[1]", 2.0),
     ("franka_sim", f"{ARM}.controller.translational_frequency", 100.0),
     ("franka_sim", f"{ARM}.controller.rotational_frequency", 100.0),
     ("franka_sim", f"{ARM}.controller.damping_ratio", 10.0),
@@ -124,6 +123,20 @@ def test_every_numeric_safety_field_is_in_the_table():
         for field in dataclasses.fields(cls):
             if field.type in (int, float) and field.name not in NOT_SAFETY:
                 assert field.name in covered, f"{cls.__name__}.{field.name}"
+
+
+@pytest.mark.parametrize("value,refused", [(2.0, False), (2.03, True), (1.0e+9, True)])
+def test_a_workspace_corner_past_its_bound_is_refused(value, refused):
+    """On the embodiment alone: in a scenario the arm's safety envelope
+    (safety_envelope.py) is the tighter bound and speaks first."""
+    embodiment = load_scenario("franka_sim").arms[0].embodiment
+    embodiment.workspace.max[1] = value
+    if refused:
+        with pytest.raises(ConfigError) as e:
+            embodiment.validate()
+        assert e.value.field == "embodiment.workspace.max[1]" and "at most" in str(e.value)
+    else:
+        embodiment.validate()
 
 
 @pytest.mark.parametrize("time_step,refused", [(0.1, False), (0.11, True), (1.0e+9, True)])
