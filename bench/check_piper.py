@@ -50,8 +50,8 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from showharness_drake.paths import MODELS_DIR
 from showharness_drake.scenario import SupportSurface
+from showharness_drake.station.arm_models import control_plant_at_origin
 from showharness_drake.station.reach import ReachabilityCheck
-from showharness_drake.station.sim_station import control_plant_at_origin
 from showharness_drake.station.sim_station import add_support_surface
 
 PIPER_URL = "package://showharness_models/agilex/piper.sdf"

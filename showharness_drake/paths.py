@@ -28,7 +28,7 @@ def package_dir(package: str) -> Path:
 
 
 # package.xml in here names the `showharness_models` ROS package, which makes
-# package://showharness_models/... URIs resolve (station/sim_station.py).
+# package://showharness_models/... URIs resolve (station/parsing.py).
 MODELS_DIR = package_dir("showharness_models")
 DIAGRAMS_DIR = package_dir("showharness_diagrams")
 BACKENDS_DIR = DIAGRAMS_DIR / "backends"

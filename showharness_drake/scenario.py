@@ -43,6 +43,27 @@ class CartesianImpedance:
     nullspace_stiffness: float = 10.0
     nullspace_damping: float = 2.0
 
+    def check(self, where: str, n_joints: int) -> None:
+        """Gains that make sense: positive stiffness, non-negative damping."""
+        # Past 100 rad/s the loop is no longer slow against the plant's step.
+        for name in ("translational_frequency", "rotational_frequency"):
+            check_range(f"{where}.{name}", getattr(self, name), above=0, at_most=100)
+        check_range(f"{where}.damping_ratio", self.damping_ratio, above=0, at_most=10)
+        for name in ("nullspace_stiffness", "nullspace_damping"):
+            check_range(f"{where}.{name}", getattr(self, name), at_least=0)
+
+
+def _check_joint_gains(controller, where: str, n_joints: int) -> None:
+    for field in ("joint_kp", "joint_kd"):
+        if len(getattr(controller, field)) != n_joints:
+            raise ConfigError(f"{where}.{field}", f"needs one value per arm joint ({n_joints})")
+
+
+def _check_gain_ranges(controller, where: str) -> None:
+    for i, (kp, kd) in enumerate(zip(controller.joint_kp, controller.joint_kd)):
+        check_range(f"{where}.joint_kp[{i}]", kp, above=0)
+        check_range(f"{where}.joint_kd[{i}]", kd, at_least=0)
+
 
 @dataclasses.dataclass
 class DiffIkJointPd:
@@ -52,6 +73,11 @@ class DiffIkJointPd:
     time_step: float = 0.005
     joint_kp: list[float] = dataclasses.field(default_factory=list)  # one per arm joint
     joint_kd: list[float] = dataclasses.field(default_factory=list)
+
+    def check(self, where: str, n_joints: int) -> None:
+        _check_joint_gains(self, where, n_joints)
+        check_range(f"{where}.time_step", self.time_step, above=0, at_most=0.1)
+        _check_gain_ranges(self, where)
 
 
 @dataclasses.dataclass
@@ -66,7 +92,13 @@ class IkJointTargets:
     joint_kd: list[float] = dataclasses.field(default_factory=list)
     gravity_feedforward: bool = True
 
+    def check(self, where: str, n_joints: int) -> None:
+        _check_joint_gains(self, where, n_joints)
+        check_range(f"{where}.move_time", self.move_time, at_least=0, at_most=10)
+        _check_gain_ranges(self, where)
 
+
+# Each type's stack is built by its builder in station/controllers/builders.py.
 ArmController = CartesianImpedance | DiffIkJointPd | IkJointTargets
 CONTROLLER_NAMES = {CartesianImpedance: "cartesian_impedance", DiffIkJointPd: "diff_ik_joint_pd",
                     IkJointTargets: "ik_joint_targets"}
@@ -74,25 +106,6 @@ CONTROLLER_NAMES = {CartesianImpedance: "cartesian_impedance", DiffIkJointPd: "d
 
 def controller_name(controller) -> str:
     return CONTROLLER_NAMES[type(controller)]
-
-
-def _check_controller(controller, where: str) -> None:
-    """Gains that make sense: positive stiffness, non-negative damping."""
-    if isinstance(controller, CartesianImpedance):
-        # Past 100 rad/s the loop is no longer slow against the plant's step.
-        for name in ("translational_frequency", "rotational_frequency"):
-            check_range(f"{where}.{name}", getattr(controller, name), above=0, at_most=100)
-        check_range(f"{where}.damping_ratio", controller.damping_ratio, above=0, at_most=10)
-        for name in ("nullspace_stiffness", "nullspace_damping"):
-            check_range(f"{where}.{name}", getattr(controller, name), at_least=0)
-        return
-    if isinstance(controller, IkJointTargets):
-        check_range(f"{where}.move_time", controller.move_time, at_least=0, at_most=10)
-    else:
-        check_range(f"{where}.time_step", controller.time_step, above=0, at_most=0.1)
-    for i, (kp, kd) in enumerate(zip(controller.joint_kp, controller.joint_kd)):
-        check_range(f"{where}.joint_kp[{i}]", kp, above=0)
-        check_range(f"{where}.joint_kd[{i}]", kd, at_least=0)
 
 
 @dataclasses.dataclass
@@ -148,12 +161,7 @@ class ArmConfig:
         if len(self.home) != len(self.arm_joints):
             raise ConfigError(f"{where}.home",
                               f"has {len(self.home)} values for {len(self.arm_joints)} arm joints")
-        if isinstance(self.controller, (DiffIkJointPd, IkJointTargets)):
-            for field in ("joint_kp", "joint_kd"):
-                if len(getattr(self.controller, field)) != len(self.arm_joints):
-                    raise ConfigError(f"{where}.controller.{field}",
-                                      f"needs one value per arm joint ({len(self.arm_joints)})")
-        _check_controller(self.controller, f"{where}.controller")
+        self.controller.check(f"{where}.controller", len(self.arm_joints))
         self.gripper.check(f"{where}.gripper")
 
 

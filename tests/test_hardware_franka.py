@@ -34,11 +34,11 @@ from showharness_drake.paths import DIAGRAMS_DIR  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
 from showharness_drake.scenario import load_scenario, load_scenario_text  # noqa: E402
 from showharness_drake.station import ports  # noqa: E402
+from showharness_drake.station.arm_models import make_control_plant  # noqa: E402
 from showharness_drake.station.factory import make_station  # noqa: E402
 from showharness_drake.station.hardware.drivers import DriverFault, SetpointRefused  # noqa: E402
 from showharness_drake.station.hardware.franka import FrankaArm  # noqa: E402
 from showharness_drake.station.hardware.station import HardwareStation  # noqa: E402
-from showharness_drake.station.sim_station import make_control_plant  # noqa: E402
 from showharness_drake.tasks.registry import get_task  # noqa: E402
 
 

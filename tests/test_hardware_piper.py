@@ -25,9 +25,9 @@ from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode
 from showharness_drake.paths import DIAGRAMS_DIR, resolve_scenario
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
+from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.station.hardware import make_arm_driver
 from showharness_drake.station.hardware.drivers import DriverFault, SetpointRefused
-from showharness_drake.station.sim_station import make_control_plant
 from showharness_drake.tasks.registry import get_task
 
 # The Piper gripper's tool centre, 0.120 m out of the flange (models/agilex/README.md).

@@ -12,7 +12,7 @@ from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
-from showharness_drake.station.sim_station import make_control_plant
+from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.tasks import get_task
 
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
+from showharness_drake.station.arm_models import control_plant_at_origin
 from showharness_drake.station.reach import ReachabilityCheck
-from showharness_drake.station.sim_station import control_plant_at_origin
 
 # Tool straight down with the fingers closing along world y (j6 near 0).
 R_DOWN = RotationMatrix.MakeYRotation(np.pi)

@@ -13,7 +13,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from showharness_drake.scenario import SupportSurface
-from showharness_drake.station.sim_station import add_support_surface, make_parser
+from showharness_drake.station.parsing import make_parser
+from showharness_drake.station.sim_station import add_support_surface
 from showharness_drake.tasks.catalogue import OBJECTS, RECEPTACLES
 from showharness_drake.tasks import get_task
 from showharness_drake.tasks.dual import BOWL_SPOTS, RIG_BOWL

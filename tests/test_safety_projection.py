@@ -25,9 +25,9 @@ from showharness_drake.config_errors import ConfigError, load_typed
 from showharness_drake.paths import DIAGRAMS_DIR
 from showharness_drake.safety_envelope import SafetyEnvelope, envelope_path
 from showharness_drake.scenario import load_scenario, load_scenario_text
+from showharness_drake.station.arm_models import make_collision_model
 from showharness_drake.station.hardware.drivers import SetpointRefused
 from showharness_drake.station.safety_projection import arm_unit_motion
-from showharness_drake.station.sim_station import make_collision_model
 
 # The units of the reliability probe's finding: forward to the box's near
 # face (x = 0.40), then a tilt that the arm takes only with the hand in link1.

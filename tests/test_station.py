@@ -192,7 +192,8 @@ RENDERER_CHOICE = """
 import dataclasses, sys
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.scenario import load_scenario
-from showharness_drake.station.sim_station import StationBuildError, build_sim_station
+from showharness_drake.station.parsing import StationBuildError
+from showharness_drake.station.sim_station import build_sim_station
 for spec in sys.argv[1:]:
     renderer, _, backend = spec.partition(":")
     scenario = load_scenario(DEFAULT_SCENARIO)

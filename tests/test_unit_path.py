@@ -145,7 +145,7 @@ def test_an_arm_that_starts_outside_the_box_is_only_driven_back(piper, tmp_path)
 
 @pytest.fixture(scope="module")
 def motion(piper):
-    from showharness_drake.station.sim_station import make_control_plant
+    from showharness_drake.station.arm_models import make_control_plant
     from showharness_drake.station.unit_motion import UnitMotion
     arm = piper.arms[0]
     return UnitMotion.for_arm(make_control_plant(piper, arm), arm.tcp_frame, arm.home,

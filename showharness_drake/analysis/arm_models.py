@@ -8,7 +8,7 @@ from __future__ import annotations
 from pydrake.multibody.parsing import ModelDirectives, ProcessModelDirectives
 
 from showharness_drake.scenario import ArmConfig, Scenario
-from showharness_drake.station import sim_station
+from showharness_drake.station.parsing import make_parser
 
 
 def add_arm_model(scenario: Scenario, arm: ArmConfig, plant):
@@ -18,5 +18,5 @@ def add_arm_model(scenario: Scenario, arm: ArmConfig, plant):
                   if (d.add_model and d.add_model.name == arm.model_instance)
                   or (d.add_weld and d.add_weld.child.startswith(arm.model_instance + "::"))]
     ProcessModelDirectives(ModelDirectives(directives=directives), plant,
-                           sim_station.make_parser(plant))
+                           make_parser(plant))
     return plant.GetModelInstanceByName(arm.model_instance)

@@ -29,6 +29,7 @@ from showharness_drake.analysis.closed_loop import tool_pose
 from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.scenario import ArmConfig, Scenario
 from showharness_drake.station import sim_station
+from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.station.self_collision import weld_joint
 
 SAMPLE_PERIOD = 0.01
@@ -87,7 +88,7 @@ def _hand_plant(scenario: Scenario, arm: ArmConfig, sphere_radius: float | None)
         weld_joint(plant, joint, RigidTransform(
             RotationMatrix(AngleAxis(q, joint.revolute_axis())), np.zeros(3)))
     if sphere_radius is not None:
-        control_plant = sim_station.make_control_plant(scenario, arm)
+        control_plant = make_control_plant(scenario, arm)
         X_WT = tool_pose(control_plant, arm.tcp_frame, arm.home)
         pad = X_WT.multiply(np.array([0.0, 0.0, arm.embodiment.hand.pad_below_tcp]))
         properties = ProximityProperties()

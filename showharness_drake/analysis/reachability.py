@@ -28,7 +28,7 @@ from showharness_drake.analysis.closed_loop import tool_pose
 from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.analysis.operating_points import reachable_box
 from showharness_drake.scenario import ArmConfig, Scenario
-from showharness_drake.station import sim_station
+from showharness_drake.station.arm_models import make_collision_model
 
 POSITION_TOLERANCE = 1e-3   # m, as the units' own reach check (station/reach.py)
 
@@ -112,7 +112,7 @@ class _Solver:
     def __init__(self, scenario: Scenario, arm: ArmConfig):
         # The interpreter's reach check keeps the arm clear of itself with
         # the same model and margin.
-        self.collision = sim_station.make_collision_model(scenario, arm)
+        self.collision = make_collision_model(scenario, arm)
         self.plant = plant = self.collision.plant
         self.root_context = self.collision.diagram.CreateDefaultContext()  # the geometry queries need it
         self.context = plant.GetMyMutableContextFromRoot(self.root_context)

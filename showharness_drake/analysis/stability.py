@@ -25,8 +25,9 @@ from showharness_drake.analysis.closed_loop import (
     build_closed_loop, equilibrium_configuration, tool_pose)
 from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.analysis.operating_points import OperatingPoint, grid_points
-from showharness_drake.scenario import ArmConfig, CartesianImpedance, Scenario, controller_name
-from showharness_drake.station import sim_station
+from showharness_drake.scenario import ArmConfig, Scenario, controller_name
+from showharness_drake.station.arm_models import make_control_plant
+from showharness_drake.station.controllers.builders import controller_stack
 
 
 @dataclasses.dataclass
@@ -122,7 +123,7 @@ def task_space_modes(A: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def _design(arm: ArmConfig, control_plant, q_home) -> dict:
     cfg = arm.controller
-    if isinstance(cfg, CartesianImpedance):
+    if controller_stack(cfg).pose_setpoint:   # designed in task space
         return {"translational_frequency": cfg.translational_frequency,
                 "rotational_frequency": cfg.rotational_frequency,
                 "damping_ratio": cfg.damping_ratio}
@@ -139,7 +140,7 @@ def _design(arm: ArmConfig, control_plant, q_home) -> dict:
 def check_stability(scenario: Scenario, arm: ArmConfig, criteria: Criteria,
                     grid: int = 2) -> StabilityResult:
     start = time.perf_counter()
-    control_plant = sim_station.make_control_plant(scenario, arm)
+    control_plant = make_control_plant(scenario, arm)
     X_home = tool_pose(control_plant, arm.tcp_frame, arm.home)
     cfg = arm.controller
     points = []
@@ -175,7 +176,7 @@ def _check_point(scenario, arm, control_plant, op: OperatingPoint, criteria: Cri
         point.failures.append(f"under-damped: damping ratio {worst:.3f} < "
                               f"{criteria.min_damping_ratio}")
     cfg = arm.controller
-    if isinstance(cfg, CartesianImpedance):
+    if controller_stack(cfg).pose_setpoint:   # designed in task space
         context = control_plant.CreateDefaultContext()
         control_plant.SetPositions(context, q_op)
         world = control_plant.world_frame()

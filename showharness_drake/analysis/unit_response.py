@@ -23,9 +23,9 @@ from showharness_drake.analysis.closed_loop import (
     build_closed_loop, equilibrium_configuration, tool_pose)
 from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.analysis.stability import linearize_at
-from showharness_drake.scenario import (
-    ArmConfig, CartesianImpedance, IkJointTargets, Scenario, controller_name)
-from showharness_drake.station import sim_station
+from showharness_drake.scenario import ArmConfig, Scenario, controller_name
+from showharness_drake.station.arm_models import make_control_plant
+from showharness_drake.station.controllers.builders import controller_stack
 
 SAMPLE_PERIOD = 0.005   # s between recorded samples
 SEMANTIC = {"MV_FWD": (0, 1), "MV_BACK": (0, -1), "MV_LEFT": (1, 1), "MV_RIGHT": (1, -1),
@@ -136,7 +136,7 @@ def _displacement(X: RigidTransform, X_home: RigidTransform) -> np.ndarray:
 
 def check_units(scenario: Scenario, arm: ArmConfig, criteria: Criteria) -> UnitResult:
     start = time.perf_counter()
-    control_plant = sim_station.make_control_plant(scenario, arm)
+    control_plant = make_control_plant(scenario, arm)
     home = np.asarray(arm.home, float)
     X_home = tool_pose(control_plant, arm.tcp_frame, home)
     linear, _, _ = linearize_at(scenario, arm, home)
@@ -151,7 +151,8 @@ def check_units(scenario: Scenario, arm: ArmConfig, criteria: Criteria) -> UnitR
     Phi = expm(linear.A() * SAMPLE_PERIOD)
     decision = scenario.decision
     # The impedance controller's linearized loop is the whole stack already.
-    pose_is_setpoint = isinstance(arm.controller, CartesianImpedance)
+    controller = controller_stack(arm.controller)
+    pose_is_setpoint = controller.pose_setpoint
     units = []
     for name, kind, step, direction, X_target in _units(arm, X_home):
         stack = _simulate(build_closed_loop(scenario, arm, home, pose_command=X_target),
@@ -175,10 +176,10 @@ def check_units(scenario: Scenario, arm: ArmConfig, criteria: Criteria) -> UnitR
                     tool_at(home + x[:n] + x_eq[:n]), X_home))
                 x = Phi @ x
             predicted = (np.array(predicted), _displacement(X_target, X_home))
-            if isinstance(arm.controller, IkJointTargets):
+            if (ramp_time := controller.ramp_time(arm.controller)) is not None:
                 ramped = np.array([_displacement(tool_at(home + dq), X_home)
                                    for dq in _ramp_response(linear.A(), q_new - home, times,
-                                                            arm.controller.move_time)])
+                                                            ramp_time)])
             # The linearized loop itself, simulated: for a diff-IK arm the joint
             # targets jump to the new solution (the pass-through the linear
             # model assumes); for the impedance controller it is the stack.

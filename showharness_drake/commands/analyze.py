@@ -31,7 +31,7 @@ def cmd_analyze(args) -> int:
                                                 parse_checks, run_checks, select_arms)
     from showharness_drake.paths import resolve_scenario
     from showharness_drake.scenario import load_scenario
-    from showharness_drake.station.sim_station import StationBuildError
+    from showharness_drake.station.parsing import StationBuildError
 
     try:
         scenario = load_scenario(args.scenario)

@@ -62,7 +62,7 @@ def cmd_gumi(args) -> int:
     from showharness_drake.scenario import load_scenario
     from showharness_drake.station.hardware.drivers import DriverFault
     from showharness_drake.station.ports import PortContractError
-    from showharness_drake.station.sim_station import StationBuildError
+    from showharness_drake.station.parsing import StationBuildError
     from showharness_drake.tasks.registry import UnknownTaskError, get_task
 
     try:

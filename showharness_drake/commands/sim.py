@@ -48,7 +48,7 @@ def cmd_sim(args) -> int:
     from showharness_drake.paths import resolve_scenario
     from showharness_drake.policy_registry import UnknownPolicyError, make_policy
     from showharness_drake.scenario import load_scenario
-    from showharness_drake.station.sim_station import StationBuildError
+    from showharness_drake.station.parsing import StationBuildError
     from showharness_drake.eval.suites import check_condition
     from showharness_drake.tasks.registry import UnknownTaskError, get_task
     from showharness_drake.tasks.variations import with_interface

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from showharness_drake.scenario import ArmConfig, Scenario
-from showharness_drake.station.sim_station import make_collision_model, make_control_plant
+from showharness_drake.station.arm_models import make_collision_model, make_control_plant
 from showharness_drake.station.unit_motion import UnitMotion
 
 

@@ -21,6 +21,8 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
+from showharness_drake.station.parsing import make_parser
+
 # Kept between any two of the arm's candidate bodies: the primitives are
 # rough, and 2 mm keeps the solver's tolerance on the safe side.
 SELF_COLLISION_MARGIN = 0.002
@@ -78,8 +80,6 @@ def arm_collision_model(file: str, base_frame: str, X_PC: tuple,
                         finger_joints: tuple) -> ArmCollisionModel:
     """The model of one arm file with its base at X_PC (a flattened 4x4) in
     the world; shared (each user keeps its own context)."""
-    from showharness_drake.station.sim_station import make_parser
-
     def add_arm(plant):
         parser = make_parser(plant)
         (instance,) = parser.AddModels(url=file) if "://" in file else parser.AddModels(file)

@@ -1,9 +1,11 @@
 """Builds the simulated station Diagram from a Scenario.
 
-MultibodyPlant + SceneGraph from the scenario's model directives, one
-controller stack per arm (Cartesian impedance, or differential IK + joint PD,
-plus the force-limited gripper), RgbdSensors for the cameras, and the port
-contract of station/ports.py as the Diagram's exported ports.
+MultibodyPlant + SceneGraph from the scenario's model directives
+(station/parsing.py), one controller stack per arm (its config type's builder,
+station/controllers/builders.py, on the arm's control plant,
+station/arm_models.py), the force-limited gripper, RgbdSensors for the
+cameras, and the port contract of station/ports.py as the Diagram's exported
+ports.
 """
 
 from __future__ import annotations
@@ -13,198 +15,25 @@ import functools
 import logging
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
-    AddContactMaterial, AddRigidHydroelasticProperties, FramePoseVector, GeometryFrame,
-    GeometryInstance, HalfSpace, MeshcatVisualizer, PerceptionProperties,
-    ProximityProperties, Role, SceneGraph)
+    AddContactMaterial, AddRigidHydroelasticProperties, GeometryFrame, GeometryInstance,
+    HalfSpace, MeshcatVisualizer, PerceptionProperties, ProximityProperties, Role, SceneGraph)
 from pydrake.math import RigidTransform
-from pydrake.multibody.inverse_kinematics import (
-    DifferentialInverseKinematicsIntegrator, DifferentialInverseKinematicsParameters)
-from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
-from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, PdControllerGains
-from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.controllers import InverseDynamics
-from pydrake.systems.primitives import ConstantVectorSource, MatrixGain, Multiplexer
+from pydrake.multibody.tree import BodyIndex, PdControllerGains
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import MatrixGain, Multiplexer
 from pydrake.systems.sensors import RgbdSensor
 
-from showharness_drake.paths import MODELS_DIR
-from showharness_drake.scenario import (
-    ArmConfig, CartesianImpedance, DiffIkJointPd, IkJointTargets as IkJointTargetsConfig, Scenario, SupportSurface)
+from showharness_drake.scenario import ArmConfig, Scenario, SupportSurface
 from showharness_drake.station import ports
-from showharness_drake.station.controllers import CartesianImpedanceController, JointPdController
-from showharness_drake.station.controllers.ik_joint_targets import IkJointTargets
-from showharness_drake.station.self_collision import ArmCollisionModel, arm_collision_model
+from showharness_drake.station.arm_models import make_collision_model, make_control_plant
+from showharness_drake.station.controllers.builders import controller_stack
+from showharness_drake.station.parsing import StationBuildError, add_scenario_models
 from showharness_drake.station.renderers import RendererUnavailable, make_render_engine
+from showharness_drake.station.systems import FramePoseOutput, PoseMirror, WrenchEstimator
 
 RENDERER_NAME = "default"
-
-
-class StationBuildError(RuntimeError):
-    pass
-
-
-def make_parser(plant: MultibodyPlant) -> Parser:
-    parser = Parser(plant)
-    parser.package_map().AddPackageXml(str(MODELS_DIR / "package.xml"))
-    return parser
-
-
-def _arm_model_directive(scenario: Scenario, arm: ArmConfig):
-    for d in scenario.directives:
-        if d.add_model and d.add_model.name == arm.model_instance:
-            return d.add_model
-    raise StationBuildError(
-        f"arm {arm.name!r}: no add_model directive named {arm.model_instance!r}")
-
-
-def arm_base_weld(scenario: Scenario, arm: ArmConfig):
-    """The directive that welds the arm's base: where the arm stands (a
-    hardware driver places its kinematics there too)."""
-    for d in scenario.directives:
-        if d.add_weld and d.add_weld.child.startswith(arm.model_instance + "::"):
-            return d.add_weld
-    raise StationBuildError(f"arm {arm.name!r}: no add_weld directive fixes its base")
-
-
-def make_control_plant(scenario: Scenario, arm: ArmConfig, *, shared: bool = True) -> MultibodyPlant:
-    """A continuous plant of the arm alone (fingers welded open): the model the
-    controllers compute kinematics, inertia and gravity from. Finalized and
-    never changed, so every station of a process with the same arm shares one
-    (each controller keeps its own context): parsing the arm again cost about
-    a quarter of building a station. `shared=False`: a new copy, for a
-    diagram that takes ownership of it (the analysis's closed loop)."""
-    model = _arm_model_directive(scenario, arm)
-    weld = arm_base_weld(scenario, arm)
-    if weld.parent != "world":
-        raise StationBuildError(f"arm {arm.name!r}: the base must be welded to world")
-    X_PC = weld.X_PC.GetDeterministicValue() if weld.X_PC else RigidTransform()
-    build = _control_plant if shared else _control_plant.__wrapped__
-    return build(model.file, weld.child.split("::", 1)[1], tuple(X_PC.GetAsMatrix4().ravel()),
-                 arm.name, tuple(arm.arm_joints), tuple(arm.finger_joints))
-
-
-def make_collision_model(scenario: Scenario, arm: ArmConfig) -> ArmCollisionModel:
-    """The arm alone with its collision geometry and its self-collision
-    filter lifted, placed as the scenario places it: what the reach check
-    and the per-unit IK keep the arm clear of itself with (shared)."""
-    model = _arm_model_directive(scenario, arm)
-    weld = arm_base_weld(scenario, arm)
-    X_PC = weld.X_PC.GetDeterministicValue() if weld.X_PC else RigidTransform()
-    return arm_collision_model(model.file, weld.child.split("::", 1)[1],
-                               tuple(X_PC.GetAsMatrix4().ravel()), tuple(arm.finger_joints))
-
-
-def control_plant_at_origin(file: str, base_frame: str, arm_joints, finger_joints) -> MultibodyPlant:
-    """The same control plant for a model file with its base at the world
-    origin (the shared copy), for checks of one robot outside a scenario."""
-    return _control_plant(file, base_frame, tuple(np.eye(4).ravel()), base_frame,
-                          tuple(arm_joints), tuple(finger_joints))
-
-
-@functools.lru_cache(maxsize=8)
-def _control_plant(file: str, base_frame: str, X_PC: tuple, arm_name: str,
-                   arm_joints: tuple, finger_joints: tuple) -> MultibodyPlant:
-    plant = MultibodyPlant(time_step=0.0)
-    parser = make_parser(plant)
-    parser.SetAutoRenaming(True)
-    (instance,) = parser.AddModels(url=file) if "://" in file else parser.AddModels(file)
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(base_frame, instance),
-                     RigidTransform(np.reshape(X_PC, (4, 4))))
-    for name in finger_joints:
-        joint = plant.GetJointByName(name, instance)
-        parent, child = joint.frame_on_parent(), joint.frame_on_child()
-        for index in plant.GetJointActuatorIndices():  # per-instance lists need Finalize
-            actuator = plant.get_joint_actuator(index)
-            if actuator.joint().name() == name:
-                plant.RemoveJointActuator(actuator)
-        plant.RemoveJoint(joint)
-        plant.WeldFrames(parent, child, RigidTransform())
-    plant.Finalize()
-    if plant.num_positions() != len(arm_joints):
-        raise StationBuildError(
-            f"arm {arm_name!r}: control plant has {plant.num_positions()} positions, "
-            f"expected {len(arm_joints)} arm joints")
-    return plant
-
-
-class PoseToVector(LeafSystem):
-    """RigidTransform -> [qw qx qy qz x y z], for the vector-valued controller."""
-
-    def __init__(self):
-        super().__init__()
-        self.DeclareAbstractInputPort("pose", AbstractValue.Make(RigidTransform()))
-        # Only the input: the default (all sources, time included) would
-        # recompute it at every plant step.
-        self.DeclareVectorOutputPort("vector", BasicVector(7), self._calc,
-                                     prerequisites_of_calc={self.all_input_ports_ticket()})
-
-    def _calc(self, context, output):
-        X = self.get_input_port(0).Eval(context)
-        output.SetFromVector(np.concatenate(
-            [X.rotation().ToQuaternion().wxyz(), X.translation()]))
-
-
-class FramePoseOutput(LeafSystem):
-    """World pose of a fixed frame on a body, from the plant's body_poses."""
-
-    def __init__(self, body_index, X_BF: RigidTransform):
-        super().__init__()
-        self._body_index = body_index
-        self._X_BF = X_BF
-        self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
-        self.DeclareAbstractOutputPort(
-            "pose", lambda: AbstractValue.Make(RigidTransform()), self._calc)
-
-    def _calc(self, context, output):
-        poses = self.get_input_port(0).Eval(context)
-        output.set_value(poses[int(self._body_index)] @ self._X_BF)
-
-
-class PoseMirror(LeafSystem):
-    """The plant's frame poses, re-keyed to the frame ids of the render scene graph."""
-
-    def __init__(self, frame_map: dict):
-        super().__init__()
-        self._frame_map = dict(frame_map)
-        self.DeclareAbstractInputPort("plant_poses", AbstractValue.Make(FramePoseVector()))
-        self.DeclareAbstractOutputPort(
-            "render_poses", lambda: AbstractValue.Make(FramePoseVector()), self._calc,
-            prerequisites_of_calc={self.all_input_ports_ticket()})
-
-    def _calc(self, context, output):
-        poses = self.get_input_port(0).Eval(context)
-        mirrored = output.get_mutable_value()
-        mirrored.clear()
-        for plant_id, render_id in self._frame_map.items():
-            mirrored.set_value(render_id, poses.value(plant_id))
-
-
-class WrenchEstimator(LeafSystem):
-    """External wrench at the tool frame from the arm's joint contact torques:
-    F = pinv(J^T) tau_contact. It is what a torque-sensing arm reports."""
-
-    def __init__(self, control_plant: MultibodyPlant, tool_frame: str):
-        super().__init__()
-        self._kV = JacobianWrtVariable.kV
-        self._plant = control_plant
-        self._ctx = control_plant.CreateDefaultContext()
-        self._frame = control_plant.GetFrameByName(tool_frame)
-        n = control_plant.num_positions()
-        self._n = n
-        self.DeclareVectorInputPort("arm_state", BasicVector(2 * n))
-        self.DeclareVectorInputPort("contact_torque", BasicVector(n))
-        self.DeclareVectorOutputPort("wrench", BasicVector(6), self._calc)
-
-    def _calc(self, context, output):
-        x = self.get_input_port(0).Eval(context)
-        tau = self.get_input_port(1).Eval(context)
-        self._plant.SetPositions(self._ctx, x[:self._n])
-        world = self._plant.world_frame()
-        J = self._plant.CalcJacobianSpatialVelocity(
-            self._ctx, self._kV, self._frame, np.zeros(3), world, world)
-        output.SetFromVector(np.linalg.pinv(J.T, rcond=1e-3) @ tau)
 
 
 @dataclasses.dataclass
@@ -252,11 +81,7 @@ class SimStation:
 def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
-    try:
-        ProcessModelDirectives(ModelDirectives(directives=scenario.directives), plant,
-                               make_parser(plant))
-    except Exception as e:
-        raise StationBuildError(f"scenario.directives: {e}") from None
+    add_scenario_models(plant, scenario)
     if scenario.support_surface is not None:
         add_support_surface(plant, scenario.support_surface)
     for index, arm in enumerate(scenario.arms):
@@ -338,6 +163,7 @@ def set_actuator_gains(plant: MultibodyPlant, arm: ArmConfig, scenario_index: in
     cfg = arm.gripper
     # Per finger, q_i = w / 2: gains on the width double on each finger.
     gains = PdControllerGains(p=2 * cfg.kp, d=2 * cfg.kd)
+    arm_gains = controller_stack(arm.controller).joint_servo_gains(arm.controller)
     for index in plant.GetJointActuatorIndices():  # per-instance lists need Finalize
         actuator = plant.get_joint_actuator(index)
         if actuator.model_instance() != instance:
@@ -345,12 +171,10 @@ def set_actuator_gains(plant: MultibodyPlant, arm: ArmConfig, scenario_index: in
         if actuator.joint().name() in arm.finger_joints:
             actuator.set_controller_gains(gains)
             actuator.set_effort_limit(cfg.force_limit)
-        elif isinstance(arm.controller, IkJointTargetsConfig) and actuator.joint().name() in arm.arm_joints:
+        elif arm_gains is not None and actuator.joint().name() in arm.arm_joints:
             # A position-controlled arm: the plant's implicit joint PD tracks
             # the streamed targets (stable at plant steps an explicit servo rings at).
-            row = arm.arm_joints.index(actuator.joint().name())
-            actuator.set_controller_gains(PdControllerGains(
-                p=arm.controller.joint_kp[row], d=arm.controller.joint_kd[row]))
+            actuator.set_controller_gains(arm_gains[arm.arm_joints.index(actuator.joint().name())])
 
 
 def _position_indices(plant, instance, joint_names) -> list[int]:
@@ -391,46 +215,11 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
     builder.Connect(state_port, arm_state.get_input_port())
     builder.Connect(state_port, finger_state.get_input_port())
 
-    tool = arm.tcp_frame
-    cfg = arm.controller
-    if isinstance(cfg, CartesianImpedance):
-        controller = builder.AddNamedSystem(
-            f"{name}.cartesian_impedance",
-            CartesianImpedanceController(control_plant, tool, cfg, arm.home))
-        to_vector = builder.AddNamedSystem(f"{name}.pose_to_vector", PoseToVector())
-        builder.Connect(to_vector.get_output_port(), controller.GetInputPort("pose_desired"))
-        builder.ExportInput(to_vector.get_input_port(), ports.arm_port(name, "ee_pose_command"))
-        joint_targets = None
-    elif isinstance(cfg, DiffIkJointPd):
-        ik = builder.AddNamedSystem(f"{name}.diff_ik", make_diff_ik(control_plant, tool, cfg, arm))
-        builder.Connect(arm_state.get_output_port(), ik.GetInputPort("robot_state"))
-        builder.ExportInput(ik.GetInputPort("X_AE_desired"), ports.arm_port(name, "ee_pose_command"))
-        controller = builder.AddNamedSystem(
-            f"{name}.joint_pd", JointPdController(control_plant, cfg.joint_kp, cfg.joint_kd))
-        builder.Connect(ik.GetOutputPort("joint_positions"), controller.GetInputPort("q_desired"))
-        joint_targets = None   # the torque controller tracks them
-    else:
-        ik = builder.AddNamedSystem(f"{name}.ik_joint_targets", IkJointTargets(
-            control_plant, tool, arm.home, cfg.move_time, arm.embodiment,
-            collision_model=make_collision_model(scenario, arm)))
-        builder.Connect(arm_state.get_output_port(), ik.GetInputPort("arm_state"))
-        builder.ExportInput(ik.GetInputPort("X_desired"), ports.arm_port(name, "ee_pose_command"))
-        joint_targets = ik.GetOutputPort("joint_positions")
-        controller = None
-    if controller is not None:
-        torque = controller.GetOutputPort("arm_torque")
-        builder.Connect(arm_state.get_output_port(), controller.GetInputPort("arm_state"))
-    elif cfg.gravity_feedforward:
-        # The torque that holds the arm's weight, -tau_g(q), on top of the
-        # position servos (they would sag by tau_g / kp), as the real arm's
-        # drives do; Drake's C++ InverseDynamics computes it at every step.
-        gravity = builder.AddNamedSystem(f"{name}.gravity_feedforward", InverseDynamics(
-            control_plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
-        builder.Connect(arm_state.get_output_port(), gravity.get_input_port_estimated_state())
-        torque = gravity.get_output_port_generalized_force()
-    else:
-        torque = builder.AddNamedSystem(f"{name}.no_feedforward", ConstantVectorSource(
-            np.zeros(control_plant.num_velocities()))).get_output_port()
+    control = controller_stack(arm.controller).add(
+        builder, arm, control_plant, arm_state.get_output_port(),
+        collision_model=functools.partial(make_collision_model, scenario, arm))
+    builder.ExportInput(control.command, ports.arm_port(name, "ee_pose_command"))
+    torque, joint_targets = control.torque, control.joint_targets
 
     # Rows of the instance's actuators (actuation and desired-state order).
     actuator_row = {plant.get_joint_actuator(index).joint().name(): row
@@ -466,7 +255,7 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
         builder.ExportInput(mux.get_input_port(1), ports.arm_port(name, "gripper_command"))
 
     # Measured signals.
-    tcp = plant.GetFrameByName(tool, instance)
+    tcp = plant.GetFrameByName(arm.tcp_frame, instance)
     pose = builder.AddNamedSystem(f"{name}.tcp_pose", FramePoseOutput(
         tcp.body().index(), tcp.GetFixedPoseInBodyFrame()))
     builder.Connect(plant.get_body_poses_output_port(), pose.get_input_port())
@@ -484,26 +273,11 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
         f"{name}.contact_torque", MatrixGain(_selector(local, len(instance_v))))
     builder.Connect(plant.get_generalized_contact_forces_output_port(instance),
                     contact_arm.get_input_port())
-    wrench = builder.AddNamedSystem(f"{name}.wrench_estimator", WrenchEstimator(control_plant, tool))
+    wrench = builder.AddNamedSystem(f"{name}.wrench_estimator", WrenchEstimator(control_plant, arm.tcp_frame))
     builder.Connect(arm_state.get_output_port(), wrench.GetInputPort("arm_state"))
     builder.Connect(contact_arm.get_output_port(), wrench.GetInputPort("contact_torque"))
     builder.ExportOutput(wrench.get_output_port(), ports.arm_port(name, "wrench_estimated"))
     return ArmHandles(arm, instance, control_plant, arm_q, finger_q)
-
-
-def make_diff_ik(control_plant: MultibodyPlant, tool: str, cfg, arm: ArmConfig):
-    """Drake's differential IK integrator on the arm's control plant, within
-    its joint position and velocity limits, pulled toward the home posture."""
-    params = DifferentialInverseKinematicsParameters(
-        control_plant.num_positions(), control_plant.num_velocities())
-    params.set_nominal_joint_position(np.asarray(arm.home))
-    params.set_joint_position_limits((control_plant.GetPositionLowerLimits(),
-                                      control_plant.GetPositionUpperLimits()))
-    vlim = control_plant.GetVelocityUpperLimits()
-    params.set_joint_velocity_limits((-vlim, vlim))
-    return DifferentialInverseKinematicsIntegrator(
-        control_plant, control_plant.world_frame(), control_plant.GetFrameByName(tool),
-        cfg.time_step, params)
 
 
 def _add_render_scene_graph(builder, plant, scene_graph):

@@ -36,10 +36,12 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.solvers import Solve
 
 from showharness_drake.scenario import ArmConfig, Scenario
+from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.station.hardware import safety
 from showharness_drake.station.hardware.config import FrankyDriver
 from showharness_drake.station.hardware.drivers import (
     ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)
+from showharness_drake.station.parsing import arm_base_weld
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +52,6 @@ class FrankaArm(ArmDriver):
     connect_timeout = 10.0     # s
 
     def __init__(self, scenario: Scenario, arm: ArmConfig, config: FrankyDriver):
-        from showharness_drake.station.sim_station import arm_base_weld, make_control_plant
         self.device = f"{arm.name} (Franka at {config.host})"
         self._config, self._limits = config, config.limits
         self._arm = arm

@@ -36,8 +36,8 @@ from showharness_drake.station.hardware import safety
 from showharness_drake.station.hardware.config import PiperCanDriver
 from showharness_drake.station.hardware.drivers import (
     ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)
+from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.station.safety_projection import arm_unit_motion
-from showharness_drake.station.sim_station import make_control_plant
 
 log = logging.getLogger(__name__)
 
