@@ -10,7 +10,7 @@ import pytest
 from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.analysis.stability import check_stability
 from showharness_drake.cli import main
-from showharness_drake.paths import DIAGRAMS_DIR
+from showharness_drake.paths import DIAGRAMS_DIR, MODELS_DIR
 from showharness_drake.scenario import load_scenario
 
 
@@ -102,6 +102,12 @@ def test_bad_input_exits_2_naming_the_flag(tmp_path, capsys, argv, field):
 def test_a_box_past_the_pipers_reach_lists_the_unreached_cells_and_a_tighter_box(tmp_path):
     text = (DIAGRAMS_DIR / "piper_sim.yaml").read_text()
     assert "      max: [0.76, 0.32, 0.24]\n" in text
+    # The packaged Piper's safety envelope refuses a wider box at load
+    # (safety_envelope.py), so the box goes on a copy of its model that has none.
+    model = tmp_path / "piper.sdf"
+    model.write_text((MODELS_DIR / "agilex" / "piper.sdf").read_text())
+    (tmp_path / "meshes").symlink_to(MODELS_DIR / "agilex" / "meshes")
+    text = text.replace("package://showharness_models/agilex/piper.sdf", str(model))
     path = tmp_path / "piper_big_box.yaml"
     path.write_text(text.replace("      max: [0.76, 0.32, 0.24]\n", "      max: [1.20, 0.32, 0.24]\n"))
     out = tmp_path / "report"
