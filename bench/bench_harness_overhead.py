@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from fake_providers import FakeOpenAIServer  # noqa: E402
 from test_vlm_closed_loop import OracleBehindTheServer, profile_for  # noqa: E402
 
-from showharness_drake.agent.backends.profiles import make_backend  # noqa: E402
+from showharness_drake.agent.backends.factory import make_backend  # noqa: E402
 from showharness_drake.agent.policies import OraclePolicy  # noqa: E402
 from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy  # noqa: E402
 from showharness_drake.episode import run_episode  # noqa: E402

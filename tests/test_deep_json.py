@@ -17,7 +17,8 @@ from showharness_drake.agent.backends.base import (
     BadRequestError, MalformedAnswerError, ModelRequest, ServerError, extract_json_object)
 from showharness_drake.agent.backends.cache import ResponseCache
 from showharness_drake.agent.backends.json_limits import MAX_DEPTH
-from showharness_drake.agent.backends.profiles import BackendProfile, make_backend
+from showharness_drake.agent.backends.factory import make_backend
+from showharness_drake.agent.backends.profiles import BackendProfile
 from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.agent.vlm_settings import VlmSettings
 from showharness_drake.episode import run_episode

@@ -16,7 +16,8 @@ from pydrake.math import RigidTransform
 
 from fake_providers import FakeOpenAIServer
 from showharness_drake.actions import MOVE_DIRECTIONS, Unit, single
-from showharness_drake.agent.backends.profiles import BackendProfile, make_backend
+from showharness_drake.agent.backends.factory import make_backend
+from showharness_drake.agent.backends.profiles import BackendProfile
 from showharness_drake.agent.joint_vlm_policy import JOINT_PLUGINS, JointVlmPolicy
 from showharness_drake.agent.policies.independent import IndependentArms
 from showharness_drake.agent.policy import HistoryEntry, Observation, Proprioception, pixel_sha256

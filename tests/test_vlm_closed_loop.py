@@ -17,8 +17,10 @@ import pytest
 from fake_providers import FakeGeminiServer, FakeOpenAIServer
 from showharness_drake.agent.backends.base import ModelRequest
 from showharness_drake.agent.backends.cache import ResponseCache
-from showharness_drake.agent.backends.profiles import BackendProfile, make_backend
+from showharness_drake.agent.backends.factory import make_backend
+from showharness_drake.agent.backends.profiles import BackendProfile
 from showharness_drake.agent.policies import OraclePolicy
+from showharness_drake.agent.policy import Policy
 from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.episode import run_episode
 from showharness_drake.agent.plugins import DEFAULT_ENABLED
@@ -56,7 +58,7 @@ def stage_is_done(motion: str, observation, next_unit: str) -> bool:
             "RETREAT": last == "MV_UP" and not closed and next_unit != "MV_UP"}.get(motion, False)
 
 
-class OracleBehindTheServer:
+class OracleBehindTheServer(Policy):
     """A privileged wrapper: the oracle (playing the model) sees ground truth,
     the VLM harness sees only what a real robot gives it.
 

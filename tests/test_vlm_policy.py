@@ -10,7 +10,8 @@ import pytest
 from fake_providers import FakeOpenAIServer
 from pydrake.math import RigidTransform
 from showharness_drake.actions import parse_action
-from showharness_drake.agent.backends.profiles import BackendProfile, make_backend
+from showharness_drake.agent.backends.factory import make_backend
+from showharness_drake.agent.backends.profiles import BackendProfile
 from showharness_drake.agent.plugins import PLUGIN_NAMES
 from showharness_drake.agent.policy import HistoryEntry, pixel_sha256
 from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy

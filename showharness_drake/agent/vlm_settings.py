@@ -40,7 +40,8 @@ ARMS_FORMS = ("joint", "independent")
 def _backend(settings: VlmSettings):
     """The backend of the settings' profile, its overrides applied, and the profile."""
     from showharness_drake.agent.backends.cache import ResponseCache
-    from showharness_drake.agent.backends.profiles import load_profile, make_backend
+    from showharness_drake.agent.backends.factory import make_backend
+    from showharness_drake.agent.backends.profiles import load_profile
 
     profile = load_profile(settings.backend)
     overrides = {k: v for k, v in (("model", settings.model), ("base_url", settings.base_url),

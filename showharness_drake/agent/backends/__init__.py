@@ -9,7 +9,8 @@
         alphabet=vocabulary())
 
 See base.py for the request/response types and errors, profiles.py for the
-YAML profiles (diagrams/backends/*.yaml), cache.py for record/replay.
+YAML profiles (diagrams/backends/*.yaml), factory.py for the backend a
+profile names, cache.py for record/replay.
 """
 
 from showharness_drake.agent.backends.anthropic import AnthropicBackend
@@ -38,6 +39,7 @@ from showharness_drake.agent.backends.base import (
     parse_token,
 )
 from showharness_drake.agent.backends.cache import ResponseCache, request_hash
+from showharness_drake.agent.backends.factory import make_backend
 from showharness_drake.agent.backends.gemini import GeminiBackend
 from showharness_drake.agent.backends.http_backend import HTTPBackend, parse_retry_after
 from showharness_drake.agent.backends.images import EncodedImage, encode_image
@@ -51,7 +53,6 @@ from showharness_drake.agent.backends.profiles import (
     BackendProfile,
     available_profiles,
     load_profile,
-    make_backend,
 )
 from showharness_drake.agent.backends.usage import UsageMeter, cost_usd
 

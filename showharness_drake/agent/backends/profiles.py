@@ -2,8 +2,8 @@
 
 A profile is a small YAML file (diagrams/backends/<name>.yaml) loaded into
 `BackendProfile` with the project's typed loader, so a broken field is named:
-``backend.max_retries: invalid literal for int() ...``. `make_backend` turns a
-profile into a ModelBackend; callers override fields with dataclasses.replace:
+``backend.max_retries: invalid literal for int() ...``. `factory.make_backend`
+turns a profile into a ModelBackend; callers override fields with dataclasses.replace:
 
     profile = dataclasses.replace(load_profile("openai"), model="gpt-5-mini")
     backend = make_backend(profile, cache=ResponseCache("runs/cache"))
@@ -15,7 +15,6 @@ profile into a ModelBackend; callers override fields with dataclasses.replace:
 import dataclasses
 import math
 import re
-import time
 from pathlib import Path
 
 from showharness_drake.agent.backends.base import EFFORTS
@@ -138,16 +137,3 @@ def load_profile(name_or_path) -> BackendProfile:
                                   f"YAML file)")
     return load_typed(BackendProfile, Path(path), root="backend")
 
-
-def make_backend(profile: BackendProfile, cache=None, sleep=time.sleep, client=None, **kwargs):
-    """The ModelBackend for `profile`. The key is read now, from
-    os.environ[profile.api_key_env] (MissingKeyError, naming the variable, when
-    it is unset); extra kwargs (rng, seed, api_key) go to the backend class."""
-    profile.validate()
-    if profile.provider == "gemini":
-        from showharness_drake.agent.backends.gemini import GeminiBackend as cls
-    elif profile.provider == "anthropic":
-        from showharness_drake.agent.backends.anthropic import AnthropicBackend as cls
-    else:
-        from showharness_drake.agent.backends.openai_compat import OpenAICompatibleBackend as cls
-    return cls(profile, cache=cache, sleep=sleep, client=client, **kwargs)
