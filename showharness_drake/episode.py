@@ -221,9 +221,9 @@ class EpisodeSession:
             self._timed.inner = self.recorder
         elif progress is not None:
             self._timed.inner = ProgressOnly(progress)
-        if hasattr(policy, "attach_logs"):  # model policies log every call and plan change
-            policy.attach_logs(*((self.recorder.log_call, self.recorder.log_event)
-                                 if self.recorder else (_discard, _discard)))
+        # Model policies log every call and plan change.
+        policy.attach_logs(*((self.recorder.log_call, self.recorder.log_event)
+                             if self.recorder else (_discard, _discard)))
         self.out_dir = out_dir
         self._result: EpisodeResult | None = None
         try:
@@ -304,7 +304,7 @@ class EpisodeSession:
             outcome = EpisodeOutcome("sim_horizon", False, self.steps(), context.get_time(),
                                      "the simulation horizon ran out before the episode ended")
         if (outcome.reason == END_POLICY_ERROR
-                and getattr(self.policy, "infrastructure_failure", None) is not None):
+                and self.policy.infrastructure_failure is not None):
             outcome = dataclasses.replace(outcome, reason=END_INFRASTRUCTURE)
         world = harness.monitor.world_state(harness.monitor.GetMyContextFromRoot(context))
         final_state = {
@@ -319,8 +319,8 @@ class EpisodeSession:
             success=outcome.success, reason=outcome.reason, steps=outcome.steps,
             sim_time=outcome.time, wall_time=time.perf_counter() - self._start,
             detail=outcome.detail,
-            shortest_steps=getattr(policy, "shortest_steps", None),
-            policy_stats=policy.stats() if hasattr(policy, "stats") else None,
+            shortest_steps=policy.shortest_steps,
+            policy_stats=policy.stats(),
             final_state=final_state,
             out_dir=str(self.out_dir) if self.out_dir else None,
             renderer=harness.station.renderer,

@@ -302,8 +302,7 @@ class HardwareEpisode:
             "cameras": [c.name for c in scenario.cameras],
         }, views=[c.name for c in scenario.cameras], progress=self.progress)
         self._listener.inner = self.recorder
-        if hasattr(self.policy, "attach_logs"):
-            self.policy.attach_logs(self.recorder.log_call, self.recorder.log_event)
+        self.policy.attach_logs(self.recorder.log_call, self.recorder.log_event)
 
     # -- endings -----------------------------------------------------------------------
     def _finish(self, start: float, loop_start: float) -> EpisodeResult:
@@ -323,7 +322,7 @@ class HardwareEpisode:
                 detail = ("the policy said DONE; success is unknown on hardware (no task check "
                           "reads the scene): judge it from the episode's frames")
             if (reason == END_POLICY_ERROR
-                    and getattr(self.policy, "infrastructure_failure", None) is not None):
+                    and self.policy.infrastructure_failure is not None):
                 reason = END_INFRASTRUCTURE
         measured = self.station.measured(context)
         final_state = {name: {"tcp_xyz": s.X_WT.translation().round(4).tolist(),
@@ -333,7 +332,7 @@ class HardwareEpisode:
         result = EpisodeResult(
             success=None, reason=reason, steps=steps, sim_time=sim_time,
             wall_time=time.perf_counter() - start, detail=detail,
-            policy_stats=policy.stats() if hasattr(policy, "stats") else None,
+            policy_stats=policy.stats(),
             final_state=final_state, out_dir=str(self.out_dir) if self.out_dir else None,
             timing={"connect_and_build": loop_start - start,
                     "loop": time.perf_counter() - loop_start})

@@ -55,7 +55,7 @@ def observation():
 def prompt(enabled, monkeypatch=None, drop=None):
     if drop is not None:
         classes = {k: v for k, v in plugin_registry.PLUGIN_CLASSES.items() if k != drop}
-        monkeypatch.setattr(vlm_policy, "PLUGIN_CLASSES", classes)
+        monkeypatch.setattr(plugin_registry, "PLUGIN_CLASSES", classes)
     policy = VlmPolicy(None, EmbodimentSpec(), VlmOptions(plugins=frozenset(enabled)))
     policy.plan = Plan.from_json(PLAN, allow_questions=True)
     obs = observation()

@@ -27,12 +27,12 @@ from showharness_drake.agent.answers import (
     AnswerTally, DualAnswer, MalformedAnswer, parse_dual_answer)
 from showharness_drake.agent.backends.base import BackendError, ModelRequest
 from showharness_drake.agent.backends.usage import UsageMeter
-from showharness_drake.agent.plugins import PLUGIN_CLASSES
+from showharness_drake.agent.plugins import build_plugins
 from showharness_drake.agent.plugins.base import Memory, Turn
-from showharness_drake.agent.policy import Decision, Observation
-from showharness_drake.agent.prompting import prompt_sections, render
+from showharness_drake.agent.policy import Decision, JointPolicy, Observation
+from showharness_drake.agent.prompting import prompt_sections, render, repair_prompt
 from showharness_drake.agent.vlm_policy import (VlmOptions, alphabet_for, call_model,
-                                                dual_arm_contract, repair_prompt, rotation_rule)
+                                                dual_arm_contract, rotation_rule)
 from showharness_drake.embodiment import EmbodimentSpec
 
 # The plugins that describe one arm's own state, instantiated per arm.
@@ -44,7 +44,7 @@ REPRESENTATIONS = ("names_conventions", "names_only")
 STILL = "STILL"
 
 
-class JointVlmPolicy:
+class JointVlmPolicy(JointPolicy):
     name = "vlm"
     privileged = False
 
@@ -60,11 +60,7 @@ class JointVlmPolicy:
         # Each arm's own views other than the shared reference view: its wrist view.
         self.wrist_views = {arm: tuple(v for v in views.get(arm, ()) if v != reference)
                             for arm in ARMS}
-        self.plugins = {}
-        for name, cls in PLUGIN_CLASSES.items():
-            if name in options.plugins:
-                self.plugins[name] = (cls(options.history_length) if name == "action_history"
-                                      else cls())
+        self.plugins = build_plugins(options)
         self.call_log = call_log or (lambda record: None)
         self.event_log = event_log or (lambda record: None)
         self.reset("", 0)
@@ -94,7 +90,7 @@ class JointVlmPolicy:
 
     @property
     def wrist_sent(self) -> bool:
-        return "multi_view" in self.plugins
+        return any(p.sends_wrist_view for p in self.plugins.values())
 
     def reset(self, task: str, seed: int) -> None:
         self.tally = AnswerTally()
@@ -121,8 +117,8 @@ class JointVlmPolicy:
 
     def _turn(self, arm: str, observation: Observation) -> Turn:
         memory = Memory(recent=[entry.action.token for entry in observation.history])
-        return Turn(observation, self.embodiments[arm], memory, None, frozenset(self.plugins),
-                    self.options.gripper_color, wrist_sent=self.wrist_sent)
+        return Turn(observation, self.embodiments[arm], memory, None, self.options.gripper_color,
+                    wrist_sent=self.wrist_sent)
 
     def controller_prompt(self, observations: dict[str, Observation]) -> str:
         texts = prompt_sections("controller_dual")

@@ -1,4 +1,4 @@
-"""The Policy protocol: an observation in, a decision out.
+"""The Policy base class: an observation in, a decision out.
 
 Policies see what a real robot would give them: camera frames, proprioception,
 the task instruction and the history of executed units. Only a policy that
@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -67,32 +66,44 @@ class Decision:
             raise ValueError("a decision needs at least one action")
 
 
-@runtime_checkable
-class Policy(Protocol):
-    name: str
-    privileged: bool
+class Policy:
+    """What the harness asks of a policy. A policy overrides `decide` (and
+    `reset` when it keeps episode state); the rest is for the policies that
+    have it, and by default does nothing."""
+
+    name: str = ""
+    privileged: bool = False
+    # The fewest units the task takes from this episode's start, where the
+    # policy can tell (the oracle).
+    shortest_steps: int | None = None
+    # The model-server failure that ended the episode, if one did.
+    infrastructure_failure: Exception | None = None
 
     def reset(self, task: str, seed: int) -> None:
         """Start a new episode."""
 
     def decide(self, observation: Observation) -> Decision:
         """Choose the next unit(s). Called only by the DecisionSystem."""
+        raise NotImplementedError
+
+    def attach_logs(self, call_log, event_log) -> None:
+        """Where the policy's model calls and plan changes are logged (the recorder's files)."""
+
+    def stats(self) -> dict | None:
+        """The policy's figures for the episode result (model calls, answers, usage)."""
+        return None
 
 
-@runtime_checkable
-class JointPolicy(Protocol):
+class JointPolicy(Policy):
     """Drives several arms at once: one decision per arm each step (an arm left
     out of the answer holds still). A two-arm rig needs one; `arms` names the
     arms it drives."""
 
-    name: str
-    privileged: bool
-    arms: tuple[str, ...]
-
-    def reset(self, task: str, seed: int) -> None: ...
+    arms: tuple[str, ...] = ()
 
     def decide_joint(self, observations: dict[str, Observation]) -> dict[str, Decision]:
         """`observations` holds the arms still acting (an arm that said DONE is gone)."""
+        raise NotImplementedError
 
 
 def is_joint_policy(policy) -> bool:

@@ -74,3 +74,10 @@ def render(template: str, values: dict[str, str]) -> str:
             continue
         lines.append(_PLACEHOLDER.sub(lambda m: str(values[m.group(1)]), line))
     return "\n".join(lines)
+
+
+def repair_prompt(original: str, problem: str, answer: str, contract: str) -> str:
+    """The original request again (so the model keeps its context), then
+    what was wrong with its answer."""
+    return original + "\n\n" + render(prompt_text("repair"), {
+        "problem": problem, "answer": answer, "output_contract": contract})

@@ -20,6 +20,8 @@ import re
 
 MODES = ("names_conventions", "names_only", "symbols_conventions", "symbols_only")
 MOVE_UNITS = ("MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN")
+# Setting D shows the model the reference view before its newest move under this suffix.
+BEFORE_SUFFIX = "_before"
 
 
 class Representation:

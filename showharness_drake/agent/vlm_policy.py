@@ -2,38 +2,35 @@
 
 `VlmPolicy` is a Policy like any other. Each decision it builds the controller
 prompt from the base template and the enabled plugins, sends it with the
-camera frames to a ModelBackend, and reads the answer. Around that call it
-runs the planner (Subtask Planning, optionally fed by a demonstration-video
-analyst, and asked again when Situated Planning's question is answered),
-the affordance locator and verifier (Visual Prompt), and grasp-failure
-recovery. Stage completion stays inside the policy: a DONE while stages
-remain completes the current stage and the controller is asked again, so the
-DecisionSystem only ever sees the DONE that ends the episode. Every model
-call is logged through `call_log`, every plan change through `event_log`;
-the harness never knows which provider it talks to.
+camera frames to a ModelBackend, and reads the answer. What happens around
+that call belongs to the plugins (agent/plugins/base.py), whose hooks it
+calls in the registry's order: on the observation (grasp-failure recovery
+may take the decision), before each call (the planner, the affordance
+marks) and after each answer (stage completion, replanning, chunks, the
+step size). A hook may have the controller asked again (a DONE that
+completes a stage), so the DecisionSystem only ever sees the DONE that ends
+the episode. Every model call is logged through `call_log`, every plan
+change through `event_log`; the harness never knows which provider it talks to.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 
 import numpy as np
 
 from showharness_drake.actions import Unit, parse_action, single
 from showharness_drake.agent.answers import AnswerTally, MalformedAnswer, ParsedAnswer, parse_answer
-from showharness_drake.agent.backends.base import extract_json_object
-from showharness_drake.agent.backends.base import BackendError, ModelRequest
+from showharness_drake.agent.backends.base import BackendError, ModelRequest, extract_json_object
 from showharness_drake.agent.backends.usage import UsageMeter
-from showharness_drake.agent.plan import Plan, PlanError, Question
-from showharness_drake.agent.plugins import DEFAULT_ENABLED, PLUGIN_CLASSES
-from showharness_drake.agent.plugins.adaptive_step import AdaptiveStep
-from showharness_drake.agent.plugins.base import Memory, Turn
-from showharness_drake.agent.plugins.failure_recovery import FAILURES_THAT_REOPEN
-from showharness_drake.agent.policy import Decision, Observation, pixel_sha256
-from showharness_drake.agent.prompting import prompt_sections, prompt_text, render
-from showharness_drake.agent.representation import Representation
+from showharness_drake.agent.plan import Plan
+from showharness_drake.agent.planner import Planner
+from showharness_drake.agent.plugins import DEFAULT_ENABLED, build_plugins
+from showharness_drake.agent.plugins.base import Memory, Reply, Turn
+from showharness_drake.agent.policy import Decision, Observation, Policy, pixel_sha256
+from showharness_drake.agent.prompting import prompt_sections, prompt_text, render, repair_prompt
+from showharness_drake.agent.representation import BEFORE_SUFFIX, Representation
 from showharness_drake.embodiment import EmbodimentSpec
 
 BASE_ALPHABET = ("MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN",
@@ -49,11 +46,6 @@ PLUGIN_SLOTS = ("plan", "situated", "history", "recovery", "proprio", "visual_pr
 # The controller is asked at most this often for one decision (each DONE that
 # completes a stage, or answers a question, asks again with the new stage).
 MAX_ASKS_PER_DECISION = 6
-# The wrist camera moves with the hand: its mark is found again once the hand
-# moved more than this since (m).
-MARK_MOVED = 0.005
-# Setting D shows the model the reference view before its newest move under this suffix.
-BEFORE_SUFFIX = "_before"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,13 +84,6 @@ def call_model(backend, request: ModelRequest, step: int):
     return result, record
 
 
-def repair_prompt(original: str, problem: str, answer: str, contract: str) -> str:
-    """The original request again (so the model keeps its context), then
-    what was wrong with its answer."""
-    return original + "\n\n" + render(prompt_text("repair"), {
-        "problem": problem, "answer": answer, "output_contract": contract})
-
-
 def rotation_rule(spec: EmbodimentSpec) -> str:
     """The controller's rule for the rotation units the embodiment offers."""
     texts = prompt_sections("rotation")
@@ -124,33 +109,18 @@ def alphabet_for(embodiment: EmbodimentSpec, rotation: bool) -> tuple[str, ...]:
             + (COMPOSITE_ALPHABET if embodiment.composite_moves else ()))
 
 
-class VlmPolicy:
+class VlmPolicy(Policy):
     name = "vlm"
     privileged = False
 
     def __init__(self, backend, embodiment: EmbodimentSpec, options: VlmOptions = VlmOptions(),
                  call_log=None, event_log=None):
-        unknown = set(options.plugins) - set(PLUGIN_CLASSES)
-        if unknown:
-            raise ValueError(f"unknown plugins {sorted(unknown)}")
         self.backend = backend
         self.spec = embodiment
         self.options = options
         self.call_log = call_log or (lambda record: None)
         self.event_log = event_log or (lambda record: None)
-        self.plugins = {}
-        for name in PLUGIN_CLASSES:
-            if name not in options.plugins:
-                continue
-            cls = PLUGIN_CLASSES[name]
-            if name == "action_chunking":
-                self.plugins[name] = cls(options.chunk_size)
-            elif name == "action_history":
-                self.plugins[name] = cls(options.history_length)
-            elif name == "subtask_planning":
-                self.plugins[name] = cls(options.stage_signal)
-            else:
-                self.plugins[name] = cls()
+        self.plugins = build_plugins(options)   # checks the names and the plugins' options
         self.representation = Representation(options.representation,
                                              alphabet_for(embodiment, options.rotation))
         if self.representation.hides_meaning and embodiment.composite_moves:
@@ -164,22 +134,23 @@ class VlmPolicy:
 
     @property
     def wrist_sent(self) -> bool:
-        return "multi_view" in self.plugins
+        return any(p.sends_wrist_view for p in self.plugins.values())
 
     # -- episode state -----------------------------------------------------------------
     def reset(self, task: str, seed: int) -> None:
+        self.plugins = build_plugins(self.options)   # what a plugin keeps is episode state
+        self.planner = Planner(self)
         self.memory = Memory(table_height=0.0)
         self.plan: Plan | None = None
-        self._demo_outline: str | None = None
-        self._empty_grasp_steps: set[int] = set()
-        self._pending_recovery: str | None = None
-        self._plan_version = 0           # bumped whenever the current stage changes
-        self._marks: dict[str, tuple] = {}  # view -> (point, plan version, hand position)
+        self.plan_version = 0            # bumped whenever the current stage changes
         self._symbol_notes: dict[str, str] = {}
         self._previous_reference: np.ndarray | None = None
         self.tally = AnswerTally()
         self.usage = UsageMeter()
         self.infrastructure_failure: BackendError | None = None
+
+    def stage_changed(self) -> None:
+        self.plan_version += 1
 
     def stats(self) -> dict:
         return self.tally.stats(self.usage)
@@ -201,7 +172,8 @@ class VlmPolicy:
         self.usage.record(result)
         return result, record
 
-    def _json_call(self, role, prompt, images, step) -> tuple[dict | None, dict]:
+    def json_call(self, role, prompt, images, step) -> tuple[dict | None, dict]:
+        """A model call answered with one JSON object (None when there is none), logged."""
         result, record = self._call(role, prompt, images, step)
         obj = extract_json_object(result.text or "")
         record["parsed"] = obj
@@ -209,7 +181,7 @@ class VlmPolicy:
         return obj, record
 
     # -- what is sent ------------------------------------------------------------------
-    def _views(self, obs: Observation) -> dict[str, np.ndarray]:
+    def views(self, obs: Observation) -> dict[str, np.ndarray]:
         """The camera frames the model may see: all of them with Multi-View
         Guidance, the global reference view alone without it."""
         cameras = {k: v for k, v in obs.images.items() if not k.endswith(BEFORE_SUFFIX)}
@@ -224,78 +196,14 @@ class VlmPolicy:
     def _before_view(self) -> str:
         return self.options.reference_view + BEFORE_SUFFIX
 
-    # -- planning ----------------------------------------------------------------------
-    def _analyse_demo(self, obs: Observation) -> None:
-        frames = self.options.demo_frames
-        prompt = render(prompt_text("analyst"), {"num_frames": len(frames)})
-        images = {f"demo_{i:02d}": f for i, f in enumerate(frames)}
-        outline, _ = self._json_call("analyst", prompt, images, obs.step)
-        self._demo_outline = json.dumps(outline) if outline else None
-        self.event_log({"step": obs.step, "event": "demo_outline", "outline": outline})
-
-    def _planner_prompt(self, task: str, progress: str = "") -> str:
-        situated = self.plugins.get("situated_planning")
-        video_ref = (render(prompt_text("video_ref"), {"outline": self._demo_outline})
-                     if self._demo_outline else "")
-        return render(prompt_text("planner"), {
-            "task": task, "video_ref": video_ref, "progress": progress,
-            "situated_planning": situated.planner_rule() if situated else ""})
-
-    def _ask_planner(self, obs: Observation, prompt: str) -> list | None:
-        """The planner's items, after one repair request; None if both were unusable."""
-        for attempt in range(2):
-            data, record = self._json_call("planner", prompt, self._views(obs), obs.step)
-            try:
-                return Plan.items_from_json(data, "situated_planning" in self.plugins)
-            except PlanError as e:
-                prompt = repair_prompt(prompt, str(e), record["answer"],
-                                             "Return the JSON plan only.")
-        return None
-
-    @staticmethod
-    def _whole_task_stage(task: str) -> list:
-        """One stage that is the whole task, so control can go on without a plan."""
-        return Plan.items_from_json({"subgoals": [{
-            "id": "task", "target": task, "affordance": "the object named in the task",
-            "motion": "GRASP", "description": task,
-            "completion": "the task is visibly done"}]}, allow_questions=False)
-
-    def _make_plan(self, obs: Observation) -> None:
-        if self.options.demo_frames and self._demo_outline is None:
-            self._analyse_demo(obs)
-        items = self._ask_planner(obs, self._planner_prompt(obs.task))
-        if items is None:
-            self.plan = Plan(self._whole_task_stage(obs.task))
-            self.event_log({"step": obs.step, "event": "plan_fallback", "plan": self.plan.to_json()})
-        else:
-            self.plan = Plan(items)
-            self.event_log({"step": obs.step, "event": "plan", "plan": self.plan.to_json()})
-        self._plan_version += 1
-
-    def _replan(self, obs: Observation, question: Question, answer: str) -> None:
-        """Situated Planning's replanning call: the rest of the plan, rebuilt
-        by the planner from what is visible now that the question is answered."""
-        progress = self.plugins["situated_planning"].replan_progress(
-            self.plan.completed(), question, answer)
-        items = self._ask_planner(obs, self._planner_prompt(obs.task, progress))
-        event = "replan"
-        if items is None:
-            items, event = self._whole_task_stage(obs.task), "replan_fallback"
-        self.plan.replace_rest(items)
-        self._plan_version += 1
-        self.event_log({"step": obs.step, "event": event, "question": question.question,
-                        "answer": answer, "plan": self.plan.to_json()})
-
     # -- prompt ------------------------------------------------------------------------
     def _turn(self, obs: Observation) -> Turn:
-        labels = []
-        for entry in obs.history:
-            token = entry.action.token
-            labels.append(f"{token}(empty)" if entry.step in self._empty_grasp_steps else token)
-        self.memory.recent = labels
-        return Turn(obs, self.spec, self.memory, self.plan, frozenset(self.plugins),
-                    self.options.gripper_color, wrist_sent=self.wrist_sent,
-                    hides_meaning=self.representation.hides_meaning)
+        empty = self.memory.empty_grasps
+        self.memory.recent = [f"{e.action.token}(empty)" if e.step in empty else e.action.token
+                              for e in obs.history]
+        return Turn(obs, self.spec, self.memory, self.plan, self.options.gripper_color,
+                    wrist_sent=self.wrist_sent, hides_meaning=self.representation.hides_meaning,
+                    coarse_steps=any(p.varies_step for p in self.plugins.values()))
 
     def contract(self, turn: Turn) -> str:
         extra = "".join(p.contract_fields(turn) for p in self.plugins.values())
@@ -333,7 +241,8 @@ class VlmPolicy:
         if any(p.needs_wrist_check for p in self.plugins.values()):
             values["wrist_check"] = prompt_sections("wrist_check")[
                 "wrist" if turn.wrist_sent else "near"]
-        stage = self.plan.current() if self.plan and "subtask_planning" in self.plugins else None
+        # The grasp rule names the affordance of the stage the prompt shows.
+        stage = turn.plan.current() if values["plan"] else None
         grasp = rules["grasp_two_views" if turn.wrist_sent else "grasp_one_view"]
         conventions = prompt_sections("conventions")[self.representation.mode]
         probe, notes = self._symbol_texts(turn)
@@ -351,28 +260,21 @@ class VlmPolicy:
 
     # -- the decision ------------------------------------------------------------------
     def decide(self, obs: Observation) -> Decision:
-        views = self._views(obs)
+        views = self.views(obs)
         before, self._previous_reference = (self._previous_reference,
                                             views[self.options.reference_view]
                                             if self.options.reference_view in views else None)
         turn = self._turn(obs)
-        recovery = self.plugins.get("failure_recovery")
-        found = recovery.assess(turn) if recovery else None
-        if found in FAILURES_THAT_REOPEN:
-            self.memory.recovery = found
-            return self._recover(obs)
-        # A reopening failure is reported in the first prompt after the reopen.
-        self.memory.recovery = found or self._pending_recovery
-        self._pending_recovery = None
-        if "subtask_planning" in self.plugins and self.plan is None:
-            self._make_plan(obs)
+        for plugin in self.plugins.values():
+            decision = plugin.observe(self, turn)
+            if decision is not None:
+                return decision
         obs = self._with_before_frame(obs, views, before)
         for _ in range(MAX_ASKS_PER_DECISION):
-            turn = self._turn(obs)
             images = dict(obs.images)
-            self.memory.marked_views = ()
-            if "visual_prompt" in self.plugins:
-                images = self._mark_affordance(obs, images)
+            for plugin in self.plugins.values():
+                images = plugin.before_call(self, obs, images)
+            turn = self._turn(obs)
             prompt = self.controller_prompt(turn)
             parsed, record = self._ask_controller(prompt, images, obs.step, turn)
             if parsed is None:
@@ -380,10 +282,17 @@ class VlmPolicy:
                                 "no usable answer after one repair request: holding still",
                                 info={"valid": False, "call": record.get("request_hash")})
             self._record_learned(obs, parsed)
-            answered = self._answer_question(obs, parsed)
-            if parsed.decision == "DONE" and self._done_continues(obs, answered):
+            reply = Reply(parsed, (parse_action(parsed.decision),))
+            for plugin in self.plugins.values():
+                plugin.after_answer(self, turn, reply)
+                if reply.ask_again:
+                    break
+            if reply.ask_again:
                 continue
-            return self._act(obs, parsed)
+            self.memory.wrist_visible = parsed.wrist_visible
+            return Decision(reply.actions, reply.step, parsed.reasoning,
+                            info={"valid": True, "wrist": parsed.wrist_visible,
+                                  "chunk": len(reply.actions), "from_prose": parsed.from_prose})
         return Decision((single(Unit.STILL),), "fine",
                         f"DONE {MAX_ASKS_PER_DECISION} times in one decision without ending "
                         "the plan: holding still", info={"valid": True})
@@ -407,41 +316,6 @@ class VlmPolicy:
             self.event_log({"step": obs.step, "event": "symbols_learned", "learned": learned,
                             "truth": {s: self.representation.unit_of(s) for s in learned}})
 
-    def _answer_question(self, obs: Observation, parsed: ParsedAnswer) -> bool:
-        """The model answered the open question: log it and replan the rest."""
-        if self.plan is None or not parsed.resolve or "situated_planning" not in self.plugins:
-            return False
-        question = self.plan.open_question()
-        if question is None:
-            return False
-        listed = parsed.resolve.lower() in {o.lower() for o in question.options}
-        self.event_log({"step": obs.step, "event": "question_answered",
-                        "question": question.question, "answer": parsed.resolve,
-                        "foreseen": listed})
-        self._replan(obs, question, parsed.resolve)
-        return True
-
-    def _done_continues(self, obs: Observation, answered: bool) -> bool:
-        """A DONE that does not end the episode: it completes the current stage
-        (the paper's contract), and the controller is asked again."""
-        plan = self.plan
-        if plan is None or self.options.stage_signal != "done":
-            return False
-        if answered:
-            return True   # the plan was just rebuilt: ask about its first stage
-        if plan.current() is None:
-            self.event_log({"step": obs.step, "event": "done_with_open_question",
-                            "question": plan.open_question().question})
-            return True
-        if plan.on_last_stage or plan.finished:
-            return False
-        done = plan.current()
-        plan.advance()
-        self._plan_version += 1
-        self.event_log({"step": obs.step, "event": "stage_complete", "stage": done.id,
-                        "index": plan.index})
-        return True
-
     def _ask_controller(self, prompt, images, step, turn) -> tuple[ParsedAnswer | None, dict]:
         self.tally.decisions += 1
         alphabet = self.representation.shown
@@ -458,7 +332,7 @@ class VlmPolicy:
             record.update(valid=False, problem=e.problem)
             self.call_log(record)
             repair = repair_prompt(prompt, e.problem, e.text,
-                                         self.representation.translate(self.contract(turn)))
+                                   self.representation.translate(self.contract(turn)))
             result, record = self._call("repair", repair,
                                         images, step, response="json", alphabet=alphabet)
             try:
@@ -477,104 +351,3 @@ class VlmPolicy:
         parsed = parse_answer(text, self.representation.shown)
         return dataclasses.replace(parsed, decision=self.representation.unit_of(parsed.decision),
                                    plan=tuple(self.representation.unit_of(m) for m in parsed.plan))
-
-    def _act(self, obs: Observation, parsed: ParsedAnswer) -> Decision:
-        self.memory.wrist_visible = parsed.wrist_visible
-        # The earlier contract: a stage may complete in the same answer as a move.
-        if (self.plan is not None and self.options.stage_signal == "field"
-                and parsed.stage_complete and parsed.resolve is None
-                and self.plan.current() is not None and not self.plan.finished):
-            done = self.plan.current()
-            self.plan.advance()
-            self._plan_version += 1
-            self.event_log({"step": obs.step, "event": "stage_complete",
-                            "stage": done.id, "index": self.plan.index})
-        action = parse_action(parsed.decision)
-        actions = (action,)
-        chunked = ("action_chunking" in self.plugins and parsed.wrist_visible is False
-                   and len(parsed.plan) > 1 and parsed.plan[0] == parsed.decision)
-        if chunked:
-            moves = [parse_action(m) for m in parsed.plan[:self.options.chunk_size]]
-            if all(m.is_move for m in moves):
-                actions = tuple(moves)
-        step = (AdaptiveStep.step_for(parsed.wrist_visible) if "adaptive_step" in self.plugins
-                else "fine")
-        return Decision(actions, step, parsed.reasoning,
-                        info={"valid": True, "wrist": parsed.wrist_visible,
-                              "chunk": len(actions), "from_prose": parsed.from_prose})
-
-    def _recover(self, obs: Observation) -> Decision:
-        kind = self.memory.recovery
-        for entry in reversed(obs.history):
-            if entry.action.unit is Unit.GRASP:
-                self._empty_grasp_steps.add(entry.step)
-                break
-        self._pending_recovery = kind
-        rolled = self.plan.roll_back_to_grasp() if self.plan else False
-        if rolled:
-            self._plan_version += 1
-        self.event_log({"step": obs.step, "event": "failure_recovery", "failure": kind,
-                        "rolled_back_to": self.plan.index if rolled else None})
-        return Decision((single(Unit.RELEASE),), "fine",
-                        f"failure recovery: {kind.replace('_', ' ')}; reopening",
-                        info={"recovery": kind})
-
-    # -- visual prompt -----------------------------------------------------------------
-    def _mark_is_current(self, view: str, hand) -> bool:
-        mark = self._marks.get(view)
-        if mark is None or mark[1] != self._plan_version:
-            return False
-        if view == self.options.reference_view:
-            return True   # a fixed camera: the mark holds for the stage
-        return bool(np.linalg.norm(hand - mark[2]) <= MARK_MOVED)
-
-    def _mark_affordance(self, obs: Observation, images: dict) -> dict:
-        """Mark the stage's affordance in every view it is found in: located
-        once per stage (the wrist view again once the hand has moved, while the
-        model last said the TARGET is in it), confirmed by the verifier, a
-        rejected view located once more."""
-        plugin = self.plugins["visual_prompt"]
-        stage = self.plan.current() if self.plan else None
-        if stage is None:
-            return images
-        hand = obs.proprio.ee_pose.translation()
-        cameras = [v for v in images if not v.endswith(BEFORE_SUFFIX)]
-        stale = [v for v in cameras if not self._mark_is_current(v, hand)
-                 and (v == self.options.reference_view or self.memory.wrist_visible is not False)]
-        for attempt in range(2):
-            found = {}
-            for view in stale:
-                prompt = plugin.locator_prompt(obs.task, stage.target, stage.affordance, view)
-                answer, _ = self._json_call("visual_prompt", prompt, {view: images[view]}, obs.step)
-                try:
-                    point = plugin.parse_point(answer or {})
-                except ValueError as e:
-                    self.event_log({"step": obs.step, "event": "visual_prompt_invalid",
-                                    "view": view, "problem": str(e)})
-                    point = None
-                self._marks[view] = (point, self._plan_version, hand.copy())
-                if point is not None:
-                    found[view] = point
-            if not found:
-                break
-            marked = {v: plugin.draw(images[v], p) for v, p in found.items()}
-            prompt = plugin.verifier_prompt(obs.task, stage.target, stage.affordance, list(found))
-            answer, _ = self._json_call("visual_verify", prompt, marked, obs.step)
-            verdicts = plugin.parse_verdicts(answer, list(found))
-            self.event_log({"step": obs.step, "event": "visual_prompt_verified",
-                            "stage": stage.id, "attempt": attempt, "verdicts": verdicts,
-                            "points": {v: list(p) for v, p in found.items()}})
-            stale = [v for v, ok in verdicts.items() if not ok]
-            for view in stale:   # a rejected ring is not shown
-                self._marks[view] = (None, self._plan_version, hand.copy())
-            if not stale:
-                break
-        marked = dict(images)
-        views = []
-        for view in cameras:
-            mark = self._marks.get(view)
-            if mark is not None and mark[0] is not None and self._mark_is_current(view, hand):
-                marked[view] = plugin.draw(images[view], mark[0])
-                views.append(view)
-        self.memory.marked_views = tuple(views)
-        return marked

@@ -17,13 +17,13 @@ import dataclasses
 import time
 
 from showharness_drake.agent.policies.queued import QueuedJointPolicy, QueuedPolicy
-from showharness_drake.agent.policy import AwaitingInput, Decision, Observation
+from showharness_drake.agent.policy import AwaitingInput, Decision, Observation, Policy
 
 HUMAN = "human"
 DRIVING, PAUSED, TAKEN_OVER = "policy", "paused", "human"
 
 
-class TakeoverPolicy:
+class TakeoverPolicy(Policy):
     def __init__(self, inner=None):
         self.inner = inner
         self.human = QueuedPolicy(HUMAN)
@@ -46,7 +46,7 @@ class TakeoverPolicy:
 
     def attach_logs(self, log_call, log_event) -> None:
         self._log_event = log_event
-        if hasattr(self.inner, "attach_logs"):
+        if self.inner is not None:
             self.inner.attach_logs(log_call, log_event)
 
     def decide(self, observation: Observation) -> Decision:
@@ -80,11 +80,11 @@ class TakeoverPolicy:
         return self._chunk.popleft()
 
     def stats(self):
-        return self.inner.stats() if hasattr(self.inner, "stats") else None
+        return self.inner.stats() if self.inner is not None else None
 
     @property
     def shortest_steps(self):
-        return getattr(self.inner, "shortest_steps", None)
+        return self.inner.shortest_steps if self.inner is not None else None
 
     # -- the person ----------------------------------------------------------------------
     def submit(self, decision: Decision) -> None:

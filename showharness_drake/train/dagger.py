@@ -22,10 +22,10 @@ import cv2
 import numpy as np
 
 from showharness_drake.agent.minimal_prompt import minimal_messages, recent_moves
-from showharness_drake.agent.policy import Decision, Observation
+from showharness_drake.agent.policy import Decision, Observation, Policy
 
 
-class RelabellingPolicy:
+class RelabellingPolicy(Policy):
     name = "ft+oracle"
     privileged = True            # the oracle plans from simulator ground truth
 

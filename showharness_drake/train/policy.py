@@ -17,7 +17,7 @@ import numpy as np
 
 from showharness_drake.actions import parse_action
 from showharness_drake.agent.minimal_prompt import minimal_messages, recent_moves
-from showharness_drake.agent.policy import Decision, Observation, PolicyError, pixel_sha256
+from showharness_drake.agent.policy import Decision, Observation, Policy, PolicyError, pixel_sha256
 
 FT_CONFIG = "ft_config.json"
 # exact scoring of every unit, the most probable taken | greedy within the units'
@@ -59,7 +59,7 @@ def _load(path: str, device: str):
     return model.eval(), load_processor(folder, config["image_size"])
 
 
-class FtPolicy:
+class FtPolicy(Policy):
     name = "ft"
     privileged = False
 

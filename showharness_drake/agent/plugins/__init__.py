@@ -1,5 +1,6 @@
 """The nine harness plugins of the paper's Table 1, one module and one prompt
-text file each, all toggled by name."""
+text file each, all toggled by name. A new plugin is its module and text
+file plus one entry in PLUGIN_CLASSES (the hooks it may override: base.py)."""
 
 from showharness_drake.agent.plugins.action_chunking import ActionChunking
 from showharness_drake.agent.plugins.action_history import ActionHistory
@@ -18,6 +19,16 @@ PLUGIN_CLASSES = {cls.name: cls for cls in (
 PLUGIN_NAMES = tuple(PLUGIN_CLASSES)
 # The paper's default: everything on except Situated Planning and Visual Prompt.
 DEFAULT_ENABLED = frozenset(PLUGIN_NAMES) - {"situated_planning", "visual_prompt"}
+
+
+def build_plugins(options) -> dict:
+    """The enabled plugins in the registry's order, each built from `options`
+    (a VlmOptions); a ValueError names any plugin that does not exist."""
+    unknown = set(options.plugins) - set(PLUGIN_CLASSES)
+    if unknown:
+        raise ValueError(f"unknown plugins {sorted(unknown)}")
+    return {name: cls.from_options(options) for name, cls in PLUGIN_CLASSES.items()
+            if name in options.plugins}
 
 
 class UnknownPluginError(ValueError):

@@ -12,6 +12,10 @@ class ActionHistory(Plugin):
     def __init__(self, length: int = DEFAULT_LENGTH):
         self.length = length
 
+    @classmethod
+    def from_options(cls, options):
+        return cls(options.history_length)
+
     def slots(self, turn: Turn) -> dict[str, str]:
         recent = list(reversed(turn.memory.recent[-self.length:])) if self.length > 0 else []
         return {"history": self.text("recent", moves=", ".join(recent) if recent else "none"),

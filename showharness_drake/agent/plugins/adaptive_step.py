@@ -1,12 +1,16 @@
 """Adaptive Step: the fine step once the target is in the wrist view, the
 coarse step while it is not (the model's WRIST answer decides)."""
 
-from showharness_drake.agent.plugins.base import Plugin, Turn
+from showharness_drake.agent.plugins.base import Plugin, Reply, Turn
 
 
 class AdaptiveStep(Plugin):
     name = "adaptive_step"
     needs_wrist_check = True
+    varies_step = True
+
+    def after_answer(self, agent, turn: Turn, reply: Reply) -> None:
+        reply.step = self.step_for(reply.parsed.wrist_visible)
 
     def slots(self, turn: Turn) -> dict[str, str]:
         spec = turn.embodiment

@@ -3,11 +3,14 @@
 empty: closed on nothing -> reopen, roll the plan back to the grasp stage;
 lost: the held object slipped out -> the same; unverified: GRASP did not
 close the fingers; unsettled: the closed width is still changing. The note
-for the situation goes into the next controller prompt.
+for the situation goes into the next controller prompt (after a reopen, the
+first prompt after it), and the empty GRASP shows as `GRASP(empty)` among
+the recent moves.
 """
 
-from showharness_drake.actions import Unit
+from showharness_drake.actions import Unit, single
 from showharness_drake.agent.plugins.base import Plugin, Turn
+from showharness_drake.agent.policy import Decision
 
 EMPTY_WIDTH = 0.004       # m: fingers this close hold nothing
 OPEN_FRACTION = 0.9       # closed fingers still this open: the grasp did not happen
@@ -22,6 +25,34 @@ FAILURES_THAT_REOPEN = (EMPTY, LOST)
 
 class FailureRecovery(Plugin):
     name = "failure_recovery"
+
+    def __init__(self):
+        self.pending: str | None = None   # a reopening failure, told in the next prompt
+
+    def observe(self, agent, turn: Turn) -> Decision | None:
+        found = self.assess(turn)
+        if found in FAILURES_THAT_REOPEN:
+            turn.memory.recovery = found
+            return self._reopen(agent, turn, found)
+        turn.memory.recovery = found or self.pending
+        self.pending = None
+        return None
+
+    def _reopen(self, agent, turn: Turn, kind: str) -> Decision:
+        obs = turn.observation
+        for entry in reversed(obs.history):
+            if entry.action.unit is Unit.GRASP:
+                turn.memory.empty_grasps.add(entry.step)
+                break
+        self.pending = kind
+        rolled = agent.plan.roll_back_to_grasp() if agent.plan else False
+        if rolled:
+            agent.stage_changed()
+        agent.event_log({"step": obs.step, "event": "failure_recovery", "failure": kind,
+                         "rolled_back_to": agent.plan.index if rolled else None})
+        return Decision((single(Unit.RELEASE),), "fine",
+                        f"failure recovery: {kind.replace('_', ' ')}; reopening",
+                        info={"recovery": kind})
 
     def assess(self, turn: Turn) -> str | None:
         """The failure this observation shows, if any (updates memory)."""

@@ -19,7 +19,7 @@ class Proprioception(Plugin):
         height_cm = 100 * (obs.proprio.ee_pose.translation()[2] - turn.memory.table_height)
         fine, coarse = 100 * spec.fine_step, 100 * spec.coarse_step
         steps = (self.text("step_sizes_coarse", fine_cm=f"{fine:.0f}", coarse_cm=f"{coarse:.0f}")
-                 if "adaptive_step" in turn.enabled else self.text("step_sizes_fine", fine_cm=f"{fine:.0f}"))
+                 if turn.coarse_steps else self.text("step_sizes_fine", fine_cm=f"{fine:.0f}"))
         width_cm = f"{100 * obs.proprio.gripper_width:.1f}"
         gripper = self.text("gripper_closed" if obs.proprio.gripper_closed else "gripper_open",
                             width_cm=width_cm)

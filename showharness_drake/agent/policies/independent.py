@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import dataclasses
 
-from showharness_drake.agent.policy import Decision, Observation, Policy
+from showharness_drake.agent.policy import Decision, JointPolicy, Observation, Policy
 
 
-class IndependentArms:
+class IndependentArms(JointPolicy):
     def __init__(self, policies: dict[str, Policy], views: dict[str, list[str]] | None = None):
         if not policies:
             raise ValueError("give at least one arm's policy")
@@ -30,9 +30,8 @@ class IndependentArms:
 
     def attach_logs(self, log_call, log_event) -> None:
         for arm, policy in self._policies.items():
-            if hasattr(policy, "attach_logs"):
-                policy.attach_logs(lambda record, arm=arm: log_call({"arm": arm, **record}),
-                                   lambda record, arm=arm: log_event({"arm": arm, **record}))
+            policy.attach_logs(lambda record, arm=arm: log_call({"arm": arm, **record}),
+                               lambda record, arm=arm: log_event({"arm": arm, **record}))
 
     def decide_joint(self, observations: dict[str, Observation]) -> dict[str, Decision]:
         decisions = {}
@@ -48,11 +47,10 @@ class IndependentArms:
     def infrastructure_failure(self):
         """The first arm's model-server failure, if one ended the episode."""
         for policy in self._policies.values():
-            failure = getattr(policy, "infrastructure_failure", None)
-            if failure is not None:
-                return failure
+            if policy.infrastructure_failure is not None:
+                return policy.infrastructure_failure
         return None
 
     def stats(self) -> dict | None:
-        per_arm = {arm: p.stats() for arm, p in self._policies.items() if hasattr(p, "stats")}
+        per_arm = {arm: stats for arm, p in self._policies.items() if (stats := p.stats()) is not None}
         return per_arm or None

@@ -12,10 +12,10 @@ import numpy as np
 
 from showharness_drake.actions import MOVE_DIRECTIONS, Action, Unit, single
 from showharness_drake.agent.policies.oracle import OraclePolicy
-from showharness_drake.agent.policy import Decision, Observation
+from showharness_drake.agent.policy import Decision, JointPolicy, Observation
 
 
-class JointOracle:
+class JointOracle(JointPolicy):
     name = "oracle"
     privileged = True
 

@@ -38,7 +38,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from showharness_drake.actions import MOVE_DIRECTIONS, Action, Unit, single
 from showharness_drake.agent.policies.lattice import (
     NoPath, detour_move, guarded_leg_steps, next_move, vertical_steps)
-from showharness_drake.agent.policy import Decision, Observation
+from showharness_drake.agent.policy import Decision, Observation, Policy
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.tasks.spec import GoalPlan, PickPlaceGoal
 
@@ -68,7 +68,7 @@ def _unit_for(displacement) -> Action:
     return Action(tuple(units))
 
 
-class OraclePolicy:
+class OraclePolicy(Policy):
     name = "oracle"
     privileged = True
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import collections
 
-from showharness_drake.agent.policy import AwaitingInput, Decision, Observation
+from showharness_drake.agent.policy import AwaitingInput, Decision, JointPolicy, Observation, Policy
 
 
-class QueuedPolicy:
+class QueuedPolicy(Policy):
     privileged = False
 
     def __init__(self, name: str = "human"):
@@ -38,7 +38,7 @@ class QueuedPolicy:
         return self._pending.popleft()
 
 
-class QueuedJointPolicy:
+class QueuedJointPolicy(JointPolicy):
     """The same for a rig of several arms: `submit({arm: Decision})` queues one
     joint decision; `decide_joint` hands it out for the arms still acting
     (an arm left out holds still) and raises AwaitingInput with none queued."""

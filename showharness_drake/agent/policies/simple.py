@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 
 from showharness_drake.actions import Action, Unit, parse_action, single
-from showharness_drake.agent.policy import Decision, Observation
+from showharness_drake.agent.policy import Decision, Observation, Policy
 from showharness_drake.embodiment import parse_step
 
 
-class ScriptedPolicy:
+class ScriptedPolicy(Policy):
     """Plays `tokens` in order (each 'TOKEN' or 'TOKEN@coarse' / 'TOKEN@0.01'),
     then DONE."""
 
@@ -42,7 +42,7 @@ RANDOM_UNITS = (Unit.MV_FWD, Unit.MV_BACK, Unit.MV_LEFT, Unit.MV_RIGHT, Unit.MV_
                 Unit.MV_DOWN, Unit.ROTATE_CW, Unit.ROTATE_CCW, Unit.GRASP, Unit.RELEASE)
 
 
-class RandomPolicy:
+class RandomPolicy(Policy):
     """Uniform over the motion and gripper units (never DONE), random step size."""
 
     name = "random"
