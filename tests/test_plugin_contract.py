@@ -9,7 +9,6 @@ import shutil
 import types
 from pathlib import Path
 
-import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 
