@@ -18,12 +18,12 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from showharness_drake.agent.decision import (
-    END_POLICY_ERROR, ArmBinding, DecisionSystem, EpisodeListener, EpisodeOutcome)
+from showharness_drake.agent.decision import ArmBinding, DecisionSystem
 from showharness_drake.agent.policy import Policy
-from showharness_drake.data.durable import RecordingError
 from showharness_drake.data.recorder import EpisodeRecorder
+from showharness_drake.durable import RecordingError
 from showharness_drake.interpreter import SemanticInterpreter
+from showharness_drake.records import END_POLICY_ERROR, EpisodeListener, EpisodeOutcome
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
 from showharness_drake.station.safety_projection import arm_reach_check

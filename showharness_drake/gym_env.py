@@ -34,7 +34,7 @@ except ImportError as e:
                       "'showharness-drake[gym]'") from e
 
 from showharness_drake.actions import MOVE_DIRECTIONS, ROTATION_UNITS, Unit, parse_action, single
-from showharness_drake.agent.decision import END_DONE, END_SUCCESS
+from showharness_drake.records import END_DONE, END_SUCCESS
 from showharness_drake.agent.policies.queued import QueuedJointPolicy, QueuedPolicy
 from showharness_drake.agent.policy import Decision
 from showharness_drake.embodiment import EmbodimentSpec

@@ -38,12 +38,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from showharness_drake import interrupts
-from showharness_drake.agent.decision import (
-    END_DONE, END_POLICY_ERROR, ArmBinding, DecisionSystem, EpisodeListener, StepRecord, pose_vector)
+from showharness_drake.agent.decision import ArmBinding, DecisionSystem, pose_vector
 from showharness_drake.agent.policy import Policy
 from showharness_drake.data.recorder import EpisodeRecorder
 from showharness_drake.episode import END_INFRASTRUCTURE, EpisodeResult, ProgressOnly, wire_arm
 from showharness_drake.interpreter import SemanticInterpreter
+from showharness_drake.records import END_DONE, END_POLICY_ERROR, EpisodeListener, StepRecord
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
 from showharness_drake.station.factory import make_station

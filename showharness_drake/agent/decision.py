@@ -13,7 +13,8 @@ before the units execute, so each recorded frame pairs with the units chosen
 from it. In simulation the policy's thinking costs no simulated time: the
 arms hold their setpoints while it thinks.
 
-Episode bookkeeping lives in the Context (abstract state); file output is a
+Episode bookkeeping lives in the Context (abstract state); the step records,
+outcomes and listener hooks are records.py's types; file output is a
 listener's business (data/recorder.py), called from here.
 """
 
@@ -33,65 +34,14 @@ from showharness_drake.actions import Action, Unit, single
 from showharness_drake.agent.policy import (
     AwaitingInput, Decision, HistoryEntry, Observation, Policy, Proprioception, is_joint_policy)
 from showharness_drake.embodiment import EmbodimentSpec
-from showharness_drake.interpreter import ActionCommand, StepResult
+from showharness_drake.interpreter import ActionCommand
+from showharness_drake.records import (
+    END_DONE, END_POLICY_ERROR, END_STEP_CAP, END_SUCCESS, EpisodeListener, EpisodeOutcome,
+    StepRecord)
 from showharness_drake.scenario import DecisionConfig
 from showharness_drake.station import ports
 
-END_DONE = "done"
-END_SUCCESS = "success"
-END_STEP_CAP = "step_cap"
-END_POLICY_ERROR = "policy_error"
 PAUSED = "awaiting input"
-
-
-@dataclasses.dataclass(frozen=True)
-class StepRecord:
-    """One executed unit, as it goes into steps.jsonl."""
-
-    step: int
-    token: str
-    kind: str
-    step_size: float
-    source: str                     # "policy" or "chunk" (queued open-loop unit)
-    time: float                     # sim time the unit was issued
-    ee_pose: tuple                  # measured [x y z roll pitch yaw] at decision
-    gripper_width: float            # measured at decision
-    decision_wall_time: float       # s the policy took (0 for a queued unit)
-    reasoning: str = ""
-    info: dict = dataclasses.field(default_factory=dict)
-    arm: str = ""                   # which arm executed it
-    joint_positions: tuple = ()     # measured arm joint positions at decision (rad)
-    # Filled when the unit has settled:
-    result: StepResult | None = None
-    settle_time: float | None = None
-    timed_out: bool = False
-    ee_pose_after: tuple | None = None
-    gripper_width_after: float | None = None
-    # The interpreter's setpoint once it grounded the unit [x y z roll pitch
-    # yaw]: the low-level target a continuous-action learner trains on.
-    ee_target: tuple | None = None
-    # Multi-arm rigs: arm-arm collisions that began during the unit (filled by
-    # the episode, which has the privileged contact monitor).
-    collisions: int | None = None
-
-    def to_dict(self) -> dict:
-        row = dataclasses.asdict(self)
-        row["result"] = self.result.to_dict() if self.result else None
-        if self.result:
-            row["status"] = self.result.status
-            row["blocked"] = self.result.blocked
-            row["clipped"] = self.result.clipped
-            row["reason"] = self.result.reason
-        return row
-
-
-@dataclasses.dataclass(frozen=True)
-class EpisodeOutcome:
-    reason: str          # END_*
-    success: bool
-    steps: int
-    time: float
-    detail: str = ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,14 +76,6 @@ class ArmBinding:
     name: str
     embodiment: EmbodimentSpec
     num_joints: int
-
-
-class EpisodeListener:
-    """Hooks for recording; the default does nothing."""
-
-    def on_decision(self, record: StepRecord, frames: dict[str, np.ndarray]) -> None: ...
-    def on_step_end(self, record: StepRecord) -> None: ...
-    def on_episode_end(self, outcome: EpisodeOutcome, frames: dict[str, np.ndarray]) -> None: ...
 
 
 def pose_vector(X: RigidTransform) -> tuple:

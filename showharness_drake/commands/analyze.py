@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from showharness_drake.config_errors import ConfigError
-from showharness_drake.data.durable import FolderError, check_writable_folder
+from showharness_drake.durable import FolderError, check_writable_folder
 from showharness_drake.paths import DEFAULT_SCENARIO_NAME
 
 

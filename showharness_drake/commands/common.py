@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from showharness_drake.data.durable import check_writable_folder
+from showharness_drake.durable import check_writable_folder
 from showharness_drake.paths import DEFAULT_SCENARIO_NAME
 
 

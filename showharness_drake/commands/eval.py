@@ -10,7 +10,7 @@ from showharness_drake import interrupts
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
                                                add_vlm_options, check_common_options,
                                                engine_flags, engine_from_args, say)
-from showharness_drake.data.durable import RecordingError, check_writable_folder
+from showharness_drake.durable import RecordingError, check_writable_folder
 
 
 def add_parser(sub) -> None:

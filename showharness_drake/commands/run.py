@@ -12,7 +12,7 @@ from showharness_drake.commands.common import (
     add_ft_options, add_vlm_options, check_plugins_option, confirm_first_motion, ft_options,
     policy_names, progress_printer, say)
 from showharness_drake.config_errors import ConfigError
-from showharness_drake.data.durable import RecordingError, check_writable_folder
+from showharness_drake.durable import RecordingError, check_writable_folder
 
 
 def add_parser(sub) -> None:

@@ -13,7 +13,7 @@ from showharness_drake.commands.common import (add_ft_options, add_scenario_opti
                                                check_plugins_option, ft_options, policy_names,
                                                progress_printer, say)
 from showharness_drake.config_errors import ConfigError
-from showharness_drake.data.durable import FolderError, RecordingError, check_writable_folder
+from showharness_drake.durable import FolderError, RecordingError, check_writable_folder
 
 
 def add_parser(sub) -> None:

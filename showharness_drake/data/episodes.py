@@ -8,6 +8,8 @@ files themselves:
     episode.metadata["task"], episode.instruction, episode.views
     for step in episode.steps:               # one dict per executed unit (steps.jsonl rows)
         image = episode.frame(step, "wrist")  # RGB uint8, the view before the unit
+    episode.records                           # the same rows typed (records.RecordedStep)
+    read_metadata("runs/seed3")              # metadata.json alone, checked the same way
     episode.complete                          # False for a run that crashed or was interrupted
 
 A folder that is not an episode raises NotAnEpisodeError naming it; a
@@ -31,6 +33,7 @@ import cv2
 import numpy as np
 
 from showharness_drake.data.episode_files import EpisodeError, check_metadata, check_row, inside
+from showharness_drake.records import RecordedStep
 
 
 class NotAnEpisodeError(EpisodeError):
@@ -73,6 +76,11 @@ class Episode:
             return mark["success"]
         result = self.metadata.get("result") or {}
         return result.get("success")
+
+    @cached_property
+    def records(self) -> list[RecordedStep]:
+        """`steps` as typed rows, in the same order."""
+        return [RecordedStep.from_row(row) for row in self.steps]
 
     @property
     def tokens(self) -> list[str]:
@@ -152,12 +160,7 @@ def read_episode(path: str | Path) -> Episode:
         raise NotAnEpisodeError(
             f"{path} is not an episode folder (it needs metadata.json and steps.jsonl, "
             "as `showharness sim` writes them)")
-    where = f"{path}/metadata.json"
-    try:
-        metadata = json.loads(_read(path, "metadata.json"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise EpisodeError(f"{where} is not valid JSON: {e}") from None
-    check_metadata(metadata, where)
+    metadata = read_metadata(path)
     steps, numbers, truncated = [], [], False
     lines = _read(path, "steps.jsonl").split(b"\n")
     for number, line in enumerate(lines, 1):
@@ -175,6 +178,18 @@ def read_episode(path: str | Path) -> Episode:
         steps.append(check_row(row, where))
         numbers.append(number)
     return Episode(path, metadata, steps, truncated, numbers)
+
+
+def read_metadata(path: str | Path) -> dict:
+    """An episode folder's metadata.json, checked as `read_episode` checks it
+    (for a folder whose steps need not be read, or are still being written)."""
+    path = Path(path)
+    where = f"{path}/metadata.json"
+    try:
+        metadata = json.loads(_read(path, "metadata.json"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise EpisodeError(f"{where} is not valid JSON: {e}") from None
+    return check_metadata(metadata, where)
 
 
 def _read(folder: Path, name: str) -> bytes:

@@ -13,7 +13,7 @@ nothing already executed; `close()` (also called on interruption) finalizes
 the video and marks the result in metadata.json. Creating steps.jsonl
 exclusively is the run's claim on the folder: a second run on the same folder
 fails at once (EpisodeFolderTaken) and writes nothing there. Every write goes
-through data/durable.py: a failure (a full disk, say) raises RecordingError
+through durable.py: a failure (a full disk, say) raises RecordingError
 and leaves each file ending at a whole row.
 """
 
@@ -28,10 +28,10 @@ import cv2
 import numpy as np
 
 from showharness_drake import interrupts
-from showharness_drake.agent.decision import EpisodeListener, EpisodeOutcome, StepRecord
+from showharness_drake.data.episodes import read_metadata
 from showharness_drake.agent.policy import pixel_sha256
-from showharness_drake.data.durable import (DurableLog, RecordingError, write_bytes,
-                                            write_json_atomic)
+from showharness_drake.durable import DurableLog, RecordingError, write_bytes, write_json_atomic
+from showharness_drake.records import EpisodeListener, EpisodeOutcome, StepRecord
 
 VIDEO_NAME = "video.mp4"
 
@@ -199,6 +199,15 @@ class EpisodeRecorder(EpisodeListener):
                 failures.insert(0, e)
         if failures:
             raise failures[0]
+
+
+def update_metadata(out_dir: Path | str, **fields) -> dict:
+    """Set `fields` in a closed episode's metadata.json (read back through the
+    reader, replaced in one rename); returns the new metadata."""
+    path = Path(out_dir) / "metadata.json"
+    metadata = dict(read_metadata(out_dir), **fields)
+    write_json_atomic(path, metadata)
+    return metadata
 
 
 def _playable(path: Path) -> bool:

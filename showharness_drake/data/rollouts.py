@@ -16,7 +16,7 @@ import shutil
 from pathlib import Path
 
 from showharness_drake.actions import ActionParseError, parse_action
-from showharness_drake.agent.decision import StepRecord
+from showharness_drake.records import StepRecord
 from showharness_drake.data.episode_files import EpisodeError, inside
 from showharness_drake.data.episodes import Episode, read_rgb
 from showharness_drake.data.export import ExportError, atomic_output, require_views

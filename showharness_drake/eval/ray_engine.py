@@ -58,7 +58,7 @@ import uuid
 from pathlib import Path
 
 from showharness_drake import interrupts
-from showharness_drake.data.durable import RecordingError, write_json_atomic
+from showharness_drake.durable import RecordingError, write_json_atomic
 from showharness_drake.eval import ray_keeper
 from showharness_drake.eval.engines import Engine
 

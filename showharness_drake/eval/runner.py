@@ -31,7 +31,7 @@ import traceback
 import zlib
 from pathlib import Path
 
-from showharness_drake.data.durable import DurableLog, RecordingError, write_json_atomic
+from showharness_drake.durable import DurableLog, RecordingError, write_json_atomic
 from showharness_drake.eval.lifeline import exit_with_parent
 from showharness_drake.eval.suites import Cell, check_condition
 from showharness_drake.tasks.variations import SAME_SCENE_CONDITIONS, with_interface

@@ -27,7 +27,6 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import dataclasses
-import json
 import queue
 import shutil
 import threading
@@ -39,7 +38,7 @@ import cv2
 from showharness_drake import interrupts
 from showharness_drake.actions import parse_action
 from showharness_drake.agent.policy import Decision
-from showharness_drake.data.recorder import write_json_atomic
+from showharness_drake.data.recorder import update_metadata
 from showharness_drake.gumi.keys import Unit
 from showharness_drake.gumi.takeover import DRIVING, JointTakeoverPolicy, TakeoverPolicy
 
@@ -400,11 +399,9 @@ class GumiController:
         self._mark, self._pending_mark = self._pending_mark, None
         if self._mark["success"] is None:
             return
-        path = Path(self._session.out_dir) / "metadata.json"
-        metadata = json.loads(path.read_text())
-        metadata["mark"] = {"success": self._mark["success"], "by": "human",
-                            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-        write_json_atomic(path, metadata)
+        update_metadata(self._session.out_dir, mark={
+            "success": self._mark["success"], "by": "human",
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
 
     def _close(self, error: BaseException | None = None) -> None:
         """Close the open episode: unfinished, as interrupted, or as failed with `error`."""

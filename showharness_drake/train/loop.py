@@ -29,7 +29,7 @@ from tqdm import tqdm
 from transformers import get_cosine_schedule_with_warmup
 
 from pydrake.common.yaml import yaml_dump
-from showharness_drake.data.durable import strict_json
+from showharness_drake.durable import strict_json
 from showharness_drake.train.collate import answer_token_stats, collate, encode_sample
 from showharness_drake.train.config import TrainConfig
 from showharness_drake.train.guards import (DivergedError, NonFinite, TrainError, diverged_message,

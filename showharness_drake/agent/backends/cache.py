@@ -19,7 +19,7 @@ import urllib.parse
 from pathlib import Path
 
 from showharness_drake.agent.backends import json_limits
-from showharness_drake.data.durable import strict_json
+from showharness_drake.durable import strict_json
 
 CACHE_MODES = ("readwrite", "replay")
 CACHE_FORMAT = 1
