@@ -58,3 +58,40 @@ def test_find_episodes_walks_a_tree(recorded, tmp_path):
     for name in ("a/1", "b/2"):
         shutil.copytree(recorded, tmp_path / name)
     assert [e.path.relative_to(tmp_path).as_posix() for e in find_episodes(tmp_path)] == ["a/1", "b/2"]
+
+
+def test_typed_rows_carry_what_the_dicts_carry(recorded):
+    from showharness_drake.records import RecordedStep
+    episode = read_episode(recorded)
+    assert len(episode.records) == len(episode.steps)
+    for record, row in zip(episode.records, episode.steps):
+        assert isinstance(record, RecordedStep)
+        assert record.token == row["token"] and record.step == row["step"]
+        assert record.ee_pose == tuple(row["ee_pose"]) and len(record.ee_pose) == 6
+        assert record.frames == row["frames"] and record.status == row["status"]
+        assert record.result == row["result"] and record.arm == row["arm"]
+        assert record.extra == {}     # every field the recorder writes has its place
+    # A sparse row (an import, an older run) keeps the defaults; unknown fields go to extra.
+    sparse = RecordedStep.from_row({"token": "MV_UP", "kind": "move", "ee_pose": [0] * 6,
+                                    "gripper_width": 0.0, "frames": {}, "reasoning": None,
+                                    "note": "x"})
+    assert sparse.reasoning == "" and sparse.step is None and sparse.extra == {"note": "x"}
+
+
+def test_metadata_is_read_and_updated_through_the_reader(recorded, tmp_path):
+    import shutil
+
+    from showharness_drake.data.episode_files import EpisodeError
+    from showharness_drake.data.episodes import read_metadata
+    from showharness_drake.data.recorder import update_metadata
+    copy = tmp_path / "marked"
+    shutil.copytree(recorded, copy)
+    before = read_metadata(copy)
+    assert before == read_episode(copy).metadata and before["status"] == "finished"
+    after = update_metadata(copy, mark={"success": True, "by": "human"})
+    assert read_episode(copy).metadata == after == dict(before, mark={"success": True, "by": "human"})
+    assert list(after)[:len(before)] == list(before)   # the fields keep their order
+    (copy / "metadata.json").write_text("[1, 2]")
+    with pytest.raises(EpisodeError, match="metadata.json: not a JSON object"):
+        update_metadata(copy, mark={"success": False})
+    assert (copy / "metadata.json").read_text() == "[1, 2]"     # nothing written over it
