@@ -2,10 +2,10 @@
 the whole diagram: what the task predicates and plans promise holds in the
 simulated physics too."""
 
-import json
 
 import pytest
 
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.tasks import get_task
@@ -13,7 +13,7 @@ from showharness_drake.tasks.variations import with_interface
 
 
 def tokens_of(folder):
-    return [json.loads(line)["token"] for line in (folder / "steps.jsonl").read_text().splitlines()]
+    return read_episode(folder).tokens
 
 
 def play(scenario, task_name, seed, out, condition="default"):
@@ -35,7 +35,7 @@ def test_diagonals_shorten_the_same_episode(scenario, tmp_path):
 def test_peg_goes_into_the_hole_with_a_one_centimetre_step(scenario, tmp_path):
     result = play(scenario, "peg_insertion", 0, tmp_path / "peg")
     assert result.success, result.detail
-    moves = [json.loads(line) for line in (tmp_path / "peg" / "steps.jsonl").read_text().splitlines()]
+    moves = read_episode(tmp_path / "peg").steps
     assert {round(r["step_size"], 3) for r in moves if r["token"].startswith("MV_")} <= {0.01, 0.02}
 
 

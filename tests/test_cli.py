@@ -1,10 +1,10 @@
-import json
 import subprocess
 import sys
 
 import pytest
 
 from showharness_drake.cli import main
+from showharness_drake.data.episodes import read_metadata
 
 
 def test_cli_runs_an_episode_and_prints_a_final_line(tmp_path, capsys):
@@ -14,7 +14,7 @@ def test_cli_runs_an_episode_and_prints_a_final_line(tmp_path, capsys):
     assert code == 1  # the task was not done
     assert "step  1/50  MV_UP" in text
     assert text.strip().splitlines()[-1].startswith("success=False steps=2 ")
-    assert json.loads((out / "metadata.json").read_text())["policy"] == "scripted"
+    assert read_metadata(out)["policy"] == "scripted"
     # A folder that already holds an episode is never overwritten.
     assert main(["sim", "--policy", "random", "--out", str(out)]) == 2
     assert "already holds an episode" in capsys.readouterr().err

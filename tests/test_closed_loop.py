@@ -2,20 +2,20 @@
 -> controllers -> MultibodyPlant -> cameras -> DecisionSystem."""
 
 import dataclasses
-import json
 
 import cv2
 import numpy as np
 import pytest
 
 from showharness_drake.agent.policies import OraclePolicy, ScriptedPolicy
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.scenario import DiffIkJointPd
 from showharness_drake.tasks import get_task
 
 
 def rows_of(folder):
-    return [json.loads(line) for line in (folder / "steps.jsonl").read_text().splitlines()]
+    return read_episode(folder).steps
 
 
 def test_oracle_puts_the_block_on_the_plate_and_leaves_a_complete_folder(scenario, tmp_path):
@@ -41,7 +41,7 @@ def test_oracle_puts_the_block_on_the_plate_and_leaves_a_complete_folder(scenari
     grasp = rows[tokens.index("GRASP")]
     assert grasp["gripper_width"] > 0.07 and grasp["gripper_width_after"] < 0.045
 
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["status"] == "finished" and meta["result"]["success"] is True
     assert meta["seed"] == 3 and meta["task"] == "block_to_plate" and "drake" in meta["versions"]
     assert meta["result"]["renderer"] in ("vtk", "gl")  # the choice: tests/test_station.py
@@ -103,7 +103,7 @@ def test_interrupted_episode_keeps_every_executed_step(scenario, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_episode(scenario, get_task("block_to_plate"), _Interrupting(["MV_UP"] * 5), 0, out)
     assert len(rows_of(out)) == 3
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["status"] == "interrupted" and meta["steps_recorded"] == 3
     assert cv2.VideoCapture(str(out / "video.mp4")).read()[0]
 
@@ -161,6 +161,6 @@ def test_same_seed_same_placement_and_same_oracle_units(scenario, tmp_path):
     runs = []
     for name in ("a", "b"):
         run_episode(scenario, task, OraclePolicy(scenario.embodiment, task.goal), 11, tmp_path / name)
-        meta = json.loads((tmp_path / name / "metadata.json").read_text())
+        meta = read_metadata(tmp_path / name)
         runs.append((meta["placement"], [r["token"] for r in rows_of(tmp_path / name)]))
     assert runs[0] == runs[1]

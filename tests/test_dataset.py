@@ -11,7 +11,7 @@ import pytest
 from showharness_drake.agent.minimal_prompt import minimal_messages, recent_moves
 from showharness_drake.agent.policies import OraclePolicy
 from showharness_drake.cli import main
-from showharness_drake.data.episodes import find_episodes, read_episode
+from showharness_drake.data.episodes import find_episodes, read_episode, read_metadata
 from showharness_drake.data.export import canonical_token, unit_vocabulary
 from showharness_drake.episode import run_episode
 from showharness_drake.paths import DEFAULT_SCENARIO
@@ -37,7 +37,7 @@ def episodes_root(tmp_path_factory):
     shutil.copytree(root / "seed1", torn)
     lines = (torn / "steps.jsonl").read_text().splitlines(keepends=True)
     (torn / "steps.jsonl").write_text("".join(lines[:5]) + lines[5][:40])
-    meta = json.loads((torn / "metadata.json").read_text())
+    meta = read_metadata(torn)
     meta.update(status="interrupted", result={"success": False, "reason": "interrupted"})
     (torn / "metadata.json").write_text(json.dumps(meta))
     return root

@@ -20,6 +20,7 @@ from showharness_drake.agent.backends.json_limits import MAX_DEPTH
 from showharness_drake.agent.backends.profiles import BackendProfile, make_backend
 from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.agent.vlm_settings import VlmSettings
+from showharness_drake.data.episodes import read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.eval import Cell, run_suite
 from showharness_drake.tasks import get_task
@@ -87,7 +88,7 @@ def test_an_episode_against_a_deep_json_server_ends_as_an_outage_with_small_logs
     assert "MalformedAnswerError" in result.detail and "nested deeper" in result.detail
     logs = [p for p in out.iterdir() if p.suffix in (".json", ".jsonl")]
     assert sum(p.stat().st_size for p in logs) < 100_000
-    assert json.loads((out / "metadata.json").read_text())["status"] == "finished"
+    assert read_metadata(out)["status"] == "finished"
 
 
 def test_a_deep_json_server_in_eval_is_an_infrastructure_error_row(tmp_path):

@@ -2,13 +2,13 @@
 per decision, the joint oracle on the two-arm tasks, arm-arm collisions
 counted from contact results."""
 
-import json
 
 import numpy as np
 import pytest
 
 from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.agent.policies.independent import IndependentArms
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import UnknownPolicyError, make_policy
 from showharness_drake.scenario import load_scenario
@@ -21,7 +21,7 @@ def rig():
 
 
 def rows_of(folder):
-    return [json.loads(line) for line in (folder / "steps.jsonl").read_text().splitlines()]
+    return read_episode(folder).steps
 
 
 def test_the_joint_oracle_tidies_the_table_with_both_arms_at_once(rig, tmp_path):
@@ -41,7 +41,7 @@ def test_the_joint_oracle_tidies_the_table_with_both_arms_at_once(rig, tmp_path)
     assert {r["arm"] for r in rows if r["token"] == "GRASP"} == {"left", "right"}
     # Each decision's frames were saved once, for the three cameras.
     assert sorted(p.name for p in (out / "frames").iterdir()) == ["agentview", "left_wrist", "right_wrist"]
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert set(meta["arms"]) == {"left", "right"} and meta["result"]["collisions"] == 0
 
 

@@ -2,7 +2,6 @@
 CLI's placement per seed, sparse reward, termination and truncation."""
 
 import dataclasses
-import json
 import re
 import warnings
 from pathlib import Path
@@ -13,7 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from showharness_drake.cli import main
-from showharness_drake.data.episodes import read_episode
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.gym_env import ShowHarnessEnv, action_table, env_id
@@ -73,7 +72,7 @@ def test_gymnasiums_checker_passes():
 def test_reset_with_a_seed_gives_the_clis_placement_for_that_seed(tmp_path, capsys):
     assert main(["sim", "--policy", "scripted", "--tokens", "DONE", "--seed", "3",
                  "--out", str(tmp_path / "cli")]) == 1
-    placement = json.loads((tmp_path / "cli" / "metadata.json").read_text())["placement"]
+    placement = read_metadata(tmp_path / "cli")["placement"]
     env = gymnasium.make("showharness/BlockToPlate-v0")
     observation, info = env.reset(seed=3)
     assert info["seed"] == 3 and set(info["bodies"]) == set(placement)
@@ -136,7 +135,7 @@ def test_done_terminates_a_blocked_unit_is_reported_and_the_step_cap_truncates(s
     assert [r[3] for r in results] == [False] * 4 + [True]       # truncated at the cap
     assert not any(r[2] for r in results) and results[-1][4]["end"] == "step_cap"
     env.close()
-    metas = [json.loads((p / "metadata.json").read_text()) for p in sorted(tmp_path.iterdir())]
+    metas = [read_metadata(p) for p in sorted(tmp_path.iterdir())]
     # The episode left unplayed says so in its folder.
     assert [m["status"] for m in metas] == ["finished", "interrupted", "finished"]
 

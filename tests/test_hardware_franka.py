@@ -9,7 +9,6 @@ no reflexes: the refusals tested here are this project's own checks.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import signal
 import threading
@@ -29,6 +28,7 @@ from franky_sim_helpers import (  # noqa: E402,F401 (sim: the server fixture)
 
 from showharness_drake import cli  # noqa: E402
 from showharness_drake.commands import run as run_command  # noqa: E402
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode  # noqa: E402
 from showharness_drake.paths import DIAGRAMS_DIR  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
@@ -54,7 +54,7 @@ def _episode(scenario, tokens, out=None, progress=None):
 
 
 def _rows(out):
-    return [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    return read_episode(out).steps
 
 
 def _driver(scenario):
@@ -161,7 +161,7 @@ def test_a_scripted_episode_moves_the_tool_and_the_gripper_and_records_it(scenar
     assert not rows[0]["timed_out"]
     assert rows[1]["gripper_width_after"] < 0.01              # closed (no object)
     assert rows[2]["gripper_width_after"] > 0.07              # open again
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["status"] == "finished" and meta["station"] == "hardware"
     assert meta["drivers"]["franka"]["driver"] == "franky"
     assert meta["drivers"]["franka"]["franky-control"] == "2.0.0"
@@ -253,7 +253,7 @@ def test_killing_the_robot_mid_episode_ends_it_clearly_with_every_step_kept(tmp_
     rows = _rows(out)
     assert rows[0]["token"] == "MV_UP" and not rows[0].get("info", {}).get("cut_short")
     assert rows[-1]["info"]["cut_short"].startswith("driver fault")   # the unit in flight
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["status"] == END_DRIVER_FAULT and meta["steps_recorded"] == len(rows) >= 2
     assert meta["result"]["reason"] == END_DRIVER_FAULT
 
@@ -278,7 +278,7 @@ def test_ctrl_c_or_sigterm_holds_the_arm_closes_the_folder_and_exits_128_plus_si
     # The arm was told to hold, and its loop carried it out (the stop motion
     # finished) before the connection closed.
     assert drivers and drivers[0].holds
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["status"] == "interrupted"
     rows = _rows(out)
     assert rows[0]["token"] == "MV_UP" and meta["steps_recorded"] == len(rows) >= 1

@@ -21,6 +21,7 @@ from franky_sim_helpers import write_frames
 from process_stall import hold_the_gil
 from piper_can_double import ENABLE, JOINT_LIMITS_DEG, PiperCanDouble, flange_pose
 from showharness_drake import cli
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode
 from showharness_drake.paths import DIAGRAMS_DIR, resolve_scenario
 from showharness_drake.policy_registry import make_policy
@@ -394,7 +395,7 @@ def hardware_file(tmp_path):
 
 
 def _rows(out):
-    return [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    return read_episode(out).steps
 
 
 def test_a_scripted_episode_runs_on_the_double_through_the_unchanged_harness(hardware_file, tmp_path):
@@ -412,7 +413,7 @@ def test_a_scripted_episode_runs_on_the_double_through_the_unchanged_harness(har
     assert np.allclose(moved, [-0.02, 0.0, 0.02], atol=0.003)
     assert double.gripper_width < 1e-3                    # GRASP closed the open hand
     assert double.gripper_commands[0][1] == pytest.approx(0.07)   # opened first
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["station"] == "hardware"
     piper = meta["drivers"]["piper"]
     assert piper["driver"] == "piper_can" and piper["piper_firmware"] == "S-V1.6-3"
@@ -448,7 +449,7 @@ def test_feedback_lost_mid_episode_ends_it_clearly_with_every_step_kept(hardware
     rows = _rows(out)
     assert rows[0]["token"] == "MV_UP" and not rows[0].get("info", {}).get("cut_short")
     assert rows[-1]["info"]["cut_short"].startswith("driver fault")
-    assert json.loads((out / "metadata.json").read_text())["steps_recorded"] == len(rows) >= 2
+    assert read_metadata(out)["steps_recorded"] == len(rows) >= 2
 
 
 def test_a_camera_that_stops_delivering_ends_the_episode_clearly_with_every_step_kept(
@@ -469,7 +470,7 @@ def test_a_camera_that_stops_delivering_ends_the_episode_clearly_with_every_step
     assert "camera agentview: no new frame for" in result.detail   # not a frozen frame
     rows = _rows(out)
     assert rows[0]["token"] == "MV_UP" and len(rows) < 9
-    assert json.loads((out / "metadata.json").read_text())["steps_recorded"] == len(rows)
+    assert read_metadata(out)["steps_recorded"] == len(rows)
     assert wait_until(lambda: not double.enabled, 1.0)    # motion stopped, motors off
 
 
@@ -512,7 +513,7 @@ def test_a_scripted_episode_drives_both_arms_of_the_two_arm_rig(tmp_path):
     rows = _rows(out)
     for arm in ("left", "right"):
         assert [r["token"] for r in rows if r["arm"] == arm] == ["MV_UP", "MV_FWD", "GRASP", "DONE"]
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert all(meta["drivers"][arm]["driver"] == "piper_can" for arm in ("left", "right"))
     assert meta["steps_recorded"] == len(rows)
 
@@ -541,7 +542,7 @@ def test_a_fine_tuned_model_drives_the_double_through_showharness_run(tmp_path):
     assert code in (0, 1)          # DONE, or the 4-unit cap
     rows = _rows(out)
     calls = [json.loads(line) for line in (out / "calls.jsonl").read_text().splitlines()]
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["policy"] == "ft" and meta["station"] == "hardware"
     assert meta["result"]["reason"] in ("done", "step_cap")
     assert 1 <= len(rows) == len(calls) <= 4
@@ -595,7 +596,7 @@ def test_gumi_keeps_the_arm_enabled_from_one_episode_to_the_next(tmp_path):
         controller.stop()
         assert wait_until(lambda: not double.enabled, 1.0)    # stopped: devices closed
         double.close()
-    first_folder = json.loads((Path(first["episode"]) / "metadata.json").read_text())
+    first_folder = read_metadata(Path(first["episode"]))
     assert first_folder["status"] == "interrupted" and first_folder["station"] == "hardware"
 
 
@@ -621,5 +622,5 @@ def test_gumi_ends_the_episode_on_a_fault_while_the_person_thinks(tmp_path):
     finally:
         controller.stop()
         double.close()
-    metadata = json.loads((Path(first["episode"]) / "metadata.json").read_text())
+    metadata = read_metadata(Path(first["episode"]))
     assert metadata["status"] == END_DRIVER_FAULT and metadata["steps_recorded"] == 1

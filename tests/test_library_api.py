@@ -51,6 +51,7 @@ def test_the_docs_vlm_example_runs_against_a_loopback_server(tmp_path, monkeypat
     printed = capsys.readouterr().out
     assert "success=False steps=3 reason=done valid_answers=1.0" in printed
     assert f"video: {out / 'video.mp4'}" in printed and (out / "video.mp4").stat().st_size > 0
-    steps = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    from showharness_drake.data.episodes import read_episode
+    steps = read_episode(out).steps
     assert [s["token"] for s in steps] == ["MV_UP", "MV_UP", "DONE"]
     assert all(r.path.endswith("/chat/completions") for r in server.requests)

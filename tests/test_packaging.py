@@ -9,7 +9,6 @@ downloaded again; showharness_drake itself comes from the wheel alone (a
 folder named in a .pth is put on sys.path without running its own .pth
 files, so this environment's editable install stays out)."""
 
-import json
 import os
 import subprocess
 import sys
@@ -21,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from showharness_drake.data.episodes import read_episode
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.paths import DEFAULT_SCENARIO
 
 REPO = Path(__file__).resolve().parents[1]
@@ -127,6 +126,6 @@ def test_the_installed_wheel_runs_an_oracle_episode_from_any_folder(fresh_venv, 
     episode = read_episode(work / "episode")
     assert episode.complete and episode.success and len(episode.steps) > 10
     assert episode.frame(0, "agentview").shape == (256, 256, 3)
-    meta = json.loads((work / "episode" / "metadata.json").read_text())
+    meta = read_metadata(work / "episode")
     assert Path(meta["scenario"]).resolve().is_relative_to(site.resolve())
     assert (work / "episode" / "video.mp4").stat().st_size > 0

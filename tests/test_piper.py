@@ -2,13 +2,13 @@
 targets through IK and the joints' position servos, reach-checked units, the
 oracle playing it unchanged, and no joint ever past its limit."""
 
-import json
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from showharness_drake.agent.policies import ScriptedPolicy
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
@@ -22,7 +22,7 @@ def piper():
 
 
 def rows_of(folder):
-    return [json.loads(line) for line in (folder / "steps.jsonl").read_text().splitlines()]
+    return read_episode(folder).steps
 
 
 def test_each_unit_moves_its_step_along_its_axis(piper, tmp_path):

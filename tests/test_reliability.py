@@ -299,7 +299,7 @@ def test_a_row_that_cannot_be_written_is_cut_back_off(tmp_path):
     path = tmp_path / "log.jsonl"
     code = (
         "import sys\n"
-        "from showharness_drake.data.durable import DurableLog, RecordingError\n"
+        "from showharness_drake.durable import DurableLog, RecordingError\n"
         f"log = DurableLog({str(path)!r})\n"
         "try:\n"
         "    for i in range(100):\n"

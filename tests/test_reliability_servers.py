@@ -26,6 +26,7 @@ from showharness_drake.agent.backends.cache import ResponseCache
 from showharness_drake.agent.backends.profiles import BackendProfile, make_backend
 from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.agent.vlm_settings import VlmSettings
+from showharness_drake.data.episodes import read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.eval import Cell, run_suite, write_report
 from showharness_drake.tasks import get_task
@@ -93,7 +94,7 @@ def test_an_episode_against_a_50_mb_server_ends_as_an_outage_with_small_logs(sce
     logs = [p for p in out.iterdir() if p.suffix in (".json", ".jsonl")]
     assert sum(p.stat().st_size for p in logs) < 100_000
     assert len(ResponseCache(tmp_path / "cache")) == 0
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["status"] == "finished" and meta["result"]["reason"] == "infrastructure_error"
 
 
@@ -154,7 +155,7 @@ def test_an_outage_in_eval_is_an_error_row_that_retry_errors_reruns(tmp_path, ou
         assert row["success"] is False and row["steps"] == 0
         error = "ServerError" if outage == "http_503" else "BackendUnavailableError"
         assert row["detail"].startswith(error)
-        meta = json.loads((out / row["episode"] / "metadata.json").read_text())
+        meta = read_metadata(out / row["episode"])
         assert meta["result"]["reason"] == "infrastructure_error"
         write_report([row], out)
         md = (out / "summary.md").read_text()
@@ -303,7 +304,7 @@ def test_eval_workers_exit_when_their_parent_is_killed(tmp_path, signum):
                 time.sleep(0.2)
             assert not [pid for pid in workers if _alive(pid)]
             # The trial in progress closed its episode as interrupted: a resume reruns it.
-            states = [json.loads(p.read_text())["status"] for p in out.rglob("metadata.json")]
+            states = [read_metadata(p.parent)["status"] for p in out.rglob("metadata.json")]
             assert "interrupted" in states and "running" not in states
             assert not (out / "results.jsonl").read_text().strip()
         finally:

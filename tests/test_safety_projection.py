@@ -10,7 +10,6 @@ received is measured on the arm's collision model."""
 from __future__ import annotations
 
 import itertools
-import json
 import random
 import re
 import time
@@ -22,6 +21,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from test_hardware_piper import Rig, _on_doubles, wait_until
 from showharness_drake import cli
 from showharness_drake.config_errors import ConfigError, load_typed
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.paths import DIAGRAMS_DIR
 from showharness_drake.safety_envelope import SafetyEnvelope, envelope_path
 from showharness_drake.scenario import load_scenario, load_scenario_text
@@ -63,7 +63,7 @@ def _run_on_doubles(name: str, tmp_path, tokens):
         for double in doubles.values():
             double.close()
     assert code == 0
-    rows = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    rows = read_episode(out).steps
     return scenario, doubles, rows
 
 

@@ -1,7 +1,6 @@
 """EpisodeSession: an episode advanced in pieces, fed from outside the diagram
 (the mechanism GUMI and the Gymnasium environment drive the arm through)."""
 
-import json
 
 import numpy as np
 import pytest
@@ -9,6 +8,7 @@ import pytest
 from showharness_drake.actions import parse_action
 from showharness_drake.agent.policies.queued import QueuedPolicy
 from showharness_drake.agent.policy import Decision
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import EpisodeSession, run_episode
 from showharness_drake.tasks import get_task
 
@@ -39,12 +39,12 @@ def test_a_queued_policy_pauses_the_simulation_until_it_is_given_a_unit(scenario
         assert session.advance() is True
         result = session.finish()
     assert result.reason == "done" and result.steps == 2
-    rows = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    rows = read_episode(out).steps
     assert [r["token"] for r in rows] == ["MV_UP", "DONE"]
     assert rows[0]["arm"] == "franka" and len(rows[0]["joint_positions"]) == 7
     # The grounded setpoint: 4 cm above where the unit started.
     assert np.isclose(rows[0]["ee_target"][2] - rows[0]["ee_pose"][2], 0.04, atol=0.002)
-    assert json.loads((out / "metadata.json").read_text())["status"] == "finished"
+    assert read_metadata(out)["status"] == "finished"
 
 
 def test_a_session_left_unfinished_is_closed_as_interrupted(scenario, tmp_path):
@@ -53,7 +53,7 @@ def test_a_session_left_unfinished_is_closed_as_interrupted(scenario, tmp_path):
     with EpisodeSession(scenario, get_task("block_to_plate"), policy, 0, out) as session:
         policy.submit(unit("MV_LEFT"))
         session.advance()
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["status"] == "interrupted" and meta["steps_recorded"] == 1
 
 

@@ -5,7 +5,6 @@ cleanup (the episode folder closed as interrupted with a playable video, the
 eval's workers stopped and its rows kept) and the exit status is the first
 signal's. Each case is a real `showharness` process and real os.kill."""
 
-import json
 import os
 import signal
 import subprocess
@@ -16,6 +15,7 @@ import cv2
 import pytest
 
 from showharness_drake import interrupts
+from showharness_drake.data.episodes import read_metadata
 
 CLI = [sys.executable, "-m", "showharness_drake.cli"]
 LONG_SCRIPT = ["MV_UP", "MV_DOWN"] * 20
@@ -61,7 +61,7 @@ def _rows(path) -> int:
 
 def _assert_closed(folder, statuses=("interrupted",)):
     """The episode folder is whole: its status, one count for its rows, a video with an index."""
-    meta = json.loads((folder / "metadata.json").read_text())
+    meta = read_metadata(folder)
     assert meta["status"] in statuses, meta
     assert meta["steps_recorded"] == _rows(folder / "steps.jsonl"), meta
     assert meta["video"] == "video.mp4", meta

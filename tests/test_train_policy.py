@@ -9,6 +9,7 @@ from ft_helpers import TASK, record_demos, tiny_checkpoint, tiny_config
 import torch  # noqa: E402
 
 from showharness_drake.cli import main
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import FtOptions, make_policy
 from showharness_drake.eval.runner import EvalError, parse_policy
@@ -37,9 +38,9 @@ def test_an_ft_policy_episode_runs_closed_loop_and_leaves_a_full_folder(scenario
     out = tmp_path / "episode"
     result = run_episode(scenario, task, policy, 5, out)
     assert result.steps >= 2, "the trained tiny model ended the episode on its first unit"
-    metadata = json.loads((out / "metadata.json").read_text())
+    metadata = read_metadata(out)
     assert metadata["status"] == "finished" and metadata["policy"] == "ft"
-    rows = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    rows = read_episode(out).steps
     calls = [json.loads(line) for line in (out / "calls.jsonl").read_text().splitlines()]
     assert len(rows) == result.steps and len(calls) == result.steps
     actions = json.loads((trained["run"] / "ft_config.json").read_text())["actions"]
@@ -103,12 +104,12 @@ def test_relabelling_lets_the_ft_policy_drive_and_labels_each_state_with_the_ora
                                make_policy("oracle", scenario, task, 0), labels, "seed000")
     out = tmp_path / "episode"
     result = run_episode(scenario, task, policy, 0, out)
-    rows = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    rows = read_episode(out).steps
     calls = [json.loads(line) for line in (out / "calls.jsonl").read_text().splitlines()]
     dataset = load_dataset([labels])
     assert len(dataset.samples) == policy.relabelled == result.steps == len(rows)
     # From the same start the oracle's first label is its demonstration's first unit.
-    demo = [json.loads(line) for line in (trained["demos"] / "seed0" / "steps.jsonl").open()]
+    demo = read_episode(trained["demos"] / "seed0").steps
     assert dataset.samples[0].answer == demo[0]["token"]
     for sample, row, call in zip(dataset.samples, rows, calls):
         # The learner's translations are executed; every other unit is the oracle's.
@@ -124,7 +125,7 @@ def test_relabelling_lets_the_ft_policy_drive_and_labels_each_state_with_the_ora
                                make_policy("oracle", scenario, task, 0),
                                tmp_path / "all_expert" / "labels.jsonl", "seed000", expert_share=1.0)
     run_episode(scenario, task, expert, 0, tmp_path / "expert_episode")
-    executed = [json.loads(line)["token"] for line in (tmp_path / "expert_episode" / "steps.jsonl").open()]
+    executed = read_episode(tmp_path / "expert_episode").tokens
     assert executed == [r["token"] for r in demo[:len(executed)]]
     with pytest.raises(ValueError, match="expert_share"):
         RelabellingPolicy(expert.learner, expert.expert, labels, "x", expert_share=1.5)

@@ -6,7 +6,7 @@ import json
 import pytest
 
 from showharness_drake.agent.minimal_prompt import minimal_messages
-from showharness_drake.data.episodes import read_episode
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.train.samples import DatasetError, load_dataset, split_by_episode
 from ft_helpers import record_demos
 
@@ -49,7 +49,7 @@ def test_a_failed_episode_is_left_out_and_named_in_the_manifest(demos, tmp_path)
     import shutil
     copy = tmp_path / "copy"
     shutil.copytree(demos, copy)
-    meta = json.loads((copy / "seed2" / "metadata.json").read_text())
+    meta = read_metadata(copy / "seed2")
     meta["result"]["success"] = False
     (copy / "seed2" / "metadata.json").write_text(json.dumps(meta))
     dataset = load_dataset([copy])

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from showharness_drake.agent.policies import ScriptedPolicy
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.tasks import get_task
 from showharness_drake.tasks.variations import (
@@ -17,7 +18,7 @@ def run(scenario, tmp_path, condition):
     out = tmp_path / condition
     run_episode(scenario, get_task("block_to_plate"), ScriptedPolicy(TOKENS), 4, out,
                 condition=condition)
-    rows = [json.loads(l) for l in (out / "steps.jsonl").read_text().splitlines()]
+    rows = read_episode(out).steps
     return rows, out
 
 
@@ -39,7 +40,7 @@ def test_visual_variation_changes_the_image_and_nothing_in_the_physics(scenario,
     frame = cv2.imread(str(out / "frames/agentview/0000.png")).astype(float)
     base = cv2.imread(str(base_out / "frames/agentview/0000.png")).astype(float)
     assert np.abs(frame - base).mean() > 3.0
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     assert meta["condition"] == condition and meta["placement"] == json.loads(
         (base_out / "metadata.json").read_text())["placement"]
 

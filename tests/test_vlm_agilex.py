@@ -22,6 +22,7 @@ from showharness_drake.agent.policies.independent import IndependentArms
 from showharness_drake.agent.policy import HistoryEntry, Observation, Proprioception, pixel_sha256
 from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.agent.vlm_settings import VlmSettings
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
@@ -91,7 +92,7 @@ def test_single_piper_plays_the_answered_units_and_logs_each_call(tmp_path):
         vlm = VlmPolicy(make_backend(profile_for(server)), scenario.embodiment,
                         VlmOptions(reference_view=scenario.reference_view))
         result = run_episode(scenario, get_task("block_to_plate"), vlm, 0, tmp_path / "piper")
-    steps = rows(tmp_path / "piper", "steps.jsonl")
+    steps = read_episode(tmp_path / "piper").steps
     calls = rows(tmp_path / "piper", "calls.jsonl")
     assert [s["token"] for s in steps] == units + ["DONE"]
     assert result.steps == 4 and not script.answers
@@ -125,7 +126,7 @@ def test_joint_form_moves_both_arms_with_one_call_per_decision(dual, tmp_path):
         assert isinstance(policy, JointVlmPolicy)
         result = run_episode(dual, task, policy, 0, tmp_path / "joint")
     out = tmp_path / "joint"
-    steps, calls = rows(out, "steps.jsonl"), rows(out, "calls.jsonl")
+    steps, calls = read_episode(out).steps, rows(out, "calls.jsonl")
     events = rows(out, "events.jsonl") if (out / "events.jsonl").exists() else []
     assert not script.answers and result.reason == "done"
     # One call per decision, carrying the shared view then each wrist view, in that order.
@@ -234,7 +235,7 @@ def test_independent_agents_each_see_only_their_own_views(dual, tmp_path, name, 
         assert isinstance(policy, IndependentArms)
         result = run_episode(dual, task, policy, 0, tmp_path / name)
     out = tmp_path / name
-    steps, calls = rows(out, "steps.jsonl"), rows(out, "calls.jsonl")
+    steps, calls = read_episode(out).steps, rows(out, "calls.jsonl")
     assert result.reason == "done" and not any(scripts.values())
     # Each agent's calls carry the shared view and its own wrist view, nothing else.
     assert {tuple(v) for v in seen} == {("agentview", "left_wrist"), ("agentview", "right_wrist")}

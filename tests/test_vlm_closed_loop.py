@@ -22,6 +22,7 @@ from showharness_drake.agent.policies import OraclePolicy
 from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.episode import run_episode
 from showharness_drake.agent.plugins import DEFAULT_ENABLED
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.tasks import get_task
 from showharness_drake.tasks.capability import CUPS
 
@@ -176,7 +177,7 @@ def test_openai_wire_episode_succeeds_and_logs_every_call(scenario, tmp_path):
     assert result.success, result
     assert result.policy_stats["valid_answer_rate"] == 1.0
     calls = rows(out, "calls.jsonl")
-    steps = rows(out, "steps.jsonl")
+    steps = read_episode(out).steps
     events = rows(out, "events.jsonl")
     completed = [e for e in events if e["event"] == "stage_complete"]
     # The planner, one call per unit, and one more for each stage a DONE completed.
@@ -195,7 +196,7 @@ def test_openai_wire_episode_succeeds_and_logs_every_call(scenario, tmp_path):
     assert events[0]["event"] == "plan"
     # The adaptive step followed the model's WRIST answer.
     assert {s["step_size"] for s in steps if s["kind"] == "move"} == {0.02, 0.04}
-    meta = json.loads((out / "metadata.json").read_text())
+    meta = read_metadata(out)
     stats = meta["result"]["policy_stats"]
     assert stats["model_calls"] == stats["usage"]["calls"] == len(calls)
     assert stats["usage"]["cost_usd"] == pytest.approx(sum(c["cost_usd"] for c in calls))
@@ -219,8 +220,8 @@ def test_cached_episode_replays_with_zero_network_calls(scenario, tmp_path):
                     scenario.embodiment, VlmOptions(rotation=True))
     replay = run_episode(scenario, task, vlm, 1, tmp_path / "replay")
     assert replay.success and replay.steps == first.steps
-    assert [r["token"] for r in rows(tmp_path / "replay", "steps.jsonl")] == \
-        [r["token"] for r in rows(out, "steps.jsonl")]
+    assert [r["token"] for r in read_episode(tmp_path / "replay").steps] == \
+        [r["token"] for r in read_episode(out).steps]
     assert all(c["cached"] for c in rows(tmp_path / "replay", "calls.jsonl"))
 
 
@@ -232,7 +233,7 @@ def test_unusable_answers_get_one_repair_then_a_logged_no_motion(scenario, tmp_p
         backend = make_backend(profile_for(server, "openai", "gpt-test"))
         vlm = VlmPolicy(backend, scenario.embodiment, VlmOptions(plugins=frozenset()))
         result = run_episode(scenario, task, vlm, 0, tmp_path / "bad")
-    steps = rows(tmp_path / "bad", "steps.jsonl")
+    steps = read_episode(tmp_path / "bad").steps
     calls = rows(tmp_path / "bad", "calls.jsonl")
     # Prose naming a unit is recovered; junk gets one repair; junk twice -> STILL.
     assert [s["token"] for s in steps] == ["MV_LEFT", "STILL", "DONE"]
@@ -268,7 +269,7 @@ def test_hidden_block_search_replans_after_each_lifted_cup(scenario, tmp_path):
     planner_calls = [c for c in calls if c["role"] == "planner"]
     assert [c["step"] for c in planner_calls[1:]] == [e["step"] for e in replans]
     assert all(set(c["image_pixel_sha256"]) == {"agentview", "wrist"} for c in planner_calls)
-    assert "DONE" not in [s["token"] for s in rows(out, "steps.jsonl")][:-1]
+    assert "DONE" not in [s["token"] for s in read_episode(out).steps][:-1]
 
 
 def test_both_stage_contracts_play_the_same_episode(scenario, tmp_path):
@@ -276,7 +277,7 @@ def test_both_stage_contracts_play_the_same_episode(scenario, tmp_path):
     scripted server: the same units, one extra controller call per stage."""
     runs = {signal: run(scenario, tmp_path, FakeOpenAIServer, "openai", "gpt-test", name=signal,
                         stage_signal=signal) for signal in ("done", "field")}
-    tokens = {k: [s["token"] for s in rows(out, "steps.jsonl")] for k, (_, _, out) in runs.items()}
+    tokens = {k: [s["token"] for s in read_episode(out).steps] for k, (_, _, out) in runs.items()}
     assert all(result.success for result, _, _ in runs.values())
     assert tokens["done"] == tokens["field"]
     completed = {k: [e["stage"] for e in rows(out, "events.jsonl") if e["event"] == "stage_complete"]
