@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import platform
 import statistics
@@ -29,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from showharness_drake.agent.policies import ScriptedPolicy
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import run_episode
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.policy_registry import make_policy
@@ -37,7 +37,7 @@ from showharness_drake.tasks import get_task
 
 
 def rows_of(folder: Path):
-    return [json.loads(line) for line in (folder / "steps.jsonl").read_text().splitlines()]
+    return read_episode(folder).steps
 
 
 def unit_accuracy(scenario, out: Path) -> None:
