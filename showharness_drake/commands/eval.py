@@ -12,7 +12,7 @@ from showharness_drake.commands.common import (add_engine_options, add_scenario_
                                                engine_from_args, say)
 from showharness_drake.commands.vlm_flags import (add_vlm_flags, vlm_flags_typed,
                                                   vlm_settings_from_args)
-from showharness_drake.data.durable import RecordingError, check_writable_folder
+from showharness_drake.durable import RecordingError, check_writable_folder
 
 
 def add_parser(sub) -> None:

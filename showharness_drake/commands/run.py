@@ -13,7 +13,7 @@ from showharness_drake.commands.common import (
     progress_printer, say)
 from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
-from showharness_drake.data.durable import RecordingError, check_writable_folder
+from showharness_drake.durable import RecordingError, check_writable_folder
 
 
 def add_parser(sub) -> None:
