@@ -26,47 +26,25 @@ directives:
       translation: [0.30, -0.22, 0.14]
 
 arms:
+# Each arm is the Piper's arm block (models/agilex/piper.arm.yaml) with its own
+# name, model instance, views, box and driver, as on agilex_dual_sim.yaml.
 - name: left
   model_instance: left_piper
-  tcp_frame: piper_tcp
-  arm_joints: [piper_joint1, piper_joint2, piper_joint3, piper_joint4, piper_joint5, piper_joint6]
-  finger_joints: [piper_finger_joint1, piper_finger_joint2]
-  # As on piper_sim.yaml: tool down, 14 cm ahead of the base, 4 cm above it.
-  home: [0.0, 1.2158, -0.4017, 0.0, 0.8439, 0.0]
+  preset: piper
   # The shared view and this arm's wrist view.
   views: [agentview, left_wrist]
   embodiment:
-    name: piper
-    # Read off the egocentric view, which looks along +x: forward (toward the
-    # image bottom) is -x, toward the arm; left (image left) is +y; up is +z.
-    semantic_to_motion:
-    - [-1.0, 0.0, 0.0]
-    - [0.0, 1.0, 0.0]
-    - [0.0, 0.0, 1.0]
-    fine_step: 0.02
-    coarse_step: 0.04
-    rotation_step_deg: 15.0
     # Its side of the table and the middle, as in agilex_dual_sim.yaml: at
     # most the Piper's safety envelope (models/agilex/piper.envelope.yaml)
     # with this base weld. The reach check blocks what the arm cannot take.
     workspace:
       min: [0.40, -0.06, 0.0]
       max: [0.76, 0.50, 0.24]
-    # Lowest tool-centre height: the fingertips reach 15 mm below it.
-    table_floor: 0.02
-    max_translation_per_step: 0.06
-    max_rotation_per_step_deg: 30.0
-    max_tilt_deg: 45.0
-    gripper_open_width: 0.07
-    gripper_closed_width: 0.0
-    composite_moves: false
-    # Six joints: every unit's pose is checked by IK and blocked when the arm
-    # cannot take it (rather than clipped by the controller).
-    check_reach: true
-    # The Piper gripper about piper_tcp: pad centres at it, fingertips 15 mm past.
-    hand:
-      pad_below_tcp: 0.0
-      fingertip_below_tcp: 0.015
+  # The driver streams IK joint targets to the arm's own joint servos: no
+  # simulated controller runs; these are the defaults the records name.
+  controller: !CartesianImpedance {}
+  gripper:
+    force_limit: 40.0
   driver: !PiperCanDriver
     interface: socketcan
     channel: can0
@@ -75,45 +53,21 @@ arms:
 
 - name: right
   model_instance: right_piper
-  tcp_frame: piper_tcp
-  arm_joints: [piper_joint1, piper_joint2, piper_joint3, piper_joint4, piper_joint5, piper_joint6]
-  finger_joints: [piper_finger_joint1, piper_finger_joint2]
-  # As on piper_sim.yaml: tool down, 14 cm ahead of the base, 4 cm above it.
-  home: [0.0, 1.2158, -0.4017, 0.0, 0.8439, 0.0]
+  preset: piper
   # The shared view and this arm's wrist view.
   views: [agentview, right_wrist]
   embodiment:
-    name: piper
-    # Read off the egocentric view, which looks along +x: forward (toward the
-    # image bottom) is -x, toward the arm; left (image left) is +y; up is +z.
-    semantic_to_motion:
-    - [-1.0, 0.0, 0.0]
-    - [0.0, 1.0, 0.0]
-    - [0.0, 0.0, 1.0]
-    fine_step: 0.02
-    coarse_step: 0.04
-    rotation_step_deg: 15.0
     # Its side of the table and the middle, as in agilex_dual_sim.yaml: at
     # most the Piper's safety envelope (models/agilex/piper.envelope.yaml)
     # with this base weld. The reach check blocks what the arm cannot take.
     workspace:
       min: [0.40, -0.50, 0.0]
       max: [0.76, 0.06, 0.24]
-    # Lowest tool-centre height: the fingertips reach 15 mm below it.
-    table_floor: 0.02
-    max_translation_per_step: 0.06
-    max_rotation_per_step_deg: 30.0
-    max_tilt_deg: 45.0
-    gripper_open_width: 0.07
-    gripper_closed_width: 0.0
-    composite_moves: false
-    # Six joints: every unit's pose is checked by IK and blocked when the arm
-    # cannot take it (rather than clipped by the controller).
-    check_reach: true
-    # The Piper gripper about piper_tcp: pad centres at it, fingertips 15 mm past.
-    hand:
-      pad_below_tcp: 0.0
-      fingertip_below_tcp: 0.015
+  # The driver streams IK joint targets to the arm's own joint servos: no
+  # simulated controller runs; these are the defaults the records name.
+  controller: !CartesianImpedance {}
+  gripper:
+    force_limit: 40.0
   driver: !PiperCanDriver
     interface: socketcan
     channel: can1

@@ -28,38 +28,19 @@ directives:
 support_surface: null
 
 arms:
+# The Franka's arm block (models/franka/franka.arm.yaml) on the FR3 model,
+# with this station's home, box and limits.
 - name: franka
   model_instance: fr3
-  tcp_frame: panda_tcp
-  arm_joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5,
-               panda_joint6, panda_joint7]
-  finger_joints: [panda_finger_joint1, panda_finger_joint2]
+  preset: franka
   # A seed for the reach check's inverse kinematics (the run starts wherever the arm is).
   home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
   embodiment:
-    name: franka
-    # Columns: motion-frame directions of semantic forward, left, up, as the
-    # agent view sees them (a camera facing the robot: forward = +x, left = -y).
-    semantic_to_motion:
-    - [1.0, 0.0, 0.0]
-    - [0.0, -1.0, 0.0]
-    - [0.0, 0.0, 1.0]
-    fine_step: 0.02
-    coarse_step: 0.04
-    rotation_step_deg: 15.0
     workspace:
       min: [0.30, -0.35, 0.05]
       max: [0.75, 0.35, 0.60]
     table_floor: 0.05
-    max_translation_per_step: 0.06
-    max_rotation_per_step_deg: 30.0
     max_tilt_deg: 60.0
-    gripper_open_width: 0.08
-    gripper_closed_width: 0.0
-    composite_moves: false
-    hand:
-      pad_below_tcp: 0.005
-      fingertip_below_tcp: 0.02
   # The real arm runs its own controllers; this names the simulated one for
   # the records only.
   controller: !CartesianImpedance {}

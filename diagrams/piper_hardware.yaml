@@ -19,27 +19,11 @@ directives:
       translation: [0.30, 0.0, 0.14]
 
 arms:
+# The Piper's arm block of piper_sim.yaml (models/agilex/piper.arm.yaml).
 - name: piper
   model_instance: piper
-  tcp_frame: piper_tcp
-  arm_joints: [piper_joint1, piper_joint2, piper_joint3, piper_joint4, piper_joint5, piper_joint6]
-  finger_joints: [piper_finger_joint1, piper_finger_joint2]
-  # Tool straight down, 14 cm ahead of the base and 4 cm above it (world
-  # (0.44, 0, 0.18), short of the task area so the view shows it), elbow up;
-  # IK-solved. The wrist (j5) is 22 deg from its limit here: tilting units
-  # have little room (see models/agilex/README.md).
-  home: [0.0, 1.2158, -0.4017, 0.0, 0.8439, 0.0]
+  preset: piper
   embodiment:
-    name: piper
-    # Read off the egocentric view, which looks along +x: forward (toward the
-    # image bottom) is -x, toward the arm; left (image left) is +y; up is +z.
-    semantic_to_motion:
-    - [-1.0, 0.0, 0.0]
-    - [0.0, 1.0, 0.0]
-    - [0.0, 0.0, 1.0]
-    fine_step: 0.02
-    coarse_step: 0.04
-    rotation_step_deg: 15.0
     # The box of piper_sim.yaml: the Piper's safety envelope
     # (models/agilex/piper.envelope.yaml) with this base weld, which a
     # hardware scenario may narrow but never widen; nearer the base than
@@ -49,24 +33,13 @@ arms:
     workspace:
       min: [0.40, -0.32, 0.0]
       max: [0.76, 0.32, 0.24]
-    # Lowest tool-centre height: the fingertips reach 15 mm below it.
-    table_floor: 0.02
-    max_translation_per_step: 0.06
-    max_rotation_per_step_deg: 30.0
-    max_tilt_deg: 45.0
-    gripper_open_width: 0.07
-    gripper_closed_width: 0.0
-    composite_moves: false
-    # Six joints: every unit's pose is checked by IK and blocked when the arm
-    # cannot take it (rather than clipped by the controller).
-    check_reach: true
-    # The Piper gripper about piper_tcp: pad centres at it, fingertips 15 mm past.
-    hand:
-      pad_below_tcp: 0.0
-      fingertip_below_tcp: 0.015
+  # The driver streams IK joint targets to the arm's own joint servos: no
+  # simulated controller runs; these are the defaults the records name.
+  controller: !CartesianImpedance {}
+  gripper:
+    force_limit: 40.0
   # piper_sdk over SocketCAN (`ip link set can0 up type can bitrate 1000000`).
-  # No controller block: the driver streams IK joint targets to the arm's
-  # own joint servos; the limits are the driver's own, whatever the policy asks.
+  # The limits are the driver's own, whatever the policy asks.
   driver: !PiperCanDriver
     interface: socketcan
     channel: can0

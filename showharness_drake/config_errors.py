@@ -36,6 +36,13 @@ def load_typed(schema, source: Path | str, root: str):
     tree, and whatever a dataclass's own `validate()` rejects. Before any of
     that, a text over the size limits (yaml_limits: alias bombs, deep nesting,
     huge files) is refused, so every step below does bounded work."""
+    raw, text = read_tree(source, root)
+    return load_tree(schema, raw, root, text)
+
+
+def read_tree(source: Path | str, root: str) -> tuple[dict, str]:
+    """The checked mapping of a YAML file or text (size limits, syntax,
+    duplicate keys, a mapping at the top), untyped, and its text."""
     text = _read_file(source, root) if isinstance(source, Path) else source
     try:
         check_yaml_limits(text)
@@ -53,11 +60,17 @@ def load_typed(schema, source: Path | str, root: str):
         raw = {}
     if not isinstance(raw, dict):
         raise ConfigError(root, f"expected a mapping at the top level, got {type(raw).__name__}")
+    return raw, text
+
+
+def load_tree(schema, raw: dict, root: str, text: str | None = None):
+    """`raw` (from read_tree, maybe layered) typed as `schema` and checked;
+    `text` is its YAML where it is one file's, else it is dumped from `raw`."""
     located = _locate_error(schema, raw, root)
     if located is not None:
         raise ConfigError(*located)
     try:
-        value = yaml_load_typed(schema=schema, data=text)
+        value = yaml_load_typed(schema=schema, data=yaml_dump(raw) if text is None else text)
     except Exception as e:
         raise ConfigError(root, str(e)) from None
     _check_finite(value, root)

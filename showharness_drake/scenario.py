@@ -5,7 +5,9 @@ config, cameras) and adds what this project needs: the arms, each with its
 frames, its embodiment (R_E, steps, limits, hand geometry), its controller (a
 tagged union, as hardware_sim's model_drivers) and gripper, and the decision
 loop's settle tolerances. Load with `load_scenario(path)`; a broken file gets a
-ConfigError naming the field.
+ConfigError naming the field. An arm may be written as its robot's preset
+with overrides (`preset: piper`), and a command line's --scenario-text is
+laid over the file (scenario_layers.py).
 """
 
 
@@ -19,10 +21,11 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
 from showharness_drake.analysis.criteria import Criteria
-from showharness_drake.config_errors import ConfigError, check_range, load_typed
+from showharness_drake.config_errors import ConfigError, check_range, load_tree
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.paths import resolve_scenario
 from showharness_drake.safety_envelope import check_scenario_envelopes
+from showharness_drake.scenario_layers import layered_tree
 from showharness_drake.station.hardware.config import ArmDriverConfig, CameraDriverConfig
 
 RENDERERS = ("auto", "vtk", "gl")  # see station/renderers.py
@@ -379,10 +382,14 @@ def _check_video_size(cameras: list[CameraConfig]) -> None:
                                               f"{MAX_VIDEO_SIDE} pixels a side: make them smaller")
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Load a scenario file, or a packaged scenario by name ("franka_sim", "piper_sim")."""
-    return load_typed(Scenario, resolve_scenario(path), root="scenario")
+def load_scenario(path: str | Path, override: str = "") -> Scenario:
+    """Load a scenario file, or a packaged scenario by name ("franka_sim", "piper_sim"),
+    its arms' presets and then `override` (YAML text, --scenario-text) laid in
+    (scenario_layers.py)."""
+    raw, text = layered_tree(resolve_scenario(path), override)
+    return load_tree(Scenario, raw, "scenario", text)
 
 
-def load_scenario_text(text: str) -> Scenario:
-    return load_typed(Scenario, text, root="scenario")
+def load_scenario_text(text: str, override: str = "") -> Scenario:
+    raw, text = layered_tree(text, override)
+    return load_tree(Scenario, raw, "scenario", text)
