@@ -12,6 +12,7 @@ from showharness_drake.analysis.stability import check_stability
 from showharness_drake.cli import main
 from showharness_drake.paths import DIAGRAMS_DIR
 from showharness_drake.scenario import load_scenario
+from scenario_texts import packaged_text
 
 
 def _with_controller(scenario, **changes):
@@ -100,7 +101,7 @@ def test_bad_input_exits_2_naming_the_flag(tmp_path, capsys, argv, field):
 
 
 def test_a_box_past_the_pipers_reach_lists_the_unreached_cells_and_a_tighter_box(tmp_path):
-    text = (DIAGRAMS_DIR / "piper_sim.yaml").read_text()
+    text = packaged_text("piper_sim")
     assert "      max: [0.76, 0.32, 0.24]\n" in text
     path = tmp_path / "piper_big_box.yaml"
     path.write_text(text.replace("      max: [0.76, 0.32, 0.24]\n", "      max: [1.20, 0.32, 0.24]\n"))

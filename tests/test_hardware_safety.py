@@ -8,6 +8,7 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.paths import resolve_scenario
 from showharness_drake.scenario import load_scenario_text
+from scenario_texts import packaged_text
 from showharness_drake.station.hardware import safety
 from showharness_drake.station.hardware.config import DriverLimits, FrankyDriver, OpenCvCamera
 from showharness_drake.station.hardware.drivers import SetpointRefused
@@ -66,7 +67,7 @@ def test_joint_steps_move_together_at_the_cap():
 
 
 def _hardware_franka(driver: str, cameras: str) -> str:
-    text = resolve_scenario("franka_sim").read_text()
+    text = packaged_text("franka_sim")
     text = text.replace("  tcp_frame:", f"  driver: {driver}\n  tcp_frame:", 1)
     return text + "\ncamera_drivers:\n" + cameras
 

@@ -13,6 +13,7 @@ from showharness_drake.config_errors import ConfigError
 from showharness_drake.paths import resolve_scenario
 from showharness_drake.scenario import DecisionConfig, load_scenario, load_scenario_text
 from showharness_drake.station.hardware import config as hardware
+from scenario_texts import packaged_text
 
 ARM = "arms[0]"
 # (scenario, field path from the file's root, its upper bound)
@@ -101,7 +102,7 @@ def _lookup(value, steps: list):
 @pytest.mark.parametrize("value", ["over", "huge"])
 @pytest.mark.parametrize("scenario,path,bound", FIELDS, ids=str)
 def test_a_safety_field_past_its_upper_bound_is_refused_and_named(scenario, path, bound, value):
-    text = resolve_scenario(scenario).read_text()
+    text = packaged_text(scenario)
     integer = isinstance(_lookup(load_scenario(scenario), _steps(path)), int)
     load_scenario_text(with_value(text, path, repr(bound)))            # the bound itself holds
     if integer:
@@ -128,7 +129,7 @@ def test_every_numeric_safety_field_is_in_the_table():
 @pytest.mark.parametrize("time_step,refused", [(0.1, False), (0.11, True), (1.0e+9, True)])
 def test_a_diff_ik_time_step_past_its_bound_is_refused(time_step, refused):
     """The one controller no packaged scenario uses: its block is swapped in."""
-    text = with_value(resolve_scenario("franka_sim").read_text(), f"{ARM}.controller",
+    text = with_value(packaged_text("franka_sim"), f"{ARM}.controller",
                       f"!DiffIkJointPd {{time_step: {time_step!r}, joint_kp: [600, 600, 600, 600, "
                       "250, 150, 50], joint_kd: [50, 50, 50, 50, 15, 12, 5]}\n  ")
     if refused:

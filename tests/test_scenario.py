@@ -6,6 +6,7 @@ from showharness_drake.config_errors import ConfigError
 from showharness_drake.embodiment import load_embodiment
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.scenario import load_scenario, load_scenario_text
+from scenario_texts import inline_presets
 
 
 def test_default_scenario_loads(scenario):
@@ -20,7 +21,7 @@ def test_default_scenario_loads(scenario):
 
 
 def _with(old, new):
-    text = DEFAULT_SCENARIO.read_text()
+    text = inline_presets(DEFAULT_SCENARIO.read_text())
     assert old in text
     return text.replace(old, new, 1)
 
