@@ -41,8 +41,14 @@ def layered_tree(source: Path | str, override: str = "", root: str = "scenario")
     base_dir = source.parent if isinstance(source, Path) else Path.cwd()
     layered = _expand_presets(raw, base_dir, root)
     if override.strip():
-        extra, _ = read_tree(override, "--scenario-text")
-        raw = merge(raw, _expand_presets(extra, Path.cwd(), root), named_lists=True)
+        try:
+            extra, _ = read_tree(override, root)
+        except ConfigError as e:   # a field keeps the scenario's name; the whole, the option's
+            if e.field != root:
+                raise
+            raise ConfigError("--scenario-text", str(e)[len(root) + 2:]) from None
+        _expand_presets(extra, Path.cwd(), root)
+        raw = merge(raw, extra, named_lists=True)
         layered = True
     if not layered:
         return raw, text

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import FolderError, check_writable_folder
+from showharness_drake.commands.common import add_scenario_text_option
 from showharness_drake.paths import DEFAULT_SCENARIO_NAME
 
 
@@ -16,6 +17,7 @@ def add_parser(sub) -> None:
                                         "analysis tools: verdicts, report.md/.json, plots",
                         description="Exit 0: every check passed; 1: a check failed; 2: bad input.")
     an.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME, help="scenario YAML or name")
+    add_scenario_text_option(an)
     an.add_argument("--arm", help="one arm of the scenario (default: every arm)")
     an.add_argument("--out", help="report folder (default: runs/analysis/<scenario>)")
     add_arguments(an)
@@ -34,7 +36,7 @@ def cmd_analyze(args) -> int:
     from showharness_drake.station.sim_station import StationBuildError
 
     try:
-        scenario = load_scenario(args.scenario)
+        scenario = load_scenario(args.scenario, args.scenario_text)
         arms = select_arms(scenario, args.arm)
         checks = parse_checks(args.checks)
         # The scenario's criteria, each overridden by its flag where given.

@@ -120,6 +120,14 @@ def add_scenario_option(parser) -> None:
                              f"({DEFAULT_SCENARIO_NAME})")
 
 
+def add_scenario_text_option(parser) -> None:
+    parser.add_argument("--scenario-text", default="", metavar="YAML",
+                        help="YAML laid over the scenario, as Drake's hardware_sim takes it: "
+                             "mappings merge key by key, arms and cameras by name, e.g. "
+                             "'{decision: {max_steps: 20}, arms: [{name: franka, embodiment: "
+                             "{fine_step: 0.01}}]}'")
+
+
 def confirm_first_motion(states) -> bool:
     """Show where the arms are and ask once before anything moves."""
     from showharness_drake.hardware_episode import describe_state

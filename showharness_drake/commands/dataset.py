@@ -8,6 +8,7 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
+                                               add_scenario_text_option,
                                                check_plugins_option, engine_from_args)
 
 
@@ -30,6 +31,7 @@ def add_parser(sub) -> None:
     co.add_argument("--seed", type=int, default=0, help="base seed of the placements")
     co.add_argument("--out", required=True, help="dataset folder (an existing one is resumed)")
     add_scenario_option(co)
+    add_scenario_text_option(co)
     co.add_argument("--keep-failed", action="store_true", help="keep the failed episodes too")
     co.add_argument("--plugins", help="for vlm policies, as in eval")
     co.add_argument("--effort", choices=["low", "medium", "high"])
@@ -87,7 +89,8 @@ def _dataset_collect(args) -> int:
                       max_concurrent_calls=args.max_concurrent_model_calls)
     result = collect(args.task or ["block_to_plate"], args.condition or ["default"], args.policy,
                      args.episodes, args.seed, args.workers, Path(args.out),
-                     scenario_path=args.scenario, keep_failed=args.keep_failed, vlm_settings=vlm,
+                     scenario_path=args.scenario, scenario_text=args.scenario_text,
+                     keep_failed=args.keep_failed, vlm_settings=vlm,
                      engine=engine_from_args(args))
     rows = result.rows
     successes = sum(bool(r.get("success")) for r in rows)

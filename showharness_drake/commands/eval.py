@@ -8,7 +8,7 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
-                                               add_vlm_options, check_common_options,
+                                               add_scenario_text_option, add_vlm_options, check_common_options,
                                                engine_flags, engine_from_args, say)
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
@@ -30,6 +30,7 @@ def add_parser(sub) -> None:
     ev.add_argument("--out", help="run folder (default: runs/eval_<suite>_<time>); "
                                   "an existing one is resumed")
     add_scenario_option(ev)
+    add_scenario_text_option(ev)
     ev.add_argument("--retry-errors", action="store_true",
                     help="when resuming, run again the trials that raised (error rows)")
     add_vlm_options(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"))
@@ -64,6 +65,7 @@ def cmd_eval(args) -> int:
     try:
         rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
                          workers=args.workers, out=out, scenario_path=args.scenario,
+                         scenario_text=args.scenario_text,
                          vlm_settings=vlm, retry_errors=args.retry_errors, engine=engine_from_args(args))
     except (EvalError, EvalRuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -80,6 +82,8 @@ def cmd_eval(args) -> int:
         if args.workers is not None:
             again += ["--workers", str(args.workers)]
         again += ["--out", str(out), "--scenario", str(args.scenario), *engine_flags(args)]
+        if args.scenario_text:
+            again += ["--scenario-text", args.scenario_text]
         for flag in ("plugins", "effort", "cache", "demo_video"):
             if getattr(args, flag):
                 again += [f"--{flag.replace('_', '-')}={getattr(args, flag)}"]

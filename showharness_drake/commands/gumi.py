@@ -9,8 +9,8 @@ from pathlib import Path
 
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (
-    add_ft_options, add_scenario_option, check_plugins_option, confirm_first_motion, ft_options,
-    say)
+    add_ft_options, add_scenario_option, add_scenario_text_option, check_plugins_option,
+    confirm_first_motion, ft_options, say)
 from showharness_drake.config_errors import ConfigError
 
 
@@ -26,6 +26,7 @@ def add_parser(sub) -> None:
                                     "and take over. HTTP API: POST /api/step, GET /api/state, "
                                     "GET /snapshot/<view> (see /docs).")
     add_scenario_option(gu)
+    add_scenario_text_option(gu)
     gu.add_argument("--task", default="block_to_plate")
     gu.add_argument("--seed", type=int, default=0, help="the first episode's seed")
     gu.add_argument("--condition", default="default", help="an environment condition, as in sim")
@@ -89,7 +90,7 @@ def cmd_gumi(args) -> int:
             raise ValueError(f"--tokens plays only with --policy scripted, not --policy {args.policy}")
         check_plugins_option(args)
         scenario_path = resolve_scenario(args.scenario)
-        scenario = load_scenario(scenario_path)
+        scenario = load_scenario(scenario_path, args.scenario_text)
         task = get_task(args.task)
         check_condition(args.condition, task.name)
         if scenario.is_hardware and args.condition != "default":

@@ -9,8 +9,8 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (
-    add_ft_options, add_vlm_options, check_plugins_option, confirm_first_motion, ft_options,
-    policy_names, progress_printer, say)
+    add_ft_options, add_scenario_text_option, add_vlm_options, check_plugins_option,
+    confirm_first_motion, ft_options, policy_names, progress_printer, say)
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
@@ -23,6 +23,7 @@ def add_parser(sub) -> None:
                                     "first motion waits for one confirmation (--yes skips it). "
                                     "Ctrl-C holds every arm and closes the episode folder (exit 130).")
     ru.add_argument("--scenario", required=True, help="a hardware scenario YAML (path or packaged name)")
+    add_scenario_text_option(ru)
     ru.add_argument("--task", default="block_to_plate", help="the instruction the policy is given")
     ru.add_argument("--policy", default="scripted",
                     help="a registered policy that needs no simulator state: " + ", ".join(policy_names()))
@@ -67,7 +68,7 @@ def cmd_run(args) -> int:
             raise ValueError(f"--tokens plays only with --policy scripted, not --policy {args.policy}")
         check_plugins_option(args)
         scenario_path = resolve_scenario(args.scenario)
-        scenario = load_scenario(scenario_path)
+        scenario = load_scenario(scenario_path, args.scenario_text)
         if not scenario.is_hardware:
             raise ValueError(f"--scenario {args.scenario}: a simulated scenario (it names no "
                              "drivers); run it with `showharness sim`")

@@ -9,7 +9,8 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
-                                               add_vlm_options, check_common_options,
+                                               add_scenario_text_option, add_vlm_options,
+                                               check_common_options,
                                                check_plugins_option, ft_options, policy_names,
                                                progress_printer, say)
 from showharness_drake.config_errors import ConfigError
@@ -19,6 +20,7 @@ from showharness_drake.data.durable import FolderError, RecordingError, check_wr
 def add_parser(sub) -> None:
     sim = sub.add_parser("sim", help="run one episode in the Drake simulation")
     add_scenario_option(sim)
+    add_scenario_text_option(sim)
     sim.add_argument("--task", default="block_to_plate")
     sim.add_argument("--policy", default="oracle",
                      help="a registered policy: " + ", ".join(policy_names()))
@@ -78,7 +80,7 @@ def cmd_sim(args) -> int:
         if args.out:
             check_writable_folder(args.out, "--out")
         scenario_path = resolve_scenario(args.scenario)
-        scenario = load_scenario(scenario_path)
+        scenario = load_scenario(scenario_path, args.scenario_text)
         task = get_task(args.task)
         check_condition(args.condition, task.name)
         policy = make_policy(args.policy, with_interface(scenario, args.condition), task,

@@ -21,7 +21,8 @@ class Collection:
 
 def collect(tasks: list[str], conditions: list[str], policy: str, episodes: int, seed: int,
             workers: int | None, out: Path, scenario_path=None, keep_failed: bool = False,
-            vlm_settings=None, progress: bool = True, engine=None) -> Collection:
+            vlm_settings=None, progress: bool = True, engine=None,
+            scenario_text: str = "") -> Collection:
     """Run `episodes` episodes of `policy` for each (task, condition); rerunning
     with the same `out` resumes. `engine` and `workers` as in run_suite (the
     failed episodes are deleted here, on the driver, after they arrived).
@@ -30,7 +31,8 @@ def collect(tasks: list[str], conditions: list[str], policy: str, episodes: int,
              for condition in dict.fromkeys(conditions)]
     rows = run_suite(cells, [policy], trials=episodes, seed=seed, workers=workers, out=Path(out),
                      scenario_path=scenario_path, progress=progress, vlm_settings=vlm_settings,
-                     engine=engine, progress_words=("collect", "episodes"))
+                     engine=engine, progress_words=("collect", "episodes"),
+                     scenario_text=scenario_text)
     removed = 0
     kept = 0
     for row in rows:

@@ -32,8 +32,9 @@ class Engine(abc.ABC):
 
     @abc.abstractmethod
     def run(self, jobs: Sequence, workers: int, scenario_path: Path, vlm_settings, out: Path,
-            on_row: Callable[[dict], None], tick: Callable[[], None]) -> None:
-        """Run every job, calling on_row(row) once per job, in the order they finish.
+            on_row: Callable[[dict], None], tick: Callable[[], None], scenario_text: str = "") -> None:
+        """Run every job, calling on_row(row) once per job, in the order they finish;
+        `scenario_text` is laid over the run's scenario (--scenario-text).
         A KeyboardInterrupt stops the outstanding trials and propagates."""
 
     def stop(self) -> None:
@@ -50,12 +51,13 @@ class LocalEngine(Engine):
 
     name = "local"
 
-    def run(self, jobs, workers, scenario_path, vlm_settings, out, on_row, tick):
+    def run(self, jobs, workers, scenario_path, vlm_settings, out, on_row, tick, scenario_text=""):
         from showharness_drake.eval.runner import _run_in_process, _run_in_workers
         if workers == 1 or len(jobs) == 1:
-            _run_in_process(jobs, scenario_path, vlm_settings, out, on_row)
+            _run_in_process(jobs, scenario_path, vlm_settings, out, on_row, scenario_text)
         else:
-            _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick)
+            _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick,
+                            scenario_text)
 
 
 def make_engine(name: str = "local", address: str | None = None,

@@ -95,13 +95,13 @@ def _import_ray():
 _SCENARIOS: dict = {}     # scenario -> runner._Scenarios, kept for this process's next tasks
 
 
-def _scenarios(scenario: str):
+def _scenarios(scenario: str, scenario_text: str = ""):
     """The process's scenarios; `scenario` as _portable_scenario wrote it."""
     from showharness_drake.eval.runner import _Scenarios
     from showharness_drake.paths import resolve_scenario
-    if scenario not in _SCENARIOS:
-        _SCENARIOS[scenario] = _Scenarios(resolve_scenario(scenario))
-    return _SCENARIOS[scenario]
+    if (scenario, scenario_text) not in _SCENARIOS:
+        _SCENARIOS[scenario, scenario_text] = _Scenarios(resolve_scenario(scenario), scenario_text)
+    return _SCENARIOS[scenario, scenario_text]
 
 
 def _portable_scenario(path) -> str:
@@ -200,7 +200,7 @@ class _StopWatcher:
 
 
 def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cwd: str,
-                   ledger: str, stop_flag):
+                   ledger: str, stop_flag, scenario_text: str = ""):
     """One trial on a Ray worker: ("row", row, archive or None); when a file of
     the record could not be written, ("write_error", path, reason) (a
     RecordingError does not survive pickling, and the run must stop on it);
@@ -208,12 +208,13 @@ def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cw
     interrupted). Relative paths of the run (a profile, a cache, a model) mean
     what they mean in the driver's working folder `cwd`, where this node has it.
     `ledger`: the run's endpoint-slot actor, which the model backends take their
-    slots from."""
+    slots from. `scenario_text`: the run's --scenario-text."""
     watcher = _StopWatcher(stop_flag)
     result = (INTERRUPTED,)
     try:
         try:
-            result = _run_trial_here(job, scenario, vlm_settings, out, transfer, cwd, ledger)
+            result = _run_trial_here(job, scenario, vlm_settings, out, transfer, cwd, ledger,
+                                     scenario_text)
         finally:
             watcher.stop()
     except KeyboardInterrupt:
@@ -222,14 +223,14 @@ def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cw
     return result
 
 
-def _run_trial_here(job, scenario, vlm_settings, out, transfer, cwd, ledger):
+def _run_trial_here(job, scenario, vlm_settings, out, transfer, cwd, ledger, scenario_text):
     from showharness_drake.agent.backends.cluster_slots import LEDGER_ENV
     from showharness_drake.eval.runner import run_trial
     if os.path.isdir(cwd):
         os.chdir(cwd)
     os.environ[LEDGER_ENV] = ledger
     try:
-        scenarios = _scenarios(scenario)
+        scenarios = _scenarios(scenario, scenario_text)
         if transfer == "shared":
             return "row", run_trial(scenarios, job, Path(out), vlm_settings), None
         _remove_orphaned_trial_folders()
@@ -350,7 +351,7 @@ class RayEngine(Engine):
         return {"engine": self.name, "address": self.address or "local",
                 "episode_transfer": self.transfer}
 
-    def run(self, jobs, workers, scenario_path, vlm_settings, out, on_row, tick):
+    def run(self, jobs, workers, scenario_path, vlm_settings, out, on_row, tick, scenario_text=""):
         from showharness_drake.agent.backends.cluster_slots import start_ledger
         ray = self._ray
         out = Path(out).resolve()          # the workers' working folder may be another
@@ -368,7 +369,7 @@ class RayEngine(Engine):
                 while pending and len(inflight) < workers:
                     job = pending.pop()
                     inflight[task.remote(job, scenario, vlm_settings, str(out), self.transfer,
-                                         os.getcwd(), ledger_name, stop_flag)] = job
+                                         os.getcwd(), ledger_name, stop_flag, scenario_text)] = job
                 ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S)
                 if ready:   # and any others done by now
                     ready, _ = ray.wait(list(inflight), num_returns=len(inflight), timeout=0)

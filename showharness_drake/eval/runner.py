@@ -187,13 +187,14 @@ def _row_head(job: Job) -> dict:
 
 
 class _Scenarios:
-    """The run's scenario and those cells name, each loaded once per process."""
+    """The run's scenario (its --scenario-text laid over it) and those cells
+    name, each loaded once per process."""
 
-    def __init__(self, default_path):
+    def __init__(self, default_path, scenario_text: str = ""):
         from showharness_drake.scenario import load_scenario
         self._load = load_scenario
         self.default_path = str(default_path)
-        self._cache = {"": (self._load(default_path), self.default_path)}
+        self._cache = {"": (self._load(default_path, scenario_text), self.default_path)}
 
     def for_cell(self, cell: Cell):
         """(scenario, its path) of the cell."""
@@ -296,8 +297,9 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _prepare_out(out: Path, scenario_path: Path, seed: int) -> dict:
-    """Check that `out` is empty or an eval folder of the same scenario; return run.json."""
+def _prepare_out(out: Path, scenario_path: Path, seed: int, scenario_text: str = "") -> dict:
+    """Check that `out` is empty or an eval folder of the same scenario (and
+    --scenario-text); return run.json."""
     resolved = str(scenario_path.resolve())
     digest = _sha256(scenario_path)
     run_file = out / RUN_FILE
@@ -312,11 +314,16 @@ def _prepare_out(out: Path, scenario_path: Path, seed: int) -> dict:
         if run.get("scenario_sha256") != digest:
             raise EvalError(f"the scenario {resolved} changed since {out} was started; restore it "
                             "or choose another --out")
+        if run.get("scenario_text", "") != scenario_text:
+            raise EvalError(f"{out} holds a run with --scenario-text {run.get('scenario_text', '')!r}, "
+                            f"not {scenario_text!r}; results of two scenarios are never mixed: "
+                            "give the same text or choose another --out")
         return run
     if out.exists() and any(p.name != LOCK_FILE for p in out.iterdir()):
         raise EvalError(f"--out {out} is not empty and holds no {RUN_FILE}; choose another --out")
     return {"scenario": str(scenario_path), "scenario_resolved": resolved,
-            "scenario_sha256": digest, "seed": seed,
+            "scenario_sha256": digest, **({"scenario_text": scenario_text} if scenario_text else {}),
+            "seed": seed,
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "invocations": []}
 
 
@@ -399,7 +406,8 @@ class _Progress:
 
 # -- execution --------------------------------------------------------------------------
 
-def _worker_main(worker_id, parent_pid, scenario_path, vlm_settings, out, inbox, outbox):
+def _worker_main(worker_id, parent_pid, scenario_path, vlm_settings, out, inbox, outbox,
+                 scenario_text=""):
     exit_with_parent(parent_pid, grace_s=WORKER_STOP_S)
     # The parent decides when to stop: Ctrl-C and a closed terminal reach the
     # whole process group, and the parent stops its workers itself.
@@ -409,7 +417,7 @@ def _worker_main(worker_id, parent_pid, scenario_path, vlm_settings, out, inbox,
     # policy starts, e.g. a local model server, still receive Ctrl-C.
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     try:
-        _serve(worker_id, scenario_path, vlm_settings, out, inbox, outbox)
+        _serve(worker_id, scenario_path, vlm_settings, out, inbox, outbox, scenario_text)
     except SystemExit:
         # Stopped by the parent, or its death: exit without waiting for
         # messages that nobody may read any more.
@@ -417,9 +425,9 @@ def _worker_main(worker_id, parent_pid, scenario_path, vlm_settings, out, inbox,
         raise
 
 
-def _serve(worker_id, scenario_path, vlm_settings, out, inbox, outbox):
+def _serve(worker_id, scenario_path, vlm_settings, out, inbox, outbox, scenario_text=""):
     try:
-        scenarios = _Scenarios(scenario_path)
+        scenarios = _Scenarios(scenario_path, scenario_text)
     except Exception as e:
         outbox.put(("fatal", worker_id, f"worker {worker_id} could not load {scenario_path}: {e}"))
         return
@@ -436,13 +444,14 @@ def _serve(worker_id, scenario_path, vlm_settings, out, inbox, outbox):
         outbox.put(("row", worker_id, row))
 
 
-def _run_in_process(jobs, scenario_path, vlm_settings, out, on_row):
-    scenarios = _Scenarios(scenario_path)
+def _run_in_process(jobs, scenario_path, vlm_settings, out, on_row, scenario_text=""):
+    scenarios = _Scenarios(scenario_path, scenario_text)
     for job in jobs:
         on_row(run_trial(scenarios, job, out, vlm_settings))
 
 
-def _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick):
+def _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick,
+                    scenario_text=""):
     ctx = multiprocessing.get_context("spawn")
     outbox = ctx.Queue()
     pending = collections.deque(jobs)
@@ -463,7 +472,7 @@ def _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tic
         inbox = ctx.Queue()
         proc = ctx.Process(target=_worker_main, name=f"showharness-eval-{wid}", daemon=True,
                            args=(wid, os.getpid(), str(scenario_path), vlm_settings, str(out),
-                                 inbox, outbox))
+                                 inbox, outbox, scenario_text))
         # The workers never see Ctrl-C (they inherit the blocked SIGINT); the parent
         # stops them, so no worker dies halfway with a traceback of its own.
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
@@ -573,7 +582,8 @@ def plan_jobs(cells: list[Cell], policies: list[PolicySpec], trials: int, seed: 
 def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, workers: int | None,
               out: Path, scenario_path=None, progress: bool = True, vlm_settings=None,
               retry_errors: bool = False, engine=None,
-              progress_words: tuple[str, str] = ("eval", "trials")) -> SuiteRows:
+              progress_words: tuple[str, str] = ("eval", "trials"),
+              scenario_text: str = "") -> SuiteRows:
     """Run every (policy, cell, trial) not already in `out`/results.jsonl; return all
     the rows of this request. A trial that raised counts as finished (an error
     row) unless `retry_errors`, which runs it again; its new row supersedes the
@@ -581,7 +591,9 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
     KeyboardInterrupt it stops the workers, keeps every finished row and re-raises.
     `engine` (engines.py) runs the trials, LocalEngine by default; `workers`
     None is the engine's default (1 here, the cluster's CPUs on Ray).
-    `progress_words`: the progress lines' command and noun ("collect", "episodes")."""
+    `progress_words`: the progress lines' command and noun ("collect", "episodes").
+    `scenario_text` (--scenario-text) is laid over the run's scenario, not over
+    those cells name."""
     from showharness_drake.paths import DEFAULT_SCENARIO, resolve_scenario
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks.registry import TASKS
@@ -608,7 +620,7 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
             raise EvalError(f"unknown task {cell.task!r}; known tasks: {', '.join(sorted(TASKS))}")
     try:
         scenario_path = resolve_scenario(scenario_path or DEFAULT_SCENARIO)
-        scenario = load_scenario(scenario_path)
+        scenario = load_scenario(scenario_path, scenario_text)
     except ValueError as e:
         raise EvalError(str(e)) from None
     rigs = {}
@@ -634,17 +646,18 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
     with _Lock(out):
         try:
             rows = _run_locked(cells, specs, trials, seed, workers, out, scenario_path,
-                               progress, vlm_settings, retry_errors, engine, progress_words)
+                               progress, vlm_settings, retry_errors, engine, progress_words,
+                               scenario_text)
         finally:
             engine.stop()
     return rows
 
 
 def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progress, vlm_settings,
-                retry_errors, engine, progress_words) -> SuiteRows:
+                retry_errors, engine, progress_words, scenario_text="") -> SuiteRows:
     """run_suite's part under the out folder's lock; it starts the engine (run_suite stops it)."""
     # run.json is read and written under the lock: two runs never interleave.
-    run = _prepare_out(out, scenario_path, seed)
+    run = _prepare_out(out, scenario_path, seed, scenario_text)
     earlier = {parse_policy(text).slug: text
                for inv in run["invocations"] for text in inv["policies"]}
     for spec in specs:
@@ -691,7 +704,8 @@ def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progres
     try:
         bar.show(force=True)
         if todo:
-            engine.run(todo, workers, scenario_path, vlm_settings, out, on_row, bar.show)
+            engine.run(todo, workers, scenario_path, vlm_settings, out, on_row, bar.show,
+                       scenario_text=scenario_text)
     except BaseException as e:
         bar.finish()  # the error line below starts a line of its own
         # Ctrl-C, or a signal turned into an exit
