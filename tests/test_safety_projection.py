@@ -28,6 +28,7 @@ from showharness_drake.scenario import load_scenario, load_scenario_text
 from showharness_drake.station.hardware.drivers import SetpointRefused
 from showharness_drake.station.safety_projection import arm_unit_motion
 from showharness_drake.station.sim_station import make_collision_model
+from scenario_texts import packaged_text
 
 # The units of the reliability probe's finding: forward to the box's near
 # face (x = 0.40), then a tilt that the arm takes only with the hand in link1.
@@ -144,7 +145,7 @@ SIDES = [(side, axis) for side in ("min", "max") for axis in range(3)]
 def _with_box(name: str, arm_index: int, side: str, axis: int, delta: float) -> str:
     """The packaged scenario's text with one arm's workspace side moved by
     `delta` (m, outward positive)."""
-    text = (DIAGRAMS_DIR / f"{name}.yaml").read_text()
+    text = packaged_text(name)
     offset = text.index("arms:")
     # One `min: [...]` and one `max: [...]` per arm: its workspace box.
     match = list(re.finditer(rf"(?m)^(\s+{side}: )\[([^\]]+)\]", text[offset:]))[arm_index]
