@@ -94,6 +94,14 @@ def test_ray_gives_the_local_rows_in_both_episode_modes(cluster, tmp_path):
         assert (invocation["engine"], invocation["episode_transfer"]) == ("ray", transfer)
 
 
+def test_ray_trials_run_with_the_scenario_text(cluster, tmp_path):
+    """--scenario-text reaches the Ray workers as it reaches local ones."""
+    rows = run_suite(CELLS, ["scripted:MV_UP,MV_UP,MV_UP"], trials=2, seed=3, workers=None,
+                     out=tmp_path / "ray", scenario_path=DEFAULT_SCENARIO, progress=False,
+                     engine=RayEngine(), scenario_text="{decision: {max_steps: 1}}")
+    assert len(rows) == 2 and all(r["steps"] == 1 and r["reason"] == "step_cap" for r in rows)
+
+
 @pytest.mark.parametrize("transfer", ["shared", "archive"])
 def test_a_trial_on_a_killed_worker_is_rerun_never_duplicated(cluster, tmp_path, transfer):
     out = tmp_path / "run"
