@@ -34,7 +34,8 @@ PRESET_SUFFIX = ".arm.yaml"
 TAG = "_tag"        # where pydrake's yaml_load keeps a mapping's tag
 
 
-def layered_tree(source: Path | str, override: str = "", root: str = "scenario") -> tuple[dict, str | None]:
+def layered_tree(source: Path | str, override: str = "",
+                 root: str = "scenario") -> tuple[dict, str | None]:
     """The scenario's mapping with its presets and the override laid in, and
     the text to type it from (None: dump the mapping, it is more than one file's)."""
     raw, text = read_tree(source, root)
@@ -55,7 +56,8 @@ def layered_tree(source: Path | str, override: str = "", root: str = "scenario")
     try:
         check_yaml_limits(yaml_dump(raw))
     except YamlTooLarge as e:
-        raise ConfigError(root, f"with its presets and override laid in, the scenario {e}") from None
+        raise ConfigError(root, f"with its presets and override laid in, the scenario "
+                                f"{e}") from None
     return raw, None
 
 

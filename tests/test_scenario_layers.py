@@ -12,7 +12,8 @@ import pytest
 from showharness_drake import cli
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.paths import DIAGRAMS_DIR, packaged_scenarios
-from showharness_drake.scenario import IkJointTargets, CartesianImpedance, load_scenario, load_scenario_text
+from showharness_drake.scenario import (CartesianImpedance, IkJointTargets, load_scenario,
+                                        load_scenario_text)
 from showharness_drake.yaml_limits import MAX_NODES
 
 PIPER_ARM = "- name: piper\n  model_instance: piper\n  preset: piper\n"
@@ -72,7 +73,8 @@ def _packaged_preset(name: str) -> str:
 def test_presets_count_toward_the_size_limit():
     """A few bytes per arm naming a preset of ~100 values: bounded as aliases are."""
     arms = "".join(f"- {{name: a{i}, model_instance: piper, preset: piper}}\n" for i in range(200))
-    with pytest.raises(ConfigError, match=rf"presets of this scenario's arms add more than {MAX_NODES}"):
+    with pytest.raises(ConfigError, match=rf"the presets of this scenario's arms add more than "
+                                          rf"{MAX_NODES}"):
         load_scenario_text(_piper_sim(arms))
 
 

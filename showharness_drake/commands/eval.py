@@ -8,8 +8,9 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
-                                               add_scenario_text_option, add_vlm_options, check_common_options,
-                                               engine_flags, engine_from_args, say)
+                                               add_scenario_text_option, add_vlm_options,
+                                               check_common_options, engine_flags,
+                                               engine_from_args, say)
 from showharness_drake.data.durable import RecordingError, check_writable_folder
 
 

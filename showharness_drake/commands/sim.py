@@ -10,9 +10,8 @@ from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
                                                add_scenario_text_option, add_vlm_options,
-                                               check_common_options,
-                                               check_plugins_option, ft_options, policy_names,
-                                               progress_printer, say)
+                                               check_common_options, check_plugins_option,
+                                               ft_options, policy_names, progress_printer, say)
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.durable import FolderError, RecordingError, check_writable_folder
 

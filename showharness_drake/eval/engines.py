@@ -32,7 +32,8 @@ class Engine(abc.ABC):
 
     @abc.abstractmethod
     def run(self, jobs: Sequence, workers: int, scenario_path: Path, vlm_settings, out: Path,
-            on_row: Callable[[dict], None], tick: Callable[[], None], scenario_text: str = "") -> None:
+            on_row: Callable[[dict], None], tick: Callable[[], None],
+            scenario_text: str = "") -> None:
         """Run every job, calling on_row(row) once per job, in the order they finish;
         `scenario_text` is laid over the run's scenario (--scenario-text).
         A KeyboardInterrupt stops the outstanding trials and propagates."""

@@ -315,15 +315,16 @@ def _prepare_out(out: Path, scenario_path: Path, seed: int, scenario_text: str =
             raise EvalError(f"the scenario {resolved} changed since {out} was started; restore it "
                             "or choose another --out")
         if run.get("scenario_text", "") != scenario_text:
-            raise EvalError(f"{out} holds a run with --scenario-text {run.get('scenario_text', '')!r}, "
-                            f"not {scenario_text!r}; results of two scenarios are never mixed: "
-                            "give the same text or choose another --out")
+            raise EvalError(f"{out} holds a run with --scenario-text "
+                            f"{run.get('scenario_text', '')!r}, not {scenario_text!r}; results of "
+                            "two scenarios are never mixed: give the same text or choose another "
+                            "--out")
         return run
     if out.exists() and any(p.name != LOCK_FILE for p in out.iterdir()):
         raise EvalError(f"--out {out} is not empty and holds no {RUN_FILE}; choose another --out")
     return {"scenario": str(scenario_path), "scenario_resolved": resolved,
-            "scenario_sha256": digest, **({"scenario_text": scenario_text} if scenario_text else {}),
-            "seed": seed,
+            "scenario_sha256": digest, "seed": seed,
+            **({"scenario_text": scenario_text} if scenario_text else {}),
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "invocations": []}
 
 
