@@ -59,7 +59,7 @@ def test_piper_joint_pd_loop_is_stable_and_says_what_it_leaves_out():
 
 
 def test_under_damped_scenario_fails_the_command_with_a_report(tmp_path):
-    text = (DIAGRAMS_DIR / "franka_sim.yaml").read_text()
+    text = packaged_text("franka_sim")
     assert "    damping_ratio: 1.0\n" in text
     path = tmp_path / "franka_underdamped.yaml"
     path.write_text(text.replace("    damping_ratio: 1.0\n", "    damping_ratio: 0.02\n"))
@@ -203,7 +203,7 @@ def test_the_gripper_opens_within_budget_and_holds_at_its_force_limit():
 
 
 def test_a_sluggish_gripper_fails_the_command(tmp_path):
-    text = (DIAGRAMS_DIR / "franka_sim.yaml").read_text()
+    text = packaged_text("franka_sim")
     path = tmp_path / "franka_slow_gripper.yaml"
     path.write_text(text.replace("    kd: 10.0\n", "    kd: 3000.0\n"))
     out = tmp_path / "report"

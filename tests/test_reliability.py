@@ -28,6 +28,7 @@ from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.scenario import load_scenario, load_scenario_text
 from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.tasks.registry import get_task
+from scenario_texts import inline_presets
 
 CLI = [sys.executable, "-m", "showharness_drake.cli"]
 LONG_SCRIPT = ["MV_UP", "MV_DOWN"] * 20
@@ -50,7 +51,7 @@ def metadata_of(folder) -> dict:
 
 
 def scenario_text(old: str, new: str) -> str:
-    text = DEFAULT_SCENARIO.read_text()
+    text = inline_presets(DEFAULT_SCENARIO.read_text())
     assert old in text, old
     return text.replace(old, new, 1)
 
