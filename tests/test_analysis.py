@@ -12,6 +12,7 @@ from showharness_drake.analysis.stability import check_stability
 from showharness_drake.cli import main
 from showharness_drake.paths import DIAGRAMS_DIR, MODELS_DIR
 from showharness_drake.scenario import load_scenario
+from scenario_texts import packaged_text
 
 
 def _with_controller(scenario, **changes):
@@ -58,7 +59,7 @@ def test_piper_joint_pd_loop_is_stable_and_says_what_it_leaves_out():
 
 
 def test_under_damped_scenario_fails_the_command_with_a_report(tmp_path):
-    text = (DIAGRAMS_DIR / "franka_sim.yaml").read_text()
+    text = packaged_text("franka_sim")
     assert "    damping_ratio: 1.0\n" in text
     path = tmp_path / "franka_underdamped.yaml"
     path.write_text(text.replace("    damping_ratio: 1.0\n", "    damping_ratio: 0.02\n"))
@@ -100,7 +101,7 @@ def test_bad_input_exits_2_naming_the_flag(tmp_path, capsys, argv, field):
 
 
 def test_a_box_past_the_pipers_reach_lists_the_unreached_cells_and_a_tighter_box(tmp_path):
-    text = (DIAGRAMS_DIR / "piper_sim.yaml").read_text()
+    text = packaged_text("piper_sim")
     assert "      max: [0.76, 0.32, 0.24]\n" in text
     # The packaged Piper's safety envelope refuses a wider box at load
     # (safety_envelope.py), so the box goes on a copy of its model that has none.
@@ -208,7 +209,7 @@ def test_the_gripper_opens_within_budget_and_holds_at_its_force_limit():
 
 
 def test_a_sluggish_gripper_fails_the_command(tmp_path):
-    text = (DIAGRAMS_DIR / "franka_sim.yaml").read_text()
+    text = packaged_text("franka_sim")
     path = tmp_path / "franka_slow_gripper.yaml"
     path.write_text(text.replace("    kd: 10.0\n", "    kd: 3000.0\n"))
     out = tmp_path / "report"

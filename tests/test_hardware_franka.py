@@ -32,7 +32,8 @@ from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode  # noqa: E402
 from showharness_drake.paths import DIAGRAMS_DIR  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
-from showharness_drake.scenario import load_scenario, load_scenario_text  # noqa: E402
+from config_helpers import load_scenario_text  # noqa: E402
+from showharness_drake.scenario import load_scenario  # noqa: E402
 from showharness_drake.station import ports  # noqa: E402
 from showharness_drake.station.arm_models import make_control_plant  # noqa: E402
 from showharness_drake.station.factory import make_station  # noqa: E402

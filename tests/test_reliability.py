@@ -25,9 +25,11 @@ from showharness_drake.embodiment import EmbodimentSpec, WorkspaceBox
 from showharness_drake.episode import run_episode
 from showharness_drake.interpreter import STATUS_BLOCKED, ground
 from showharness_drake.paths import DEFAULT_SCENARIO
-from showharness_drake.scenario import load_scenario, load_scenario_text
+from config_helpers import load_scenario_text
+from showharness_drake.scenario import load_scenario
 from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.tasks.registry import get_task
+from scenario_texts import inline_presets
 
 CLI = [sys.executable, "-m", "showharness_drake.cli"]
 LONG_SCRIPT = ["MV_UP", "MV_DOWN"] * 20
@@ -50,7 +52,7 @@ def metadata_of(folder) -> dict:
 
 
 def scenario_text(old: str, new: str) -> str:
-    text = DEFAULT_SCENARIO.read_text()
+    text = inline_presets(DEFAULT_SCENARIO.read_text())
     assert old in text, old
     return text.replace(old, new, 1)
 

@@ -32,6 +32,7 @@ def add_parser(sub) -> None:
     ev.add_argument("--out", help="run folder (default: runs/eval_<suite>_<time>); "
                                   "an existing one is resumed")
     add_scenario_option(ev)
+    add_scenario_text_option(ev)
     ev.add_argument("--retry-errors", action="store_true",
                     help="when resuming, run again the trials that raised (error rows)")
     add_vlm_flags(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"),
@@ -63,6 +64,7 @@ def cmd_eval(args) -> int:
     try:
         rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
                          workers=args.workers, out=out, scenario_path=args.scenario,
+                         scenario_text=args.scenario_text,
                          vlm_settings=vlm, retry_errors=args.retry_errors, engine=engine_from_args(args))
     except (EvalError, EvalRuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -99,4 +101,6 @@ def resume_command(args, out: Path) -> list[str]:
     if args.workers is not None:
         again += ["--workers", str(args.workers)]
     again += ["--out", str(out), "--scenario", str(args.scenario), *engine_flags(args)]
+    if args.scenario_text:
+        again += ["--scenario-text", args.scenario_text]
     return again + vlm_flags_typed(args)

@@ -19,6 +19,7 @@ from showharness_drake.durable import FolderError, RecordingError, check_writabl
 def add_parser(sub) -> None:
     sim = sub.add_parser("sim", help="run one episode in the Drake simulation")
     add_scenario_option(sim)
+    add_scenario_text_option(sim)
     sim.add_argument("--task", default="block_to_plate")
     sim.add_argument("--policy", default="oracle",
                      help="a registered policy: " + ", ".join(policy_names()))
@@ -68,7 +69,7 @@ def cmd_sim(args) -> int:
         if args.out:
             check_writable_folder(args.out, "--out")
         scenario_path = resolve_scenario(args.scenario)
-        scenario = load_scenario(scenario_path)
+        scenario = load_scenario(scenario_path, args.scenario_text)
         task = get_task(args.task)
         check_condition(args.condition, task.name)
         policy = make_policy(args.policy, with_interface(scenario, args.condition), task,
