@@ -8,7 +8,8 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
-                                               check_common_options, engine_flags,
+                                               add_scenario_text_option, check_common_options,
+                                               engine_flags,
                                                engine_from_args, say)
 from showharness_drake.commands.vlm_flags import (add_vlm_flags, vlm_flags_typed,
                                                   vlm_settings_from_args)

@@ -9,7 +9,8 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
-                                               check_common_options, check_plugins_option,
+                                               add_scenario_text_option, check_common_options,
+                                               check_plugins_option,
                                                ft_options, policy_names, progress_printer, say)
 from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
