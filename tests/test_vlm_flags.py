@@ -62,7 +62,7 @@ def _watched_by_gumi(*flags):
     from showharness_drake.commands.gumi import _gumi_policy_factory
     from showharness_drake.paths import resolve_scenario
     from showharness_drake.scenario import load_scenario
-    from showharness_drake.tasks.spec import get_task
+    from showharness_drake.tasks.registry import get_task
 
     args = build_parser().parse_args(["gumi", "--policy", "vlm", "--backend", "vllm", *flags])
     scenario = load_scenario(resolve_scenario(args.scenario))
