@@ -22,7 +22,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Callable
 
-from showharness_drake.agent.vlm_settings import VlmSettings
+from showharness_drake.actions import parse_action
+from showharness_drake.agent.vlm_settings import VlmSettings, make_vlm_policy
 from showharness_drake.scenario import Scenario
 from showharness_drake.tasks.scene import scenario_for_task
 from showharness_drake.tasks.task_types import TaskSpec
@@ -71,6 +72,9 @@ class PolicyEntry:
     from_arg: Callable[[str], Any] | None = None
     # builds one policy for every arm of a rig at once, coordinating them
     joint: Callable[[Any, Scenario, TaskSpec, int], Any] | None = None
+    # check(options, scenario, rigs): raises what every trial would, found once
+    # before a run (eval); `rigs` are the scenarios of several arms it will meet
+    check: Callable[[Any, Scenario, tuple], None] | None = None
 
 
 POLICIES: dict[str, PolicyEntry] = {}
@@ -180,13 +184,21 @@ def _scripted_arg(text: str) -> ScriptedOptions:
     return ScriptedOptions(tokens)
 
 
+def _scripted_check(options: ScriptedOptions, scenario: Scenario, rigs: tuple) -> None:
+    for token in options.tokens:
+        text, _, step = token.partition("@")
+        parse_action(text)
+        if step:
+            for arm in scenario.arms:
+                arm.embodiment.step_for(step)
+
+
 def _random(options, ctx: PolicyContext):
     from showharness_drake.agent.policies import RandomPolicy
     return RandomPolicy(ctx.seed)
 
 
 def _vlm(options: VlmSettings, ctx: PolicyContext):
-    from showharness_drake.agent.vlm_settings import make_vlm_policy
     if ctx.task.needs_rotation and not options.rotation:
         options = dataclasses.replace(options, rotation=True)
     return make_vlm_policy(options, ctx.embodiment, ctx.scenario.reference_view)
@@ -213,6 +225,16 @@ def check_vlm_rig(name: str, options: VlmSettings, scenario: Scenario) -> None:
         joint_vlm_options(options, scenario)
 
 
+def _vlm_check(name: str):
+    """The VLM entry `name`'s check: its settings make a policy (no call made)
+    and suit each rig."""
+    def check(options: VlmSettings, scenario: Scenario, rigs: tuple) -> None:
+        make_vlm_policy(options, scenario.arms[0].embodiment)
+        for rig in rigs:
+            check_vlm_rig(name, options, rig)
+    return check
+
+
 def _vlm_arg(arms: str):
     """eval's `vlm:PROFILE` / `vlm-independent:PROFILE` form."""
     return lambda profile: VlmSettings(backend=profile or VlmSettings.backend, arms=arms)
@@ -221,6 +243,11 @@ def _vlm_arg(arms: str):
 def _ft(options: FtOptions, ctx: PolicyContext):
     from showharness_drake.train.policy import make_ft_policy   # torch loads only when asked for
     return make_ft_policy(options.model_path, options.decoding)
+
+
+def _ft_check(options: FtOptions, scenario: Scenario, rigs: tuple) -> None:
+    from showharness_drake.train.policy import read_ft_config   # without loading torch
+    read_ft_config(options.model_path)
 
 
 def _ft_arg(path: str) -> FtOptions:
@@ -232,13 +259,13 @@ def _ft_arg(path: str) -> FtOptions:
 register(PolicyEntry("oracle", "privileged scripted expert: shortest unit sequences from ground truth",
                      _oracle, options=OracleOptions, from_arg=_oracle_arg, joint=_joint_oracle))
 register(PolicyEntry("scripted", "a fixed token list, then DONE", _scripted,
-                     options=ScriptedOptions, from_arg=_scripted_arg))
+                     options=ScriptedOptions, from_arg=_scripted_arg, check=_scripted_check))
 register(PolicyEntry("random", "uniform over the motion and gripper units (seeded)", _random))
 register(PolicyEntry("vlm", "a frontier VLM through its HTTP API (zero-shot harness); "
                      "two arms: one joint call per decision", _vlm, options=VlmSettings,
-                     from_arg=_vlm_arg("joint"), joint=_vlm_rig))
+                     from_arg=_vlm_arg("joint"), joint=_vlm_rig, check=_vlm_check("vlm")))
 register(PolicyEntry("vlm-independent", "the zero-shot VLM agent, one independent agent per arm "
                      "(on one arm: the same as vlm)", _vlm, options=VlmSettings,
-                     from_arg=_vlm_arg("independent")))
+                     from_arg=_vlm_arg("independent"), check=_vlm_check("vlm-independent")))
 register(PolicyEntry("ft", "a small VLM fine-tuned on demonstrations (showharness train), in process",
-                     _ft, options=FtOptions, from_arg=_ft_arg))
+                     _ft, options=FtOptions, from_arg=_ft_arg, check=_ft_check))
