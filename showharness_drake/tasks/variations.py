@@ -162,13 +162,20 @@ def with_interface(scenario: Scenario, condition: str) -> Scenario:
     return scenario.with_embodiments(**INTERFACE_CONDITIONS[condition])
 
 
+def trial_scenario(scenario: Scenario, task: TaskSpec, condition: str) -> Scenario:
+    """The scenario one trial of `task` under `condition` is played with: the
+    interface condition's embodiment, then the task's scene and embodiment
+    overrides. The one derivation for the policy and the episode session."""
+    return scenario_for_task(with_interface(scenario, condition), task)
+
+
 def apply_variation(scenario: Scenario, task: TaskSpec, variation: str,
                     seed: int) -> tuple[Scenario, dict[str, RigidTransform]]:
     """The trial's scenario (with the task's scene) and object placement."""
     if variation not in CONDITIONS:
         raise UnknownVariationError(
             f"unknown condition {variation!r}; choose one of {', '.join(CONDITIONS)}")
-    scenario = scenario_for_task(with_interface(scenario, variation), task)
+    scenario = trial_scenario(scenario, task, variation)
     # The placement always comes from the trial seed alone, so a visual
     # variation shows the very same scene.
     region = None
