@@ -205,3 +205,13 @@ def find_episodes(root: str | Path) -> list[Episode]:
     if not found:
         raise NotAnEpisodeError(f"{root} holds no episode folders")
     return [read_episode(p) for p in sorted(found)]
+
+
+def steps_recorded(path: str | Path) -> int:
+    """The rows a folder's steps.jsonl holds (0 when it has none), counted, not
+    checked: what a trial that raised got to record before it did."""
+    try:
+        return sum(1 for line in (Path(path) / "steps.jsonl").read_text().splitlines()
+                   if line.strip())
+    except OSError:
+        return 0

@@ -19,6 +19,7 @@ and leaves each file ending at a whole row.
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import time
@@ -199,6 +200,17 @@ class EpisodeRecorder(EpisodeListener):
                 failures.insert(0, e)
         if failures:
             raise failures[0]
+
+
+def moved_episode(folder: Path, out_dir: Path) -> None:
+    """Point the result in `folder`'s metadata.json at `out_dir`, where the
+    folder is about to live (it was recorded elsewhere, e.g. on a Ray worker)."""
+    meta = Path(folder) / "metadata.json"
+    if meta.is_file():
+        metadata = json.loads(meta.read_text())
+        if isinstance(metadata.get("result"), dict) and metadata["result"].get("out_dir"):
+            metadata["result"]["out_dir"] = str(out_dir)
+            write_json_atomic(meta, metadata)
 
 
 def _playable(path: Path) -> bool:
