@@ -7,10 +7,13 @@ the paper-style table and plots.
 """
 
 from showharness_drake.eval.report import summary, tabulate, write_report
-from showharness_drake.eval.runner import (EvalError, EvalRuntimeError, PolicySpec, SuiteRows,
-                                           parse_policy, read_results, run_suite, trial_seed)
+from showharness_drake.eval.columns import PolicySpec, parse_policy
+from showharness_drake.eval.errors import EvalError, EvalRuntimeError
+from showharness_drake.eval.results import read_results
+from showharness_drake.eval.runner import SuiteRows, run_suite
 from showharness_drake.eval.suites import (SUITES, Cell, UnknownConditionError, UnknownSuiteError,
                                            check_condition, suite_cells)
+from showharness_drake.eval.trials import trial_seed
 
 __all__ = ["Cell", "SUITES", "suite_cells", "check_condition", "UnknownSuiteError",
            "UnknownConditionError", "run_suite", "SuiteRows", "EvalError", "EvalRuntimeError",

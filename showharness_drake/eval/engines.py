@@ -1,6 +1,6 @@
 """Who runs an evaluation's trials: the engine interface and its two kinds.
 
-    local   this machine's process pool (runner.py): the default
+    local   this machine's process pool (pool.py): the default
     ray     each trial a Ray task on a cluster (ray_engine.py, the `scale` extra)
 
 Whatever the engine, run_suite's driver process stays the only writer of
@@ -14,6 +14,9 @@ from __future__ import annotations
 import abc
 from pathlib import Path
 from typing import Callable, Sequence
+
+from showharness_drake.eval.errors import EvalError
+from showharness_drake.eval.pool import run_in_process, run_in_workers
 
 ENGINES = ("local", "ray")
 
@@ -51,17 +54,15 @@ class LocalEngine(Engine):
     name = "local"
 
     def run(self, jobs, workers, scenario_path, vlm_settings, out, on_row, tick):
-        from showharness_drake.eval.runner import _run_in_process, _run_in_workers
         if workers == 1 or len(jobs) == 1:
-            _run_in_process(jobs, scenario_path, vlm_settings, out, on_row)
+            run_in_process(jobs, scenario_path, vlm_settings, out, on_row)
         else:
-            _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick)
+            run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick)
 
 
 def make_engine(name: str = "local", address: str | None = None,
                 episode_transfer: str | None = None) -> Engine:
     """The engine a command line names; EvalError for a bad combination."""
-    from showharness_drake.eval.runner import EvalError
     if name not in ENGINES:
         raise EvalError(f"--engine {name!r} is not one of {', '.join(ENGINES)}")
     if name == "local":

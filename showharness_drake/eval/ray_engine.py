@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import logging
 import os
 import shutil
@@ -58,9 +57,13 @@ import uuid
 from pathlib import Path
 
 from showharness_drake import interrupts
-from showharness_drake.data.durable import RecordingError, write_json_atomic
+from showharness_drake.data.durable import RecordingError
+from showharness_drake.data.recorder import moved_episode
 from showharness_drake.eval import ray_keeper
 from showharness_drake.eval.engines import Engine
+from showharness_drake.eval.errors import EvalError, EvalRuntimeError
+from showharness_drake.eval.trials import Scenarios, died_row, run_trial
+from showharness_drake.paths import DIAGRAMS_DIR, resolve_scenario
 
 EPISODE_TRANSFERS = ("archive", "shared")
 DEFAULT_TRANSFER = "archive"
@@ -81,7 +84,6 @@ INTERRUPTED = "interrupted"      # what a stopped trial's task returns
 
 
 def _import_ray():
-    from showharness_drake.eval.runner import EvalError
     try:
         import ray
     except ImportError:
@@ -92,22 +94,19 @@ def _import_ray():
 
 # -- on the worker -----------------------------------------------------------------------
 
-_SCENARIOS: dict = {}     # scenario -> runner._Scenarios, kept for this process's next tasks
+_SCENARIOS: dict = {}     # scenario -> trials.Scenarios, kept for this process's next tasks
 
 
 def _scenarios(scenario: str):
     """The process's scenarios; `scenario` as _portable_scenario wrote it."""
-    from showharness_drake.eval.runner import _Scenarios
-    from showharness_drake.paths import resolve_scenario
     if scenario not in _SCENARIOS:
-        _SCENARIOS[scenario] = _Scenarios(resolve_scenario(scenario))
+        _SCENARIOS[scenario] = Scenarios(resolve_scenario(scenario))
     return _SCENARIOS[scenario]
 
 
 def _portable_scenario(path) -> str:
     """A packaged scenario by its file name, which each node resolves to its own
     installed copy; any other by its absolute path, which must exist on every node."""
-    from showharness_drake.paths import DIAGRAMS_DIR
     path = Path(path).resolve()
     return path.name if path.parent == DIAGRAMS_DIR.resolve() else str(path)
 
@@ -224,7 +223,6 @@ def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cw
 
 def _run_trial_here(job, scenario, vlm_settings, out, transfer, cwd, ledger):
     from showharness_drake.agent.backends.cluster_slots import LEDGER_ENV
-    from showharness_drake.eval.runner import run_trial
     if os.path.isdir(cwd):
         os.chdir(cwd)
     os.environ[LEDGER_ENV] = ledger
@@ -251,12 +249,7 @@ def _unpack(archive: bytes, out: Path, episode: str) -> None:
         staging.mkdir(parents=True)
         with tarfile.open(fileobj=io.BytesIO(archive), mode="r:") as tar:
             tar.extractall(staging, filter="data")
-        meta = staging / "metadata.json"
-        if meta.is_file():
-            metadata = json.loads(meta.read_text())
-            if isinstance(metadata.get("result"), dict) and metadata["result"].get("out_dir"):
-                metadata["result"]["out_dir"] = str(target)   # not the worker's temporary folder
-                write_json_atomic(meta, metadata)
+        moved_episode(staging, target)      # not the worker's temporary folder
         if target.exists():
             shutil.rmtree(target)
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -268,7 +261,6 @@ def _unpack(archive: bytes, out: Path, episode: str) -> None:
 def _check_reachable(address: str | None) -> None:
     """A host:port address must accept a connection: ray.init would otherwise
     retry for minutes before it fails (auto and ray:// fail fast on their own)."""
-    from showharness_drake.eval.runner import EvalError
     if address is None or address == "auto" or "://" in address:
         return
     host, colon, port = address.rpartition(":")
@@ -303,7 +295,6 @@ class RayEngine(Engine):
     name = "ray"
 
     def __init__(self, address: str | None = None, episode_transfer: str = DEFAULT_TRANSFER):
-        from showharness_drake.eval.runner import EvalError
         if episode_transfer not in EPISODE_TRANSFERS:
             raise EvalError(f"--episode-transfer {episode_transfer!r} is not one of "
                             f"{', '.join(EPISODE_TRANSFERS)}")
@@ -314,7 +305,6 @@ class RayEngine(Engine):
         self._keeper = None                # ray_keeper's process, for a Ray started here
 
     def start(self) -> None:
-        from showharness_drake.eval.runner import EvalError
         ray = _import_ray()
         self._ray = ray
         _check_reachable(self.address)
@@ -423,7 +413,6 @@ class RayEngine(Engine):
 
     def _row(self, ref, job, out: Path) -> dict | None:
         """The trial's row (its folder unpacked under `out`); None for a stopped trial."""
-        from showharness_drake.eval.runner import EvalRuntimeError, _died_row
         ray = self._ray
         try:
             kind, *payload = ray.get(ref)
@@ -433,7 +422,7 @@ class RayEngine(Engine):
             raise EvalRuntimeError(f"a Ray task failed outside its trial "
                                    f"({job.cell.task}, trial {job.trial}): {e}") from None
         except ray.exceptions.RayError as e:     # the worker or node died, past the retries
-            return {**_died_row(job, None),
+            return {**died_row(job, None),
                     "detail": f"Ray lost this trial {TASK_RETRIES + 1} times: "
                               f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"}
         if kind == INTERRUPTED:
