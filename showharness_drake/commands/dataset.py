@@ -73,7 +73,7 @@ def cmd_dataset(args) -> int:
 
 def _dataset_collect(args) -> int:
     from showharness_drake.agent.vlm_settings import VlmSettings
-    from showharness_drake.data.collect import collect
+    from showharness_drake.eval.collect import collect
 
     if args.episodes < 1:
         print(f"error: --episodes must be at least 1, got {args.episodes}", file=sys.stderr)
