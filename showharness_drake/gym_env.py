@@ -43,9 +43,8 @@ from showharness_drake.eval.suites import check_condition
 from showharness_drake.paths import DEFAULT_SCENARIO_NAME, DEFAULT_TWO_ARM_SCENARIO_NAME
 from showharness_drake.scenario import Scenario, load_scenario
 from showharness_drake.station import ports
-from showharness_drake.tasks.scene import scenario_for_task
 from showharness_drake.tasks.registry import TASKS, get_task
-from showharness_drake.tasks.variations import with_interface
+from showharness_drake.tasks.variations import trial_scenario
 
 NAMESPACE = "showharness"
 STEP_SIZES = ("fine", "coarse")
@@ -123,7 +122,7 @@ class ShowHarnessEnv(gym.Env):
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         self.condition, self.render_mode = condition, render_mode
         self.record_dir = Path(record_dir) if record_dir is not None else None
-        played = scenario_for_task(with_interface(self.scenario, condition), self.task)
+        played = trial_scenario(self.scenario, self.task, condition)
         self.arms = played.arms
         self.joint = len(self.arms) > 1
         rotation = self.task.needs_rotation if rotation is None else rotation

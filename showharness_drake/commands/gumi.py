@@ -191,12 +191,12 @@ def _gumi_policy_factory(args, scenario, task):
     from showharness_drake.agent.plugins import UnknownPluginError
     from showharness_drake.agent.vlm_settings import VlmSettings
     from showharness_drake.policy_registry import UnknownPolicyError, make_policy
-    from showharness_drake.tasks.variations import with_interface
+    from showharness_drake.tasks.variations import trial_scenario
     from showharness_drake.train import FtUnavailableError
 
     vlm = VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url,
                       plugins=args.plugins, effort=args.effort, cache=args.cache)
-    scenario = with_interface(scenario, args.condition)
+    scenario = trial_scenario(scenario, task, args.condition)
 
     def build(seed: int):
         return make_policy(args.policy, scenario, task, seed, tokens=args.tokens, vlm=vlm,

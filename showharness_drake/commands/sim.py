@@ -51,7 +51,7 @@ def cmd_sim(args) -> int:
     from showharness_drake.station.sim_station import StationBuildError
     from showharness_drake.eval.suites import check_condition
     from showharness_drake.tasks.registry import UnknownTaskError, get_task
-    from showharness_drake.tasks.variations import with_interface
+    from showharness_drake.tasks.variations import trial_scenario
 
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
@@ -81,7 +81,7 @@ def cmd_sim(args) -> int:
         scenario = load_scenario(scenario_path)
         task = get_task(args.task)
         check_condition(args.condition, task.name)
-        policy = make_policy(args.policy, with_interface(scenario, args.condition), task,
+        policy = make_policy(args.policy, trial_scenario(scenario, task, args.condition), task,
                              args.seed, tokens=args.tokens, vlm=vlm,
                              options=ft_options(args))
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
