@@ -28,8 +28,9 @@ class _Line(tqdm):
 
     monitor_interval = 0        # no monitor thread: the line is redrawn on every event
 
-    successes = 0
-    errors = 0
+    def __init__(self, *args, successes: int = 0, **kwargs):
+        self.successes, self.errors = successes, 0     # before tqdm's first draw
+        super().__init__(*args, **kwargs)
 
     @property
     def format_dict(self):
@@ -56,8 +57,7 @@ class Progress:
             total=total, initial=done, file=stream, disable=not enabled, leave=True, miniters=1,
             smoothing=0, mininterval=0, delay=0, dynamic_ncols=False, ncols=None,
             bar_format=(f"{label} {{n}}/{{total}} {noun}  {{successes}} successes{{errors}}  "
-                        f"elapsed {{clock}}  ETA {{eta_clock}}{bar}"))
-        self._line.successes = successes
+                        f"elapsed {{clock}}  ETA {{eta_clock}}{bar}"), successes=successes)
 
     def add(self, row: dict) -> None:
         self.done += 1
