@@ -317,7 +317,7 @@ def test_ray_is_imported_only_for_the_ray_engine():
     code = """
 import sys
 from showharness_drake.cli import build_parser
-from showharness_drake.eval.engines import make_engine
+from showharness_drake.eval.runner import make_engine
 make_engine("local")
 assert "ray" not in sys.modules, "the local engine imported ray"
 sys.modules["ray"] = None                     # as if the scale extra were not installed

@@ -95,7 +95,7 @@ def add_engine_options(parser) -> None:
 
 
 def engine_from_args(args):
-    from showharness_drake.eval.engines import make_engine
+    from showharness_drake.eval.runner import make_engine
     return make_engine(args.engine, args.address, args.episode_transfer)
 
 

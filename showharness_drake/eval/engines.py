@@ -3,6 +3,8 @@
     local   this machine's process pool (pool.py): the default
     ray     each trial a Ray task on a cluster (ray_engine.py, the `scale` extra)
 
+runner.make_engine picks one by its command-line name.
+
 Whatever the engine, run_suite's driver process stays the only writer of
 results.jsonl and run.json: an engine runs jobs and hands each finished row
 to `on_row`, once, so resume, --retry-errors and the reports do not depend on
@@ -15,11 +17,7 @@ import abc
 from pathlib import Path
 from typing import Callable, Sequence
 
-from showharness_drake.eval.errors import EvalError
 from showharness_drake.eval.pool import run_in_process, run_in_workers
-
-ENGINES = ("local", "ray")
-
 
 class Engine(abc.ABC):
     """start(), then run() any number of times, then stop() (run_suite does this)."""
@@ -59,17 +57,3 @@ class LocalEngine(Engine):
         else:
             run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick)
 
-
-def make_engine(name: str = "local", address: str | None = None,
-                episode_transfer: str | None = None) -> Engine:
-    """The engine a command line names; EvalError for a bad combination."""
-    if name not in ENGINES:
-        raise EvalError(f"--engine {name!r} is not one of {', '.join(ENGINES)}")
-    if name == "local":
-        if address is not None:
-            raise EvalError("--address names a Ray cluster: it needs --engine ray")
-        if episode_transfer is not None:
-            raise EvalError("--episode-transfer applies to --engine ray only")
-        return LocalEngine()
-    from showharness_drake.eval.ray_engine import DEFAULT_TRANSFER, RayEngine
-    return RayEngine(address=address, episode_transfer=episode_transfer or DEFAULT_TRANSFER)

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from showharness_drake.data.durable import DurableLog, write_json_atomic
 from showharness_drake.eval.columns import check_policy, parse_policy, policy_help
-from showharness_drake.eval.engines import LocalEngine
+from showharness_drake.eval.engines import Engine, LocalEngine
 from showharness_drake.eval.errors import EvalError
 from showharness_drake.eval.progress import Progress
 from showharness_drake.eval.results import RESULTS, RUN_FILE, OutLock, prepare_out, read_results
@@ -36,6 +36,23 @@ from showharness_drake.eval.trials import is_error, key_of, plan_jobs
 from showharness_drake.paths import DEFAULT_SCENARIO, resolve_scenario
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks.registry import TASKS
+
+ENGINES = ("local", "ray")
+
+
+def make_engine(name: str = "local", address: str | None = None,
+                episode_transfer: str | None = None) -> Engine:
+    """The engine a command line names; EvalError for a bad combination."""
+    if name not in ENGINES:
+        raise EvalError(f"--engine {name!r} is not one of {', '.join(ENGINES)}")
+    if name == "local":
+        if address is not None:
+            raise EvalError("--address names a Ray cluster: it needs --engine ray")
+        if episode_transfer is not None:
+            raise EvalError("--episode-transfer applies to --engine ray only")
+        return LocalEngine()
+    from showharness_drake.eval.ray_engine import DEFAULT_TRANSFER, RayEngine   # Ray: optional
+    return RayEngine(address=address, episode_transfer=episode_transfer or DEFAULT_TRANSFER)
 
 
 class SuiteRows(list):
