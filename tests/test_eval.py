@@ -17,7 +17,7 @@ import pytest
 from showharness_drake.cli import main
 from showharness_drake.eval import (Cell, EvalError, read_results, run_suite, suite_cells, summary,
                                     trial_seed, write_report)
-from showharness_drake.eval.runner import parse_policy
+from showharness_drake.eval.columns import parse_policy
 from showharness_drake.eval.suites import SUITES, check_condition
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.tasks.registry import TASKS

@@ -11,7 +11,8 @@ import torch  # noqa: E402
 from showharness_drake.cli import main
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import FtOptions, make_policy
-from showharness_drake.eval.runner import EvalError, parse_policy
+from showharness_drake.eval.columns import parse_policy
+from showharness_drake.eval.errors import EvalError
 from showharness_drake.tasks import get_task
 from showharness_drake.train.loop import train
 
