@@ -42,7 +42,6 @@ def test_records_and_durable_stay_low():
 
 
 def test_only_the_reader_parses_the_episode_files():
-    # eval/ is left out: its runner and Ray engine read them on their own still;
     # data/rollouts.py reads the original rollout layout's own metadata.json.
     readers = {"data/episodes.py", "data/episode_files.py", "data/recorder.py", "data/rollouts.py"}
     parse = re.compile(r"json\.loads?\(.*(steps\.jsonl|metadata\.json)|"
@@ -50,7 +49,7 @@ def test_only_the_reader_parses_the_episode_files():
     found = []
     for path in PACKAGE.rglob("*.py"):
         name = path.relative_to(PACKAGE).as_posix()
-        if name in readers or name.startswith("eval/"):
+        if name in readers:
             continue
         text = path.read_text()
         found += [f"{name}: {m.group(0)}" for m in parse.finditer(text)]

@@ -210,6 +210,17 @@ def update_metadata(out_dir: Path | str, **fields) -> dict:
     return metadata
 
 
+def moved_episode(folder: Path, out_dir: Path) -> None:
+    """Point the result in `folder`'s metadata.json at `out_dir`, where the
+    folder is about to live (it was recorded elsewhere, e.g. on a Ray worker)."""
+    if not (Path(folder) / "metadata.json").is_file():
+        return
+    metadata = read_metadata(folder)
+    if isinstance(metadata.get("result"), dict) and metadata["result"].get("out_dir"):
+        metadata["result"]["out_dir"] = str(out_dir)
+        write_json_atomic(Path(folder) / "metadata.json", metadata)
+
+
 def _playable(path: Path) -> bool:
     """The mp4's top-level boxes fill the file exactly and include the index
     (moov) and the media (mdat): a writer that ran out of disk leaves no index.

@@ -1,7 +1,9 @@
 """Who runs an evaluation's trials: the engine interface and its two kinds.
 
-    local   this machine's process pool (runner.py): the default
+    local   this machine's process pool (pool.py): the default
     ray     each trial a Ray task on a cluster (ray_engine.py, the `scale` extra)
+
+runner.make_engine picks one by its command-line name.
 
 Whatever the engine, run_suite's driver process stays the only writer of
 results.jsonl and run.json: an engine runs jobs and hands each finished row
@@ -15,8 +17,7 @@ import abc
 from pathlib import Path
 from typing import Callable, Sequence
 
-ENGINES = ("local", "ray")
-
+from showharness_drake.eval.pool import run_in_process, run_in_workers
 
 class Engine(abc.ABC):
     """start(), then run() any number of times, then stop() (run_suite does this)."""
@@ -53,25 +54,9 @@ class LocalEngine(Engine):
     name = "local"
 
     def run(self, jobs, workers, scenario_path, vlm_settings, out, on_row, tick, scenario_text=""):
-        from showharness_drake.eval.runner import _run_in_process, _run_in_workers
         if workers == 1 or len(jobs) == 1:
-            _run_in_process(jobs, scenario_path, vlm_settings, out, on_row, scenario_text)
+            run_in_process(jobs, scenario_path, vlm_settings, out, on_row, scenario_text)
         else:
-            _run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick,
-                            scenario_text)
+            run_in_workers(jobs, workers, scenario_path, vlm_settings, out, on_row, tick,
+                           scenario_text)
 
-
-def make_engine(name: str = "local", address: str | None = None,
-                episode_transfer: str | None = None) -> Engine:
-    """The engine a command line names; EvalError for a bad combination."""
-    from showharness_drake.eval.runner import EvalError
-    if name not in ENGINES:
-        raise EvalError(f"--engine {name!r} is not one of {', '.join(ENGINES)}")
-    if name == "local":
-        if address is not None:
-            raise EvalError("--address names a Ray cluster: it needs --engine ray")
-        if episode_transfer is not None:
-            raise EvalError("--episode-transfer applies to --engine ray only")
-        return LocalEngine()
-    from showharness_drake.eval.ray_engine import DEFAULT_TRANSFER, RayEngine
-    return RayEngine(address=address, episode_transfer=episode_transfer or DEFAULT_TRANSFER)
