@@ -203,13 +203,9 @@ class DecisionConfig:
 
 @dataclasses.dataclass
 class SupportSurface:
-    """The table top as contact geometry: a half-space on the world body whose
-    boundary is the plane z = height. Objects resting on it cost a plane cut
-    per step; the same top as a box on the welded table body was tested as a
-    moving mesh against each of them, a third of a step with two objects down.
-    (Drake keeps geometry on a body welded to the world in its dynamic tree;
-    a half-space there, written into the table's SDFormat, crashed the first
-    contact query with Drake 1.51. So it is registered on the world body.)"""
+    """The table top as contact geometry: a rigid half-space on the world body
+    whose boundary is the plane z = height (why there and not on the table
+    body: docs/architecture.md, "Contact")."""
 
     height: float = 0.0
     friction: float = 0.7

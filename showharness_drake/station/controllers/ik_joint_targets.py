@@ -5,13 +5,8 @@ at the joint targets the arm holds, so the solution keeps the arm's
 configuration; the joint targets then ramp to it (smoothstep over
 `move_time`) for the joints' position servos, the plant's PD actuators.
 
-Why not Drake's differential-IK integrator: with the tool pointing down a
-six-joint arm passes its wrist singularity (j5 = 0) in the middle of the
-table, where j4 and j6 line up; the integrator's velocity QP spun j4 and j6
-to their limits there and stayed stuck for the rest of an episode (seen in
-1 of 2 two-arm episodes). A position-level solve seeded at the held
-configuration steps through it with j4 and j6 where they were, and costs one
-solve per unit instead of a QP every 5 ms.
+Why not Drake's differential-IK integrator (it stuck at the tool-down wrist
+singularity): docs/architecture.md, "Per-unit IK for the Piper".
 """
 
 from __future__ import annotations
