@@ -8,7 +8,8 @@ from showharness_drake.scenario import load_scenario
 # which `make test` runs, still runs everything. A test is slow when
 #   - its module is in SLOW_MODULES (closed-loop Drake episodes, a browser,
 #     Ray, the hardware doubles, the packaging build),
-#   - it uses a fixture in SLOW_FIXTURES (a Ray cluster, Chromium, franky-sim),
+#   - it uses a fixture in SLOW_FIXTURES (a Ray cluster, Chromium, franky-sim,
+#     oracle demonstrations recorded for the module),
 #   - its function is named in SLOW_TESTS (a heavy test in a module that is
 #     otherwise quick: more than about a second and a half on an unloaded
 #     machine; parametrized tests are named once, every case is slow), or
@@ -25,16 +26,19 @@ SLOW_MODULES = {
     "test_safety_projection",
     "test_packaging",                                                         # sdist and wheel
 }
-SLOW_FIXTURES = {"cluster", "browser", "sim"}
+SLOW_FIXTURES = {"cluster", "browser", "sim",     # Ray, Chromium, franky-sim
+                 "demos", "episodes_root"}       # module fixtures that record oracle episodes
 SLOW_TESTS = {
     "test_analysis": {"test_the_pipers_linear_model_follows_its_loop_and_with_the_ik_ramp_the_whole_stack",
                       "test_the_linear_2cm_step_matches_the_simulation_at_home"},
-    "test_dataset": {"test_collect_keeps_successes_and_resumes", "test_lerobot_layout_matches_the_episodes"},
+    "test_dataset": {"test_collect_keeps_successes_and_resumes"},
     "test_eval": {"test_ctrl_c_keeps_finished_rows_and_resumes", "test_two_workers_give_the_same_rows",
                   "test_cli_oracle_succeeds", "test_resume_reruns_only_what_is_missing",
                   "test_rows_seeds_and_episode_folders"},
     "test_gumi": {"test_two_arm_policy_mode_take_over_and_hand_back"},
     "test_gumi_limits": {"test_both_paths_refuse_the_same_bad_fields_and_change_nothing"},
+    "test_library_api": {"test_the_readmes_python_example_runs"},
+    "test_plugin_option": {"test_every_command_refuses_an_unknown_plugin_before_anything_runs"},
     "test_reliability": {"test_eval_on_a_full_disk_stops_with_one_error",
                          "test_eval_sigterm_stops_workers_and_says_how_to_resume",
                          "test_sim_under_a_file_size_limit_stops_with_one_error"},
@@ -43,15 +47,8 @@ SLOW_TESTS = {
     "test_safety_ranges": {"test_a_safety_field_past_its_upper_bound_is_refused_and_named"},
     "test_station": {"test_a_private_xvfb_gives_gl_and_vtk_the_same_scene",
                      "test_renderer_choice_without_a_display"},
-    "test_train": {"test_an_interrupted_run_resumes_from_its_checkpoint_step",
-                   "test_the_loss_is_the_cross_entropy_of_the_answer_tokens_alone",
-                   "test_a_saved_run_reloads_to_bit_identical_logits",
-                   "test_gradient_clipping_bounds_the_update_of_a_huge_loss_batch"},
-    "test_train_guards": {"test_learning_rate_1e30_on_a_tiny_model_is_refused_and_writes_nothing",
-                          "test_a_non_finite_value_stops_training_at_its_step_and_keeps_the_good_checkpoints",
-                          "test_resume_says_and_records_what_changes_nothing_it_computes",
+    "test_train_guards": {"test_resume_says_and_records_what_changes_nothing_it_computes",
                           "test_the_resume_rule_on_the_command_line",
-                          "test_resume_refuses_other_settings_or_data_and_names_them",
                           "test_resume_with_accept_changes_continues_and_records_each_change"},
     "test_train_samples": {"test_samples_that_disagree_on_the_views_are_refused_naming_an_episode_of_each",
                            "test_a_dataset_without_any_image_is_refused"},
