@@ -164,5 +164,5 @@ def test_a_step_without_a_frame_of_a_recorded_view_is_one_error(demos, tmp_path)
     rows = [json.loads(line) for line in steps.read_text().splitlines()]
     del rows[4]["frames"]["wrist"]
     steps.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    with pytest.raises(DatasetError, match=r"seed0: step 4 has no frame of view 'wrist'"):
+    with pytest.raises(DatasetError, match=r"seed0/steps.jsonl line 5: no frame of view 'wrist'"):
         load_dataset([copy])

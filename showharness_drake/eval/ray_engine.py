@@ -10,14 +10,12 @@ task yields one result however often it ran, so a row is never written twice.
 Past the retries the trial gets an error row (error_kind worker_died), which
 --retry-errors runs again.
 
-Ctrl-C (any stop of the driver's loop) does not ray.cancel the trials: a
-cancel that meets a task finishing at that moment can abort the driver inside
-Ray (with Ray 2.61 here: "Check failed: ... Tried to complete task that was
-not pending", a race between the cancel and the task's reply). The driver
-sets the run's stop flag (an actor) instead; each trial's watcher thread sees
-it within STOP_POLL_S and interrupts the trial's main thread as Ray's cancel
-would, the trial closes its episode as interrupted and its task returns
-normally. Only a trial still running STOP_WAIT_S later is force-cancelled.
+Ctrl-C (any stop of the driver's loop) sets the run's stop flag (an actor)
+instead of ray.cancel (why: docs/scale.md, "The progress line, Ctrl-C, lost
+nodes"); each trial's watcher thread sees it within STOP_POLL_S and
+interrupts the trial's main thread, the trial closes its episode as
+interrupted and its task returns normally. Only a trial still running
+STOP_WAIT_S later is force-cancelled.
 
 SIGTERM and SIGHUP take Ctrl-C's path too: ray.init's own SIGTERM handler is
 replaced again by the command's (_stop_signals_kept). A Ray this driver
