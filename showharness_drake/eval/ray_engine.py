@@ -57,7 +57,7 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.durable import RecordingError
 from showharness_drake.data.recorder import moved_episode
-from showharness_drake.eval import ray_keeper
+import showharness_drake.eval.ray_keeper as ray_keeper
 from showharness_drake.eval.engines import Engine
 from showharness_drake.eval.errors import EvalError, EvalRuntimeError
 from showharness_drake.eval.trials import Scenarios, died_row, run_trial

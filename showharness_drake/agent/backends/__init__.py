@@ -41,7 +41,8 @@ from showharness_drake.agent.backends.base import (
 from showharness_drake.agent.backends.cache import ResponseCache, request_hash
 from showharness_drake.agent.backends.factory import make_backend
 from showharness_drake.agent.backends.gemini import GeminiBackend
-from showharness_drake.agent.backends.http_backend import HTTPBackend, parse_retry_after
+from showharness_drake.agent.backends.http_backend import HTTPBackend
+from showharness_drake.agent.backends.server_replies import parse_retry_after
 from showharness_drake.agent.backends.images import EncodedImage, encode_image
 from showharness_drake.agent.backends.openai_compat import (
     OPENAI_COMPATIBLE_PROVIDERS,

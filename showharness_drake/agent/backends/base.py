@@ -20,7 +20,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from showharness_drake.agent.backends import json_limits
+import showharness_drake.agent.backends.json_limits as json_limits
 
 RESPONSE_KINDS = ("text", "json", "token")
 # "none" asks for thinking to be switched off where the provider has a switch;

@@ -18,7 +18,7 @@ import tempfile
 import urllib.parse
 from pathlib import Path
 
-from showharness_drake.agent.backends import json_limits
+import showharness_drake.agent.backends.json_limits as json_limits
 from showharness_drake.durable import strict_json
 
 CACHE_MODES = ("readwrite", "replay")

@@ -37,7 +37,7 @@ from pydrake.solvers import Solve
 
 from showharness_drake.scenario import ArmConfig, Scenario
 from showharness_drake.station.arm_models import make_control_plant
-from showharness_drake.station.hardware import safety
+import showharness_drake.station.hardware.safety as safety
 from showharness_drake.station.hardware.config import FrankyDriver
 from showharness_drake.station.hardware.drivers import (
     ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)

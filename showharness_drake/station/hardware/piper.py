@@ -32,7 +32,7 @@ import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform
 
-from showharness_drake.station.hardware import safety
+import showharness_drake.station.hardware.safety as safety
 from showharness_drake.station.hardware.config import PiperCanDriver
 from showharness_drake.station.hardware.drivers import (
     ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)

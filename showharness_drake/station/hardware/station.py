@@ -36,6 +36,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from showharness_drake.scenario import Scenario
 from showharness_drake.station import ports
+from showharness_drake.station.hardware import make_arm_driver, make_camera_driver
 from showharness_drake.station.hardware.drivers import (
     ArmDriver, ArmState, CameraDriver, CameraStalled, DriverFault, SetpointRefused)
 
@@ -331,7 +332,6 @@ def build_hardware_station(scenario: Scenario, publish_period: float | None = No
     """The drivers the scenario names, wrapped in the port contract (nothing
     is connected yet). `publish_period` defaults to half the decision's check
     period, so each check sees a reading at most that old."""
-    from showharness_drake.station.hardware import make_arm_driver, make_camera_driver
     if not scenario.is_hardware:
         raise ValueError("build_hardware_station needs a hardware scenario (drivers named)")
     arms = {arm.name: make_arm_driver(scenario, arm) for arm in scenario.arms}
