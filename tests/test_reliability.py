@@ -16,6 +16,7 @@ import time
 import cv2
 import numpy as np
 import pytest
+from config_helpers import load_scenario_text
 from pydrake.math import RigidTransform
 
 from showharness_drake.actions import parse_action
@@ -25,7 +26,7 @@ from showharness_drake.embodiment import EmbodimentSpec, WorkspaceBox
 from showharness_drake.episode import run_episode
 from showharness_drake.interpreter import STATUS_BLOCKED, ground
 from showharness_drake.paths import DEFAULT_SCENARIO
-from showharness_drake.scenario import load_scenario, load_scenario_text
+from showharness_drake.scenario import load_scenario
 from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.tasks.registry import get_task
 
