@@ -20,6 +20,7 @@ from pydrake.systems.sensors import CameraConfig
 
 from showharness_drake.analysis.criteria import Criteria
 from showharness_drake.config_errors import ConfigError, check_range, load_typed
+from showharness_drake.data import video
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.paths import resolve_scenario
 from showharness_drake.safety_envelope import check_scenario_envelopes
@@ -341,8 +342,6 @@ class Scenario:
 # Largest camera image side (pixels) the station renders: a frame is held per
 # view per decision, and the recorder puts the views side by side in a video.
 MAX_CAMERA_SIDE = 4096
-# The recorder's mp4v encoder refuses frames wider or taller than this.
-MAX_VIDEO_SIDE = 8190
 
 
 def _check_camera(camera: CameraConfig, field: str) -> None:
@@ -373,10 +372,10 @@ def _check_camera(camera: CameraConfig, field: str) -> None:
 def _check_video_size(cameras: list[CameraConfig]) -> None:
     height = max(c.height for c in cameras)
     width = sum(c.width * height // c.height for c in cameras)
-    if width > MAX_VIDEO_SIDE:
+    problem = video.size_problem(width, height)
+    if problem:
         raise ConfigError("scenario.cameras", f"the views side by side make a {width}x{height} "
-                                              f"video frame; the video takes at most "
-                                              f"{MAX_VIDEO_SIDE} pixels a side: make them smaller")
+                                              f"video frame; {problem}: make them smaller")
 
 
 def load_scenario(path: str | Path) -> Scenario:

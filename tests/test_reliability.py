@@ -99,7 +99,8 @@ BAD_NUMBERS = [
     ("  width: 256", "  width: 0", "scenario.cameras[0].width"),
     ("y: 55.0", "y: -55.0", "scenario.cameras[0].focal.y"),
     ("  clipping_far: 10.0", "  clipping_far: 0.01", "scenario.cameras[0].clipping_far"),
-    ("  width: 256\n  height: 256", "  width: 4096\n  height: 4096", "scenario.cameras"),
+    # The views side by side past libx264's 16384 px a side (4096 x 64 beside 256 x 256).
+    ("  width: 256\n  height: 256", "  width: 4096\n  height: 64", "scenario.cameras"),
     ("renderer: auto", "renderer: auto\nrenderer: gl", "scenario.renderer"),  # duplicate key
     ("    fine_step: 0.02", "    fine_step: 0.02\n    fine_step: 0.2", "scenario.arms[0].embodiment.fine_step"),
 ]

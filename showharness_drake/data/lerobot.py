@@ -1,12 +1,12 @@
 """The LeRobot v3.0 export, written with pyarrow and PyAV (no lerobot
-dependency): one frame per executed unit, every camera a video, the unit as
+dependency): one frame per executed unit, every camera a video (H.264,
+data/video.py), the unit as
 an index into the vocabulary plus its token, step size and the low-level EE
 target (for continuous-action baselines). Layout in docs/datasets.md."""
 
 from __future__ import annotations
 
 import json
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +14,7 @@ import numpy as np
 from showharness_drake.data.episodes import Episode
 from showharness_drake.data.export import (ExportError, atomic_output, canonical_token,
                                            require_views, unit_vocabulary)
+from showharness_drake.data.video import CODEC_NAME, PIX_FMT, VideoEncoder
 
 CODEBASE_VERSION = "v3.0"
 CHUNK = "chunk-000/file-000"
@@ -27,14 +28,13 @@ BOOKKEEPING = {name: {"dtype": dtype, "shape": [1], "names": None} for name, dty
 
 def _modules():
     try:
-        import av
         import pandas
         import pyarrow
         import pyarrow.parquet
     except ImportError as e:
-        raise ExportError(f"the LeRobot export needs pyarrow, pandas and PyAV ({e}); "
+        raise ExportError(f"the LeRobot export needs pyarrow and pandas ({e}); "
                           'install them with pip install -e ".[data]"') from None
-    return av, pandas, pyarrow, pyarrow.parquet
+    return pandas, pyarrow, pyarrow.parquet
 
 
 def video_key(view: str) -> str:
@@ -65,7 +65,7 @@ def _state(step: dict, joints: int) -> list[float]:
 
 def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
                    robot_type: str = "") -> dict:
-    av, pd, pa, pq = _modules()
+    pd, pa, pq = _modules()
     episodes = [e for e in episodes if e.steps]
     if not episodes:
         raise ExportError("no episode with an executed step to export")
@@ -79,9 +79,11 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
                                    "action.step_size", "action.ee_target", "sim_time",
                                    *BOOKKEEPING)}
         episode_rows = []
-        writers = {v: _VideoWriter(av, root / VIDEO_PATH.format(video_key=video_key(v), chunk_index=0,
-                                                                file_index=0), shapes[v], fps)
-                   for v in views}
+        writers = {}
+        for v in views:
+            path = root / VIDEO_PATH.format(video_key=video_key(v), chunk_index=0, file_index=0)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            writers[v] = VideoEncoder(path, shapes[v][1], shapes[v][0], fps)
         image_stats = {v: _ImageStats() for v in views}
         for e_index, episode in enumerate(episodes):
             start = len(columns["index"])
@@ -148,7 +150,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
         features = {video_key(v): {
             "dtype": "video", "shape": list(shapes[v]), "names": ["height", "width", "channels"],
             "info": {"video.height": shapes[v][0], "video.width": shapes[v][1],
-                     "video.codec": _VideoWriter.CODEC_NAME, "video.pix_fmt": "yuv420p",
+                     "video.codec": CODEC_NAME, "video.pix_fmt": PIX_FMT,
                      "video.is_depth_map": False, "video.fps": fps, "video.channels": 3,
                      "has_audio": False}} for v in views}
         features.update({
@@ -201,35 +203,3 @@ class _ImageStats:
         shape = lambda v: v.reshape(3, 1, 1).tolist()
         return {"min": shape(self.lo), "max": shape(self.hi), "mean": shape(mean),
                 "std": shape(std), "count": [self.n]}
-
-
-class _VideoWriter:
-    """One camera's frames of every episode, back to back, H.264 with a short
-    keyframe interval so a reader seeks to any frame cheaply."""
-
-    CODEC = "libx264"
-    CODEC_NAME = "h264"
-
-    def __init__(self, av, path: Path, shape: tuple, fps: int):
-        self._av = av
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self._container = av.open(str(path), mode="w")
-        self._stream = self._container.add_stream(self.CODEC, rate=fps,
-                                                  options={"crf": "18", "g": "2", "bf": "0"})
-        self._stream.height, self._stream.width = shape[0], shape[1]
-        self._stream.pix_fmt = "yuv420p"
-        self._time_base = Fraction(1, fps)
-        self.frames = 0
-
-    def add(self, image: np.ndarray) -> None:
-        frame = self._av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
-        frame.pts = self.frames
-        frame.time_base = self._time_base
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
-        self.frames += 1
-
-    def close(self) -> None:
-        for packet in self._stream.encode():
-            self._container.mux(packet)
-        self._container.close()

@@ -3,7 +3,8 @@
     <out>/metadata.json           scenario, seed, task, policy, versions; result at the end
     <out>/steps.jsonl             one row per executed unit, appended and fsync'ed as it settles
     <out>/frames/<view>/NNNN.png  each camera's frame before unit NNNN executed (final.png: last)
-    <out>/video.mp4               the views side by side, one frame per decision
+    <out>/video.mp4               the views side by side, one frame per decision (H.264,
+                                  data/video.py)
     <out>/calls.jsonl             model policies: every model call (prompt, image hashes,
                                   parameters, raw answer, parsed decision, tokens, latency, cost)
     <out>/events.jsonl            model policies: the plan and its stage transitions
@@ -24,6 +25,7 @@ import platform
 import time
 from pathlib import Path
 
+import av
 import cv2
 import numpy as np
 
@@ -32,6 +34,7 @@ from showharness_drake.agent.decision import EpisodeListener, EpisodeOutcome, St
 from showharness_drake.agent.policy import pixel_sha256
 from showharness_drake.data.durable import (DurableLog, RecordingError, write_bytes,
                                             write_json_atomic)
+from showharness_drake.data.video import VideoEncoder
 
 VIDEO_NAME = "video.mp4"
 
@@ -41,7 +44,8 @@ def software_versions() -> dict:
 
     import showharness_drake
     versions = {"python": platform.python_version(), "numpy": np.__version__,
-                "opencv": cv2.__version__, "showharness_drake": showharness_drake.__version__}
+                "opencv": cv2.__version__, "pyav": av.__version__,
+                "showharness_drake": showharness_drake.__version__}
     try:
         from importlib.metadata import version
         versions["drake"] = version("drake")
@@ -83,7 +87,7 @@ class EpisodeRecorder(EpisodeListener):
         self._frame_hashes: dict[str, str] = {}
         self._fps = video_fps
         self._video = None
-        self._frames_in_video = 0
+        self._video_error = None       # the video's first write failure: the rest is lost
         self._progress = progress
         self._closed = False
         self._framed_step = None       # the step whose frames are on disk
@@ -151,17 +155,19 @@ class EpisodeRecorder(EpisodeListener):
         h = max(frames[v].shape[0] for v in self.views)
         tiles = [cv2.resize(frames[v], (frames[v].shape[1] * h // frames[v].shape[0], h))
                  for v in self.views]
-        image = cv2.cvtColor(np.hstack(tiles), cv2.COLOR_RGB2BGR)
+        image = np.hstack(tiles)
         cv2.putText(image, caption, (6, h - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (20, 20, 20), 1, cv2.LINE_AA)
-        if self._video is None:
-            self._video = cv2.VideoWriter(str(self.out / VIDEO_NAME),
-                                          cv2.VideoWriter_fourcc(*"mp4v"), self._fps,
-                                          (image.shape[1], image.shape[0]))
-            if not self._video.isOpened():
-                raise RecordingError(self.out / VIDEO_NAME, "the mp4 writer could not open it")
-        self._video.write(image)
-        self._frames_in_video += 1
+        if self._video_error is not None:
+            return
+        try:
+            if self._video is None:
+                self._video = VideoEncoder(self.out / VIDEO_NAME, image.shape[1], image.shape[0],
+                                           self._fps)
+            self._video.add(image)
+        except OSError as e:
+            self._video_error = RecordingError(self.out / VIDEO_NAME, e)
+            raise self._video_error from None
 
     def close(self, result: dict, status: str = "finished") -> None:
         """Finalize the video and write the result into metadata.json. Every
@@ -177,17 +183,24 @@ class EpisodeRecorder(EpisodeListener):
             failures = []
             try:
                 self._flush_video_frame()
-            except RecordingError as e:
-                failures.append(e)
+            except RecordingError:
+                pass  # kept as the video's error, reported with the video below
             for log in (self._steps, *self._logs.values()):
                 log.close()
             video = None
             if self._video is not None:
-                self._video.release()
-                video = VIDEO_NAME if _playable(self.out / VIDEO_NAME) else None
-                if video is None:
-                    failures.append(RecordingError(self.out / VIDEO_NAME,
-                                                   "the video could not be finalized"))
+                try:
+                    self._video.close()
+                except OSError as e:
+                    self._video_error = self._video_error or RecordingError(self.out / VIDEO_NAME, e)
+                # The encoder may not see every failed write: the file must hold its index.
+                if self._video_error is None and not _playable(self.out / VIDEO_NAME):
+                    self._video_error = RecordingError(self.out / VIDEO_NAME,
+                                                       "the video could not be finalized")
+                if self._video_error is None:
+                    video = VIDEO_NAME
+                else:
+                    failures.append(self._video_error)
             self.metadata.update(status=status, result=result, steps_recorded=self.rows,
                                  video=video, finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
             if failures:
