@@ -134,3 +134,72 @@ def test_a_video_write_that_fails_during_the_episode_stops_it_whole(tmp_path):
     for row in rows.splitlines():
         for frame in json.loads(row)["frames"].values():
             assert cv2.imread(str(out / frame)) is not None, frame
+
+
+# A real SIGINT, raised by a line tracer at one line of the video path: the
+# stop signal lands exactly there. Each case is a fresh recorder; step k's
+# views are one grey level, so the decoded video shows every frame once, in order.
+_SIGNAL_AT_EVERY_LINE = """
+import inspect, json, signal, sys
+import numpy as np
+from showharness_drake import interrupts
+from showharness_drake.agent.decision import EpisodeOutcome, StepRecord
+from showharness_drake.data import recorder as rec, video
+
+def tracer_for(filename, line, nth):
+    seen = [0]
+    def local(frame, event, arg):
+        if event == "line" and frame.f_lineno == line:
+            seen[0] += 1
+            if seen[0] == nth:
+                sys.settrace(None)
+                signal.raise_signal(signal.SIGINT)
+        return local
+    return lambda frame, event, arg: local if frame.f_code.co_filename == filename else None
+
+targets = []
+for function in (video.VideoEncoder.__init__, video.VideoEncoder.add,
+                 rec.EpisodeRecorder._add_video_frame, rec.EpisodeRecorder._flush_video_frame):
+    lines, start = inspect.getsourcelines(function)
+    targets += [(function.__code__.co_filename, start + i) for i in range(1, len(lines))]
+for index, (filename, line) in enumerate(targets):
+    for nth in (1, 3):
+        out = f"{sys.argv[1]}/{index}-{nth}"
+        with interrupts.stop_signals_interrupt():
+            recorder = rec.EpisodeRecorder(out, {"task": "t"}, views=["a", "b"])
+            try:
+                sys.settrace(tracer_for(filename, line, nth))
+                for step in range(6):
+                    frames = {v: np.full((64, 64, 3), 20 + 25 * step, np.uint8) for v in "ab"}
+                    record = StepRecord(step, "MV_UP", "move", 0.02, "policy", 0.0, (0,) * 6, 0.08, 0.0)
+                    recorder.on_decision(record, frames)
+                    recorder.on_step_end(record)
+                frames = {v: np.full((64, 64, 3), 20 + 25 * 6, np.uint8) for v in "ab"}
+                recorder.on_episode_end(EpisodeOutcome("done", False, 6, 1.0), frames)
+                recorder.close({"success": False})
+            except KeyboardInterrupt:
+                recorder.close({"detail": "interrupted"}, status="interrupted")
+            finally:
+                sys.settrace(None)
+        print(json.dumps([out, f"{filename}:{line}", nth]))
+"""
+
+
+def test_a_stop_signal_at_any_line_of_the_video_path_leaves_it_whole(tmp_path):
+    result = subprocess.run([sys.executable, "-c", _SIGNAL_AT_EVERY_LINE, str(tmp_path)],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    cases = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(cases) > 40
+    for out, where, nth in cases:
+        meta = json.loads(open(f"{out}/metadata.json").read())
+        rows = len(open(f"{out}/steps.jsonl").read().splitlines())
+        assert meta["status"] in ("interrupted", "finished") and "recording_errors" not in meta, \
+            (where, nth, meta)
+        if rows == 0 and meta["video"] is None:
+            continue                                  # stopped before the first frame was due
+        assert meta["video"] == "video.mp4", (where, nth, meta)
+        levels = [round((frame[:40].mean() - 20) / 25) for frame in _decoded(f"{out}/video.mp4")[1]]
+        assert levels == list(range(len(levels))), (where, nth, levels)   # each frame once, in order
+        assert len(levels) in (rows, rows + 1), (where, nth, rows, levels)
+        assert meta["status"] == "interrupted" or len(levels) == 7, (where, nth, levels)

@@ -127,9 +127,12 @@ class EpisodeRecorder(EpisodeListener):
         self._add_video_frame(frames, f"end: {outcome.reason}")
 
     def _flush_video_frame(self) -> None:
-        if self._pending_video is not None:
-            self._add_video_frame(self._pending_video, self._caption)
-            self._pending_video = None
+        # Held, as a row is: a stop signal between these two lines would have
+        # close() add the frame a second time.
+        with interrupts.held():
+            if self._pending_video is not None:
+                self._add_video_frame(self._pending_video, self._caption)
+                self._pending_video = None
 
     def log_call(self, record: dict) -> None:
         self._append("calls.jsonl", record)
@@ -152,22 +155,25 @@ class EpisodeRecorder(EpisodeListener):
             write_bytes(path, png.tobytes())
 
     def _add_video_frame(self, frames: dict[str, np.ndarray], caption: str) -> None:
+        if self._video_error is not None:
+            return  # the video is lost already
         h = max(frames[v].shape[0] for v in self.views)
         tiles = [cv2.resize(frames[v], (frames[v].shape[1] * h // frames[v].shape[0], h))
                  for v in self.views]
         image = np.hstack(tiles)
         cv2.putText(image, caption, (6, h - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (20, 20, 20), 1, cv2.LINE_AA)
-        if self._video_error is not None:
-            return
-        try:
-            if self._video is None:
-                self._video = VideoEncoder(self.out / VIDEO_NAME, image.shape[1], image.shape[0],
-                                           self._fps)
-            self._video.add(image)
-        except OSError as e:
-            self._video_error = RecordingError(self.out / VIDEO_NAME, e)
-            raise self._video_error from None
+        # Held: a stop signal inside the encoder would drop a frame's packets
+        # or repeat its timestamp, and the muxer would refuse the frames after.
+        with interrupts.held():
+            try:
+                if self._video is None:
+                    self._video = VideoEncoder(self.out / VIDEO_NAME, image.shape[1],
+                                               image.shape[0], self._fps)
+                self._video.add(image)
+            except OSError as e:
+                self._video_error = RecordingError(self.out / VIDEO_NAME, e)
+                raise self._video_error from None
 
     def close(self, result: dict, status: str = "finished") -> None:
         """Finalize the video and write the result into metadata.json. Every
