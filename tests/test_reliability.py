@@ -26,7 +26,6 @@ from showharness_drake.embodiment import EmbodimentSpec, WorkspaceBox
 from showharness_drake.episode import run_episode
 from showharness_drake.interpreter import STATUS_BLOCKED, ground
 from showharness_drake.paths import DEFAULT_SCENARIO
-from config_helpers import load_scenario_text
 from showharness_drake.scenario import load_scenario
 from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.tasks.registry import get_task
