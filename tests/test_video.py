@@ -102,8 +102,8 @@ def test_a_video_write_that_fails_during_the_episode_stops_it_whole(tmp_path):
     out = tmp_path / "ep"
     code = (
         "import numpy as np\n"
-        "from showharness_drake.agent.decision import StepRecord\n"
-        "from showharness_drake.data.durable import RecordingError\n"
+        "from showharness_drake.records import StepRecord\n"
+        "from showharness_drake.durable import RecordingError\n"
         "from showharness_drake.data.recorder import EpisodeRecorder\n"
         f"recorder = EpisodeRecorder({str(out)!r}, {{'task': 't'}}, views=['a', 'b'])\n"
         "rng = np.random.default_rng(0)\n"
@@ -143,8 +143,9 @@ _SIGNAL_AT_EVERY_LINE = """
 import inspect, json, signal, sys
 import numpy as np
 from showharness_drake import interrupts
-from showharness_drake.agent.decision import EpisodeOutcome, StepRecord
-from showharness_drake.data import recorder as rec, video
+from showharness_drake.records import EpisodeOutcome, StepRecord
+from showharness_drake import video
+from showharness_drake.data import recorder as rec
 
 def tracer_for(filename, line, nth):
     seen = [0]
