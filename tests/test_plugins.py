@@ -57,7 +57,7 @@ def prompt(enabled, monkeypatch=None, drop=None):
         classes = {k: v for k, v in plugin_registry.PLUGIN_CLASSES.items() if k != drop}
         monkeypatch.setattr(plugin_registry, "PLUGIN_CLASSES", classes)
     policy = VlmPolicy(None, EmbodimentSpec(), VlmOptions(plugins=frozenset(enabled)))
-    policy.plan = Plan.from_json(PLAN, allow_questions=True)
+    policy.plan = Plan(Plan.items_from_json(PLAN, allow_questions=True))
     obs = observation()
     turn = policy._turn(obs)
     policy.memory.recovery = "empty_grasp"  # as if failure recovery had just fired
@@ -116,7 +116,7 @@ def test_contract_fields_follow_plugins():
 def policy_prompt(obs=None, plan=PLAN, embodiment=None, **options):
     options.setdefault("plugins", frozenset(PLUGIN_NAMES))
     policy = VlmPolicy(None, embodiment or EmbodimentSpec(), VlmOptions(**options))
-    policy.plan = Plan.from_json(plan, allow_questions=True) if plan else None
+    policy.plan = Plan(Plan.items_from_json(plan, allow_questions=True)) if plan else None
     return policy.controller_prompt(policy._turn(obs or observation()))
 
 
