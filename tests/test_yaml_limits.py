@@ -81,7 +81,11 @@ LOADERS = {
     "backend": "from showharness_drake.agent.backends.profiles import load_profile as load",
     "train": ("from showharness_drake.train.config import load_config\n"
               "load = lambda path: load_config(path, {})"),
-    "embodiment": "from showharness_drake.embodiment import load_embodiment as load",
+    # An embodiment file alone (config_helpers.load_embodiment, the tests' way in).
+    "embodiment": ("from pathlib import Path\n"
+                   "from showharness_drake.config_errors import load_typed\n"
+                   "from showharness_drake.embodiment import EmbodimentSpec\n"
+                   "load = lambda path: load_typed(EmbodimentSpec, Path(path), root='embodiment')"),
 }
 
 
