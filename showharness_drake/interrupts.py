@@ -53,7 +53,9 @@ def exit_status(interrupt: KeyboardInterrupt) -> int:
 
 _held = 0
 _pending: list[int] = []
-_lock = threading.Lock()
+# Reentrant: the signal handler takes it (deferred()) in the main thread, which
+# may be holding it in held() at that very moment; a plain Lock would deadlock.
+_lock = threading.RLock()
 _stopping: tuple[int, float] | None = None   # the stop signal raised, and when
 _further = 0                                 # stop signals since then
 _force_after: float | None = FORCE_AFTER_S   # None: no hard exit (a rig is driven)

@@ -56,3 +56,25 @@ def test_gumi_stops_whole_when_a_second_ctrl_c_comes_while_it_closes():
     with interrupts.stop_signals_interrupt():
         assert _stop_holding_signals(Closing()) == 130
     assert Closing.closed
+
+
+_HANDLER_MEETS_THE_LOCK = """
+import signal
+from showharness_drake import interrupts
+try:
+    with interrupts.stop_signals_interrupt():
+        with interrupts.held():
+            with interrupts._lock:             # as held() holds it while it counts
+                signal.raise_signal(signal.SIGTERM)   # the handler runs right here
+            print("deferred", flush=True)
+except interrupts.Interrupted as e:
+    print("raised", e.signum, flush=True)
+"""
+
+
+def test_a_stop_signal_while_the_main_thread_holds_the_lock_is_deferred_not_a_deadlock():
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, "-c", _HANDLER_MEETS_THE_LOCK], capture_output=True,
+                          text=True, timeout=30)
+    assert done.stdout.split() == ["deferred", "raised", str(int(signal.SIGTERM))], done
