@@ -3,7 +3,6 @@ the whole diagram: what the task predicates and plans promise holds in the
 simulated physics too."""
 
 
-import pytest
 
 from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import run_episode

@@ -3,7 +3,6 @@ per decision, the joint oracle on the two-arm tasks, arm-arm collisions
 counted from contact results."""
 
 
-import numpy as np
 import pytest
 
 from showharness_drake.agent.policies import ScriptedPolicy

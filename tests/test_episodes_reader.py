@@ -1,6 +1,5 @@
 """The episode reader: what the recorder wrote, read back through one function."""
 
-import json
 
 import numpy as np
 import pytest

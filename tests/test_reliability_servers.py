@@ -20,7 +20,7 @@ import pytest
 
 from fake_providers import FakeOpenAIServer
 from showharness_drake.agent.backends.base import (
-    AuthenticationError, BackendError, BackendTimeoutError, MalformedAnswerError, ModelRequest,
+    AuthenticationError, BackendTimeoutError, MalformedAnswerError, ModelRequest,
     ResponseTooLargeError, ServerError)
 from showharness_drake.agent.backends.cache import ResponseCache
 from showharness_drake.agent.backends.factory import make_backend

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from fake_providers import FakeGeminiServer, FakeOpenAIServer
-from showharness_drake.agent.backends.base import ModelRequest
 from showharness_drake.agent.backends.cache import ResponseCache
 from showharness_drake.agent.backends.factory import make_backend
 from showharness_drake.agent.backends.profiles import BackendProfile

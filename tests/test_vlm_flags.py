@@ -2,7 +2,6 @@
 that runs the VLM agent takes the same flags and reads them into the same
 settings, and what a flag asks for reaches the agent the command builds."""
 
-import dataclasses
 import subprocess
 import sys
 
