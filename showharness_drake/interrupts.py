@@ -59,6 +59,7 @@ _lock = threading.RLock()
 _stopping: tuple[int, float] | None = None   # the stop signal raised, and when
 _further = 0                                 # stop signals since then
 _force_after: float | None = FORCE_AFTER_S   # None: no hard exit (a rig is driven)
+_used = False                                # stop_signals_interrupt ran in this process
 
 
 def deferred(signum: int) -> bool:
@@ -111,8 +112,9 @@ def _say(text: str) -> None:
 def _ignore_while_exiting() -> None:
     # The interpreter puts the default handlers back after the exit functions
     # and then takes its time freeing a simulation: a signal there would kill
-    # a process that has already cleaned up and chosen its exit status.
-    if _stopping is not None:
+    # a process that has already cleaned up and chosen its exit status
+    # (stopped, or finished with its result written).
+    if _stopping is not None or _used:
         for s in STOP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)
 
@@ -124,8 +126,8 @@ def stop_signals_interrupt(hard_exit: bool = True):
     once the exit functions have run: the process is not killed half-way out.
     `hard_exit` False: no stop signal ever cuts the cleanup (a command that
     drives a rig must tell every arm to hold and close its devices)."""
-    global _stopping, _further, _force_after
-    _stopping, _further = None, 0
+    global _stopping, _further, _force_after, _used
+    _stopping, _further, _used = None, 0, True
     _force_after = FORCE_AFTER_S if hard_exit else None
     previous = {s: signal.signal(s, _on_signal) for s in STOP_SIGNALS}
     try:

@@ -23,7 +23,9 @@ from showharness_drake.eval.ray_engine import RayEngine
 from showharness_drake.eval.ray_keeper import GRACE_S
 from showharness_drake.paths import DEFAULT_SCENARIO
 
-SCRIPT = "scripted:" + ",".join(["MV_UP", "MV_DOWN"] * 5)   # 11 steps, ends with DONE
+# 41 steps, ends with DONE: long enough that a trial seen under way is still
+# running when the signal's stop flag reaches it, on an idle machine too.
+SCRIPT = "scripted:" + ",".join(["MV_UP", "MV_DOWN"] * 20)
 GONE_WITHIN_S = GRACE_S + 12
 
 
