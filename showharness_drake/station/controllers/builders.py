@@ -16,6 +16,7 @@ station's plant.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 from typing import Callable
 
@@ -46,13 +47,14 @@ class ArmControl:
     joint_targets: OutputPort | None = None   # for the plant's own PD actuators, else None
 
 
-class ControllerStack:
+class ControllerStack(abc.ABC):
     """A config type's stack; `add` builds it into a diagram (below, per type)."""
     # Whether the servo's setpoint is the tool pose itself (then a linearized
     # loop is the whole stack: the pose stage only re-encodes the command).
     pose_setpoint = False
     pose_stage_text = ""   # what the pose stage hands the servo, in words
 
+    @abc.abstractmethod
     def add(self, builder: DiagramBuilder, arm: ArmConfig, control_plant: MultibodyPlant,
             arm_state: OutputPort, *, pose_stage: bool = True, continuous: bool = False,
             collision_model: Callable | None = None) -> ArmControl:
@@ -61,11 +63,10 @@ class ControllerStack:
         feeds the servo's setpoint. `continuous`: for a continuous plant.
         `collision_model`: makes the arm's self-collision model, for a stack
         that plans per unit."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def servo_text(self, cfg) -> str:
         """The servo, in words (the analysis's reports say what its loop holds)."""
-        raise NotImplementedError
 
     def continuous_omits(self, cfg) -> list[str]:
         """What the continuous form leaves out of the station's servo."""
