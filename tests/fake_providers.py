@@ -18,7 +18,10 @@ scripted ahead of the normal answers, one per request, in order:
     server.drip_next(0.02)          # a normal answer, one byte every 20 ms
 
 Give `api_key=` to make the server check the key in the provider's header
-(401/403/400 like the real thing). `FakeX.request_text(json)` is the prompt
+(401/403/400 like the real thing). A request's structured-decoding schema is
+checked by the provider's rules (fake_structured.py); `reject_schema=True`
+plays a server without structured outputs (HTTP 400 naming the field),
+`require_schema=True` refuses a request without a schema. `FakeX.request_text(json)` is the prompt
 text of a request in that format, `FakeX.request_images(json)` its JPEGs and
 `FakeX.request_views(json)` the view names the harness labelled them with.
 """
@@ -35,6 +38,8 @@ import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Callable
+
+import fake_structured
 
 Responder = Callable[[dict], str]
 
@@ -101,9 +106,11 @@ class FakeProviderServer:
     provider_name = "fake"
 
     def __init__(self, responder: Responder | None = None, *, api_key: str | None = None,
-                 thinking_text: str | None = None):
+                 thinking_text: str | None = None, reject_schema: bool = False,
+                 require_schema: bool = False):
         self.responder: Responder = responder or (lambda request: "OK")
         self.api_key = api_key
+        self.reject_schema, self.require_schema = reject_schema, require_schema
         self.thinking_text = thinking_text
         self.requests: list[RecordedRequest] = []
         self._faults: collections.deque = collections.deque()
@@ -199,6 +206,10 @@ class FakeProviderServer:
 
     def error_body(self, status: int, message: str) -> dict:
         raise NotImplementedError
+
+    def schema_problem(self, request: dict) -> str | None:
+        """The HTTP 400 message the provider gives this request's schema, or None."""
+        return None
 
     def success_body(self, path: str, request: dict, text: str) -> dict:
         raise NotImplementedError
@@ -340,6 +351,10 @@ class FakeProviderServer:
                 if refusal is not None:
                     self._send(refusal[0], fake.error_body(*refusal))
                     return
+                problem = fake.schema_problem(parsed)
+                if problem is not None:
+                    self._send(400, fake.error_body(400, problem))
+                    return
                 try:
                     text = fake.responder(parsed)
                 except Exception as e:  # a broken responder is a server error
@@ -400,6 +415,9 @@ class FakeOpenAIServer(FakeProviderServer):
                 404: "invalid_request_error", 429: "rate_limit_exceeded"}.get(status, "server_error")
         return {"error": {"message": message, "type": kind, "param": None,
                           "code": "invalid_api_key" if status == 401 else None}}
+
+    def schema_problem(self, request):
+        return fake_structured.openai_problem(request, self.reject_schema, self.require_schema)
 
     def success_body(self, path, request, text):
         prompt = self.prompt_tokens(request)
@@ -479,6 +497,9 @@ class FakeGeminiServer(FakeProviderServer):
             err["details"] = [{"@type": "type.googleapis.com/google.rpc.ErrorInfo",
                                "reason": "API_KEY_INVALID", "domain": "googleapis.com"}]
         return {"error": err}
+
+    def schema_problem(self, request):
+        return fake_structured.gemini_problem(request, self.reject_schema, self.require_schema)
 
     def success_body(self, path, request, text):
         model = path.split("/models/", 1)[1].split(":", 1)[0]
@@ -560,6 +581,9 @@ class FakeAnthropicServer(FakeProviderServer):
                 529: "overloaded_error"}.get(status, "api_error")
         return {"type": "error", "error": {"type": kind, "message": message}}
 
+    def schema_problem(self, request):
+        return fake_structured.anthropic_problem(request, self.reject_schema, self.require_schema)
+
     def success_body(self, path, request, text):
         content = []
         output = _tokens(text)
@@ -567,10 +591,12 @@ class FakeAnthropicServer(FakeProviderServer):
             content.append({"type": "thinking", "thinking": self.thinking_text,
                             "signature": "fake-signature"})
             output += _tokens(self.thinking_text)
-        content.append({"type": "text", "text": text})
-        return {"id": f"msg_fake{next(self._ids)}", "type": "message", "role": "assistant",
+        n = next(self._ids)
+        tool_use = fake_structured.anthropic_tool_use(request, text, f"toolu_fake{n}")
+        content.append(tool_use or {"type": "text", "text": text})
+        return {"id": f"msg_fake{n}", "type": "message", "role": "assistant",
                 "model": request.get("model", ""), "content": content,
-                "stop_reason": "end_turn", "stop_sequence": None,
+                "stop_reason": "tool_use" if tool_use else "end_turn", "stop_sequence": None,
                 "usage": {"input_tokens": self.prompt_tokens(request), "output_tokens": output,
                           "cache_creation_input_tokens": 0, "cache_read_input_tokens": 0}}
 

@@ -548,7 +548,8 @@ def test_vllm_guided_choice_and_json_schema():
         body = s.last_request.json
         assert body["structured_outputs"] == {"choice": alphabet}
         assert "authorization" not in s.last_request.headers      # no key configured
-        schema = {"type": "object", "properties": {"a": {"type": "integer"}}}
+        schema = {"type": "object", "properties": {"a": {"type": "integer"}}, "required": ["a"],
+                  "additionalProperties": False}
         s.responder = lambda r: '{"a": 3}'
         value, _ = complete_json(b, req(json_schema=schema))
         assert value == {"a": 3}

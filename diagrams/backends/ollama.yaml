@@ -12,6 +12,7 @@ max_retries: 4         # on 408/409/425/429/5xx and connection errors, with back
 max_wait_s: 60         # the longest wait between attempts; a longer Retry-After is cut to it
 max_response_bytes: 4000000  # a longer answer body fails the call; nothing of it is kept
 max_tokens: 1024       # floor for the answer budget (thinking budget comes on top)
+structured_output: true  # decode the answer under the output contract's JSON schema; false if the server lacks it
 temperature: null      # null: the provider's default
 # Prices in USD per million tokens, for cost_usd in the logs. A local server
 # costs nothing per token: leave null (cost unknown) or put your GPU cost here.

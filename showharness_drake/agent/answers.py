@@ -74,7 +74,8 @@ def parse_answer(text: str, alphabet: tuple[str, ...]) -> ParsedAnswer:
             stage_complete=obj.get("stage_complete") is True,
             resolve=str(resolve).strip() if resolve not in (None, "", "null") else None,
             from_prose=False,
-            learned=({str(k).strip(): str(v).strip()[:200] for k, v in learned.items()}
+            learned=({str(k).strip(): str(v).strip()[:200] for k, v in learned.items()
+                      if v is not None}   # a schema-decoded answer nulls the symbols it skips
                      if isinstance(learned, dict) else {}))
     # No JSON contract: a reasoning model's prose. Take the unit named after
     # its last "final"/"decision"/"answer", else the last unit it names; an

@@ -23,6 +23,7 @@ import dataclasses
 import numpy as np
 
 from showharness_drake.actions import Unit, parse_action, single
+from showharness_drake.agent.answer_schema import contract_schema
 from showharness_drake.agent.answers import (
     AnswerTally, DualAnswer, MalformedAnswer, parse_dual_answer)
 from showharness_drake.agent.backends.base import BackendError, ModelRequest
@@ -177,7 +178,8 @@ class JointVlmPolicy(JointPolicy):
     def _call(self, role: str, prompt: str, images: dict, step: int):
         request = ModelRequest(
             role=role, prompt=prompt, images=tuple(images.items()), effort=self.options.effort,
-            max_tokens=self.options.max_tokens, response="json", alphabet=self.alphabet + (STILL,))
+            max_tokens=self.options.max_tokens, response="json", alphabet=self.alphabet + (STILL,),
+            json_schema=contract_schema(self.contract(), self.alphabet + (STILL,)))
         try:
             result, record = call_model(self.backend, request, step)
         except BackendError as e:

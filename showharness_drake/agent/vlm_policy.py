@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from showharness_drake.actions import Unit, parse_action, single
+from showharness_drake.agent.answer_schema import contract_schema
 from showharness_drake.agent.answers import AnswerTally, MalformedAnswer, ParsedAnswer, parse_answer
 from showharness_drake.agent.backends.base import BackendError, ModelRequest, extract_json_object
 from showharness_drake.agent.backends.usage import UsageMeter
@@ -157,10 +158,11 @@ class VlmPolicy(Policy):
 
     # -- model calls -------------------------------------------------------------------
     def _call(self, role: str, prompt: str, images: dict[str, np.ndarray], step: int,
-              response: str = "json", alphabet=None):
+              response: str = "json", alphabet=None, json_schema=None):
         request = ModelRequest(
             role=role, prompt=prompt, images=tuple(images.items()), effort=self.options.effort,
-            max_tokens=self.options.max_tokens, response=response, alphabet=alphabet)
+            max_tokens=self.options.max_tokens, response=response, alphabet=alphabet,
+            json_schema=json_schema)
         try:
             result, record = call_model(self.backend, request, step)
         except BackendError as e:
@@ -319,8 +321,11 @@ class VlmPolicy(Policy):
     def _ask_controller(self, prompt, images, step, turn) -> tuple[ParsedAnswer | None, dict]:
         self.tally.decisions += 1
         alphabet = self.representation.shown
+        contract = self.contract(turn)
+        # The contract decoded as a schema (where the profile and provider take one).
+        schema = contract_schema(contract, alphabet, self.representation.move_symbols)
         result, record = self._call("controller", prompt, images, step, response="json",
-                                    alphabet=alphabet)
+                                    alphabet=alphabet, json_schema=schema)
         try:
             parsed = self._parse(result.text)
             record.update(parsed=dataclasses.asdict(parsed), valid=True)
@@ -332,9 +337,9 @@ class VlmPolicy(Policy):
             record.update(valid=False, problem=e.problem)
             self.call_log(record)
             repair = repair_prompt(prompt, e.problem, e.text,
-                                   self.representation.translate(self.contract(turn)))
-            result, record = self._call("repair", repair,
-                                        images, step, response="json", alphabet=alphabet)
+                                   self.representation.translate(contract))
+            result, record = self._call("repair", repair, images, step, response="json",
+                                        alphabet=alphabet, json_schema=schema)
             try:
                 parsed = self._parse(result.text)
             except MalformedAnswer as e2:

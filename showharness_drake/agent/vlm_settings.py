@@ -26,8 +26,10 @@ def _flag(default, help: str, **argparse_options):
 class VlmSettings:
     """Command-line choices for --policy vlm."""
 
-    backend: str = _flag("openai", "a packaged provider profile (diagrams/backends/: openai, vllm, "
-                         "sglang, ollama, openrouter, gemini, gemini_openai, anthropic) or a YAML path")
+    # The paper's default configuration (Sec. 4): Gemini-3.1 Pro, medium thinking effort.
+    backend: str = _flag("gemini", "a packaged provider profile (diagrams/backends/: gemini, the "
+                         "paper's default; openai, vllm, sglang, ollama, openrouter, "
+                         "gemini_openai, anthropic) or a YAML path")
     model: str | None = _flag(None, "override the profile's model")
     base_url: str | None = _flag(None, "override the profile's base URL")
     # See agent.plugins.parse_plugin_list.

@@ -13,15 +13,19 @@ temperature, so temperature is left out while thinking is on. effort "none"
 or None sends no thinking field (thinking is off by default).
 
 The text is the concatenation of the `text` blocks (`thinking` and
-`redacted_thinking` blocks are skipped). Usage: usage.input_tokens (plus any
+`redacted_thinking` blocks are skipped), or with a JSON schema on the request
+(sent as a tool, structured.py) the JSON of the tool_use block's input. Usage: usage.input_tokens (plus any
 prompt-cache read/creation tokens), usage.output_tokens.
 """
 
 from __future__ import annotations
 
+import json
+
 from showharness_drake.agent.backends.base import BackendError, ModelRequest, Usage
 from showharness_drake.agent.backends.http_backend import HTTPBackend, Settings
 from showharness_drake.agent.backends.images import EncodedImage
+from showharness_drake.agent.backends.structured import anthropic_tool_fields
 
 ANTHROPIC_VERSION = "2023-06-01"
 THINKING_BUDGETS = {"low": 1024, "medium": 4096, "high": 16000}
@@ -57,6 +61,8 @@ class AnthropicBackend(HTTPBackend):
             body["max_tokens"] = s.max_tokens + budget
         elif s.temperature is not None:
             body["temperature"] = s.temperature
+        if request.response == "json" and s.json_schema is not None:
+            body.update(anthropic_tool_fields(request.role, s.json_schema, bool(budget)))
         return body
 
     def _parse(self, raw: dict) -> tuple[str, Usage, str | None]:
@@ -66,8 +72,13 @@ class AnthropicBackend(HTTPBackend):
                 f"anthropic answered HTTP 200 with an error: {err.get('message', err)}.",
                 provider=self.provider)
         blocks = raw["content"]
-        text = "".join(b.get("text", "") for b in blocks
-                       if isinstance(b, dict) and b.get("type") == "text")
+        tool = next((b for b in blocks if isinstance(b, dict) and b.get("type") == "tool_use"
+                     and isinstance(b.get("input"), dict)), None)
+        if tool is not None:   # the structured answer: the contract's fields as tool input
+            text = json.dumps(tool["input"], ensure_ascii=False)
+        else:
+            text = "".join(b.get("text", "") for b in blocks
+                           if isinstance(b, dict) and b.get("type") == "text")
         u = raw.get("usage") or {}
         prompt = (int(u.get("input_tokens") or 0) + int(u.get("cache_creation_input_tokens") or 0)
                   + int(u.get("cache_read_input_tokens") or 0))

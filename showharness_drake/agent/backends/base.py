@@ -58,6 +58,11 @@ class BadRequestError(BackendError):
         self.provider_message = provider_message
 
 
+class StructuredDecodingRefusedError(BadRequestError):
+    """HTTP 400 about the JSON schema the request carried: the server does not
+    decode under one (the profile's structured_output: false turns it off)."""
+
+
 class RateLimitError(BackendError):
     """HTTP 429 on every attempt (raised only after the retries ran out)."""
 

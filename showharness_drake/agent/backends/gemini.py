@@ -17,7 +17,7 @@ Thinking tokens come out of maxOutputTokens, so the limit sent is the answer's
 budget plus the thinking budget (or THINKING_HEADROOM for levels).
 
 Structured answers: response "json" sets responseMimeType application/json
-(plus responseJsonSchema when the request has a schema); response "token"
+(plus responseSchema when the request has a schema: structured.py); response "token"
 sets responseMimeType text/x.enum with responseSchema {type: STRING, enum: [...]},
 Gemini's constrained classification mode.
 
@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import httpx
 
+import showharness_drake.agent.backends.call_errors as call_errors
 from showharness_drake.agent.backends.base import (
     BackendError,
     MalformedAnswerError,
@@ -42,6 +43,7 @@ from showharness_drake.agent.backends.http_backend import (
     Settings,
 )
 from showharness_drake.agent.backends.images import EncodedImage
+from showharness_drake.agent.backends.structured import gemini_schema_fields
 
 GEMINI_25_BUDGETS = {"none": 0, "low": 1024, "medium": 8192, "high": 24576}
 GEMINI_25_PRO_MIN_BUDGET = 128
@@ -95,8 +97,8 @@ class GeminiBackend(HTTPBackend):
             gc["temperature"] = s.temperature
         if request.response == "json":
             gc["responseMimeType"] = "application/json"
-            if request.json_schema is not None:
-                gc["responseJsonSchema"] = request.json_schema
+            if s.json_schema is not None:
+                gc.update(gemini_schema_fields(s.json_schema))
         elif request.response == "token" and request.alphabet:
             gc["responseMimeType"] = "text/x.enum"
             gc["responseSchema"] = {"type": "STRING", "enum": list(request.alphabet)}
@@ -133,6 +135,6 @@ class GeminiBackend(HTTPBackend):
         # A bad key is HTTP 400 INVALID_ARGUMENT with reason API_KEY_INVALID.
         if response.status_code == 400 and ("API_KEY_INVALID" in response.text
                                             or "API key not valid" in message):
-            return self._auth_error(400, message)
+            return call_errors.auth_error(self, 400, message)
         return None
 

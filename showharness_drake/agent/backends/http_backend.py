@@ -28,24 +28,19 @@ from typing import TYPE_CHECKING, Callable
 import httpx
 
 from showharness_drake.agent.backends.base import (
-    AuthenticationError,
     BackendError,
-    BackendTimeoutError,
     BackendUnavailableError,
-    BadRequestError,
     CacheMissError,
     MalformedAnswerError,
     MissingKeyError,
     ModelRequest,
     ModelResponse,
-    RateLimitError,
-    ResponseTooLargeError,
-    ServerError,
     Usage,
 )
+import showharness_drake.agent.backends.call_errors as call_errors
 import showharness_drake.agent.backends.json_limits as json_limits
 from showharness_drake.agent.backends.server_replies import (
-    MIN_SECRET_CHARS, REDACTED, parse_retry_after, provider_error_message, redact_body, redact_url)
+    MIN_SECRET_CHARS, REDACTED, parse_retry_after, redact_body, redact_url)
 from showharness_drake.agent.backends.cache import ResponseCache, request_hash
 from showharness_drake.agent.backends.deadline import Deadlines, DeadlineTransport
 from showharness_drake.agent.backends.endpoints import shared_pool
@@ -78,6 +73,7 @@ class Settings:
     max_tokens: int            # the answer's own budget
     temperature: float | None
     effort: str | None         # None | "none" | "low" | "medium" | "high"
+    json_schema: dict | None = None   # sent for structured decoding (None: the profile's off)
 
     @property
     def thinking(self) -> bool:
@@ -182,7 +178,8 @@ class HTTPBackend(abc.ABC):
         return Settings(
             max_tokens=max(int(request.max_tokens), int(p.max_tokens)),
             temperature=request.temperature if request.temperature is not None else p.temperature,
-            effort=request.effort if request.effort is not None else p.effort)
+            effort=request.effort if request.effort is not None else p.effort,
+            json_schema=request.json_schema if p.structured_output else None)
 
     def encode_images(self, request: ModelRequest) -> tuple[EncodedImage, ...]:
         return tuple(encode_image(view, rgb, self.profile.image_size, self.profile.jpeg_quality)
@@ -203,7 +200,7 @@ class HTTPBackend(abc.ABC):
             "system": request.system,
             "prompt": request.prompt,
             "alphabet": list(request.alphabet) if request.alphabet is not None else None,
-            "json_schema": request.json_schema,
+            "json_schema": s.json_schema,
             "parameters": {
                 "max_tokens": s.max_tokens,
                 "temperature": s.temperature,
@@ -240,7 +237,8 @@ class HTTPBackend(abc.ABC):
                     f"(prompt, images, model or parameters changed?); record it again with "
                     f"cache mode 'readwrite'.", request_hash=key, provider=self.provider)
 
-        raw, attempts, endpoint = self._post(self._path(request), body)
+        raw, attempts, endpoint = self._post(self._path(request), body,
+                                             structured=s.json_schema is not None)
         latency = time.perf_counter() - t0
         text, usage, finish = self._parse_checked(raw)
         record["attempts"] = attempts
@@ -302,9 +300,10 @@ class HTTPBackend(abc.ABC):
             delay = max(delay, retry_after)
         return min(delay, self.profile.max_wait_s)
 
-    def _post(self, path: str, body: dict) -> tuple[dict, int, str]:
+    def _post(self, path: str, body: dict, structured: bool = False) -> tuple[dict, int, str]:
         """(the answer's JSON, attempts made, the base URL that answered). Each
-        attempt takes an endpoint of the pool (and its slot) for its own duration."""
+        attempt takes an endpoint of the pool (and its slot) for its own duration;
+        `structured`: the body carries a JSON schema (a 400 about it says so)."""
         content = json.dumps(body, ensure_ascii=False).encode("utf-8")
         headers = self._headers()
         attempts = int(self.profile.max_retries) + 1
@@ -334,11 +333,11 @@ class HTTPBackend(abc.ABC):
                     last = ("status", resp)
                     retry_after = parse_retry_after(resp.headers)
                 else:
-                    raise self._client_error(resp)
+                    raise call_errors.client_error(self, resp, structured)
             if attempt + 1 < attempts:
                 self._wait(self.backoff(attempt, retry_after), retry_after, last,
                            attempt + 2, attempts)
-        raise self._final_error(url, last, attempts)
+        raise call_errors.final_error(self, url, last, attempts)
 
     def _attempt(self, url: str, content: bytes, headers: dict[str, str]) -> httpx.Response:
         """One POST, over within timeout_s in all (connect to last byte) and read
@@ -353,12 +352,14 @@ class HTTPBackend(abc.ABC):
                 timeout=httpx.Timeout(timeout)) as resp:
             declared = resp.headers.get("content-length", "")
             if declared.isdigit() and int(declared) > limit:
-                raise self._too_large(resp.status_code, f"it announced {int(declared)} bytes")
+                raise call_errors.too_large(self, resp.status_code,
+                                            f"it announced {int(declared)} bytes")
             chunks, size = [], 0
             for chunk in resp.iter_bytes():
                 size += len(chunk)
                 if size > limit:
-                    raise self._too_large(resp.status_code, f"reading stopped at {size} bytes")
+                    raise call_errors.too_large(self, resp.status_code,
+                                                f"reading stopped at {size} bytes")
                 # Also checked here for a client passed in (no deadline transport).
                 if time.monotonic() > deadline:
                     raise httpx.ReadTimeout("the attempt's total deadline (timeout_s) has "
@@ -369,14 +370,6 @@ class HTTPBackend(abc.ABC):
         return httpx.Response(resp.status_code, headers=kept, request=resp.request,
                               content=redact_body(b"".join(chunks), self._api_key))
 
-    def _too_large(self, status: int, how: str) -> ResponseTooLargeError:
-        limit = self.profile.max_response_bytes
-        return ResponseTooLargeError(
-            f"{self.provider} sent an answer (HTTP {status}) larger than max_response_bytes="
-            f"{limit} ({how}); nothing of it was kept. No model answer is that long: check that "
-            f"base_url ({redact_url(self.base_url)}) is a model API, or raise max_response_bytes "
-            f"in the profile.", limit=limit, provider=self.provider, status=status)
-
     def _wait(self, delay: float, retry_after: float | None, last: tuple[str, object],
               next_attempt: int, attempts: int) -> None:
         if delay >= ANNOUNCE_WAIT_S:
@@ -385,17 +378,9 @@ class HTTPBackend(abc.ABC):
                 cut = (f", cut to max_wait_s={self.profile.max_wait_s:g} s"
                        if retry_after > self.profile.max_wait_s else "")
                 asked = f"; the server asked for {retry_after:.0f} s (Retry-After){cut}"
-            self.announce(f"{self.provider} ({self.model}): {self._what_failed(last)}; "
+            self.announce(f"{self.provider} ({self.model}): {call_errors.what_failed(self, last)}; "
                           f"{delay:.0f} s before attempt {next_attempt} of {attempts}{asked}")
         self.sleep(delay)
-
-    def _what_failed(self, last: tuple[str, object]) -> str:
-        kind, what = last
-        if kind == "timeout":
-            return f"no whole answer within timeout_s={self.profile.timeout_s:g} s"
-        if kind == "unavailable":
-            return f"cannot connect ({type(what).__name__})"
-        return f"HTTP {what.status_code}"   # type: ignore[union-attr]
 
     def _decode(self, resp: httpx.Response) -> dict:
         what = "is not a JSON object"
@@ -413,61 +398,6 @@ class HTTPBackend(abc.ABC):
                 f"({redact_url(self.base_url)}) points at the API itself, not a proxy or web page.",
                 raw_text=resp.text[:5000], provider=self.provider, status=resp.status_code)
         return raw
-
-    def _client_error(self, resp: httpx.Response) -> BackendError:
-        status = resp.status_code
-        message = provider_error_message(resp)
-        special = self._classify_client_error(resp, message)
-        if special is not None:
-            return special
-        if status in (401, 403):
-            return self._auth_error(status, message)
-        if status == 404:
-            hint = (f"check base_url ({redact_url(self.base_url)}) and the model name {self.model!r}"
-                    f" in the profile")
-        else:
-            hint = (f"check the model name {self.model!r} and the request parameters "
-                    f"(effort, max_tokens, response format) in the profile")
-        return BadRequestError(
-            f"{self.provider} refused the request (HTTP {status}): {message} -- {hint}.",
-            provider_message=message, provider=self.provider, status=status)
-
-    def _auth_error(self, status: int, message: str) -> AuthenticationError:
-        if self.api_key_env:
-            todo = f"check the key in environment variable {self.api_key_env}"
-        else:
-            todo = ("the server wants a key but the profile names none: set api_key_env in "
-                    "the profile and export that variable")
-        return AuthenticationError(
-            f"{self.provider} rejected the credentials (HTTP {status}): {message} -- {todo}.",
-            env_var=self.api_key_env, provider=self.provider, status=status)
-
-    def _final_error(self, url: str, last: tuple[str, object], attempts: int) -> BackendError:
-        kind, what = last
-        tries = f"{attempts} attempt{'s' if attempts != 1 else ''}"
-        if kind == "timeout":
-            return BackendTimeoutError(
-                f"{self.provider} gave no whole answer within timeout_s="
-                f"{self.profile.timeout_s:g} s, the limit of each attempt from connecting to the "
-                f"last byte ({tries}, {url}). Raise timeout_s in the profile, lower the effort "
-                f"or max_tokens, or check that the server is not overloaded.",
-                attempts=attempts, provider=self.provider)
-        if kind == "unavailable":
-            return BackendUnavailableError(
-                f"cannot reach {self.provider} at {url} ({tries}): {type(what).__name__}: "
-                f"{self._redact_text(str(what))}. Is the server running and is base_url right? (a local vllm/sglang/"
-                f"ollama server must be started first)", attempts=attempts, provider=self.provider)
-        resp: httpx.Response = what  # type: ignore[assignment]
-        message = provider_error_message(resp)
-        if resp.status_code == 429:
-            return RateLimitError(
-                f"{self.provider} is still rate-limiting after {tries} (HTTP 429): {message}. "
-                f"Wait and rerun, slow the episode down, or raise max_retries in the profile.",
-                attempts=attempts, provider=self.provider, status=429)
-        return ServerError(
-            f"{self.provider} failed with HTTP {resp.status_code} on all {tries}: {message}. "
-            f"The provider is in trouble: try again later or use another profile.",
-            attempts=attempts, provider=self.provider, status=resp.status_code)
 
     def _redact_text(self, text: str) -> str:
         key = self._api_key

@@ -14,7 +14,8 @@ Thinking effort, per provider (sources in the comments where it is set):
 Guided decoding (constrained answers):
   vllm,  response "token"  -> "structured_outputs": {"choice": [...alphabet]}
   sglang, response "token" -> "regex": "(A|B|...)"
-  response "json" with a json_schema -> "response_format": {"type": "json_schema", ...}
+  response "json" with a json_schema -> "response_format": {"type": "json_schema", ...,
+                                        "strict": true} (structured.py)
   response "json" without one -> "response_format": {"type": "json_object"}
   (not for sglang, whose JSON constraint wants a schema).
 """
@@ -26,6 +27,7 @@ import re
 from showharness_drake.agent.backends.base import BackendError, ModelRequest, Usage
 from showharness_drake.agent.backends.http_backend import HTTPBackend, Settings
 from showharness_drake.agent.backends.images import EncodedImage
+from showharness_drake.agent.backends.structured import openai_response_format
 
 OPENAI_COMPATIBLE_PROVIDERS = ("openai", "vllm", "sglang", "ollama", "openrouter",
                                "gemini_openai")
@@ -133,10 +135,8 @@ class OpenAICompatibleBackend(HTTPBackend):
                 # (docs.sglang.io advanced_features/structured_outputs).
                 body["regex"] = choice_regex(request.alphabet)
         elif request.response == "json":
-            if request.json_schema is not None:
-                body["response_format"] = {"type": "json_schema", "json_schema": {
-                    "name": f"{request.role or 'answer'}".replace(" ", "_")[:64],
-                    "schema": request.json_schema}}
+            if s.json_schema is not None:
+                body["response_format"] = openai_response_format(request.role, s.json_schema)
             elif self.provider in _JSON_OBJECT_MODE:
                 body["response_format"] = {"type": "json_object"}
         return body

@@ -57,6 +57,8 @@ class BackendProfile:
     effort: str | None = "medium"      # None | "none" | "low" | "medium" | "high"
     temperature: float | None = None
     max_tokens: int = 1024             # floor for a request's own answer budget
+    structured_output: bool = True     # send a request's JSON schema (structured.py); off
+                                       # for a server without structured decoding
     price_input_per_mtok: float | None = None    # USD per million prompt tokens
     price_output_per_mtok: float | None = None   # USD per million completion tokens
 
