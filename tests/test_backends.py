@@ -602,7 +602,7 @@ def test_replay_mode_hit_needs_no_key_and_miss_makes_no_call(key, monkeypatch, t
         again = replay.complete(req())
         assert again.cached and again.text == recorded.text == "GRASP"
         assert s.request_count == 1
-        with pytest.raises(CacheMissError, match="readwrite") as e:
+        with pytest.raises(CacheMissError, match=f"with --cache {tmp_path} in place of --replay") as e:
             replay.complete(req(prompt="something never recorded"))
         assert e.value.request_hash
         assert s.request_count == 1
@@ -617,14 +617,21 @@ def test_cache_key_ignores_the_key_value(monkeypatch, tmp_path):
         assert r2.cached and r2.request_hash == h1 and s.request_count == 1
 
 
-def test_cache_key_ignores_a_loopback_port_but_not_remote_hosts():
+def test_cache_key_is_what_determines_the_answer_not_the_endpoint():
     body = {"model": "m", "messages": []}
-    assert request_hash("vllm", "http://127.0.0.1:8000/v1", "m", body) == \
-        request_hash("vllm", "http://localhost:8001/v1/", "m", body)
-    remote = request_hash("openai", "https://a.example/v1", "m", body)
-    assert remote != request_hash("openai", "https://b.example/v1", "m", body)
-    assert remote != request_hash("openai", "https://a.example/v1", "m2", body)
-    assert remote != request_hash("openrouter", "https://a.example/v1", "m", body)
+    key = request_hash("openai", "m", body)
+    assert key != request_hash("openai", "m2", body)
+    assert key != request_hash("openrouter", "m", body)
+    assert key != request_hash("openai", "m", {**body, "reasoning_effort": "medium"})
+
+
+def test_a_recording_replays_from_another_endpoint(key, tmp_path):
+    with FakeOpenAIServer(lambda r: "MV_UP") as first:
+        recorded = backend_for(first, "openai", cache=ResponseCache(tmp_path)).complete(req())
+    with FakeOpenAIServer(lambda r: "never asked") as second:
+        again = backend_for(second, "openai", cache=ResponseCache(tmp_path, "replay")).complete(req())
+        assert second.request_count == 0
+    assert again.cached and again.text == recorded.text == "MV_UP"
 
 
 def test_cache_write_is_atomic_and_corrupt_entries_are_misses(key, tmp_path):

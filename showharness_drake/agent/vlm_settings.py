@@ -37,7 +37,8 @@ class VlmSettings:
                                 "-action_chunking,+visual_prompt (write --plugins=-name)")
     effort: str | None = _flag(None, "thinking effort", choices=EFFORTS)  # None: the profile's
     cache: str | None = _flag(None, "cache model responses in this directory")  # read-through
-    replay: str | None = _flag(None, "replay an episode from this cache with no network calls")
+    replay: str | None = _flag(None, "replay an episode from this cache with no network calls, "
+                               "with the backend profile that recorded it")
     representation: str = _flag("names_conventions", "how the action alphabet is shown",
                                 choices=MODES)
     rotation: bool = _flag(False, "offer ROTATE_CW / ROTATE_CCW (tasks that need them always do)")
@@ -59,6 +60,8 @@ def _backend(settings: VlmSettings):
     from showharness_drake.agent.backends.factory import make_backend
     from showharness_drake.agent.backends.profiles import load_profile
 
+    from showharness_drake.agent.backends.replay import replay_profile
+
     profile = load_profile(settings.backend)
     overrides = {k: v for k, v in (("model", settings.model), ("base_url", settings.base_url),
                                    ("effort", settings.effort),
@@ -69,6 +72,9 @@ def _backend(settings: VlmSettings):
     cache = None
     if settings.replay:
         cache = ResponseCache(settings.replay, mode="replay")
+        # Replay what was recorded: the recording's profile rebuilds the same bodies.
+        profile = replay_profile(cache, profile, overrides)
+        profile.validate()
     elif settings.cache:
         cache = ResponseCache(settings.cache, mode="readwrite")
     return make_backend(profile, cache=cache), profile

@@ -2,10 +2,15 @@
 
 One JSON file per entry, `<hash>.json`, holding the request record (what was
 sent, without image data or credentials), the provider's raw response and the
-parsed answer. The hash covers the provider, base URL, model and the exact
-request body that would be sent (images included, as the base64 of the very
-JPEG bytes), never the API key or headers. A loopback base URL is keyed
-without its port (see cache_base_url).
+parsed answer. The hash covers what determines the answer: the provider, the
+model and the exact request body that would be sent (images included, as the
+base64 of the very JPEG bytes; the thinking effort where the provider takes it
+in the body), never the base URL, the API key or headers, so a recording
+replays against another endpoint of the same model, or none.
+
+Next to the entries, `profiles/<hash>.json` keeps each backend profile that
+recorded into the folder (no key: a profile names only the key's variable),
+so a replay can rebuild the requests as they were sent (backends/replay.py).
 """
 
 from __future__ import annotations
@@ -15,14 +20,14 @@ import hashlib
 import json
 import os
 import tempfile
-import urllib.parse
 from pathlib import Path
 
 import showharness_drake.agent.backends.json_limits as json_limits
 from showharness_drake.durable import strict_json
 
 CACHE_MODES = ("readwrite", "replay")
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2     # 2: the key no longer covers the base URL
+PROFILES_DIR = "profiles"
 
 
 def canonical_json(value) -> str:
@@ -30,27 +35,9 @@ def canonical_json(value) -> str:
                       allow_nan=False)
 
 
-_LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1", "[::1]", "0.0.0.0")
-
-
-def cache_base_url(base_url: str) -> str:
-    """The base URL as it enters the cache key: lower-case scheme and host, no
-    trailing slash, and for a server on this machine (127.0.0.1, localhost,
-    ::1) no port either, so that a recording replays after a local server (or
-    a test's loopback server) comes back on another port."""
-    parts = urllib.parse.urlsplit(base_url.strip())
-    host = (parts.hostname or "").lower()
-    if host in _LOOPBACK_HOSTS or host.startswith("127."):
-        netloc = "loopback"
-    else:
-        netloc = host + (f":{parts.port}" if parts.port else "")
-    return urllib.parse.urlunsplit((parts.scheme.lower(), netloc, parts.path.rstrip("/"), "", ""))
-
-
-def request_hash(provider: str, base_url: str, model: str, body: dict) -> str:
-    """sha256 of the canonical JSON of (provider, base URL, model, body)."""
-    payload = canonical_json({"provider": provider, "base_url": cache_base_url(base_url),
-                              "model": model, "body": body})
+def request_hash(provider: str, model: str, body: dict) -> str:
+    """sha256 of the canonical JSON of (provider, model, body)."""
+    payload = canonical_json({"provider": provider, "model": model, "body": body})
     return hashlib.sha256(payload.encode("utf-8")).hexdigest()
 
 
@@ -95,24 +82,50 @@ class ResponseCache:
             return None
         entry = dict(entry, key=key, format=CACHE_FORMAT,
                      stored_at=datetime.datetime.now(datetime.timezone.utc).isoformat())
-        text = strict_json(entry, indent=1, sort_keys=True, ensure_ascii=False)
-        self.directory.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=self.directory)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path(key))
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        _write_atomically(self.path(key), strict_json(entry, indent=1, sort_keys=True,
+                                                      ensure_ascii=False))
         return self.path(key)
+
+    def note_profile(self, profile: dict) -> None:
+        """Keep the backend profile that records here (once per distinct profile)."""
+        if self.replay:
+            return
+        text = strict_json(profile, indent=1, sort_keys=True, ensure_ascii=False)
+        path = self.directory / PROFILES_DIR / f"{hashlib.sha256(text.encode()).hexdigest()[:16]}.json"
+        if not path.exists():
+            _write_atomically(path, text)
+
+    def recorded_profiles(self) -> list[dict]:
+        """The profiles that recorded here, oldest first (unreadable files left out)."""
+        found = []
+        for path in (self.directory / PROFILES_DIR).glob("*.json"):
+            try:
+                profile = json_limits.loads(path.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue
+            if isinstance(profile, dict):
+                found.append((path.stat().st_mtime, path.name, profile))
+        return [profile for *_, profile in sorted(found, key=lambda f: f[:2])]
 
     def __len__(self) -> int:
         if not self.directory.is_dir():
             return 0
         return sum(1 for _ in self.directory.glob("*.json"))
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    """A temp file in the same folder, fsync'ed, then os.replace."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem[:16]}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise

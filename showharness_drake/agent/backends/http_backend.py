@@ -220,7 +220,7 @@ class HTTPBackend(abc.ABC):
         s = self.settings(request)
         images = self.encode_images(request)
         body = self._build_body(request, s, images, redact=False)
-        key = request_hash(self.provider, self.base_url, self.model, body)
+        key = request_hash(self.provider, self.model, body)
         record = self.request_record(request, s, images)
         record["request_hash"] = key
 
@@ -234,8 +234,9 @@ class HTTPBackend(abc.ABC):
                     f"replay mode: no cached answer for this {self.provider} request (role "
                     f"{request.role!r}, model {self.model}, hash {key[:16]}...) in "
                     f"{self.cache.directory}. The request differs from the recorded one "
-                    f"(prompt, images, model or parameters changed?); record it again with "
-                    f"cache mode 'readwrite'.", request_hash=key, provider=self.provider)
+                    f"(prompt, images, model or parameters changed?); record it again: the "
+                    f"same command with --cache {self.cache.directory} in place of --replay.",
+                    request_hash=key, provider=self.provider)
 
         raw, attempts, endpoint = self._post(self._path(request), body,
                                              structured=s.json_schema is not None)
@@ -250,6 +251,9 @@ class HTTPBackend(abc.ABC):
             latency_s=latency, model=self.model, provider=self.provider, cached=False,
             request_hash=key, raw=raw, request_record=record, finish_reason=finish)
         if self.cache is not None:
+            # What a replay needs to rebuild this body (no key: only its variable's name).
+            self.cache.note_profile(dict(dataclasses.asdict(self.profile),
+                                         base_url=redact_url(self.profile.base_url)))
             self.cache.put(key, {
                 "provider": self.provider, "base_url": redact_url(self.base_url), "model": self.model,
                 "request_record": record, "raw": raw, "text": text,
