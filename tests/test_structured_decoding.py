@@ -124,6 +124,22 @@ def test_the_enum_is_the_units_the_prompt_offers_this_step(spec, options, extra)
         assert all(v == {"type": ["string", "null"]} for v in learned["properties"].values())
 
 
+def test_a_contract_with_nested_and_list_fields_has_their_schema_and_gemini_form():
+    from showharness_drake.agent.answer_schema import contract_schema
+    from showharness_drake.agent.backends.structured import openapi_schema
+    schema = contract_schema('Return JSON only: {"left":{"decision":"ONE_ACTION","plan":'
+                             '["ONE_ACTION"]},"reasoning":"r"}', ("MV_UP", "STILL"))
+    left = schema["properties"]["left"]
+    assert left["required"] == ["decision", "plan"] and left["additionalProperties"] is False
+    assert left["properties"]["plan"] == {"type": "array",
+                                          "items": {"type": "string", "enum": ["MV_UP", "STILL"]}}
+    gemini = openapi_schema(schema)
+    assert gemini["properties"]["left"]["properties"]["plan"]["items"] == {
+        "type": "STRING", "enum": ["MV_UP", "STILL"]}
+    with pytest.raises(ValueError, match="no JSON example"):
+        contract_schema("Choose one action.", ("MV_UP",))
+
+
 def test_a_schema_answer_with_null_notes_records_only_what_was_learned():
     from showharness_drake.agent.answers import parse_answer
     parsed = parse_answer('{"decision": "A1", "reasoning": "r", "learned": {"A1": "moves left", '

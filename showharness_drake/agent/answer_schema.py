@@ -5,7 +5,8 @@ contract. The schema is read off the contract the prompt shows (its JSON
 example, `{"decision":"ONE_ACTION","reasoning":"...",...}`), so the two can
 never disagree: a field whose example is ONE_ACTION may take only the units
 allowed this step, a string stays a string, false a boolean, null a string
-or null, and `{}` ("learned", setting D) an object keyed by the move symbols.
+or null, `{}` ("learned", setting D) an object keyed by the move symbols, a
+nested object or a one-example list the same inside.
 Every field is required and no other is allowed (OpenAI's strict mode wants
 both). The backends turn it into each provider's wire form; answers.py still
 reads the reply, so a provider that ignores the schema falls back to the
@@ -48,4 +49,8 @@ def _field(value, units: tuple[str, ...], note_keys: tuple[str, ...]) -> dict:
         return {"type": ["string", "null"]}
     if isinstance(value, dict) and not value:
         return _object({key: {"type": ["string", "null"]} for key in note_keys})
+    if isinstance(value, dict):     # a nested block (e.g. one per arm): the same rules inside
+        return _object({name: _field(v, units, note_keys) for name, v in value.items()})
+    if isinstance(value, list) and len(value) == 1:   # a list of what its one example is
+        return {"type": "array", "items": _field(value[0], units, note_keys)}
     raise ValueError(f"the output contract's example value {value!r} has no schema form")
