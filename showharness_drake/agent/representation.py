@@ -4,14 +4,17 @@ As in the paper, only the six translational units vary; GRASP, RELEASE, DONE
 and the rotations keep their names in every setting.
 
 names_conventions   unit names plus the text saying what each direction means (default)
-names_only          unit names, no conventions text
+names_only          unit names and nothing that says what a move does (setting B)
 symbols_conventions arbitrary symbols A1..A6 plus the conventions text written with them
 symbols_only        arbitrary symbols and nothing that says what they do: the agent
                     probes them and records what it learns (setting D)
 In the symbol modes every move name in the rendered prompt is replaced by its
 symbol (a diagonal MV_FWD+MV_LEFT becomes A1+A3), and answers are mapped back
-to units before anything executes. In symbols_only the prompt texts that
-would give a move's meaning are left out instead (`hides_meaning`).
+to units before anything executes. Without conventions (B and D,
+`hides_meaning`) every text that would give a move's physical effect is left
+out or given in a form that names no direction for a unit: the conventions,
+the direction rules, the MV_UP rules and the plugins' `_no_meaning` variants.
+So B is D with names: they differ only in the names and D's probing (`probes`).
 """
 
 from __future__ import annotations
@@ -31,7 +34,9 @@ class Representation:
         self.mode = mode
         self.units = tuple(units)
         self.symbolic = mode.startswith("symbols")
-        self.hides_meaning = mode == "symbols_only"
+        self.hides_meaning = mode.endswith("_only")
+        # Setting D: the agent is told to find out what the symbols do.
+        self.probes = mode == "symbols_only"
         moves = [u for u in MOVE_UNITS if u in self.units]
         self._symbol = {u: (f"A{i + 1}" if self.symbolic else u) for i, u in enumerate(moves)}
         self._to_shown = {u: "+".join(self._symbol.get(part, part) for part in u.split("+"))

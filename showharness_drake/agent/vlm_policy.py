@@ -123,7 +123,7 @@ class VlmPolicy(Policy):
         self.plugins = build_plugins(options)   # checks the names and the plugins' options
         self.representation = Representation(options.representation,
                                              alphabet_for(embodiment, options.rotation))
-        if self.representation.hides_meaning and embodiment.composite_moves:
+        if self.representation.probes and embodiment.composite_moves:
             # Which symbols may be joined would tell which ones share an axis.
             raise ValueError("representation symbols_only cannot offer composite moves: "
                              "turn composite_moves off in the embodiment")
@@ -207,7 +207,7 @@ class VlmPolicy(Policy):
 
     def contract(self, turn: Turn) -> str:
         extra = "".join(p.contract_fields(turn) for p in self.plugins.values())
-        if self.representation.hides_meaning:
+        if self.representation.probes:
             extra += prompt_sections("symbol_probe")["contract_field"]
         text = render(prompt_text("output_contract"), {
             "actions": ", ".join(self.representation.shown), "extra_fields": extra})
@@ -216,7 +216,7 @@ class VlmPolicy(Policy):
 
     def _symbol_texts(self, turn: Turn) -> tuple[str, str]:
         """Setting D: the probe instruction and what the model recorded so far."""
-        if not self.representation.hides_meaning:
+        if not self.representation.probes:
             return "", ""
         texts = prompt_sections("symbol_probe")
         symbols = self.representation.move_symbols
@@ -250,7 +250,8 @@ class VlmPolicy(Policy):
             task=obs.task,
             gripper_state="closed" if obs.proprio.gripper_closed else "open",
             conventions=render(conventions, self.representation.symbol_values()),
-            diagonal=prompt_text("diagonal") if self.spec.composite_moves else "",
+            diagonal=prompt_sections("diagonal")["no_meaning" if turn.hides_meaning
+                                                 else "conventions"] if self.spec.composite_moves else "",
             up_rules="" if turn.hides_meaning else rules["up_rules"],
             grasp_rule=render(grasp, {"affordance": stage.affordance if stage else "object"}),
             rotation=rotation_rule(self.spec) if self.options.rotation else "",
@@ -301,12 +302,12 @@ class VlmPolicy(Policy):
         """The images of this decision; in setting D with the reference view
         at the previous decision put first, so the model can see what it did."""
         images = dict(views)
-        if self.representation.hides_meaning and before is not None:
+        if self.representation.probes and before is not None:
             images = {self._before_view(): before, **images}
         return dataclasses.replace(obs, images=images)
 
     def _record_learned(self, obs: Observation, parsed: ParsedAnswer) -> None:
-        if not self.representation.hides_meaning or not parsed.learned:
+        if not self.representation.probes or not parsed.learned:
             return
         symbols = set(self.representation.move_symbols)
         learned = {k: v for k, v in parsed.learned.items() if k in symbols and v}

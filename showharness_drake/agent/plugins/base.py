@@ -60,7 +60,7 @@ class Turn:
     plan: Plan | None
     gripper_color: str = "black"
     wrist_sent: bool = True                 # the wrist image goes to the model
-    hides_meaning: bool = False             # symbols_only: no text may say what a move does
+    hides_meaning: bool = False             # names_only, symbols_only: no text may say what a move does
     coarse_steps: bool = False              # a plugin picks the coarse step while the target is far
 
     @property
@@ -97,11 +97,11 @@ class Plugin:
 
     def text(self, section: str, turn: Turn | None = None, **values) -> str:
         """A section of the plugin's text file; given the turn, its
-        `<section>_symbols_only` variant when the prompt may not say what a
+        `<section>_no_meaning` variant when the prompt may not say what a
         move does and the file has one."""
         texts = plugin_sections(self.name)
-        if turn is not None and turn.hides_meaning and f"{section}_symbols_only" in texts:
-            section = f"{section}_symbols_only"
+        if turn is not None and turn.hides_meaning and f"{section}_no_meaning" in texts:
+            section = f"{section}_no_meaning"
         return render(texts[section], {k: str(v) for k, v in values.items()})
 
     # -- behaviour ---------------------------------------------------------------------
