@@ -123,7 +123,8 @@ def test_joint_form_moves_both_arms_with_one_call_per_decision(dual, tmp_path):
     script = Script(answers)
     task = get_task(DUAL_TASK)
     with FakeOpenAIServer(script) as server:
-        policy = make_policy("vlm", dual, task, 0, vlm_settings(server, "joint"))
+        policy = make_policy("vlm", dual, task, 0,
+                             vlm_settings(server, "joint", plugins="-subtask_planning"))
         assert isinstance(policy, JointVlmPolicy)
         result = run_episode(dual, task, policy, 0, tmp_path / "joint")
     out = tmp_path / "joint"
@@ -183,7 +184,8 @@ def test_joint_form_repairs_once_then_holds_both_arms_still(dual):
         policy = JointVlmPolicy(make_backend(profile_for(server)),
                                 {a.name: a.embodiment for a in dual.arms},
                                 {a.name: a.views for a in dual.arms},
-                                VlmOptions(plugins=JOINT_PLUGINS), call_log=logged.append)
+                                VlmOptions(plugins=JOINT_PLUGINS - {"subtask_planning"}),
+                                call_log=logged.append)
         observations = {arm: _observation(dual, arm, 0) for arm in ("left", "right")}
         held = policy.decide_joint(observations)
         history = (HistoryEntry(0, single(Unit.STILL), None),)
@@ -206,8 +208,8 @@ def test_joint_form_repairs_once_then_holds_both_arms_still(dual):
 
 def test_joint_form_refuses_what_it_cannot_play(dual):
     task = get_task(DUAL_TASK)
-    with pytest.raises(ValueError, match="subtask_planning"):
-        make_policy("vlm", dual, task, 0, VlmSettings(backend="vllm", plugins="+subtask_planning"))
+    with pytest.raises(ValueError, match="action_chunking"):
+        make_policy("vlm", dual, task, 0, VlmSettings(backend="vllm", plugins="+action_chunking"))
     with pytest.raises(ValueError, match="symbols_only"):
         make_policy("vlm", dual, task, 0, VlmSettings(backend="vllm", representation="symbols_only"))
     with pytest.raises(ValueError, match="arms: 'both'"):
@@ -278,9 +280,9 @@ def test_eval_has_the_joint_and_the_independent_form_as_columns(tmp_path):
     with FakeOpenAIServer(_done_at_once) as server:
         settings = VlmSettings(base_url=server.base_url, model="scripted")
         # A plugin the joint form lacks is refused before any trial, the column named.
-        with pytest.raises(EvalError, match=r"vlm:vllm.*subtask_planning"):
+        with pytest.raises(EvalError, match=r"vlm:vllm.*action_chunking"):
             run_suite(cells, policies, 1, 0, 1, tmp_path / "bad", progress=False,
-                      vlm_settings=VlmSettings(base_url=server.base_url, plugins="+subtask_planning"))
+                      vlm_settings=VlmSettings(base_url=server.base_url, plugins="+action_chunking"))
         assert server.request_count == 0
         results = run_suite(cells, policies, 1, 0, 1, tmp_path / "run", progress=False,
                             vlm_settings=settings)
@@ -289,10 +291,11 @@ def test_eval_has_the_joint_and_the_independent_form_as_columns(tmp_path):
     assert set(by_policy) == set(policies)
     assert all(row["reason"] == "done" for row in results)
     calls = {p: rows(tmp_path / "run" / by_policy[p]["episode"], "calls.jsonl") for p in policies}
-    # The joint form: one controller call for both arms; independent: a planner and a
-    # controller per arm, each with its own wrist view.
-    assert [list(c["image_pixel_sha256"]) for c in calls["vlm:vllm"]] == \
-        [["agentview", "left_wrist", "right_wrist"]]
+    # The joint form: a plan per arm, then one controller call for both arms;
+    # independent: a planner and a controller per arm, each with its own wrist view.
+    assert [(c["role"], c.get("arm"), list(c["image_pixel_sha256"])) for c in calls["vlm:vllm"]] == \
+        [("planner", arm, ["agentview", "left_wrist", "right_wrist"]) for arm in ("left", "right")] \
+        + [("controller", None, ["agentview", "left_wrist", "right_wrist"])]
     assert sorted((c["arm"], c["role"]) for c in calls["vlm-independent:vllm"]) == \
         [("left", "controller"), ("left", "planner"), ("right", "controller"), ("right", "planner")]
     table = (tmp_path / "run" / "summary.md").read_text()
@@ -316,5 +319,6 @@ def test_cli_arms_flag_picks_the_form(tmp_path, capsys):
     independent = rows(tmp_path / "independent", "calls.jsonl")
     assert sorted(c["arm"] for c in independent) == ["left", "right"]
     joint_calls = rows(tmp_path / "joint", "calls.jsonl")
-    assert len(joint_calls) == 1 and "arm" not in joint_calls[0]
+    assert [(c["role"], c.get("arm")) for c in joint_calls] == [
+        ("planner", "left"), ("planner", "right"), ("controller", None)]
     assert not (tmp_path / "bad").exists()

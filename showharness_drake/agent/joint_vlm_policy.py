@@ -2,18 +2,22 @@
 deployment): one model call per decision sees every view (the shared
 AgentView, then each arm's wrist view) and names one unit per arm, STILL for
 an idle arm. Its controller prompt instantiates the single-arm structure once
-per arm (gripper state, proprioception and recent moves, from the same
-plugins the single-arm VlmPolicy uses) under one set of direction rules and
-the dual output contract (vlm_policy.dual_arm_contract, read by
-answers.parse_dual_answer).
+per arm (its plan's STAGE / TARGET / AFFORD block, gripper state,
+proprioception and recent moves, from the same plugins the single-arm
+VlmPolicy uses; the plans: agent/joint_arms.py) under one set of direction
+rules and the dual output contract (vlm_policy.dual_arm_contract, read by
+answers.parse_dual_answer). No line names something the prompt does not
+define: without plans the texts speak of what an arm is working on, not of
+its TARGET.
 
 An arm that said DONE is no longer asked for (the DecisionSystem leaves it
 out): the prompt says it is finished and whatever the model still answers
 for it is logged and ignored. A malformed answer gets one repair request,
-then both arms hold STILL (logged). The per-arm state plugins are the ones
-this form takes (JOINT_PLUGINS); planning, chunking, adaptive steps, visual
-prompts and failure recovery belong to the single-arm agent, played per arm
-by the independent form (agent/policies/independent.py).
+then both arms hold STILL (logged). The per-arm plugins are the ones this
+form takes (JOINT_PLUGINS); situated planning, chunking, adaptive steps,
+visual prompts and failure recovery rest on one WRIST answer or one plan
+question per call and belong to the single-arm agent, played per arm by the
+independent form (agent/policies/independent.py).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from showharness_drake.agent.answers import (
     AnswerTally, DualAnswer, MalformedAnswer, parse_dual_answer)
 from showharness_drake.agent.backends.base import BackendError, ModelRequest
 from showharness_drake.agent.backends.usage import UsageMeter
+from showharness_drake.agent.joint_arms import ArmAgent
 from showharness_drake.agent.plugins import build_plugins
 from showharness_drake.agent.plugins.base import Memory, Turn
 from showharness_drake.agent.policy import Decision, JointPolicy, Observation
@@ -35,8 +40,8 @@ from showharness_drake.agent.vlm_policy import (VlmOptions, alphabet_for, call_m
                                                 dual_arm_contract, rotation_rule)
 from showharness_drake.embodiment import EmbodimentSpec
 
-# The plugins that describe one arm's own state, instantiated per arm.
-JOINT_PLUGINS = frozenset({"multi_view", "proprioception", "action_history"})
+# The plugins instantiated per arm (its plan and its state); also the default.
+JOINT_PLUGINS = frozenset({"multi_view", "proprioception", "action_history", "subtask_planning"})
 # The arm names the dual contract's fields are.
 ARMS = ("left", "right")
 # Only these representations name the units the dual contract's fields take.
@@ -93,6 +98,8 @@ class JointVlmPolicy(JointPolicy):
         return any(p.sends_wrist_view for p in self.plugins.values())
 
     def reset(self, task: str, seed: int) -> None:
+        self.arm_agents = {arm: ArmAgent(self, arm, other)
+                           for arm, other in zip(ARMS, reversed(ARMS))}
         self.tally = AnswerTally()
         self.usage = UsageMeter()
         self.infrastructure_failure: BackendError | None = None
@@ -115,10 +122,15 @@ class JointVlmPolicy(JointPolicy):
     def contract(self) -> str:
         return dual_arm_contract(self.alphabet)
 
+    @property
+    def planning(self) -> bool:
+        return "subtask_planning" in self.plugins
+
     def _turn(self, arm: str, observation: Observation) -> Turn:
         memory = Memory(recent=[entry.action.token for entry in observation.history])
-        return Turn(observation, self.embodiments[arm], memory, None, self.options.gripper_color,
-                    wrist_sent=self.wrist_sent)
+        return Turn(observation, self.embodiments[arm], memory, self.arm_agents[arm].plan,
+                    self.options.gripper_color, wrist_sent=self.wrist_sent,
+                    hides_meaning=self.options.representation == "names_only")
 
     def controller_prompt(self, observations: dict[str, Observation]) -> str:
         texts = prompt_sections("controller_dual")
@@ -131,19 +143,22 @@ class JointVlmPolicy(JointPolicy):
                 blocks.append(render(texts["arm_finished"], {"label": label}))
                 continue
             turn = self._turn(arm, observation)
-            slots = {"proprio": "", "history": ""}
+            slots = {"plan": "", "proprio": "", "history": ""}
             for plugin in self.plugins.values():
                 slots.update(plugin.slots(turn))
             history_rules = slots.get("history_rules", "")
             blocks.append(render(texts["arm"], {
-                "label": label, "proprio": slots["proprio"], "history": slots["history"],
+                "label": label, "plan": slots["plan"], "proprio": slots["proprio"],
+                "history": slots["history"],
                 "gripper_state": "closed" if observation.proprio.gripper_closed else "open"}))
         reference = self.options.reference_view
         if self.wrist_sent:
             wrists = "\n".join(render(texts["wrist"], {"view": view, "label": arm.upper(),
                                                        "gripper_color": self.options.gripper_color})
                                for arm in self.arms for view in self.wrist_views[arm])
-            views = render(texts["views_all"], {"reference": reference, "wrists": wrists})
+            views = render(texts["views_all"], {
+                "reference": reference, "wrists": wrists,
+                "steer": texts["steer_plan" if self.planning else "steer"]})
         else:
             views = render(texts["views_reference"], {"reference": reference})
         task = next(iter(observations.values())).task
@@ -151,8 +166,14 @@ class JointVlmPolicy(JointPolicy):
         return render(texts["prompt"], {
             "task": task, "views": views, "arms": "\n\n".join(blocks),
             "conventions": prompt_sections("conventions")[self.options.representation],
-            "up_rules": rules["up_rules"], "history_rules": history_rules,
-            "grasp_rule": texts["grasp_two_views" if self.wrist_sent else "grasp_one_view"],
+            # The MV_UP rules say what a move does (left out in names_only) and
+            # name the TARGET, which only a plan defines.
+            "up_rules": ("" if self.options.representation == "names_only"
+                         else rules["up_rules"] if self.planning else texts["up_rules"]),
+            "history_rules": history_rules,
+            "done_rule": texts["done_plan" if self.planning else "done"],
+            "grasp_rule": render(texts["grasp_two_views" if self.wrist_sent else "grasp_one_view"],
+                                 {"what": "its AFFORD" if self.planning else "the object"}),
             "rotation": rotation_rule(first) if self.options.rotation else "",
             "output_contract": self.contract()})
 
@@ -166,18 +187,32 @@ class JointVlmPolicy(JointPolicy):
             return {}
         first = observations[acting[0]]
         images = self.images(first)   # the frames are the rig's, the same in every observation
+        if self.planning:
+            for arm in acting:
+                self.arm_agents[arm].ensure_plan(observations[arm])
         answer = self._ask(self.controller_prompt(observations), images, first.step, acting)
         if answer is None:
             return {arm: Decision((single(Unit.STILL),), "fine",
                                   "no usable answer after one repair request: holding still",
                                   info={"valid": False}) for arm in acting}
-        return {arm: Decision((parse_action(getattr(answer, arm)),), "fine", answer.reasoning,
-                              info={"valid": True}) for arm in acting}
+        decisions = {}
+        for arm in acting:
+            unit = getattr(answer, arm)
+            if self.arm_agents[arm].completes_stage(unit, first.step):
+                decisions[arm] = Decision((single(Unit.STILL),), "fine",
+                                          f"stage complete: {answer.reasoning}",
+                                          info={"valid": True, "stage_complete": True})
+            else:
+                decisions[arm] = Decision((parse_action(unit),), "fine", answer.reasoning,
+                                          info={"valid": True})
+        return decisions
 
-    def _call(self, role: str, prompt: str, images: dict, step: int):
+    def _call(self, role: str, prompt: str, images: dict, step: int, alphabet=()):
+        """One logged model call; the controller's alphabet unless told (None: a planner)."""
         request = ModelRequest(
             role=role, prompt=prompt, images=tuple(images.items()), effort=self.options.effort,
-            max_tokens=self.options.max_tokens, response="json", alphabet=self.alphabet + (STILL,))
+            max_tokens=self.options.max_tokens, response="json",
+            alphabet=self.alphabet + (STILL,) if alphabet == () else alphabet)
         try:
             result, record = call_model(self.backend, request, step)
         except BackendError as e:

@@ -23,8 +23,9 @@ def whole_task_stage(task: str) -> list:
 class Planner:
     """One episode's planner calls, made through the agent (a VlmPolicy)."""
 
-    def __init__(self, agent):
+    def __init__(self, agent, arm_note: str = ""):
         self.agent = agent
+        self.arm_note = arm_note      # the two-arm joint form: which arm this plan is for
         self.demo_outline: str | None = None
 
     def _analyse_demo(self, obs: Observation) -> None:
@@ -36,7 +37,7 @@ class Planner:
         self.agent.event_log({"step": obs.step, "event": "demo_outline", "outline": outline})
 
     def prompt(self, task: str, progress: str = "") -> str:
-        values = {"task": task, "progress": progress, "situated_planning": "",
+        values = {"task": task, "arm": self.arm_note, "progress": progress, "situated_planning": "",
                   "video_ref": (render(prompt_text("video_ref"), {"outline": self.demo_outline})
                                 if self.demo_outline else "")}
         for plugin in self.agent.plugins.values():
