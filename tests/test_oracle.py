@@ -284,3 +284,27 @@ def test_a_wrist_out_of_range_after_turning_takes_the_grasp_yaw_the_other_way_ro
     assert decisions[-1].actions[0].unit is Unit.DONE and "task complete" in decisions[-1].reasoning
     block = world.poses["block::block"].translation()
     assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
+
+
+def test_fine_step_demonstrations_of_plain_pick_and_place_use_no_rotation():
+    """oracle:fine demonstrates with P_min's nine units unless the task needs
+    rotation: it grasps at the hand's yaw, where the oracle would turn first."""
+    from showharness_drake.agent.minimal_prompt import BASE_ACTIONS
+    spec = EmbodimentSpec(hand=FRANKA_HAND)
+    for name in ("block_to_plate", "banana_to_plate"):
+        task = get_task(name)
+        for seed in (0, 1, 2, 3):
+            turned = play(KinematicWorld(task, seed, spec), OraclePolicy.for_task(spec, task),
+                          limit=160)
+            fine = play(KinematicWorld(task, seed, spec),
+                        OraclePolicy.for_task(spec, task, fine_only=True), limit=160)
+            units = {d.actions[0].token for d in fine}
+            assert units <= set(BASE_ACTIONS), (name, seed, units - set(BASE_ACTIONS))
+            assert "task complete" in fine[-1].reasoning
+            if seed == 0:   # these placements need a turn when the oracle aligns the yaw
+                assert any(d.actions[0].is_rotation for d in turned), name
+    # A task that needs rotation still gets its turns at the fine step.
+    task = get_task("carrot_grasp_90")
+    fine = play(KinematicWorld(task, 0, spec), OraclePolicy.for_task(spec, task, fine_only=True),
+                limit=200)
+    assert any(d.actions[0].is_rotation for d in fine)

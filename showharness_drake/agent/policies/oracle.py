@@ -12,7 +12,9 @@ Sideways moves stay above everything else standing on the table (the goal's
 obstacles). Coarse steps while far, fine steps for the last cell: adaptive
 step falls out of the shortest sequence (`fine_only` plays every move at
 the fine step instead, as the paper's fine-tuning demonstrations do, so
-that a policy that always moves by one step can imitate it). It re-plans
+that a policy that always moves by one step can imitate it; it also leaves
+the hand's yaw alone unless the task needs rotation, so its demonstrations
+use P_min's nine units, as the paper's do). It re-plans
 from the current setpoint and object poses at every decision, so an object
 that moved is followed, and an empty grasp (fingers closed on nothing) or
 an object that slipped out of the hand on the way is reopened and retried.
@@ -73,7 +75,7 @@ class OraclePolicy(Policy):
     privileged = True
 
     def __init__(self, embodiment: EmbodimentSpec, goal: PickPlaceGoal | None = None, *,
-                 plan: GoalPlan | None = None, fine_only: bool = False):
+                 plan: GoalPlan | None = None, fine_only: bool = False, align_yaw: bool = True):
         if abs(embodiment.coarse_step - 2 * embodiment.fine_step) > 1e-9:
             raise ValueError("the oracle plays on a lattice and needs coarse_step = 2 x fine_step")
         if not np.allclose(embodiment.R_E[:, 2], [0.0, 0.0, 1.0]):
@@ -86,13 +88,17 @@ class OraclePolicy(Policy):
         self._f = embodiment.fine_step
         self._composites = embodiment.composite_moves
         self._fine_only = fine_only
+        self._align_yaw = align_yaw     # turn the fingers to the object's faces before grasping
         self.reset("", 0)
 
     @classmethod
     def for_task(cls, embodiment: EmbodimentSpec, task, fine_only: bool = False) -> "OraclePolicy":
         if not task.playable:
             raise ValueError(f"task {task.name!r} has no goal an oracle can play")
-        return cls(embodiment, plan=task.next_goal, fine_only=fine_only)
+        # Fine-step demonstrations of a task that needs no rotation grasp at the
+        # hand's yaw, so they teach no ROTATE unit (P_min's nine units).
+        return cls(embodiment, plan=task.next_goal, fine_only=fine_only,
+                   align_yaw=task.needs_rotation or not fine_only)
 
     def reset(self, task: str, seed: int) -> None:
         self._origin = None          # semantic position of lattice cell (0, 0, 0)
@@ -163,7 +169,7 @@ class OraclePolicy(Policy):
         """Signed number of ROTATE_CCW (about semantic z) to align the fingers'
         closing direction with the object's grasp axis (negative: ROTATE_CW)."""
         sym = g.grasp_symmetry_deg
-        if sym <= 0:  # round objects: any yaw grasps
+        if sym <= 0 or not self._align_yaw:  # round objects: any yaw grasps
             return 0
         fingers = hand.matrix()[:, 1]
         faces = poses[g.object_body].rotation().matrix()[:, "xyz".index(g.grasp_axis)]
