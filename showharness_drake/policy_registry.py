@@ -60,6 +60,8 @@ class FtOptions:
     model_path: str | None = None  # the --out folder of `showharness train` (or its merged/)
     decoding: str = "score"        # score: every unit exactly | trie: greedy within the units
                                    # | sample: drawn by the scored probabilities
+    # The planner's backend, for a run trained with --condition-on (None: none).
+    planner: VlmSettings | None = dataclasses.field(default=None, hash=False)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -242,12 +244,16 @@ def _vlm_arg(arms: str):
 
 def _ft(options: FtOptions, ctx: PolicyContext):
     from showharness_drake.train.policy import make_ft_policy   # torch loads only when asked for
-    return make_ft_policy(options.model_path, options.decoding)
+    return make_ft_policy(options.model_path, options.decoding, options.planner)
 
 
 def _ft_check(options: FtOptions, scenario: Scenario, rigs: tuple) -> None:
-    from showharness_drake.train.policy import read_ft_config   # without loading torch
-    read_ft_config(options.model_path)
+    from showharness_drake.train.policy import FtModelError, read_ft_config   # without torch
+    condition = read_ft_config(options.model_path).get("condition_on", "none")
+    if condition != "none" and options.planner is None:
+        raise FtModelError(f"{options.model_path} was trained with --condition-on {condition}: "
+                           "its P_min line comes from a planner, which only `sim` and `run` "
+                           "give the ft policy (--backend PROFILE)")
 
 
 def _ft_arg(path: str) -> FtOptions:

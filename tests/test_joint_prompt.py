@@ -101,6 +101,9 @@ def test_each_arm_has_its_own_plan_and_its_done_completes_only_its_stage(dual):
         {"step": 0, "event": "stage_complete", "stage": "grasp_cup", "index": 1, "arm": "left"}]
     assert [e["arm"] for e in events if e["event"] == "plan"] == ["left", "right"]
     assert second["left"].actions[0].token == "MV_UP"
+    assert first["left"].info["subtask"] == "GRASP: blue cup"       # the stage it completed
+    assert second["left"].info["subtask"] == "PLACE: tray"
+    assert second["right"].info["subtask"] == "GRASP: tennis ball"
     assert undefined_terms(controllers[0]) == []
 
 

@@ -88,6 +88,8 @@ def test_done_completes_the_stage_and_the_policy_asks_again():
         assert "STAGE: GRASP (1 of 2)" in answers.prompts[1]
         assert "STAGE: LIFT (2 of 2)" in answers.prompts[2]
         assert events[-1] == {"step": 2, "event": "stage_complete", "stage": "grasp_block", "index": 1}
+        # The stage it was played under goes into the step row (FT conditioning's subtask).
+        assert decision.info["subtask"] == "LIFT: red block"
         # The DONE of the last stage is the one that ends the episode.
         final = policy.decide(dataclasses.replace(observation(), step=3))
     assert [a.token for a in final.actions] == ["DONE"]

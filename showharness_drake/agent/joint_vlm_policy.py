@@ -197,14 +197,17 @@ class JointVlmPolicy(JointPolicy):
                                   info={"valid": False}) for arm in acting}
         decisions = {}
         for arm in acting:
-            unit = getattr(answer, arm)
+            unit, plan = getattr(answer, arm), self.arm_agents[arm].plan
+            info = {"valid": True}
+            if plan is not None and plan.current() is not None:
+                info["subtask"] = plan.current().subtask   # the stage it was answered under
             if self.arm_agents[arm].completes_stage(unit, first.step):
                 decisions[arm] = Decision((single(Unit.STILL),), "fine",
                                           f"stage complete: {answer.reasoning}",
-                                          info={"valid": True, "stage_complete": True})
+                                          info=dict(info, stage_complete=True))
             else:
                 decisions[arm] = Decision((parse_action(unit),), "fine", answer.reasoning,
-                                          info={"valid": True})
+                                          info=info)
         return decisions
 
     def _call(self, role: str, prompt: str, images: dict, step: int, alphabet=()):

@@ -40,6 +40,12 @@ class Stage:
             raise PlanError(f"stage {d.get('id', '?')!r} lacks {missing}")
         return Stage(**{f: d[f].strip() for f in STAGE_FIELDS})
 
+    @property
+    def subtask(self) -> str:
+        """The stage as one subtask instruction, `MOTION: target` (what FT
+        conditioning puts in P_min: train/conditioning.py)."""
+        return f"{self.motion}: {self.target}"
+
 
 @dataclasses.dataclass(frozen=True)
 class Question:

@@ -291,9 +291,12 @@ class VlmPolicy(Policy):
             if reply.ask_again:
                 continue
             self.memory.wrist_visible = parsed.wrist_visible
-            return Decision(reply.actions, reply.step, parsed.reasoning,
-                            info={"valid": True, "wrist": parsed.wrist_visible,
-                                  "chunk": len(reply.actions), "from_prose": parsed.from_prose})
+            info = {"valid": True, "wrist": parsed.wrist_visible, "chunk": len(reply.actions),
+                    "from_prose": parsed.from_prose}
+            stage = self.plan.current() if self.plan else None
+            if stage is not None:    # what FT conditioning trains on (train/conditioning.py)
+                info["subtask"] = stage.subtask
+            return Decision(reply.actions, reply.step, parsed.reasoning, info=info)
         return Decision((single(Unit.STILL),), "fine",
                         f"DONE {MAX_ASKS_PER_DECISION} times in one decision without ending "
                         "the plan: holding still", info={"valid": True})

@@ -138,5 +138,10 @@ def add_ft_options(parser) -> None:
 
 def ft_options(args):
     """The FtOptions of --policy ft, None for any other policy."""
+    from showharness_drake.commands.vlm_flags import vlm_settings_from_args
     from showharness_drake.policy_registry import FtOptions
-    return FtOptions(args.model_path, args.decoding) if args.policy == "ft" else None
+    if args.policy != "ft":
+        return None
+    # The VLM flags name the planner of a run trained with --condition-on.
+    planner = vlm_settings_from_args(args) if hasattr(args, "backend") else None
+    return FtOptions(args.model_path, args.decoding, planner)

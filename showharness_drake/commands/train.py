@@ -36,6 +36,9 @@ def add_parser(sub) -> None:
     tr.add_argument("--merge-only", action="store_true", help="merge the finished run in --out, no training")
     tr.add_argument("--no-bf16", action="store_true", help="train in float32 on a GPU too")
     tr.add_argument("--include-failed", action="store_true", help="also train on failed episodes")
+    tr.add_argument("--condition-on", choices=("subtask", "outline"), dest="condition_on",
+                    help="P_min also carries the current subtask or the task outline (Sec. 5.3; "
+                         "from the episodes' recorded subtasks, at inference from the planner)")
     for name, kind in TRAIN_FLAGS.items():
         tr.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name)
     tr.set_defaults(func=cmd_train)
@@ -50,7 +53,8 @@ def cmd_train(args) -> int:
         overrides = {name: getattr(args, name) for name in TRAIN_FLAGS}
         overrides.update(model=args.model, out=args.out, data=args.data,
                          bf16=False if args.no_bf16 else None,
-                         successful_only=False if args.include_failed else None)
+                         successful_only=False if args.include_failed else None,
+                         condition_on=args.condition_on)
         config = load_config(args.config, overrides)
         if args.accept_changes and not args.resume:
             raise ConfigError("--accept-changes", "only goes with --resume")

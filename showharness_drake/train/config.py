@@ -9,7 +9,7 @@ import dataclasses
 import re
 from pathlib import Path
 
-from showharness_drake.agent.minimal_prompt import HISTORY_LENGTH
+from showharness_drake.agent.minimal_prompt import CONDITIONS, HISTORY_LENGTH
 from showharness_drake.config_errors import ConfigError, load_typed
 
 
@@ -61,6 +61,9 @@ class TrainConfig:
     modules_to_save: list[str] = dataclasses.field(default_factory=list)
     image_size: int = 256              # views are resized to image_size x image_size
     history_length: int = HISTORY_LENGTH
+    # P_min's extra line (Sec. 5.3): none (the paper's P_min), the current
+    # subtask, or the task outline; recorded in ft_config.json for inference.
+    condition_on: str = "none"
     bf16: bool = True                  # on a GPU; CPU training runs in float32
     holdout_fraction: float = 0.1      # share of episodes held out for token accuracy
     successful_only: bool = True       # train on successful episodes only
@@ -86,6 +89,9 @@ class TrainConfig:
         if self.image_size % 32:
             raise ConfigError("train.image_size", f"must be a multiple of 32 (16 px patches merged "
                                                   f"2 x 2), got {self.image_size}")
+        if self.condition_on not in CONDITIONS:
+            raise ConfigError("train.condition_on", f"must be one of {', '.join(CONDITIONS)}, "
+                                                    f"got {self.condition_on!r}")
         if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", self.device):
             raise ConfigError("train.device", f"must be auto, cpu, cuda or cuda:N, got {self.device!r}")
         for name in ("model", "out"):

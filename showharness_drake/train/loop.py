@@ -78,7 +78,8 @@ def train(config: TrainConfig, resume: bool = False, log=print, on_step=None,
     if existing and not resume:
         raise TrainError(f"--out {out} already holds a run; pass --resume to continue it "
                          "or choose another --out")
-    dataset = load_dataset(config.data, config.history_length, config.successful_only)
+    dataset = load_dataset(config.data, config.history_length, config.successful_only,
+                           config.condition_on)
     fingerprint = dataset.fingerprint()
     found = _checkpoint_steps(checkpoints)
     change_record = (check_resume(out, config, fingerprint, found[-1][0] if found else 0,
@@ -255,7 +256,7 @@ def _write_run_files(out, config, dataset, fingerprint, train_set, held_out, act
     (out / FT_CONFIG).write_text(json.dumps({
         "base_model": base, "actions": list(actions), "views": list(dataset.views),
         "image_size": config.image_size, "history_length": config.history_length,
-        "move_step": dataset.move_step}, indent=1))
+        "move_step": dataset.move_step, "condition_on": config.condition_on}, indent=1))
     processor.save(out)
 
 

@@ -4,7 +4,10 @@ allowed unit (or, with decoding="trie", greedy decoding restricted to the
 units' token sequences; with decoding="sample", a draw from the scored units'
 probabilities) from P_min, built with the same minimal_messages call
 as the training samples. It always returns a valid unit, and logs the
-candidates' probabilities to calls.jsonl."""
+candidates' probabilities to calls.jsonl. A run trained with a condition
+(ft_config.json `condition_on`, train/conditioning.py) gets the same P_min
+line at inference, from a planner backend; a run without one never calls
+a planner."""
 
 from __future__ import annotations
 
@@ -23,6 +26,8 @@ FT_CONFIG = "ft_config.json"
 # exact scoring of every unit, the most probable taken | greedy within the units'
 # trie | exact scoring, the unit drawn from the probabilities (seeded per episode)
 DECODINGS = ("score", "trie", "sample")
+# At most this many stages completed by DONE within one decision.
+MAX_STAGE_DONES = 6
 
 
 class FtModelError(ValueError):
@@ -63,7 +68,8 @@ class FtPolicy(Policy):
     name = "ft"
     privileged = False
 
-    def __init__(self, path: str | Path, device: str = "auto", decoding: str = "score"):
+    def __init__(self, path: str | Path, device: str = "auto", decoding: str = "score",
+                 planner=None):
         if decoding not in DECODINGS:
             raise FtModelError(f"decoding {decoding!r}: choose one of {', '.join(DECODINGS)}")
         self.decoding = decoding
@@ -71,6 +77,13 @@ class FtPolicy(Policy):
         self.config = read_ft_config(self.path)
         self.actions = tuple(self.config["actions"])
         self.views = tuple(self.config["views"])
+        # Runs trained before conditioning existed carry no key: the paper's P_min.
+        self.condition_on = self.config.get("condition_on", "none")
+        if self.condition_on != "none" and planner is None:
+            raise FtModelError(f"--model-path {path} was trained with --condition-on "
+                               f"{self.condition_on}: its P_min line comes from a planner; "
+                               "name the planner's backend (--backend PROFILE)")
+        self.planner_backend = planner if self.condition_on != "none" else None
         self.model, self.processor = _load(self.path, device)
         self.call_log = self.event_log = lambda record: None
         self.reset("", 0)
@@ -85,25 +98,46 @@ class FtPolicy(Policy):
         # history can loop forever between two states (MV_FWD, MV_BACK, ...);
         # drawing breaks such loops, reproducibly for an episode's seed.
         self._rng = np.random.default_rng(seed)
+        self.conditioner = None
+        if self.planner_backend is not None:
+            from showharness_drake.train.conditioning import PlanConditioner, PlannerAgent
+            agent = PlannerAgent(self.planner_backend, self.views,
+                                 lambda r: self.call_log(r), lambda r: self.event_log(r))
+            self.conditioner = PlanConditioner(self.condition_on, agent)
 
     def stats(self) -> dict:
         return {"decisions": self._decisions,
                 "mean_decision_s": self._seconds / self._decisions if self._decisions else None}
 
     def decide(self, observation: Observation) -> Decision:
-        from showharness_drake.train.scoring import greedy_trie, probabilities, score_units
         missing = [v for v in self.views if v not in observation.images]
         if missing:
             raise PolicyError(f"the ft model was trained on views {list(self.views)}; "
                               f"this scenario lacks {missing}")
-        start = time.perf_counter()
         recent = recent_moves([h.action.token for h in observation.history],
                               self.config["history_length"])
         images = [np.asarray(observation.images[v]) for v in self.views]
-        messages = minimal_messages(observation.task, recent, len(images), self.actions)
+        for _ in range(MAX_STAGE_DONES):
+            condition = self.conditioner.line(observation) if self.conditioner else ""
+            unit, p = self._choose(observation, recent, images, condition)
+            if not (self.conditioner and self.conditioner.completes_stage(unit, observation.step)):
+                break
+        # Moves go by the step the demonstrations moved by; the gripper and
+        # rotation units ignore it.
+        step = self.config.get("move_step") or "fine"
+        return Decision((parse_action(unit),), step, f"ft: {unit} p={p:.3f}", info={"p": p})
+
+    def _choose(self, observation: Observation, recent, images, condition: str):
+        """(unit, its probability) for one P_min, logged."""
+        from showharness_drake.train.scoring import greedy_trie, probabilities, score_units
+        start = time.perf_counter()
+        messages = minimal_messages(observation.task, recent, len(images), self.actions,
+                                    condition=condition)
         prompt = self.processor.encode_prompt(messages, images)
         record = {"step": observation.step, "role": "controller", "policy": "ft",
                   "model": self.path, "decoding": self.decoding, "recent_moves": recent}
+        if condition:
+            record["condition"] = condition
         if self.decoding in ("score", "sample"):
             scores = score_units(self.model, self.processor, prompt, self.actions)
             probs = probabilities(scores)
@@ -124,18 +158,20 @@ class FtPolicy(Policy):
         self._seconds += seconds
         self.call_log(dict(record, chosen=unit, latency_s=seconds, frame_pixel_sha256={
             v: pixel_sha256(observation.images[v]) for v in self.views}))
-        # Moves go by the step the demonstrations moved by; the gripper and
-        # rotation units ignore it.
-        step = self.config.get("move_step") or "fine"
-        return Decision((parse_action(unit),), step, f"ft: {unit} p={p:.3f}", info={"p": p})
+        return unit, p
 
 
-def make_ft_policy(model_path: str | None, decoding: str = "score") -> FtPolicy:
+def make_ft_policy(model_path: str | None, decoding: str = "score", planner=None) -> FtPolicy:
     """The one place the ft policy is constructed (move onto the policy
-    registry with it)."""
+    registry with it). `planner`: the VlmSettings whose backend makes the
+    plan of a run trained with a condition (None: no planner)."""
     if not model_path:
         raise FtModelError("--policy ft needs --model-path RUN (the --out folder of `showharness train`)")
-    read_ft_config(model_path)
+    config = read_ft_config(model_path)
     from showharness_drake.train import require_ft
     require_ft()
-    return FtPolicy(model_path, decoding=decoding)
+    backend = None
+    if planner is not None and config.get("condition_on", "none") != "none":
+        from showharness_drake.agent.vlm_settings import _backend   # the settings' one backend maker
+        backend = _backend(planner)[0]
+    return FtPolicy(model_path, decoding=decoding, planner=backend)

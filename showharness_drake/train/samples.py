@@ -16,6 +16,10 @@ sources give the same samples:
 Prompts are not stored: they are rebuilt with agent.minimal_prompt from the
 task, the recent moves and the action list, the same call the ft policy
 makes at inference.
+
+With a condition (`train --condition-on`, Sec. 5.3) each sample also carries
+the P_min line for it, from the episode folders (train/conditioning.py):
+the subtask the demonstrator was on at that step, or the episode's outline.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from pathlib import Path
 from showharness_drake.agent.minimal_prompt import (
     BASE_ACTIONS, HISTORY_LENGTH, VIEW_ORDER, minimal_messages, recent_moves)
 from showharness_drake.data.episodes import EpisodeError, find_episodes
+from showharness_drake.train.conditioning import MissingSubtask, episode_conditions
 
 
 class DatasetError(ValueError):
@@ -44,10 +49,12 @@ class Sample:
     episode: str                     # the group held-out splits keep together
     step_size: float | None = None   # metres the demonstrator moved by (a move of an episode)
     views: tuple[str, ...] = ()      # the camera of each image, in the same order
+    condition: str = ""              # P_min's conditioning line (empty: none)
 
     def messages(self, actions: tuple[str, ...], with_answer: bool = True) -> list[dict]:
         return minimal_messages(self.task, list(self.recent), len(self.images), actions,
-                                answer=self.answer if with_answer else None)
+                                answer=self.answer if with_answer else None,
+                                condition=self.condition)
 
 
 @dataclasses.dataclass
@@ -79,8 +86,9 @@ class Dataset:
         same wherever the folders are moved to."""
         digest, seen = hashlib.sha256(), {}
         for s in self.samples:
-            digest.update(json.dumps([s.task, s.recent, s.answer, s.episode, s.views,
-                                      s.step_size]).encode())
+            key = [s.task, s.recent, s.answer, s.episode, s.views, s.step_size]
+            # (Unconditioned samples keep the fingerprint they always had.)
+            digest.update(json.dumps(key + [s.condition] if s.condition else key).encode())
             for image in s.images:
                 if image not in seen:
                     try:
@@ -102,19 +110,23 @@ class Dataset:
 
 
 def load_dataset(sources: list[str | Path], history_length: int = HISTORY_LENGTH,
-                 successful_only: bool = True) -> Dataset:
+                 successful_only: bool = True, condition_on: str = "none") -> Dataset:
     if not sources:
         raise DatasetError("--data: name at least one episode folder tree or sft JSONL file")
     samples, entries, listed = [], [], set()
     for source in sources:
         source = Path(source)
         if source.is_file() and source.suffix == ".jsonl":
+            if condition_on != "none":
+                raise DatasetError(f"--data {source}: --condition-on {condition_on} reads the "
+                                   "subtasks from episode folders; an sft JSONL row carries none")
             found, entry = _from_jsonl(source, history_length)
             listed |= set(entry.pop("actions"))
         elif source.is_dir():
             try:                       # a damaged episode is named with its file and line
-                found, entry = _from_episodes(source, history_length, successful_only)
-            except EpisodeError as e:
+                found, entry = _from_episodes(source, history_length, successful_only,
+                                              condition_on)
+            except (EpisodeError, MissingSubtask) as e:
                 raise DatasetError(f"--data {source}: {e}") from None
         else:
             raise DatasetError(f"--data {source}: not an episode folder tree or a .jsonl file")
@@ -126,7 +138,8 @@ def load_dataset(sources: list[str | Path], history_length: int = HISTORY_LENGTH
     return Dataset(samples, {"sources": entries, "samples": len(samples)}, frozenset(listed))
 
 
-def _from_episodes(root: Path, history_length: int, successful_only: bool):
+def _from_episodes(root: Path, history_length: int, successful_only: bool,
+                   condition_on: str = "none"):
     episodes = find_episodes(root)
     samples, used, skipped = [], [], []
     for episode in episodes:
@@ -138,21 +151,26 @@ def _from_episodes(root: Path, history_length: int, successful_only: bool):
             raise DatasetError(f"--data {episode.path}: none of the views {list(VIEW_ORDER)} "
                                f"was recorded (cameras: {episode.views})")
         group = f"{root.name}/{episode.path.relative_to(root) if episode.path != root else episode.id}"
+        conditions, stage_ends = episode_conditions(episode, condition_on)
         tokens: list[str] = []
-        for row in episode.steps:
+        for index, row in enumerate(episode.steps):
             try:
                 frames = tuple(episode.frame_path(row, v) for v in views)
             except KeyError as e:             # a step without a frame of one recorded view
                 raise DatasetError(f"--data {e.args[0]}") from None
-            samples.append(Sample(episode.instruction, tuple(recent_moves(tokens, history_length)),
-                                  frames, row["token"], group,
+            recent = tuple(recent_moves(tokens, history_length))
+            if index in stage_ends:           # the subtask before this step is complete here
+                samples.append(Sample(episode.instruction, recent, frames, "DONE", group,
+                                      views=tuple(views), condition=stage_ends[index]))
+            samples.append(Sample(episode.instruction, recent, frames, row["token"], group,
                                   row.get("step_size") if row.get("kind") == "move" else None,
-                                  tuple(views)))
+                                  tuple(views), conditions[index]))
             tokens.append(row["token"])
         final = [episode.final_frame_path(v) for v in views]
         if episode.success and (not tokens or tokens[-1] != "DONE") and all(final):
             samples.append(Sample(episode.instruction, tuple(recent_moves(tokens, history_length)),
-                                  tuple(final), "DONE", group, views=tuple(views)))
+                                  tuple(final), "DONE", group, views=tuple(views),
+                                  condition=conditions[-1] if conditions else ""))
         used.append({"id": group, "steps": len(episode.steps), "success": episode.success,
                      "sha256": _file_sha256(episode.path / "steps.jsonl")})
     return samples, {"path": str(root), "kind": "episodes", "episodes": used, "skipped": skipped}

@@ -231,6 +231,15 @@ class OraclePolicy(Policy):
         if self._blocked_units >= MAX_BLOCKED_UNITS:
             self._gave_up = True
 
+    def _subtask(self, g: PickPlaceGoal) -> str:
+        """The stage being played, as the planner names one (`MOTION: target`):
+        what a demonstration records for FT conditioning (train/conditioning.py)."""
+        name = lambda body: body.split("::")[0].replace("_", " ")
+        where = name(g.target_body) if g.target_body else "table"
+        motion, target = {"transport": ("PLACE", where), "released": ("RETREAT", where)}.get(
+            self._phase, ("GRASP", name(g.object_body)))
+        return f"{motion}: {target}"
+
     def _rise_cells(self, z: float, top: float) -> int:
         return max(0, math.ceil((top + CLEAR_HEIGHT - z) / self._f - 1e-9))
 
@@ -255,6 +264,7 @@ class OraclePolicy(Policy):
                                         f"block: {self._give_up_reason}")
                 break
             if decision is not None:
+                decision.info["subtask"] = self._subtask(self._goal)
                 return decision
             # This goal is done: on to the next one the plan names.
             self._done += (self._goal,)
