@@ -167,7 +167,8 @@ def test_the_joint_form_decodes_one_unit_per_arm_with_still():
         policy = JointVlmPolicy(make_backend(profile), {"left": spec, "right": spec},
                                 {"left": ["agentview", "left_wrist"],
                                  "right": ["agentview", "right_wrist"]},
-                                VlmOptions(plugins=JOINT_PLUGINS))
+                                # Without the planners: their calls carry no schema.
+                                VlmOptions(plugins=JOINT_PLUGINS - {"subtask_planning"}))
         decisions = policy.decide_joint(_dual_observations())
         body = server.last_request.json
     assert {a: d.actions[0].token for a, d in decisions.items()} == {"left": "MV_FWD",

@@ -105,8 +105,8 @@ def joint_vlm_options(settings: VlmSettings, scenario):
 
     plugins = parse_plugin_list(settings.plugins, base=JOINT_PLUGINS)
     if settings.demo_video:
-        raise ValueError("--demo-video feeds the planner, which the joint form does not have: "
-                         "use --arms independent")
+        raise ValueError("--demo-video feeds the single-arm planner; the joint form's per-arm "
+                         "planners take no video: use --arms independent")
     options = VlmOptions(plugins=plugins, representation=settings.representation,
                          rotation=settings.rotation, reference_view=scenario.reference_view)
     JointVlmPolicy.check({a.name: a.embodiment for a in scenario.arms}, options)
