@@ -44,7 +44,7 @@ from showharness_drake.paths import DEFAULT_SCENARIO_NAME, DEFAULT_TWO_ARM_SCENA
 from showharness_drake.scenario import Scenario, load_scenario
 from showharness_drake.station import ports
 from showharness_drake.tasks.registry import TASKS, get_task
-from showharness_drake.tasks.variations import trial_scenario
+from showharness_drake.tasks.variations import task_under, trial_scenario
 
 NAMESPACE = "showharness"
 STEP_SIZES = ("fine", "coarse")
@@ -114,8 +114,8 @@ class ShowHarnessEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}: choose one of "
                              f"{self.metadata['render_modes']} or None")
-        self.task = get_task(task)
-        check_condition(condition, self.task.name)
+        check_condition(condition, get_task(task).name)
+        self.task = task_under(get_task(task), condition)
         if scenario is None:
             scenario = (DEFAULT_TWO_ARM_SCENARIO_NAME if self.task.arms is not None
                         else DEFAULT_SCENARIO_NAME)

@@ -243,10 +243,10 @@ def test_suites():
     assert {c.condition for c in composition} == {"default", "diagonal_moves"}
     assert all(c.task.endswith("_to_plate") for c in composition)
     assert suite_cells("smoke") == [Cell("block_to_plate", "default")]
-    assert Cell("block_to_plate", "shift_s3") in suite_cells("cross_env")
+    assert Cell("block_to_plate", "shift_s3") in suite_cells("workspace_shift")
     assert not any(c.condition == "diagonal_moves" for c in suite_cells("cross_env"))
     check_condition("diagonal_moves")
-    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: capability, composition, cross_embodiment, cross_env, cross_task, multi_arm, smoke"):
+    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: capability, composition, cross_embodiment, cross_env, cross_task, fine_grained, multi_arm, smoke, workspace_shift"):
         suite_cells("nope")
     assert set(SUITES) >= {"cross_task", "smoke"}
 

@@ -29,7 +29,7 @@ def add_parser(sub) -> None:
     sim.add_argument("--out", help="episode folder (default: runs/<task>_<policy>_seed<N>_<time>)")
     sim.add_argument("--condition", default="default",
                      help="an environment variation (background, lighting, viewpoint, distractors, "
-                          "shift_s1..s3) or interface condition (diagonal_moves)")
+                          "shift_s1..s3) or interface condition (diagonal_moves, step_2cm)")
     sim.add_argument("--meshcat", action="store_true", help="open Drake's Meshcat 3D view")
     vlm = sim.add_argument_group("--policy vlm (zero-shot VLM agent)")
     add_vlm_flags(vlm, profile=True, replay=True)
@@ -47,7 +47,7 @@ def cmd_sim(args) -> int:
     from showharness_drake.station.parsing import StationBuildError
     from showharness_drake.eval.suites import check_condition
     from showharness_drake.tasks.registry import UnknownTaskError, get_task
-    from showharness_drake.tasks.variations import trial_scenario
+    from showharness_drake.tasks.variations import task_under, trial_scenario
 
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
@@ -73,6 +73,7 @@ def cmd_sim(args) -> int:
         scenario = load_scenario(scenario_path, args.scenario_text)
         task = get_task(args.task)
         check_condition(args.condition, task.name)
+        task = task_under(task, args.condition)
         policy = make_policy(args.policy, trial_scenario(scenario, task, args.condition), task,
                              args.seed, tokens=args.tokens, vlm=vlm,
                              options=ft_options(args))

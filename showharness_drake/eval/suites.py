@@ -7,7 +7,7 @@ is one line:
 
 A condition other than "default" names an environment variation of
 tasks/variations.py (background, lighting, viewpoint, distractors, the
-workspace-shift levels) or an interface condition (diagonal_moves), which
+workspace-shift levels) or an interface condition (diagonal_moves, step_2cm), which
 run_episode applies to each trial.
 """
 
@@ -20,7 +20,7 @@ from showharness_drake.tasks.capability import CAPABILITY_TASKS
 from showharness_drake.tasks.pick_place import CROSS_TASK_OBJECTS
 from showharness_drake.tasks.registry import get_task
 from showharness_drake.tasks.variations import (
-    CONDITIONS, INTERFACE_CONDITIONS, SHIFT_LEVELS, VARIATIONS)
+    CONDITIONS, SHIFT_LEVELS, VARIATIONS)
 
 DEFAULT_CONDITION = "default"
 
@@ -44,8 +44,13 @@ class UnknownConditionError(ValueError):
     pass
 
 
-# The environment suite runs block_to_plate under every variation.
-CROSS_ENV_TASKS = ("block_to_plate",)
+# Table 2's cross-environment rows: Block and Banana to Plate under the
+# default scene and each environment variation (the workspace shift is its
+# own Sec. 5.3 study, on the five Plate tasks).
+CROSS_ENV_TASKS = ("block_to_plate", "banana_to_plate")
+ENVIRONMENT_VARIATIONS = tuple(v for v in VARIATIONS if v not in SHIFT_LEVELS)
+# Sec. 5.3 fine-grained control: each task at its 1 cm step and at 2 cm.
+FINE_GRAINED_TASKS = ("block_stacking", "peg_insertion")
 PLATE_TASKS = tuple(f"{o}_to_plate" for o in CROSS_TASK_OBJECTS)
 EMBODIMENT_SCENARIOS = ("franka_sim", "piper_sim")
 MULTI_ARM_TASKS = ("tidy_the_table", "pass_the_banana")
@@ -53,16 +58,29 @@ MULTI_ARM_TASKS = ("tidy_the_table", "pass_the_banana")
 
 def _composition() -> list[Cell]:
     """Sec. 5.3 action composition: the five Plate tasks with and without diagonals."""
-    return [Cell(t, c) for t in PLATE_TASKS for c in ("default", *INTERFACE_CONDITIONS)]
+    return [Cell(t, c) for t in PLATE_TASKS for c in ("default", "diagonal_moves")]
+
+
+def _workspace_shift() -> list[Cell]:
+    """Sec. 5.3 workspace shift: the five Plate tasks at S@1, S@2, S@3."""
+    return [Cell(t, level) for t in PLATE_TASKS for level in SHIFT_LEVELS]
+
+
+def _capability() -> list[Cell]:
+    """Every Sec. 5.3 scenario: fine-grained (1 cm, and the 2 cm arm),
+    rotation, reasoning, in-context order, composition, workspace shift."""
+    return ([Cell(name) for name in CAPABILITY_TASKS]
+            + [Cell(t, "step_2cm") for t in FINE_GRAINED_TASKS]
+            + _composition() + _workspace_shift())
 
 
 SUITES: dict[str, Callable[[], list[Cell]]] = {
     "cross_task": lambda: [Cell(f"{o}_to_{r}") for o in CROSS_TASK_OBJECTS for r in ("plate", "bowl")],
-    # Every Sec. 5.3 scenario: fine-grained, rotation, reasoning, in-context
-    # order, and the composition cells.
-    "capability": lambda: [Cell(name) for name in CAPABILITY_TASKS] + _composition(),
+    "capability": _capability,
     "composition": _composition,
-    "cross_env": lambda: [Cell(t, v) for t in CROSS_ENV_TASKS for v in VARIATIONS],
+    "cross_env": lambda: [Cell(t, v) for t in CROSS_ENV_TASKS for v in ENVIRONMENT_VARIATIONS],
+    "workspace_shift": _workspace_shift,
+    "fine_grained": lambda: [Cell(t, c) for t in FINE_GRAINED_TASKS for c in ("default", "step_2cm")],
     "smoke": lambda: [Cell("block_to_plate")],
     # Table 2's cross-embodiment rows: the five Plate tasks on each arm.
     "cross_embodiment": lambda: [Cell(t, scenario=s) for s in EMBODIMENT_SCENARIOS for t in PLATE_TASKS],

@@ -25,7 +25,7 @@ from showharness_drake.eval.suites import Cell
 from showharness_drake.paths import resolve_scenario
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks.registry import get_task
-from showharness_drake.tasks.variations import SAME_SCENE_CONDITIONS, trial_scenario
+from showharness_drake.tasks.variations import SAME_SCENE_CONDITIONS, task_under, trial_scenario
 
 # Why an error row (reason "error") holds no score; `error_kind` in the row.
 ERROR_INFRASTRUCTURE = "infrastructure"   # the policy's model server failed
@@ -37,7 +37,7 @@ def trial_seed(seed: int, task: str, condition: str, trial: int) -> int:
     """The episode seed of one trial: the same for every policy, stable across runs.
 
     A visual-only condition (background, lighting, viewpoint) or an interface
-    condition (diagonal_moves) takes the seed of the default condition, so its
+    condition (diagonal_moves, step_2cm) takes the seed of the default condition, so its
     trials play the very same scenes as the default ones and differ only in
     what the cameras see or what the interpreter accepts."""
     if condition in SAME_SCENE_CONDITIONS:
@@ -113,7 +113,7 @@ def run_trial(scenarios: Scenarios, job: Job, out: Path, vlm_settings=None) -> d
     start = time.perf_counter()
     try:
         scenario, scenario_path = scenarios.for_cell(job.cell)
-        task = get_task(job.cell.task)
+        task = task_under(get_task(job.cell.task), job.cell.condition)
         policy = make_column_policy(job.policy, trial_scenario(scenario, task, job.cell.condition),
                                     task, job.seed, vlm_settings)
         result = run_episode(scenario, task, policy, job.seed, folder,

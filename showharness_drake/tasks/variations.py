@@ -9,10 +9,12 @@
                    out to 60 % (S@2), or the ring out to 90 %, near the boundary (S@3)
 
 The three visual ones change what the cameras see and nothing in the physics
-(tested). Besides these environment variations there is one interface
-condition, changed through the interpreter alone (Sec. 5.3):
+(tested). Besides these environment variations there are interface
+conditions, changed through the interpreter alone (Sec. 5.3):
 
     diagonal_moves composite diagonals (MV_FWD+MV_LEFT) on
+    step_2cm       2 cm fine / 4 cm coarse steps: the fine-grained tasks'
+                   comparison arm (they play 1 / 2 cm by default)
 
 `apply_variation` returns the trial's scenario and placement for any of them.
 """
@@ -42,7 +44,8 @@ SHIFT_LEVELS = {"shift_s1": (0.0, 0.5), "shift_s2": (0.5, 0.775), "shift_s3": (0
 VARIATIONS = ("default",) + VISUAL_VARIATIONS + ("distractors",) + tuple(SHIFT_LEVELS)
 # Conditions that change the embodiment's interface, not the environment;
 # like the visual ones they replay the default scenes.
-INTERFACE_CONDITIONS = {"diagonal_moves": {"composite_moves": True}}
+INTERFACE_CONDITIONS = {"diagonal_moves": {"composite_moves": True},
+                        "step_2cm": {"fine_step": 0.02, "coarse_step": 0.04}}
 CONDITIONS = VARIATIONS + tuple(INTERFACE_CONDITIONS)
 SAME_SCENE_CONDITIONS = VISUAL_VARIATIONS + tuple(INTERFACE_CONDITIONS)
 # The reference rectangle for the workspace-shift levels: the reachable table
@@ -160,6 +163,17 @@ def with_interface(scenario: Scenario, condition: str) -> Scenario:
     if condition not in INTERFACE_CONDITIONS:
         return scenario
     return scenario.with_embodiments(**INTERFACE_CONDITIONS[condition])
+
+
+def task_under(task: TaskSpec, condition: str) -> TaskSpec:
+    """The task as `condition` plays it: an interface condition's embodiment
+    fields laid over the task's own overrides, so that step_2cm undoes a
+    fine-grained task's 1 cm step wherever the task fits a scenario (the
+    episode's and the policy's alike)."""
+    changes = INTERFACE_CONDITIONS.get(condition)
+    if not changes:
+        return task
+    return dataclasses.replace(task, embodiment_overrides={**task.embodiment_overrides, **changes})
 
 
 def trial_scenario(scenario: Scenario, task: TaskSpec, condition: str) -> Scenario:
