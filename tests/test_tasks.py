@@ -28,7 +28,9 @@ def rec_pose(task):
     return (0.5, 0.1, RECEPTACLES[task.bodies[1].split("::")[0]].rest_height)
 
 
-SINGLE_PICK_PLACE = sorted(n for n, t in TASKS.items() if t.goal is not None)
+# One object onto one receptacle (the mug is judged in the hand: test_tasks_handle.py).
+SINGLE_PICK_PLACE = sorted(n for n, t in TASKS.items() if t.goal is not None
+                           and t.goal.hold_lift is None and len(t.bodies) == 2)
 
 
 @pytest.mark.parametrize("name", SINGLE_PICK_PLACE)

@@ -113,3 +113,8 @@ RECEPTACLES = {r.name: r for r in (
     ReceptacleInfo("peg_base", "the hole in the wooden base", surface=0.01, rim=0.03,
                    radius=0.008, footprint=0.064),
 )}
+
+# Sec. 5.4 scenarios (tasks/handle_grasp.py, tasks/xiangqi.py).
+OBJECTS["mug"] = ObjectInfo(
+    "mug", "the mug", (0.060, 0.0, 0.067), (0.0, 0.0, 0.04), 0.04, footprint=0.085,
+    grasp_axis="y", grasp_symmetry_deg=180.0, trait="has a handle")

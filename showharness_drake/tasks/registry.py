@@ -5,10 +5,12 @@ from __future__ import annotations
 
 from showharness_drake.tasks.capability import capability_tasks
 from showharness_drake.tasks.dual import dual_arm_tasks
+from showharness_drake.tasks.handle_grasp import handle_grasp_tasks
 from showharness_drake.tasks.pick_place import cross_task_tasks
 from showharness_drake.tasks.task_types import TaskSpec
 
 TASKS: dict[str, TaskSpec] = {**cross_task_tasks(), **capability_tasks(), **dual_arm_tasks()}
+TASKS.update(handle_grasp_tasks())
 
 
 class UnknownTaskError(KeyError):

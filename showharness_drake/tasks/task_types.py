@@ -45,6 +45,9 @@ class PickPlaceGoal:
     # surface. Given: set it down, letting go at the first lattice height
     # below this clearance (the hand presses a few mm): a peg must not drop.
     place_clearance: float | None = None
+    # Given: no place at all. Lift the object this far (m) straight up from
+    # the grasp and keep holding it (a task judged in the hand).
+    hold_lift: float | None = None
 
     def spot(self, poses: dict[str, RigidTransform]) -> np.ndarray:
         """Where the object goes: world (x, y) and the support surface's height."""

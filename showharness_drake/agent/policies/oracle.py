@@ -297,6 +297,8 @@ class OraclePolicy(Policy):
             self._in_hand = centre - obs.proprio.ee_pose.translation()
             if g.align_held_object:
                 self._held_xy = centre[:2] - setpoint.translation()[:2]
+            if g.hold_lift is not None:   # straight up from here, and hold it there
+                self._lift_cell = (p[0], p[1], p[2] + math.ceil(g.hold_lift / self._f - 1e-9))
             self._phase = "transport"
             grasp, approach_guard, place, carry_guard = self._targets(
                 g, poses, self._hold_offset, self._held_xy)
@@ -309,7 +311,11 @@ class OraclePolicy(Policy):
                 self._phase = "approach"
                 self._hold_offset, self._held_xy = None, np.zeros(2)
                 return Decision((single(Unit.RELEASE),), "fine", "the object slipped out: go back for it")
+            if g.hold_lift is not None:
+                place, carry_guard = self._lift_cell, self._lift_cell[2]
             move = self._next_move(p, place, carry_guard)
+            if move is None and g.hold_lift is not None:
+                return None      # lifted: this goal ends with the object in the hand
             if move is None:
                 self._phase = "released"
                 # Judged from where the object will rest, not where it is
@@ -347,6 +353,12 @@ class OraclePolicy(Policy):
             yaw = self._yaw_units(g, poses, hand)
             hand = RotationMatrix(AngleAxis(math.radians(yaw * self._spec.rotation_step_deg),
                                             [0.0, 0.0, 1.0])) @ hand
+            if g.hold_lift is not None:
+                lift = math.ceil(g.hold_lift / self._f - 1e-9)
+                total += (abs(yaw) + 1 + guarded_leg_steps(p, grasp, approach_guard,
+                                                           self._composites, self._fine_only)
+                          + 1 + vertical_steps(lift, self._fine_only))
+                break   # the object stays in the hand: nothing after it
             total += (abs(yaw) + 1 + guarded_leg_steps(p, grasp, approach_guard, self._composites,
                                                        self._fine_only)
                       + 1 + guarded_leg_steps(grasp, place, carry_guard, self._composites,
