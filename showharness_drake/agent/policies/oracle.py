@@ -7,7 +7,8 @@ the scene (lift the cups left to right until the block shows; lay the
 letters out in order). For each goal it plays a shortest unit sequence on
 the step lattice (see lattice.py): turn the hand to the object's faces, move
 over the object and descend onto it, GRASP, lift to a carry height, move over
-the spot, lower the object onto the support surface, RELEASE, rise clear.
+the spot, lower the object onto the support surface, RELEASE, rise clear
+(a goal with `hold_lift` instead lifts the object straight up and keeps it).
 Sideways moves stay above everything else standing on the table (the goal's
 obstacles). Coarse steps while far, fine steps for the last cell: adaptive
 step falls out of the shortest sequence (`fine_only` plays every move at
