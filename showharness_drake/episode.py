@@ -30,6 +30,7 @@ from showharness_drake.station.safety_projection import arm_unit_motion
 from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.collisions import ArmCollisionMonitor
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
+from showharness_drake.tasks.cues import cued_task
 from showharness_drake.tasks.variations import apply_variation
 from showharness_drake.tasks.task_types import TaskSpec
 
@@ -194,6 +195,7 @@ class EpisodeSession:
         self._start = time.perf_counter()
         self.task, self.policy, self.seed, self.condition = task, policy, seed, condition
         self.scenario, placement = apply_variation(scenario, task, condition, seed)
+        task = self.task = cued_task(task, condition, self.scenario, placement)
         scenario = self.scenario
         policy.reset(task.instruction, seed)
         # Built before the folder is made: a scenario the station refuses

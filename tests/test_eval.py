@@ -246,7 +246,7 @@ def test_suites():
     assert Cell("block_to_plate", "shift_s3") in suite_cells("workspace_shift")
     assert not any(c.condition == "diagonal_moves" for c in suite_cells("cross_env"))
     check_condition("diagonal_moves")
-    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: capability, composition, cross_embodiment, cross_env, cross_task, fine_grained, multi_arm, smoke, workspace_shift"):
+    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: capability, composition, cross_embodiment, cross_env, cross_task, fine_grained, multi_arm, scenarios, smoke, workspace_shift"):
         suite_cells("nope")
     assert set(SUITES) >= {"cross_task", "smoke"}
 

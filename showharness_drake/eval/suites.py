@@ -17,6 +17,7 @@ import dataclasses
 from typing import Callable
 
 from showharness_drake.tasks.capability import CAPABILITY_TASKS
+from showharness_drake.tasks.cues import CUE_CONDITIONS
 from showharness_drake.tasks.pick_place import CROSS_TASK_OBJECTS
 from showharness_drake.tasks.registry import get_task
 from showharness_drake.tasks.variations import (
@@ -86,6 +87,11 @@ SUITES: dict[str, Callable[[], list[Cell]]] = {
     "cross_embodiment": lambda: [Cell(t, scenario=s) for s in EMBODIMENT_SCENARIOS for t in PLATE_TASKS],
     # Sec. 5.3 multi-arm coordination on the two-Piper rig.
     "multi_arm": lambda: [Cell(t, scenario="agilex_dual_sim") for t in MULTI_ARM_TASKS],
+    # Sec. 5.4 dedicated scenarios: the Visual Prompt mug (run a vlm: policy
+    # with and without --plugins=+visual_prompt) and the chess-cannon
+    # placement without and with the target bounding-box cue.
+    "scenarios": lambda: [Cell("mug_by_handle"), Cell("chess_cannon"),
+                          Cell("chess_cannon", "target_bbox")],
 }
 
 
@@ -107,3 +113,6 @@ def check_condition(condition: str, task: str | None = None) -> None:
     if task is not None and condition in SHIFT_LEVELS and get_task(task).fixed_layout:
         raise UnknownConditionError(
             f"task {task!r} has a fixed layout: it has no workspace-shift condition {condition!r}")
+    if task is not None and condition in CUE_CONDITIONS and get_task(task).cue_box is None:
+        raise UnknownConditionError(
+            f"task {task!r} names no target: it has no bounding-box cue condition {condition!r}")

@@ -118,3 +118,8 @@ RECEPTACLES = {r.name: r for r in (
 OBJECTS["mug"] = ObjectInfo(
     "mug", "the mug", (0.060, 0.0, 0.067), (0.0, 0.0, 0.04), 0.04, footprint=0.085,
     grasp_axis="y", grasp_symmetry_deg=180.0, trait="has a handle")
+OBJECTS["xiangqi_cannon"] = ObjectInfo(
+    "xiangqi_cannon", "the red cannon", (0.0, 0.0, 0.014), (0.0, 0.0, 0.014), 0.014, footprint=0.016,
+    grasp_symmetry_deg=0.0, trait="a round piece set on a point")
+RECEPTACLES["xiangqi_board"] = ReceptacleInfo(
+    "xiangqi_board", "the xiangqi board", surface=0.0, rim=0.0, radius=0.0175, footprint=0.18)

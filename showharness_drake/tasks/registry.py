@@ -8,9 +8,11 @@ from showharness_drake.tasks.dual import dual_arm_tasks
 from showharness_drake.tasks.handle_grasp import handle_grasp_tasks
 from showharness_drake.tasks.pick_place import cross_task_tasks
 from showharness_drake.tasks.task_types import TaskSpec
+from showharness_drake.tasks.xiangqi import xiangqi_tasks
 
 TASKS: dict[str, TaskSpec] = {**cross_task_tasks(), **capability_tasks(), **dual_arm_tasks()}
 TASKS.update(handle_grasp_tasks())
+TASKS.update(xiangqi_tasks())
 
 
 class UnknownTaskError(KeyError):

@@ -138,6 +138,9 @@ class TaskSpec:
     # Seconds the scene gets after DONE before success is judged, at least
     # (None: the scenario's decision.done_settle_time).
     done_settle_time: float | None = None
+    # (the trial's placement) -> world points around the target: the
+    # target_bbox condition's cue boxes them in the reference view.
+    cue_box: Callable[[dict[str, RigidTransform]], np.ndarray] | None = None
 
     def step_cap(self, scenario_cap: int) -> int:
         return self.max_steps if self.max_steps is not None else scenario_cap

@@ -9,7 +9,8 @@
                    out to 60 % (S@2), or the ring out to 90 %, near the boundary (S@3)
 
 The three visual ones change what the cameras see and nothing in the physics
-(tested). Besides these environment variations there are interface
+(tested). One prompt cue, `target_bbox`, adds the target's bounding box to
+the instruction (tasks/cues.py). Besides these environment variations there are interface
 conditions, changed through the interpreter alone (Sec. 5.3):
 
     diagonal_moves composite diagonals (MV_FWD+MV_LEFT) on
@@ -36,6 +37,7 @@ from pydrake.multibody.parsing import AddModel, AddWeld, ModelDirective
 
 from showharness_drake.scenario import Scenario
 from showharness_drake.tasks.catalogue import OBJECTS
+from showharness_drake.tasks.cues import CUE_CONDITIONS
 from showharness_drake.tasks.scene import scenario_for_task
 from showharness_drake.tasks.task_types import PlacementRegion, TaskSpec
 
@@ -48,6 +50,9 @@ INTERFACE_CONDITIONS = {"diagonal_moves": {"composite_moves": True},
                         "step_2cm": {"fine_step": 0.02, "coarse_step": 0.04}}
 CONDITIONS = VARIATIONS + tuple(INTERFACE_CONDITIONS)
 SAME_SCENE_CONDITIONS = VISUAL_VARIATIONS + tuple(INTERFACE_CONDITIONS)
+# Prompt cues (tasks/cues.py): the instruction gains a cue, the scene is the default's.
+CONDITIONS += CUE_CONDITIONS
+SAME_SCENE_CONDITIONS += CUE_CONDITIONS
 # The reference rectangle for the workspace-shift levels: the reachable table
 # area in front of the robot (x, y in metres).
 SHIFT_REFERENCE = (np.array([0.30, -0.30]), np.array([0.74, 0.30]))
