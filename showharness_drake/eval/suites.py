@@ -7,8 +7,8 @@ is one line:
 
 A condition other than "default" names an environment variation of
 tasks/variations.py (background, lighting, viewpoint, distractors, the
-workspace-shift levels) or an interface condition (diagonal_moves, step_2cm), which
-run_episode applies to each trial.
+workspace-shift levels), an interface condition (diagonal_moves, step_2cm)
+or a prompt cue (target_bbox), which run_episode applies to each trial.
 """
 
 from __future__ import annotations
@@ -20,8 +20,7 @@ from showharness_drake.tasks.capability import CAPABILITY_TASKS
 from showharness_drake.tasks.cues import CUE_CONDITIONS
 from showharness_drake.tasks.pick_place import CROSS_TASK_OBJECTS
 from showharness_drake.tasks.registry import get_task
-from showharness_drake.tasks.variations import (
-    CONDITIONS, SHIFT_LEVELS, VARIATIONS)
+from showharness_drake.tasks.variations import CONDITIONS, SHIFT_LEVELS, VARIATIONS
 
 DEFAULT_CONDITION = "default"
 

@@ -9,13 +9,16 @@
                    out to 60 % (S@2), or the ring out to 90 %, near the boundary (S@3)
 
 The three visual ones change what the cameras see and nothing in the physics
-(tested). One prompt cue, `target_bbox`, adds the target's bounding box to
-the instruction (tasks/cues.py). Besides these environment variations there are interface
+(tested). Besides these environment variations there are interface
 conditions, changed through the interpreter alone (Sec. 5.3):
 
     diagonal_moves composite diagonals (MV_FWD+MV_LEFT) on
     step_2cm       2 cm fine / 4 cm coarse steps: the fine-grained tasks'
                    comparison arm (they play 1 / 2 cm by default)
+
+and one prompt cue, which adds to the instruction (tasks/cues.py):
+
+    target_bbox    the target's bounding box in the agent view
 
 `apply_variation` returns the trial's scenario and placement for any of them.
 """
