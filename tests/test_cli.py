@@ -27,6 +27,8 @@ def test_cli_runs_an_episode_and_prints_a_final_line(tmp_path, capsys):
     (["--scenario", "nope.yaml"], "scenario: file not found"),
     (["--condition", "fog"], "unknown condition 'fog'"),
     (["--task", "hidden_block", "--condition", "shift_s2"], "fixed layout"),
+    (["--task", "mug_by_handle", "--condition", "shift_s1"], "fixed layout"),
+    (["--task", "block_to_plate", "--condition", "target_bbox"], "no bounding-box cue"),
 ])
 def test_cli_bad_input_gets_one_clear_line(args, message, capsys, tmp_path):
     assert main(["sim", "--out", str(tmp_path / "x"), *args]) == 2
