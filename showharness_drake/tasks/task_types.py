@@ -45,6 +45,9 @@ class PickPlaceGoal:
     # surface. Given: set it down, letting go at the first lattice height
     # below this clearance (the hand presses a few mm): a peg must not drop.
     place_clearance: float | None = None
+    # Given: no place at all. Lift the object this far (m) straight up from
+    # the grasp and keep holding it (a task judged in the hand).
+    hold_lift: float | None = None
 
     def spot(self, poses: dict[str, RigidTransform]) -> np.ndarray:
         """Where the object goes: world (x, y) and the support surface's height."""
@@ -135,6 +138,9 @@ class TaskSpec:
     # Seconds the scene gets after DONE before success is judged, at least
     # (None: the scenario's decision.done_settle_time).
     done_settle_time: float | None = None
+    # (the trial's placement) -> world points around the target: the
+    # target_bbox condition's cue boxes them in the reference view.
+    cue_box: Callable[[dict[str, RigidTransform]], np.ndarray] | None = None
 
     def step_cap(self, scenario_cap: int) -> int:
         return self.max_steps if self.max_steps is not None else scenario_cap

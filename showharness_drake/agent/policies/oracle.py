@@ -7,7 +7,8 @@ the scene (lift the cups left to right until the block shows; lay the
 letters out in order). For each goal it plays a shortest unit sequence on
 the step lattice (see lattice.py): turn the hand to the object's faces, move
 over the object and descend onto it, GRASP, lift to a carry height, move over
-the spot, lower the object onto the support surface, RELEASE, rise clear.
+the spot, lower the object onto the support surface, RELEASE, rise clear
+(a goal with `hold_lift` instead lifts the object straight up and keeps it).
 Sideways moves stay above everything else standing on the table (the goal's
 obstacles). Coarse steps while far, fine steps for the last cell: adaptive
 step falls out of the shortest sequence (`fine_only` plays every move at
@@ -313,6 +314,8 @@ class OraclePolicy(Policy):
             self._in_hand = centre - obs.proprio.ee_pose.translation()
             if g.align_held_object:
                 self._held_xy = centre[:2] - setpoint.translation()[:2]
+            if g.hold_lift is not None:   # straight up from here, and hold it there
+                self._lift_cell = (p[0], p[1], p[2] + math.ceil(g.hold_lift / self._f - 1e-9))
             self._phase = "transport"
             grasp, approach_guard, place, carry_guard = self._targets(
                 g, poses, self._hold_offset, self._held_xy)
@@ -325,7 +328,11 @@ class OraclePolicy(Policy):
                 self._phase = "approach"
                 self._hold_offset, self._held_xy = None, np.zeros(2)
                 return Decision((single(Unit.RELEASE),), "fine", "the object slipped out: go back for it")
+            if g.hold_lift is not None:
+                place, carry_guard = self._lift_cell, self._lift_cell[2]
             move = self._next_move(p, place, carry_guard)
+            if move is None and g.hold_lift is not None:
+                return None      # lifted: this goal ends with the object in the hand
             if move is None:
                 self._phase = "released"
                 # Judged from where the object will rest, not where it is
@@ -363,6 +370,12 @@ class OraclePolicy(Policy):
             yaw = self._yaw_units(g, poses, hand)
             hand = RotationMatrix(AngleAxis(math.radians(yaw * self._spec.rotation_step_deg),
                                             [0.0, 0.0, 1.0])) @ hand
+            if g.hold_lift is not None:
+                lift = math.ceil(g.hold_lift / self._f - 1e-9)
+                total += (abs(yaw) + 1 + guarded_leg_steps(p, grasp, approach_guard,
+                                                           self._composites, self._fine_only)
+                          + 1 + vertical_steps(lift, self._fine_only))
+                break   # the object stays in the hand: nothing after it
             total += (abs(yaw) + 1 + guarded_leg_steps(p, grasp, approach_guard, self._composites,
                                                        self._fine_only)
                       + 1 + guarded_leg_steps(grasp, place, carry_guard, self._composites,
