@@ -49,6 +49,8 @@ CROSS_ENV_TASKS = ("block_to_plate",)
 PLATE_TASKS = tuple(f"{o}_to_plate" for o in CROSS_TASK_OBJECTS)
 EMBODIMENT_SCENARIOS = ("franka_sim", "piper_sim")
 MULTI_ARM_TASKS = ("tidy_the_table", "pass_the_banana")
+# Sec. 5.4's bimanual demo (not a table row of the paper): open a drawer, place inside.
+BIMANUAL_DEMO_TASKS = ("open_drawer_place",)
 
 
 def _composition() -> list[Cell]:
@@ -68,6 +70,7 @@ SUITES: dict[str, Callable[[], list[Cell]]] = {
     "cross_embodiment": lambda: [Cell(t, scenario=s) for s in EMBODIMENT_SCENARIOS for t in PLATE_TASKS],
     # Sec. 5.3 multi-arm coordination on the two-Piper rig.
     "multi_arm": lambda: [Cell(t, scenario="agilex_dual_sim") for t in MULTI_ARM_TASKS],
+    "bimanual_demo": lambda: [Cell(t, scenario="agilex_dual_sim") for t in BIMANUAL_DEMO_TASKS],
 }
 
 

@@ -4,11 +4,13 @@ two-arm tasks, built once on import."""
 from __future__ import annotations
 
 from showharness_drake.tasks.capability import capability_tasks
+from showharness_drake.tasks.drawer import articulated_tasks
 from showharness_drake.tasks.dual import dual_arm_tasks
 from showharness_drake.tasks.pick_place import cross_task_tasks
 from showharness_drake.tasks.task_types import TaskSpec
 
 TASKS: dict[str, TaskSpec] = {**cross_task_tasks(), **capability_tasks(), **dual_arm_tasks()}
+TASKS.update(articulated_tasks())
 
 
 class UnknownTaskError(KeyError):

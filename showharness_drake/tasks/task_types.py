@@ -45,6 +45,9 @@ class PickPlaceGoal:
     # surface. Given: set it down, letting go at the first lattice height
     # below this clearance (the hand presses a few mm): a peg must not drop.
     place_clearance: float | None = None
+    # Radius the object covers on the table (m): how far a grasp must be off
+    # to close beside it (injected missed grasps, agent/policies/injected_failures.py).
+    object_footprint: float = 0.03
 
     def spot(self, poses: dict[str, RigidTransform]) -> np.ndarray:
         """Where the object goes: world (x, y) and the support surface's height."""
@@ -130,6 +133,7 @@ class TaskSpec:
     fixed_layout: bool = False
     # Two-arm tasks: each arm's own plan (arm name -> plan), and which arm
     # must have finished before another starts (a handover: the giver first).
+    # An arm's plan may also be a PullAndHoldGoal: the other arm starts once it holds.
     arm_plans: dict[str, GoalPlan] | None = None
     arm_waits_for: dict[str, str] = dataclasses.field(default_factory=dict)
     # Seconds the scene gets after DONE before success is judged, at least
@@ -157,3 +161,18 @@ class TaskSpec:
         if self.plan is not None:
             return self.plan(poses, done)
         return None if done or self.goal is None else self.goal
+
+
+@dataclasses.dataclass(frozen=True)
+class PullAndHoldGoal:
+    """An arm's part in a task with a drawer: grasp a handle (`grasp` says
+    where, as for a pick), pull it by `pull` (world x, y in m) at the grasp
+    height, and hold it there until the arm `hold_for` has said DONE; then let
+    go and rise clear of `release_top` (the height of what the handle is on, in
+    the grasped body's frame). The arm that waits for this one starts once
+    the handle is held."""
+
+    grasp: PickPlaceGoal
+    pull: tuple[float, float]
+    hold_for: str
+    release_top: float
