@@ -48,6 +48,9 @@ class PolicyContext:
 @dataclasses.dataclass(frozen=True)
 class OracleOptions:
     fine_only: bool = False        # every move at the fine step (the paper's demonstrations)
+    # Recovery demonstrations: the share of goals that get an injected grasp
+    # failure (agent/policies/injected_failures.py), drawn from the trial seed.
+    failure_rate: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,17 +146,42 @@ def _oracle(options, ctx: PolicyContext):
     if ctx.task.arms is not None:
         raise UnknownPolicyError(f"task {ctx.task.name!r} is for a rig with arms "
                                  f"{list(ctx.task.arms)}, e.g. diagrams/agilex_dual_sim.yaml")
-    return OraclePolicy.for_task(ctx.embodiment, ctx.task, fine_only=options.fine_only)
+    return OraclePolicy.for_task(ctx.embodiment, ctx.task, fine_only=options.fine_only,
+                                 failures=_failure_schedule(options))
+
+
+def _failure_schedule(options: OracleOptions, salt: int = 0):
+    from showharness_drake.agent.policies.injected_failures import FailureSchedule
+    if not 0.0 <= options.failure_rate <= 1.0:
+        raise UnknownPolicyError(f"oracle failure rate {options.failure_rate} is not between 0 and 1")
+    return FailureSchedule(options.failure_rate, salt=salt) if options.failure_rate else None
+
+
+DEFAULT_RECOVER_RATE = 0.5     # `oracle:recover`: every other pick fails once, then recovers
 
 
 def _oracle_arg(text: str) -> OracleOptions:
-    """eval's `oracle` / `oracle:fine`."""
-    if not text:
-        return OracleOptions()
-    if text != "fine":
-        raise UnknownPolicyError(f"oracle:{text}: the oracle takes only oracle:fine "
-                                 "(every move at the fine step)")
-    return OracleOptions(fine_only=True)
+    """eval's `oracle`, `oracle:fine`, `oracle:recover[=RATE]`, or both
+    (`oracle:fine,recover=0.3`)."""
+    options = OracleOptions()
+    for word in filter(None, (w.strip() for w in text.split(","))):
+        name, eq, value = word.partition("=")
+        if name == "fine" and not eq:
+            options = dataclasses.replace(options, fine_only=True)
+        elif name == "recover":
+            try:
+                rate = float(value) if eq else DEFAULT_RECOVER_RATE
+            except ValueError:
+                rate = -1.0
+            if not 0.0 < rate <= 1.0:
+                raise UnknownPolicyError(f"oracle:{text}: recover=RATE takes a failure rate "
+                                         f"above 0 and at most 1, got {value!r}")
+            options = dataclasses.replace(options, failure_rate=rate)
+        else:
+            raise UnknownPolicyError(f"oracle:{text}: the oracle takes fine (every move at the "
+                                     "fine step) and recover[=RATE] (injected grasp failures, "
+                                     "recovered), e.g. oracle:fine,recover=0.5")
+    return options
 
 
 def _joint_oracle(options, scenario: Scenario, task: TaskSpec, seed: int):
@@ -164,7 +192,8 @@ def _joint_oracle(options, scenario: Scenario, task: TaskSpec, seed: int):
     if not task.playable:
         raise UnknownPolicyError(f"task {task.name!r} has no goal an oracle can play")
     try:
-        return JointOracle.for_task({a.name: a.embodiment for a in scenario.arms}, task)
+        return JointOracle.for_task({a.name: a.embodiment for a in scenario.arms}, task,
+                                    failures=lambda salt: _failure_schedule(options, salt))
     except ValueError as e:
         raise UnknownPolicyError(str(e)) from None
 

@@ -257,7 +257,7 @@ def test_suites():
     (["--policy", "scripted:MV_UP,JUMP"], "unknown action 'JUMP'"),
     (["--policy", "scripted:MV_UP@huge"], "policy 'scripted:MV_UP@huge'"),
     (["--policy", "scripted:"], "name the units"),
-    (["--policy", "oracle:coarse"], "the oracle takes only oracle:fine"),
+    (["--policy", "oracle:coarse"], "the oracle takes fine (every move at the fine step) and recover"),
     (["--trials", "0"], "--trials must be at least 1"),
     (["--scenario", "nope.yaml"], "scenario: file not found"),
     (["--policy", "vlm:ollama", "--plugins=+telekinesis"], "telekinesis"),

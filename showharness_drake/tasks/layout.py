@@ -27,7 +27,8 @@ def goal_for(obj: ObjectInfo, target: ReceptacleInfo | None, *, spot=(0.0, 0.0),
         target_surface=target.surface if target else 0.0, target_rim=target.rim if target else 0.0,
         grasp_axis=obj.grasp_axis, grasp_symmetry_deg=obj.grasp_symmetry_deg,
         target_offset=tuple(map(float, spot)), align_held_object=align_held_object,
-        obstacles=tuple((o.body, o.top) for o in obstacles), place_clearance=place_clearance)
+        obstacles=tuple((o.body, o.top) for o in obstacles), place_clearance=place_clearance,
+        object_footprint=obj.footprint)
 
 
 def resting_pose(obj: ObjectInfo, xy, yaw: float = 0.0, support: float = 0.0) -> RigidTransform:

@@ -12,6 +12,8 @@ import numpy as np
 
 from showharness_drake.actions import MOVE_DIRECTIONS, Action, Unit, single
 from showharness_drake.agent.policies.oracle import OraclePolicy
+from showharness_drake.agent.policies.pull_oracle import PullHoldOracle
+from showharness_drake.tasks.task_types import PullAndHoldGoal
 from showharness_drake.agent.policy import Decision, JointPolicy, Observation
 
 
@@ -29,16 +31,24 @@ class JointOracle(JointPolicy):
         self.arms = tuple(self._oracles)
         self.shortest_steps = None   # the arms' sequences overlap in time: no closed form
 
+    def stats(self) -> dict | None:
+        found = {arm: o.stats() for arm, o in self._oracles.items() if o.stats() is not None}
+        if not found:
+            return None
+        return {"injected_failures": [{**f, "arm": arm} for arm, st in found.items()
+                                      for f in st["injected_failures"]]}
+
     @classmethod
-    def for_task(cls, embodiments: dict, task) -> "JointOracle":
+    def for_task(cls, embodiments: dict, task, failures=lambda salt: None) -> "JointOracle":
+        """`failures(salt)`: each arm's FailureSchedule (or None), salted by its index."""
         if task.arm_plans is None:
             raise ValueError(f"task {task.name!r} has no per-arm plans for a two-arm rig")
         missing = sorted(set(task.arm_plans) - set(embodiments))
         if missing:
             raise ValueError(f"task {task.name!r} is written for arms {sorted(task.arm_plans)}; "
                              f"the rig has {sorted(embodiments)}")
-        return cls({arm: OraclePolicy(embodiments[arm], plan=plan)
-                    for arm, plan in task.arm_plans.items()}, task.arm_waits_for)
+        return cls({arm: _arm_oracle(embodiments[arm], plan, failures(i))
+                    for i, (arm, plan) in enumerate(task.arm_plans.items())}, task.arm_waits_for)
 
     def reset(self, task: str, seed: int) -> None:
         for oracle in self._oracles.values():
@@ -50,9 +60,14 @@ class JointOracle(JointPolicy):
         decisions = {}
         for arm, observation in observations.items():
             first = self._waits_for.get(arm)
-            if first is not None and first in observations:   # still acting
+            # An arm that holds something for another lets the other go once it holds it.
+            if (first is not None and first in observations
+                    and not getattr(self._oracles[first], "holding", False)):   # still acting
                 decisions[arm] = Decision((single(Unit.STILL),), "fine", f"wait for the {first} arm")
             else:
+                hold_for = getattr(self._oracles[arm], "hold_for", None)
+                if hold_for is not None:
+                    self._oracles[arm].partner_done = hold_for not in observations
                 decisions[arm] = self._decide(arm, observation)
         return decisions
 
@@ -82,3 +97,11 @@ class JointOracle(JointPolicy):
                 unit = next(u for u, v in MOVE_DIRECTIONS.items() if v == tuple(d))
                 return Decision((Action((unit,)),), "coarse" if abs(n) >= 2 else "fine", decision_text)
         return Decision((single(Unit.DONE),), "fine", "plan done, back at the start")
+
+
+def _arm_oracle(embodiment, plan, failures=None) -> OraclePolicy:
+    """An arm's oracle for its part of the task: a plan of pick-and-places,
+    or pulling a handle and holding it (PullAndHoldGoal)."""
+    if isinstance(plan, PullAndHoldGoal):
+        return PullHoldOracle(embodiment, plan, failures)
+    return OraclePolicy(embodiment, plan=plan, failures=failures)

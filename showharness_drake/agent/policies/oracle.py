@@ -25,10 +25,15 @@ yaw (the wrist out of range), takes the same grasp yaw the other way round;
 after
 MAX_BLOCKED_UNITS blocked units for one goal, or when no path is left, it
 gives up with the interpreter's reason in its DONE.
+
+Handed a FailureSchedule (injected_failures.py, `oracle:recover`), it plays
+recovery demonstrations: now and then a grasp that misses on purpose or a
+hand that opens during the carry, recovered through the same paths.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -36,6 +41,8 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
 
 from showharness_drake.actions import MOVE_DIRECTIONS, Action, Unit, single
+from showharness_drake.agent.policies.injected_failures import (
+    MISSED_GRASP, SLIP, SLIP_LIFT_CELLS, FailureSchedule, miss_offset_cells)
 from showharness_drake.agent.policies.lattice import (
     NoPath, detour_move, guarded_leg_steps, next_move, vertical_steps)
 from showharness_drake.agent.policy import Decision, Observation, Policy
@@ -73,7 +80,8 @@ class OraclePolicy(Policy):
     privileged = True
 
     def __init__(self, embodiment: EmbodimentSpec, goal: PickPlaceGoal | None = None, *,
-                 plan: GoalPlan | None = None, fine_only: bool = False):
+                 plan: GoalPlan | None = None, fine_only: bool = False,
+                 failures: FailureSchedule | None = None):
         if abs(embodiment.coarse_step - 2 * embodiment.fine_step) > 1e-9:
             raise ValueError("the oracle plays on a lattice and needs coarse_step = 2 x fine_step")
         if not np.allclose(embodiment.R_E[:, 2], [0.0, 0.0, 1.0]):
@@ -86,13 +94,15 @@ class OraclePolicy(Policy):
         self._f = embodiment.fine_step
         self._composites = embodiment.composite_moves
         self._fine_only = fine_only
+        self._failures = failures
         self.reset("", 0)
 
     @classmethod
-    def for_task(cls, embodiment: EmbodimentSpec, task, fine_only: bool = False) -> "OraclePolicy":
+    def for_task(cls, embodiment: EmbodimentSpec, task, fine_only: bool = False,
+                 failures: FailureSchedule | None = None) -> "OraclePolicy":
         if not task.playable:
             raise ValueError(f"task {task.name!r} has no goal an oracle can play")
-        return cls(embodiment, plan=task.next_goal, fine_only=fine_only)
+        return cls(embodiment, plan=task.next_goal, fine_only=fine_only, failures=failures)
 
     def reset(self, task: str, seed: int) -> None:
         self._origin = None          # semantic position of lattice cell (0, 0, 0)
@@ -103,6 +113,8 @@ class OraclePolicy(Policy):
         self._give_up_reason = ""
         self._pending = None         # (action, cell it leads to or None, turn sign) of the last unit
         self.shortest_steps: int | None = None
+        if self._failures is not None:
+            self._failures.reset(seed)
         self._start_goal()
 
     def _start_goal(self) -> None:
@@ -117,6 +129,11 @@ class OraclePolicy(Policy):
         self._blocked_units = 0
         self._turned = 0             # net ROTATE units toward the grasp yaw for this goal
         self._yaw_target = None      # net ROTATE units to make, once on the other way round
+        # An injected failure for this goal (recovery demonstrations), and the
+        # offset cell a missed grasp closes at.
+        self._inject = self._failures.draw() if self._failures is not None else None
+        self._miss = None
+        self._lift_from = None       # lattice height the object was grasped at
 
     # -- lattice helpers ---------------------------------------------------------------
     def _cell(self, x_motion) -> tuple[int, int, int]:
@@ -281,17 +298,23 @@ class OraclePolicy(Policy):
                 action = single(unit, "z")
                 self._pending = (action, None, 1 if yaw > 0 else -1)
                 return Decision((action,), "fine", "align the fingers with the faces")
-            move = self._next_move(p, grasp, approach_guard)
+            missing = self._inject == MISSED_GRASP and self._missed_cell(g, grasp, poses, setpoint)
+            move = self._next_move(p, self._miss if missing else grasp, approach_guard)
             if move is None:
                 self._phase = "grasping"
-                return Decision((single(Unit.GRASP),), "fine", "at the grasp pose")
-            return self._move(p, move, "approach the object")
+                if missing:
+                    self._failures.note(obs.step, MISSED_GRASP, len(self._done))
+                    self._inject = None
+                return _injected(Decision((single(Unit.GRASP),), "fine", "at the grasp pose"), missing)
+            return _injected(self._move(p, move, "approach the object"), missing)
         if self._phase == "grasping":
             if obs.proprio.gripper_width < EMPTY_GRASP_WIDTH:
                 self._attempts += 1
                 self._phase = "approach"
                 self._gave_up = self._attempts >= MAX_GRASP_ATTEMPTS
-                return Decision((single(Unit.RELEASE),), "fine", "empty grasp: reopen and retry")
+                return Decision((single(Unit.RELEASE),), "fine", "empty grasp: reopen and retry",
+                                info={"recovery": "empty_grasp"})
+            self._lift_from = p[2]
             centre = poses[g.object_body] @ np.asarray(g.object_centre, dtype=float)
             self._hold_offset = setpoint.translation()[2] - (centre[2] - g.object_half_height)
             self._in_hand = centre - obs.proprio.ee_pose.translation()
@@ -308,7 +331,13 @@ class OraclePolicy(Policy):
                 self._gave_up = self._attempts >= MAX_GRASP_ATTEMPTS
                 self._phase = "approach"
                 self._hold_offset, self._held_xy = None, np.zeros(2)
-                return Decision((single(Unit.RELEASE),), "fine", "the object slipped out: go back for it")
+                return Decision((single(Unit.RELEASE),), "fine", "the object slipped out: go back for it",
+                                info={"recovery": "lost_grasp"})
+            if self._inject == SLIP and p[2] >= self._lift_from + SLIP_LIFT_CELLS:
+                self._failures.note(obs.step, SLIP, len(self._done))
+                self._inject = None
+                return Decision((single(Unit.RELEASE),), "fine", "carry to the spot",
+                                info={"injected": SLIP})
             move = self._next_move(p, place, carry_guard)
             if move is None:
                 self._phase = "released"
@@ -326,6 +355,37 @@ class OraclePolicy(Policy):
             return Decision((single(Unit.MV_UP),), "coarse" if k == 2 else "fine",
                             "rise clear of the object")
         return None
+
+    def _missed_cell(self, g: PickPlaceGoal, grasp, poses, setpoint) -> bool:
+        """Where an injected missed grasp closes: the grasp cell moved across
+        the fingers (the side farther from everything else standing there,
+        that the arm may take); False (and no injection) when neither side will do."""
+        if self._miss is None:
+            R = self._R
+            offsets = miss_offset_cells(setpoint.rotation().matrix()[:2, 1], g.object_footprint,
+                                        self._f, (R[:2, 0], R[:2, 1]))
+            others = [poses[b].translation()[:2] for b, _ in g.obstacles]
+            if g.target_body is not None:
+                others.append(poses[g.target_body].translation()[:2])
+
+            def room(cell):
+                x = (self._R @ (self._origin + self._f * np.asarray(cell, dtype=float)))[:2]
+                return min((float(np.linalg.norm(x - o)) for o in others), default=1.0)
+            cells = [(grasp[0] + a, grasp[1] + b, grasp[2]) for a, b in offsets]
+            cells = sorted((c for c in cells if self._allowed(c)), key=room, reverse=True)
+            if not cells:
+                self._inject = None
+                return False
+            self._miss = cells[0]
+        if not self._allowed(self._miss):     # blocked on the way: no injection after all
+            self._inject, self._miss = None, None
+            return False
+        return True
+
+    def stats(self) -> dict | None:
+        if self._failures is None:
+            return None
+        return {"injected_failures": list(self._failures.log)}
 
     def _move(self, p, move, why: str) -> Decision:
         d, k = move
@@ -364,3 +424,8 @@ class OraclePolicy(Policy):
             p = (place[0], place[1], place[2] + rise)
             done += (g,)
         return total
+
+
+def _injected(decision: Decision, missing: bool) -> Decision:
+    """A unit of an injected missed grasp carries it in its info."""
+    return dataclasses.replace(decision, info={"injected": MISSED_GRASP}) if missing else decision
