@@ -24,7 +24,8 @@ def add_parser(sub) -> None:
     co.add_argument("--task", action="append", help="repeatable (default: block_to_plate)")
     co.add_argument("--condition", action="append", help="repeatable (default: default)")
     co.add_argument("--policy", default="oracle",
-                    help="oracle, oracle:fine (every move at the fine step), random, scripted:..., "
+                    help="oracle, oracle:fine (every move at the fine step), oracle:recover[=RATE] "
+                         "(injected grasp failures, recovered), random, scripted:..., "
                          "vlm:<profile>")
     co.add_argument("--episodes", type=int, default=10, help="episodes per task and condition")
     co.add_argument("--workers", type=int, help="episodes at once (default: 1 local, the "
