@@ -54,9 +54,12 @@ def open_drawer_place_task() -> TaskSpec:
 
     def placement(rng, region=None):
         check_region(region)
-        # On the right arm's side, clear of the cabinet (y >= -0.085).
+        # On the right arm's side, clear of the cabinet (y >= -0.085). Turned
+        # at most 20 degrees, so the placing hand's fingers close within 15
+        # degrees of y: opened across the drawer diagonally, they reached its
+        # front panel on letting go (seed 0 at 42 degrees).
         return {block.body: resting_pose(block, [rng.uniform(0.44, 0.58), rng.uniform(-0.36, -0.20)],
-                                         rng.uniform(-np.pi / 4, np.pi / 4))}
+                                         rng.uniform(-np.pi / 9, np.pi / 9))}
 
     def success(state):
         return (resting_in(state, block, DRAWER) and drawer_opening(state) >= OPEN_ENOUGH
