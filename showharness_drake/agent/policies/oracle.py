@@ -298,7 +298,9 @@ class OraclePolicy(Policy):
                 action = single(unit, "z")
                 self._pending = (action, None, 1 if yaw > 0 else -1)
                 return Decision((action,), "fine", "align the fingers with the faces")
-            missing = self._inject == MISSED_GRASP and self._missed_cell(g, grasp, poses, setpoint)
+            # (Placed across the fingers once they are turned to the grasp yaw.)
+            missing = (not yaw and self._inject == MISSED_GRASP
+                       and self._missed_cell(g, grasp, poses, setpoint))
             move = self._next_move(p, self._miss if missing else grasp, approach_guard)
             if move is None:
                 self._phase = "grasping"
