@@ -246,7 +246,7 @@ def test_suites():
     assert Cell("block_to_plate", "shift_s3") in suite_cells("cross_env")
     assert not any(c.condition == "diagonal_moves" for c in suite_cells("cross_env"))
     check_condition("diagonal_moves")
-    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: capability, composition, cross_embodiment, cross_env, cross_task, multi_arm, smoke"):
+    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: bimanual_demo, capability, composition, cross_embodiment, cross_env, cross_task, multi_arm, smoke"):
         suite_cells("nope")
     assert set(SUITES) >= {"cross_task", "smoke"}
 
