@@ -246,7 +246,7 @@ def test_suites():
     assert Cell("block_to_plate", "shift_s3") in suite_cells("workspace_shift")
     assert not any(c.condition == "diagonal_moves" for c in suite_cells("cross_env"))
     check_condition("diagonal_moves")
-    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: capability, composition, cross_embodiment, cross_env, cross_task, fine_grained, multi_arm, scenarios, smoke, workspace_shift"):
+    with pytest.raises(ValueError, match="unknown suite 'nope'; known suites: bimanual_demo, capability, composition, cross_embodiment, cross_env, cross_task, fine_grained, multi_arm, scenarios, smoke, workspace_shift"):
         suite_cells("nope")
     assert set(SUITES) >= {"cross_task", "smoke"}
 
@@ -257,7 +257,7 @@ def test_suites():
     (["--policy", "scripted:MV_UP,JUMP"], "unknown action 'JUMP'"),
     (["--policy", "scripted:MV_UP@huge"], "policy 'scripted:MV_UP@huge'"),
     (["--policy", "scripted:"], "name the units"),
-    (["--policy", "oracle:coarse"], "the oracle takes only oracle:fine"),
+    (["--policy", "oracle:coarse"], "the oracle takes fine (every move at the fine step) and recover"),
     (["--trials", "0"], "--trials must be at least 1"),
     (["--scenario", "nope.yaml"], "scenario: file not found"),
     (["--policy", "vlm:ollama", "--plugins=+telekinesis"], "telekinesis"),

@@ -54,6 +54,8 @@ FINE_GRAINED_TASKS = ("block_stacking", "peg_insertion")
 PLATE_TASKS = tuple(f"{o}_to_plate" for o in CROSS_TASK_OBJECTS)
 EMBODIMENT_SCENARIOS = ("franka_sim", "piper_sim")
 MULTI_ARM_TASKS = ("tidy_the_table", "pass_the_banana")
+# Sec. 5.4's bimanual demo (not a table row of the paper): open a drawer, place inside.
+BIMANUAL_DEMO_TASKS = ("open_drawer_place",)
 
 
 def _composition() -> list[Cell]:
@@ -91,6 +93,7 @@ SUITES: dict[str, Callable[[], list[Cell]]] = {
     # placement without and with the target bounding-box cue.
     "scenarios": lambda: [Cell("mug_by_handle"), Cell("chess_cannon"),
                           Cell("chess_cannon", "target_bbox")],
+    "bimanual_demo": lambda: [Cell(t, scenario="agilex_dual_sim") for t in BIMANUAL_DEMO_TASKS],
 }
 
 

@@ -4,6 +4,7 @@ two-arm tasks, built once on import."""
 from __future__ import annotations
 
 from showharness_drake.tasks.capability import capability_tasks
+from showharness_drake.tasks.drawer import articulated_tasks
 from showharness_drake.tasks.dual import dual_arm_tasks
 from showharness_drake.tasks.handle_grasp import handle_grasp_tasks
 from showharness_drake.tasks.pick_place import cross_task_tasks
@@ -13,6 +14,7 @@ from showharness_drake.tasks.xiangqi import xiangqi_tasks
 TASKS: dict[str, TaskSpec] = {**cross_task_tasks(), **capability_tasks(), **dual_arm_tasks()}
 TASKS.update(handle_grasp_tasks())
 TASKS.update(xiangqi_tasks())
+TASKS.update(articulated_tasks())
 
 
 class UnknownTaskError(KeyError):
