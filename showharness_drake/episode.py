@@ -23,6 +23,7 @@ from showharness_drake.agent.policy import Policy
 from showharness_drake.data.recorder import EpisodeRecorder
 from showharness_drake.durable import RecordingError
 from showharness_drake.interpreter import SemanticInterpreter
+from showharness_drake.protocol import EpisodeProtocol
 from showharness_drake.records import END_POLICY_ERROR, EpisodeListener, EpisodeOutcome
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
@@ -50,7 +51,8 @@ class Harness:
 
 
 def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
-                  listener: EpisodeListener | None = None, meshcat=None) -> Harness:
+                  listener: EpisodeListener | None = None, meshcat=None,
+                  protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> Harness:
     if task.arms is not None and sorted(task.arms) != sorted(scenario.arm_names):
         raise ValueError(f"task {task.name!r} is written for arms {list(task.arms)}; "
                          f"the scenario has {scenario.arm_names}")
@@ -68,7 +70,8 @@ def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     decision = builder.AddNamedSystem("decision", DecisionSystem(
         policy, [ArmBinding(a.name, a.embodiment, len(a.arm_joints)) for a in scenario.arms],
         decision_config, station.camera_names, task.instruction,
-        privileged_bodies=bodies if policy.privileged else None, listener=listener))
+        privileged_bodies=bodies if policy.privileged else None, listener=listener,
+        protocol=protocol))
     monitor = builder.AddNamedSystem("task_monitor", TaskSuccessMonitor(
         task, {a.name: a.embodiment.gripper_open_width for a in scenario.arms}, bodies))
     interpreters = {}
@@ -153,6 +156,7 @@ class EpisodeResult:
     # loop), "loop" (AdvanceTo) and "recording" (the listener's share of the loop).
     timing: dict | None = None
     collisions: int | None = None      # arm-arm collisions (rigs with several arms)
+    protocol: str = EpisodeProtocol.UNTIL_DONE.value   # how it ended and was judged (protocol.py)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -160,12 +164,15 @@ class EpisodeResult:
 
 def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
                 out_dir: Path | None = None, scenario_path: str = "", meshcat=None,
-                progress=None, condition: str = "default") -> EpisodeResult:
+                progress=None, condition: str = "default",
+                protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> EpisodeResult:
     """Run one episode of `task` under an environment `condition` (see
-    tasks/variations.py); with `out_dir`, record it there. `progress(record)`
-    is called after every executed unit."""
+    tasks/variations.py) and the episode `protocol` (protocol.py); with
+    `out_dir`, record it there. `progress(record)` is called after every
+    executed unit."""
     session = EpisodeSession(scenario, task, policy, seed, out_dir, scenario_path=scenario_path,
-                             meshcat=meshcat, progress=progress, condition=condition)
+                             meshcat=meshcat, progress=progress, condition=condition,
+                             protocol=protocol)
     with session:
         if not session.advance():
             raise RuntimeError(f"policy {policy.name!r} paused the episode (AwaitingInput): "
@@ -190,8 +197,10 @@ class EpisodeSession:
     def __init__(self, scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
                  out_dir: Path | None = None, scenario_path: str = "", meshcat=None,
                  progress=None, condition: str = "default",
-                 realtime_rate: float | None = None):
+                 realtime_rate: float | None = None,
+                 protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE):
         self._start = time.perf_counter()
+        self.protocol = protocol = EpisodeProtocol(protocol)
         self.task, self.policy, self.seed, self.condition = task, policy, seed, condition
         self.scenario, placement = apply_variation(scenario, task, condition, seed)
         scenario = self.scenario
@@ -201,13 +210,13 @@ class EpisodeSession:
         self._timed = _TimedListener(EpisodeListener())
         self._counter = _CollisionCounter(self._timed) if len(scenario.arms) > 1 else None
         self.harness = build_harness(scenario, task, policy, self._counter or self._timed,
-                                     meshcat=meshcat)
+                                     meshcat=meshcat, protocol=protocol)
         self.recorder = None
         if out_dir is not None:
             self.recorder = EpisodeRecorder(
                 out_dir, {
                     "scenario": scenario_path, "task": task.name, "instruction": task.instruction,
-                    "condition": condition,
+                    "condition": condition, "protocol": protocol.value,
                     "policy": policy.name, "seed": seed,
                     "arms": {a.name: {"embodiment": a.embodiment.name,
                                       "controller": controller_name(a.controller)}
@@ -324,6 +333,7 @@ class EpisodeSession:
             out_dir=str(self.out_dir) if self.out_dir else None,
             renderer=harness.station.renderer,
             collisions=self._counter.total() if self._counter is not None else None,
+            protocol=self.protocol.value,
             timing={"build": self._built - self._start,
                     "first_frame": self._loop_start - self._built,
                     "loop": self._loop_seconds,

@@ -11,8 +11,14 @@ drives an EpisodeSession whose policy is a QueuedPolicy, so the simulation
 pauses each time the policy is asked for a unit and `step` submits the next
 one. The action space is a Discrete index into `action_table()` (documented
 in docs/library.md); observations are the camera images and a proprioceptive
-vector; the reward is sparse (1 on the step the task's success predicate
-holds, else 0). On a two-arm rig (the two-arm tasks default to
+vector; the reward is sparse: 1 on the step that ends the episode in
+success, else 0. By the paper's protocol (protocol.py) that is the DONE
+(of every arm, on a rig) after which the task's predicate holds, judged
+once DONE's settle time has passed: `terminated` is True on DONE, the
+predicate holding or not, and `truncated` at the step cap (a timeout, no
+reward even where the predicate held). With `protocol="stop_on_success"`
+the episode terminates, rewarded, on the first step the predicate holds.
+`info["success"]` is the predicate now, whatever the protocol. On a two-arm rig (the two-arm tasks default to
 agilex_dual_sim) the action space is a MultiDiscrete with one index per arm,
 in the scenario's arm order, each table ending in STILL; each arm has its own
 `proprio_<arm>` vector. Needs the `gym` extra (pip install "showharness-drake[gym]").
@@ -41,6 +47,7 @@ from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.episode import EpisodeSession
 from showharness_drake.eval.suites import check_condition
 from showharness_drake.paths import DEFAULT_SCENARIO_NAME, DEFAULT_TWO_ARM_SCENARIO_NAME
+from showharness_drake.protocol import EpisodeProtocol
 from showharness_drake.scenario import Scenario, load_scenario
 from showharness_drake.station import ports
 from showharness_drake.tasks.registry import TASKS, get_task
@@ -104,18 +111,21 @@ class ShowHarnessEnv(gym.Env):
     condition  an environment variation or diagonal_moves (tasks/variations.py)
     rotation   offer ROTATE_CW / ROTATE_CCW; None: where the task needs them
     record_dir record every episode there (episode folders, as the CLI writes)
+    protocol   until_done (the paper's, default) or stop_on_success (protocol.py)
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, task: str = "block_to_plate", scenario: str | Path | Scenario | None = None,
                  condition: str = "default", render_mode: str | None = None,
-                 rotation: bool | None = None, record_dir: str | Path | None = None):
+                 rotation: bool | None = None, record_dir: str | Path | None = None,
+                 protocol: EpisodeProtocol | str = EpisodeProtocol.UNTIL_DONE):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}: choose one of "
                              f"{self.metadata['render_modes']} or None")
         self.task = get_task(task)
         check_condition(condition, self.task.name)
+        self.protocol = EpisodeProtocol(protocol)
         if scenario is None:
             scenario = (DEFAULT_TWO_ARM_SCENARIO_NAME if self.task.arms is not None
                         else DEFAULT_SCENARIO_NAME)
@@ -163,7 +173,7 @@ class ShowHarnessEnv(gym.Env):
         self._stack = contextlib.ExitStack()
         self._session = self._stack.enter_context(EpisodeSession(
             self.scenario, self.task, self._policy, episode_seed, out_dir,
-            condition=self.condition))
+            condition=self.condition, protocol=self.protocol))
         if self._session.advance():
             outcome = self._session.outcome()
             self._close_session()

@@ -43,6 +43,7 @@ from showharness_drake.agent.policy import Policy
 from showharness_drake.data.recorder import EpisodeRecorder
 from showharness_drake.episode import END_INFRASTRUCTURE, EpisodeResult, ProgressOnly, wire_arm
 from showharness_drake.interpreter import SemanticInterpreter
+from showharness_drake.protocol import EpisodeProtocol
 from showharness_drake.records import END_DONE, END_POLICY_ERROR, EpisodeListener, StepRecord
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
@@ -83,7 +84,8 @@ def build_hardware_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     st = builder.AddNamedSystem("station", station)
     decision = builder.AddNamedSystem("decision", DecisionSystem(
         policy, [ArmBinding(a.name, a.embodiment, len(a.arm_joints)) for a in scenario.arms],
-        config, station.camera_names, task.instruction, listener=listener))
+        config, station.camera_names, task.instruction, listener=listener,
+        protocol=EpisodeProtocol.UNTIL_DONE))
     # Success is unknown on hardware: the check never holds.
     unknown = builder.AddNamedSystem("task_success_unknown", ConstantVectorSource([0.0]))
     builder.Connect(unknown.get_output_port(), decision.GetInputPort("task_success"))
@@ -291,6 +293,8 @@ class HardwareEpisode:
         self.recorder = EpisodeRecorder(self.out_dir, {
             "scenario": self.scenario_path, "task": self.task.name,
             "instruction": self.task.instruction, "condition": "default",
+            # No success check reads a real scene: the episode always runs until DONE.
+            "protocol": EpisodeProtocol.UNTIL_DONE.value,
             "policy": self.policy.name, "seed": self.seed,
             "station": self.station.kind,
             "drivers": self.station.versions(),

@@ -15,6 +15,7 @@ from showharness_drake.data.episodes import find_episodes, read_episode, read_me
 from showharness_drake.data.export import canonical_token, unit_vocabulary
 from showharness_drake.episode import run_episode
 from showharness_drake.paths import DEFAULT_SCENARIO
+from showharness_drake.protocol import EpisodeProtocol
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
 
@@ -25,13 +26,15 @@ pq = pytest.importorskip("pyarrow.parquet")
 
 @pytest.fixture(scope="module")
 def episodes_root(tmp_path_factory):
-    """Two successful oracle episodes and one torn copy (a crash mid-row)."""
+    """Two successful oracle episodes, stopped at success as `dataset collect`
+    records them (no DONE row: the exports add the terminal sample), and one
+    torn copy (a crash mid-row)."""
     root = tmp_path_factory.mktemp("data") / "sim_block"
     scenario = load_scenario(DEFAULT_SCENARIO)
     task = get_task("block_to_plate")
     for seed in (1, 2):
         result = run_episode(scenario, task, OraclePolicy.for_task(scenario.embodiment, task),
-                             seed, root / f"seed{seed}")
+                             seed, root / f"seed{seed}", protocol=EpisodeProtocol.STOP_ON_SUCCESS)
         assert result.success
     torn = root / "torn"
     shutil.copytree(root / "seed1", torn)

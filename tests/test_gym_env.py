@@ -87,7 +87,8 @@ def test_the_oracles_units_played_through_step_earn_the_sparse_reward(scenario, 
     task = get_task("block_to_plate")
     run_episode(scenario, task, make_policy("oracle", scenario, task, 1), 1, tmp_path / "oracle")
     played = read_episode(tmp_path / "oracle")
-    assert played.success
+    # The paper's protocol: the oracle's own DONE ends the episode and earns the reward.
+    assert played.success and played.steps[-1]["token"] == "DONE"
     step_names = {scenario.embodiment.fine_step: "", scenario.embodiment.coarse_step: "@coarse"}
     labels = [row["token"] + (step_names[row["step_size"]] if row["kind"] == "move" else "")
               for row in played.steps]
@@ -100,7 +101,8 @@ def test_the_oracles_units_played_through_step_earn_the_sparse_reward(scenario, 
     for i, label in enumerate(labels):
         observation, reward, terminated, truncated, info = env.step(index_of(env, label))
         rewards.append(reward)
-        assert info["unit"] == label and info["status"] in ("ok", "clipped", "gripper")
+        moved = ("no_motion",) if label == "DONE" else ("ok", "clipped", "gripper")
+        assert info["unit"] == label and info["status"] in moved
         assert terminated == (i == len(labels) - 1) and not truncated
     assert rewards == [0.0] * (len(labels) - 1) + [1.0]
     assert info["success"] and info["end"] == "success"

@@ -3,8 +3,10 @@
 Every `check_period` it asks: has the last unit of every arm settled (tool
 within the position/rotation tolerance of the setpoint and nearly still, or
 for gripper units the fingers stopped), or has its time budget run out? If so
-it closes each arm's step record, checks whether the episode is over (DONE,
-task success, step cap), and otherwise takes the next units: from the current
+it closes each arm's step record, checks whether the episode is over (by
+the episode protocol, protocol.py: DONE of every arm, judged after DONE's
+settle time, or the step cap; or, stopping on success, the first time the
+task's success check holds), and otherwise takes the next units: from the current
 open-loop chunks if any are queued, else from a fresh decision: one arm asks
 `policy.decide(observation)`; a two-arm rig asks a joint policy
 `policy.decide_joint({arm: observation})`, one unit per arm (STILL for an idle
@@ -35,6 +37,7 @@ from showharness_drake.agent.policy import (
     AwaitingInput, Decision, HistoryEntry, Observation, Policy, Proprioception, is_joint_policy)
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.interpreter import ActionCommand
+from showharness_drake.protocol import EpisodeProtocol
 from showharness_drake.records import (
     END_DONE, END_POLICY_ERROR, END_STEP_CAP, END_SUCCESS, EpisodeListener, EpisodeOutcome,
     StepRecord)
@@ -101,9 +104,11 @@ class DecisionSystem(LeafSystem):
     def __init__(self, policy: Policy, arms: list[ArmBinding], config: DecisionConfig,
                  cameras: list[str], task_text: str,
                  privileged_bodies: dict[str, int] | None = None,
-                 listener: EpisodeListener | None = None):
+                 listener: EpisodeListener | None = None,
+                 protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE):
         super().__init__()
         self._policy = policy
+        self.protocol = EpisodeProtocol(protocol)
         self.arms = list(arms)
         self._joint = is_joint_policy(policy)
         if len(self.arms) > 1 and not self._joint:
@@ -338,14 +343,25 @@ class DecisionSystem(LeafSystem):
 
     def _check_end(self, context, steps: int, arms: list[_ArmState], t: float) -> EpisodeOutcome | None:
         success = bool(self._success.Eval(context)[0] > 0.5)
-        if success:
-            return EpisodeOutcome(END_SUCCESS, True, steps, t)
-        if all(arm.finished for arm in arms):
+        done = all(arm.finished for arm in arms)
+        if self.protocol is EpisodeProtocol.STOP_ON_SUCCESS:
+            if success:
+                return EpisodeOutcome(END_SUCCESS, True, steps, t)
+            if done:
+                return EpisodeOutcome(END_DONE, False, steps, t,
+                                      "the policy said DONE before the task's success check held")
+        elif done:
+            # The last DONE has settled (done_settle_time): the scene is judged as it rests.
+            if success:
+                return EpisodeOutcome(END_SUCCESS, True, steps, t)
             return EpisodeOutcome(END_DONE, False, steps, t,
-                                  "the policy said DONE before the task's success check held")
+                                  "the policy said DONE; the task's success check did not hold "
+                                  "after the settle time")
         if steps >= self._cfg.max_steps:
+            held = ("; the task's success check held, but the policy never said DONE"
+                    if success else "")
             return EpisodeOutcome(END_STEP_CAP, False, steps, t,
-                                  f"reached the {self._cfg.max_steps}-step cap")
+                                  f"reached the {self._cfg.max_steps}-step cap{held}")
         return None
 
     def _read_frames(self, context) -> dict[str, np.ndarray]:

@@ -97,6 +97,14 @@ def policy_names() -> list[str]:
     return policy_registry.policy_names()
 
 
+def add_stop_on_success_option(parser) -> None:
+    parser.add_argument("--stop-on-success", action="store_true",
+                        help="end each episode the moment the task's success check holds (for "
+                             "collecting data); default: the paper's protocol, run until the "
+                             "policy says DONE or the step cap, success judged after DONE's "
+                             "settle time, a timeout a failure")
+
+
 def add_scenario_option(parser) -> None:
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
                         help="a scenario YAML path, or the name of a packaged one "

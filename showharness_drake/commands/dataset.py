@@ -34,6 +34,10 @@ def add_parser(sub) -> None:
     add_scenario_option(co)
     add_scenario_text_option(co)
     co.add_argument("--keep-failed", action="store_true", help="keep the failed episodes too")
+    co.add_argument("--until-done", action="store_true",
+                    help="run each episode until the policy says DONE or the step cap, judged "
+                         "after DONE's settle time, as eval does (default: stop at the first "
+                         "success, the demonstration's end)")
     add_vlm_flags(co.add_argument_group("vlm:<profile> policies"), profile=False)
     add_engine_options(co)
     ex = actions.add_parser("export", help="export episode folders to another format")
@@ -74,6 +78,7 @@ def cmd_dataset(args) -> int:
 
 def _dataset_collect(args) -> int:
     from showharness_drake.eval.collect import collect
+    from showharness_drake.protocol import EpisodeProtocol
 
     if args.episodes < 1:
         print(f"error: --episodes must be at least 1, got {args.episodes}", file=sys.stderr)
@@ -88,6 +93,8 @@ def _dataset_collect(args) -> int:
                      args.episodes, args.seed, args.workers, Path(args.out),
                      scenario_path=args.scenario, scenario_text=args.scenario_text,
                      keep_failed=args.keep_failed, vlm_settings=vlm,
+                     protocol=(EpisodeProtocol.UNTIL_DONE if args.until_done
+                               else EpisodeProtocol.STOP_ON_SUCCESS),
                      engine=engine_from_args(args))
     rows = result.rows
     successes = sum(bool(r.get("success")) for r in rows)

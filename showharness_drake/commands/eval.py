@@ -8,12 +8,14 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
-                                               add_scenario_text_option, check_common_options,
+                                               add_scenario_text_option,
+                                               add_stop_on_success_option, check_common_options,
                                                engine_flags,
                                                engine_from_args, say)
 from showharness_drake.commands.vlm_flags import (add_vlm_flags, vlm_flags_typed,
                                                   vlm_settings_from_args)
 from showharness_drake.durable import RecordingError, check_writable_folder
+from showharness_drake.protocol import from_stop_on_success, protocol_flag
 
 
 def add_parser(sub) -> None:
@@ -34,6 +36,7 @@ def add_parser(sub) -> None:
                                   "an existing one is resumed")
     add_scenario_option(ev)
     add_scenario_text_option(ev)
+    add_stop_on_success_option(ev)
     ev.add_argument("--retry-errors", action="store_true",
                     help="when resuming, run again the trials that raised (error rows)")
     add_vlm_flags(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"),
@@ -66,6 +69,7 @@ def cmd_eval(args) -> int:
         rows = run_suite(cells, args.policy or ["oracle"], trials=args.trials, seed=args.seed,
                          workers=args.workers, out=out, scenario_path=args.scenario,
                          scenario_text=args.scenario_text,
+                         protocol=from_stop_on_success(args.stop_on_success),
                          vlm_settings=vlm, retry_errors=args.retry_errors, engine=engine_from_args(args))
     except (EvalError, EvalRuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -104,4 +108,5 @@ def resume_command(args, out: Path) -> list[str]:
     again += ["--out", str(out), "--scenario", str(args.scenario), *engine_flags(args)]
     if args.scenario_text:
         again += ["--scenario-text", args.scenario_text]
+    again += protocol_flag(from_stop_on_success(args.stop_on_success))
     return again + vlm_flags_typed(args)

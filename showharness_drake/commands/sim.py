@@ -9,12 +9,14 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
-                                               add_scenario_text_option, check_common_options,
+                                               add_scenario_text_option,
+                                               add_stop_on_success_option, check_common_options,
                                                check_plugins_option,
                                                ft_options, policy_names, progress_printer, say)
 from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.durable import FolderError, RecordingError, check_writable_folder
+from showharness_drake.protocol import from_stop_on_success
 
 
 def add_parser(sub) -> None:
@@ -31,6 +33,7 @@ def add_parser(sub) -> None:
                      help="an environment variation (background, lighting, viewpoint, distractors, "
                           "shift_s1..s3) or interface condition (diagonal_moves)")
     sim.add_argument("--meshcat", action="store_true", help="open Drake's Meshcat 3D view")
+    add_stop_on_success_option(sim)
     vlm = sim.add_argument_group("--policy vlm (zero-shot VLM agent)")
     add_vlm_flags(vlm, profile=True, replay=True)
     vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
@@ -103,7 +106,8 @@ def cmd_sim(args) -> int:
     try:
         result = run_episode(scenario, task, policy, args.seed, out, scenario_path=str(scenario_path),
                              meshcat=meshcat, progress=progress_printer(max_steps),
-                             condition=args.condition)
+                             condition=args.condition,
+                             protocol=from_stop_on_success(args.stop_on_success))
     except (StationBuildError, EpisodeFolderTaken) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

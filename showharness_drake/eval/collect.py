@@ -1,6 +1,13 @@
 """`dataset collect`: many recorded episodes of one policy over tasks and
 conditions, run by the eval runner (its engines, progress, resume and
-per-trial seeds), keeping only the successful episodes unless asked."""
+per-trial seeds), keeping only the successful episodes unless asked.
+
+Collection stops each episode at the first success by default (protocol.py):
+a demonstration is the trajectory that completes the task, and what a
+policy does past that point (a late DONE, dithering, a placement knocked
+over) is not something to imitate; the exports add the terminal DONE sample
+at that final frame. `until_done` records the episodes as eval judges them,
+the demonstrator's own DONE included."""
 
 from __future__ import annotations
 
@@ -10,6 +17,7 @@ from pathlib import Path
 
 from showharness_drake.eval.runner import SuiteRows, run_suite
 from showharness_drake.eval.suites import Cell
+from showharness_drake.protocol import EpisodeProtocol
 
 
 @dataclasses.dataclass
@@ -22,7 +30,8 @@ class Collection:
 def collect(tasks: list[str], conditions: list[str], policy: str, episodes: int, seed: int,
             workers: int | None, out: Path, scenario_path=None, keep_failed: bool = False,
             vlm_settings=None, progress: bool = True, engine=None,
-            scenario_text: str = "") -> Collection:
+            scenario_text: str = "",
+            protocol: EpisodeProtocol = EpisodeProtocol.STOP_ON_SUCCESS) -> Collection:
     """Run `episodes` episodes of `policy` for each (task, condition); rerunning
     with the same `out` resumes. `engine` and `workers` as in run_suite (the
     failed episodes are deleted here, on the driver, after they arrived).
@@ -32,7 +41,7 @@ def collect(tasks: list[str], conditions: list[str], policy: str, episodes: int,
     rows = run_suite(cells, [policy], trials=episodes, seed=seed, workers=workers, out=Path(out),
                      scenario_path=scenario_path, progress=progress, vlm_settings=vlm_settings,
                      engine=engine, progress_words=("collect", "episodes"),
-                     scenario_text=scenario_text)
+                     scenario_text=scenario_text, protocol=protocol)
     removed = 0
     kept = 0
     for row in rows:

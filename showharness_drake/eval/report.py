@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from showharness_drake.eval.suites import DEFAULT_CONDITION
+from showharness_drake.protocol import UNRECORDED, EpisodeProtocol
 
 HELD_OUT_MARK = "†"
 INFRASTRUCTURE = "infrastructure"    # error_kind of a row whose model server failed
@@ -164,6 +165,20 @@ def _error_rows(rows: list[dict], policies: list[str]) -> tuple[list[str], list[
     return header, body
 
 
+_PROTOCOL_NOTES = {
+    EpisodeProtocol.UNTIL_DONE.value: "until_done (the paper's: an episode runs until the policy "
+                                      "says DONE or the step cap; success is judged after DONE's "
+                                      "settle time, a timeout is a failure)",
+    EpisodeProtocol.STOP_ON_SUCCESS.value: "stop_on_success (an episode ends the moment the "
+                                           "task's success check holds)"}
+
+
+def _protocol_note(rows: list[dict]) -> str:
+    recorded = sorted({r.get("protocol", UNRECORDED.value) for r in rows}) or [
+        EpisodeProtocol.UNTIL_DONE.value]
+    return "Protocol: " + "; ".join(_PROTOCOL_NOTES.get(p, p) for p in recorded) + "."
+
+
 def write_report(rows: list[dict], out: Path, policies: list[str] | None = None) -> dict[str, Path]:
     """Write summary.md, summary.csv and the two plots into `out`; return their paths."""
     out = Path(out)
@@ -178,6 +193,7 @@ def write_report(rows: list[dict], out: Path, policies: list[str] | None = None)
              f"{'/'.join(map(str, trials)) or 0} trials per cell."]
     if any_held_out:
         notes.append(f"{HELD_OUT_MARK}: held-out task (unseen in fine-tuning).")
+    notes.append(_protocol_note(rows))
     errors = sum(t.errors for t in table.total.values())
     if errors:
         infrastructure = sum(t.infrastructure for t in table.total.values())

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from showharness_drake.eval.errors import EvalError
 from showharness_drake.eval.trials import key_of
+from showharness_drake.protocol import UNRECORDED, EpisodeProtocol
 
 RESULTS = "results.jsonl"
 RUN_FILE = "run.json"
@@ -50,9 +51,10 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def prepare_out(out: Path, scenario_path: Path, seed: int, scenario_text: str = "") -> dict:
+def prepare_out(out: Path, scenario_path: Path, seed: int, scenario_text: str = "",
+                protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> dict:
     """Check that `out` is empty or an eval folder of the same scenario (and
-    --scenario-text); return run.json."""
+    --scenario-text) and episode protocol; return run.json."""
     resolved = str(scenario_path.resolve())
     digest = _sha256(scenario_path)
     run_file = out / RUN_FILE
@@ -72,13 +74,24 @@ def prepare_out(out: Path, scenario_path: Path, seed: int, scenario_text: str = 
                             f"{run.get('scenario_text', '')!r}, not {scenario_text!r}; results of "
                             "two scenarios are never mixed: give the same text or choose another "
                             "--out")
+        check_protocol(out, run.get("protocol", UNRECORDED.value), protocol)
         return run
     if out.exists() and any(p.name != LOCK_FILE for p in out.iterdir()):
         raise EvalError(f"--out {out} is not empty and holds no {RUN_FILE}; choose another --out")
     return {"scenario": str(scenario_path), "scenario_resolved": resolved,
-            "scenario_sha256": digest, "seed": seed,
+            "scenario_sha256": digest, "seed": seed, "protocol": EpisodeProtocol(protocol).value,
             **({"scenario_text": scenario_text} if scenario_text else {}),
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "invocations": []}
+
+
+def check_protocol(out: Path, recorded: str, protocol: EpisodeProtocol) -> None:
+    """A run folder holds episodes of one protocol: their successes are judged
+    alike (a folder from before protocols were recorded stopped on success)."""
+    protocol = EpisodeProtocol(protocol)
+    if recorded != protocol.value:
+        raise EvalError(f"{out} holds a run under the {recorded} protocol, not {protocol.value}; "
+                        "successes judged two ways are never mixed: resume it under "
+                        f"{recorded} or choose another --out")
 
 
 class OutLock:

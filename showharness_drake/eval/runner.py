@@ -30,10 +30,12 @@ from showharness_drake.eval.columns import check_policy, parse_policy, policy_he
 from showharness_drake.eval.engines import Engine, LocalEngine
 from showharness_drake.eval.errors import EvalError
 from showharness_drake.eval.progress import Progress
-from showharness_drake.eval.results import RESULTS, RUN_FILE, OutLock, prepare_out, read_results
+from showharness_drake.eval.results import (RESULTS, RUN_FILE, OutLock, check_protocol,
+                                            prepare_out, read_results)
 from showharness_drake.eval.suites import Cell, check_condition
 from showharness_drake.eval.trials import is_error, key_of, plan_jobs
 from showharness_drake.paths import DEFAULT_SCENARIO, resolve_scenario
+from showharness_drake.protocol import UNRECORDED, EpisodeProtocol
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks.registry import TASKS
 
@@ -70,7 +72,8 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
               out: Path, scenario_path=None, progress: bool = True, vlm_settings=None,
               retry_errors: bool = False, engine=None,
               progress_words: tuple[str, str] = ("eval", "trials"),
-              scenario_text: str = "") -> SuiteRows:
+              scenario_text: str = "",
+              protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> SuiteRows:
     """Run every (policy, cell, trial) not already in `out`/results.jsonl; return all
     the rows of this request. A trial that raised counts as finished (an error
     row) unless `retry_errors`, which runs it again; its new row supersedes the
@@ -80,8 +83,14 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
     None is the engine's default (1 here, the cluster's CPUs on Ray).
     `progress_words`: the progress lines' command and noun ("collect", "episodes").
     `scenario_text` (--scenario-text) is laid over the run's scenario, not over
-    those cells name."""
+    those cells name. `protocol` (protocol.py) ends and judges every episode;
+    a folder started under the other one is refused."""
     out = Path(out)
+    try:
+        protocol = EpisodeProtocol(protocol)
+    except ValueError:
+        raise EvalError(f"unknown episode protocol {protocol!r}; use "
+                        f"{', '.join(p.value for p in EpisodeProtocol)}") from None
     if trials < 1:
         raise EvalError(f"--trials must be at least 1, got {trials}")
     if workers is not None and workers < 1:
@@ -129,17 +138,18 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
         try:
             rows = _run_locked(cells, specs, trials, seed, workers, out, scenario_path,
                                progress, vlm_settings, retry_errors, engine, progress_words,
-                               scenario_text)
+                               scenario_text, protocol)
         finally:
             engine.stop()
     return rows
 
 
 def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progress, vlm_settings,
-                retry_errors, engine, progress_words, scenario_text="") -> SuiteRows:
+                retry_errors, engine, progress_words, scenario_text="",
+                protocol=EpisodeProtocol.UNTIL_DONE) -> SuiteRows:
     """run_suite's part under the out folder's lock; it starts the engine (run_suite stops it)."""
     # run.json is read and written under the lock: two runs never interleave.
-    run = prepare_out(out, scenario_path, seed, scenario_text)
+    run = prepare_out(out, scenario_path, seed, scenario_text, protocol)
     earlier = {parse_policy(text).slug: text
                for inv in run["invocations"] for text in inv["policies"]}
     for spec in specs:
@@ -148,12 +158,13 @@ def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progres
                             f"{earlier[spec.slug]!r} from an earlier run in {out}; name them apart")
     finished = {}
     for row in read_results(out / RESULTS, repair=True):
+        check_protocol(out / RESULTS, row.get("protocol", UNRECORDED.value), protocol)
         key = key_of(row)
         if key not in finished or is_error(finished[key]):
             finished[key] = row
     if retry_errors:
         finished = {k: row for k, row in finished.items() if not is_error(row)}
-    jobs = plan_jobs(cells, specs, trials, seed, run["seed"])
+    jobs = plan_jobs(cells, specs, trials, seed, run["seed"], protocol)
     todo = [job for job in jobs if job.key not in finished]
     if todo:                     # a finished run starts no cluster
         engine.start()
@@ -162,6 +173,7 @@ def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progres
     run["invocations"].append({
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "cells": [dataclasses.asdict(c) for c in cells],
         "policies": [s.text for s in specs], "trials": trials, "seed": seed, "workers": workers,
+        "protocol": protocol.value,
         **engine.describe(), "argv": sys.argv})
     write_json_atomic(out / RUN_FILE, run)
 

@@ -23,6 +23,7 @@ from showharness_drake.episode import END_INFRASTRUCTURE, run_episode
 from showharness_drake.eval.columns import PolicySpec, make_column_policy
 from showharness_drake.eval.suites import Cell
 from showharness_drake.paths import resolve_scenario
+from showharness_drake.protocol import EpisodeProtocol
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks.registry import get_task
 from showharness_drake.tasks.variations import SAME_SCENE_CONDITIONS, trial_scenario
@@ -52,6 +53,7 @@ class Job:
     trial: int
     seed: int                       # the trial's episode seed
     episode: str                    # folder relative to out
+    protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE   # the run's, in every row
 
     @property
     def key(self) -> tuple:
@@ -73,7 +75,8 @@ def key_of(row: dict) -> tuple:
 
 
 def plan_jobs(cells: list[Cell], policies: list[PolicySpec], trials: int, seed: int,
-              first_seed: int) -> list[Job]:
+              first_seed: int,
+              protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> list[Job]:
     jobs = []
     suffix = "" if seed == first_seed else f"_seed{seed}"
     for policy in policies:
@@ -83,7 +86,7 @@ def plan_jobs(cells: list[Cell], policies: list[PolicySpec], trials: int, seed: 
                 episode = Path("episodes", policy.slug, *rig, cell.task, cell.condition,
                                f"trial_{trial:02d}{suffix}")
                 jobs.append(Job(policy, cell, trial, trial_seed(seed, cell.task, cell.condition, trial),
-                                episode.as_posix()))
+                                episode.as_posix(), protocol))
     return jobs
 
 
@@ -117,7 +120,8 @@ def run_trial(scenarios: Scenarios, job: Job, out: Path, vlm_settings=None) -> d
         policy = make_column_policy(job.policy, trial_scenario(scenario, task, job.cell.condition),
                                     task, job.seed, vlm_settings)
         result = run_episode(scenario, task, policy, job.seed, folder,
-                             scenario_path=scenario_path, condition=job.cell.condition)
+                             scenario_path=scenario_path, condition=job.cell.condition,
+                             protocol=job.protocol)
     except RecordingError:
         raise  # the disk, not the trial, failed: stop the run; resuming reruns this trial
     except Exception as e:
@@ -153,7 +157,7 @@ def died_row(job: Job, exitcode) -> dict:
 
 def _row_head(job: Job) -> dict:
     row = {"policy": job.policy.text, "task": job.cell.task, "condition": job.cell.condition,
-           "trial": job.trial, "seed": job.seed}
+           "trial": job.trial, "seed": job.seed, "protocol": EpisodeProtocol(job.protocol).value}
     if job.cell.scenario:
         row["scenario"] = job.cell.scenario
     return row
