@@ -28,7 +28,8 @@ def test_diagonals_shorten_the_same_episode(scenario, tmp_path):
     assert not any("+" in t for t in tokens_of(tmp_path / "axis"))
     assert any("+" in t for t in tokens_of(tmp_path / "diagonal"))
     assert diagonal.steps < axis.steps
-    assert diagonal.steps == diagonal.shortest_steps and axis.steps == axis.shortest_steps
+    # The shortest sequence, then the oracle's DONE (the paper's protocol ends there).
+    assert diagonal.steps == diagonal.shortest_steps + 1 and axis.steps == axis.shortest_steps + 1
 
 
 def test_peg_goes_into_the_hole_with_a_one_centimetre_step(scenario, tmp_path):

@@ -61,7 +61,8 @@ def test_a_unit_the_arm_cannot_reach_is_blocked_with_the_reason(piper, tmp_path)
 def test_the_oracle_plays_the_piper_unchanged(piper, tmp_path):
     task = get_task("block_to_plate")
     result = run_episode(piper, task, make_policy("oracle", piper, task, 2), 2, tmp_path / "oracle")
-    assert result.success and result.steps == result.shortest_steps
+    # The shortest sequence, then the oracle's DONE (the paper's protocol ends there).
+    assert result.success and result.steps == result.shortest_steps + 1
 
 
 UNITS = ["MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN", "ROTATE_CW", "ROTATE_CCW",

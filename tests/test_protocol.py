@@ -193,3 +193,15 @@ def test_sim_takes_the_flag_and_dataset_collect_stops_on_success_by_default(tmp_
         assert main(["dataset", "collect", "--policy", "scripted:DONE", "--episodes", "1",
                      "--keep-failed", "--out", str(out), *flags]) == 0
         assert [r["protocol"] for r in read_results(out / "results.jsonl")] == [protocol]
+
+
+def test_the_eval_resume_line_keeps_the_protocol():
+    from pathlib import Path
+
+    from showharness_drake.cli import build_parser
+    from showharness_drake.commands.eval import resume_command
+
+    for flags in ([], ["--stop-on-success"]):
+        args = build_parser().parse_args(["eval", "--out", "o", *flags])
+        again = build_parser().parse_args(resume_command(args, Path("o")))
+        assert again.stop_on_success is bool(flags)
