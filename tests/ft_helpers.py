@@ -12,6 +12,7 @@ torch.set_num_threads(1)
 from showharness_drake.agent.minimal_prompt import BASE_ACTIONS, minimal_prompt  # noqa: E402
 from showharness_drake.episode import run_episode  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
+from showharness_drake.protocol import EpisodeProtocol  # noqa: E402
 from showharness_drake.tasks import get_task  # noqa: E402
 from showharness_drake.train.config import TrainConfig  # noqa: E402
 from showharness_drake.train.model import write_tiny_checkpoint  # noqa: E402
@@ -21,10 +22,13 @@ EXTRA_UNITS = ("ROTATE_CCW", "ROTATE_CW")
 
 
 def record_demos(scenario, root, seeds):
+    """Oracle demonstrations as `dataset collect` records them: stopped at
+    the first success (no DONE row; the samples add the terminal DONE)."""
     task = get_task(TASK)
     for seed in seeds:
         policy = make_policy("oracle", scenario, task, seed)
-        result = run_episode(scenario, task, policy, seed, root / f"seed{seed}")
+        result = run_episode(scenario, task, policy, seed, root / f"seed{seed}",
+                             protocol=EpisodeProtocol.STOP_ON_SUCCESS)
         assert result.success
     return root
 

@@ -192,8 +192,10 @@ def test_openai_wire_episode_succeeds_and_logs_every_call(scenario, tmp_path):
         assert call["image_pixel_sha256"] == frames[call["step"]]
         assert "TASK: Pick up the red block" in call["request"]["prompt"]
         assert call["usage"]["total_tokens"] > 0 and call["cost_usd"] > 0
-    # A stage's DONE stays inside the policy: the DecisionSystem never saw one.
-    assert "DONE" not in [s["token"] for s in steps]
+    # A stage's DONE stays inside the policy; the last stage's DONE leaves it
+    # and ends the episode (the paper's protocol: success is judged then).
+    tokens = [s["token"] for s in steps]
+    assert tokens.count("DONE") == 1 and tokens[-1] == "DONE"
     assert events[0]["event"] == "plan"
     # The adaptive step followed the model's WRIST answer.
     assert {s["step_size"] for s in steps if s["kind"] == "move"} == {0.02, 0.04}
