@@ -25,7 +25,8 @@ from gumi_helpers import CHROMIUM, launch_chromium, running_gumi  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM),
                                 reason=f"{CHROMIUM} missing: `make test` installs Debian's chromium")
-KEY_OF = {token: key for key, token in KEYS.items() if len(key) == 1}
+# Enter says DONE: the person ends the episode, as the oracle they replay did.
+KEY_OF = {**{token: key for key, token in KEYS.items() if len(key) == 1}, "DONE": "Enter"}
 SEED = 3
 WAIT = 120_000          # ms
 
