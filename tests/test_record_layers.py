@@ -35,7 +35,7 @@ def test_the_agent_imports_nothing_of_data():
 
 def test_records_and_durable_stay_low():
     # No Drake, no agent, no data/ at run time: everything above may import them.
-    for name in ("records.py", "durable.py"):
+    for name in ("records.py", "durable.py", "protocol.py"):
         ours = {n for n in imported(PACKAGE / name, typing_too=False)
                 if n.startswith(("pydrake", "showharness_drake"))}
         assert ours <= {"showharness_drake", "showharness_drake.interrupts"}, (name, ours)
