@@ -37,6 +37,9 @@ STATUS_CLIPPED = "clipped"
 STATUS_BLOCKED = "blocked"
 STATUS_GRIPPER = "gripper"
 STATUS_NO_MOTION = "no_motion"  # DONE and STILL
+# Set when the step closes, not here: an ok or clipped unit the measured tool
+# did not follow (agent/execution.py).
+STATUS_NOT_REACHED = "not_reached"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +63,9 @@ class StepResult:
     applied_rotation_deg: float
     status: str
     reason: str = ""
+    # The measured tool move, filled when the step of a moving unit closes.
+    measured_translation: tuple[float, float, float] | None = None
+    measured_rotation_deg: float | None = None
 
     @property
     def blocked(self) -> bool:
@@ -68,6 +74,10 @@ class StepResult:
     @property
     def clipped(self) -> bool:
         return self.status == STATUS_CLIPPED
+
+    @property
+    def not_reached(self) -> bool:
+        return self.status == STATUS_NOT_REACHED
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -31,6 +31,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from showharness_drake.actions import Action, Unit, single
+from showharness_drake.agent.execution import judge_motion, pose_from_vector
 from showharness_drake.agent.policy import (
     AwaitingInput, Decision, HistoryEntry, Observation, Policy, Proprioception, is_joint_policy)
 from showharness_drake.embodiment import EmbodimentSpec
@@ -319,14 +320,19 @@ class DecisionSystem(LeafSystem):
         result = p["step_result"].Eval(context)
         if result is not None and result.seq != arm.seq:
             result = None  # timed out before the interpreter took the unit
+        action = arm.command.action
+        X_after, X_target = p["measured"].Eval(context), p["setpoint"].Eval(context)
+        # The row says what the tool did: not_reached where it did not follow.
+        result = judge_motion(self.arms[index].embodiment, action, result,
+                              pose_from_vector(arm.in_flight.ee_pose), X_after, X_target,
+                              self._cfg, elapsed)
         done = dataclasses.replace(
             arm.in_flight, result=result, settle_time=elapsed,
-            timed_out=timed_out, ee_pose_after=pose_vector(p["measured"].Eval(context)),
+            timed_out=timed_out, ee_pose_after=pose_vector(X_after),
             gripper_width_after=float(p["width"].Eval(context)[0]),
-            ee_target=pose_vector(p["setpoint"].Eval(context)))
+            ee_target=pose_vector(X_target))
         self._listener.on_step_end(done)
         moved = tuple(float(a - b) for a, b in zip(done.ee_pose_after[:3], done.ee_pose[:3]))
-        action = arm.command.action
         return dataclasses.replace(
             arm, in_flight=None, finished=arm.finished or action.unit is Unit.DONE,
             history=arm.history + (HistoryEntry(done.step, action, done.result, moved),))
