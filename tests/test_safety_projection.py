@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
+from piper_can_double import PiperCanDouble
 from test_hardware_piper import Rig, _on_doubles, wait_until
 from showharness_drake import cli
 from showharness_drake.config_errors import ConfigError, load_typed
@@ -246,3 +247,38 @@ def test_run_refuses_a_wider_hardware_box_with_one_error_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(
         "error: scenario.arms[0].embodiment.workspace.min[0]: 0.32 m takes the tool past")
+
+
+@pytest.mark.parametrize("margin", [2.0, 5.0])
+def test_the_reach_check_admits_no_wrist_roll_the_driver_refuses(tmp_path, margin):
+    """The interpreter's check plans with the driver's joint-limit margin: 15
+    deg wrist-roll units from -11.5 deg toward the -120 deg limit. The seventh
+    needs piper_joint6 at -116.3 deg: inside a 2 deg margin it runs, inside a
+    5 deg one it is blocked with the reason (with the check's own 2 deg it was
+    admitted there, the driver refused it and the arm stood still)."""
+    path, scenario, doubles = _on_doubles("piper_hardware", tmp_path)
+    for double in doubles.values():
+        double.close()
+    text = path.read_text().replace("joint_limit_margin_deg: 2.0",
+                                    f"joint_limit_margin_deg: {margin}")
+    home = "[0.0, 1.2158, -0.4017, 0.0, 0.8439, -0.2]"
+    path.write_text(text.replace("  preset: piper\n", f"  preset: piper\n  home: {home}\n", 1))
+    scenario = load_scenario(path)
+    double = PiperCanDouble(scenario.arms[0].driver.channel, scenario.arms[0].home).start()
+    out = tmp_path / "episode"
+    try:
+        code = cli.main(["run", "--scenario", str(path), "--policy", "scripted", "--tokens",
+                         *["ROTATE_CCW"] * 7, "DONE", "--yes", "--out", str(out)])
+    finally:
+        double.close()
+    assert code == 0
+    rows = read_episode(out).steps
+    assert [r["status"] for r in rows[:6]] == ["ok"] * 6
+    seventh = rows[6]
+    assert not any("driver_refused" in r["info"] for r in rows)
+    if margin == 2.0:
+        assert seventh["status"] == "ok"
+    else:
+        assert seventh["status"] == "blocked", seventh["reason"]
+        assert "piper_joint6 would need -116" in seventh["reason"]
+        assert "less a 5 deg margin" in seventh["reason"]

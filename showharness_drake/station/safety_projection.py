@@ -20,14 +20,29 @@ from showharness_drake.station.arm_models import make_collision_model, make_cont
 from showharness_drake.station.unit_motion import UnitMotion
 
 
-def arm_unit_motion(scenario: Scenario, arm: ArmConfig, *,
-                    limit_margin_deg: float = 2.0) -> UnitMotion:
+# How far inside its joint limits a solution stays on an arm without a driver.
+SIM_LIMIT_MARGIN_DEG = 2.0
+# A driver's plan keeps a hair more than the driver's own check of its joint
+# targets (station/hardware/safety.py), so every solution passes that check.
+DRIVER_MARGIN_SLACK_DEG = 0.1
+
+
+def limit_margin_deg(arm: ArmConfig) -> float:
+    """The joint-limit margin of the arm's unit plan: the driver's (its
+    limits.joint_limit_margin_deg, a hair wider) on hardware, so the
+    interpreter's check admits no pose the driver would refuse."""
+    if arm.driver is None:
+        return SIM_LIMIT_MARGIN_DEG
+    return arm.driver.limits.joint_limit_margin_deg + DRIVER_MARGIN_SLACK_DEG
+
+
+def arm_unit_motion(scenario: Scenario, arm: ArmConfig) -> UnitMotion:
     """The arm's unit plan, seeded from the caller's joints and then from
-    home; `limit_margin_deg`: how far inside the joint limits a solution stays
-    (a driver widens it a hair past its own check)."""
+    home, within its joint limits less `limit_margin_deg(arm)`: the one the
+    interpreter's check, the simulated controller and the driver all use."""
     plant = make_control_plant(scenario, arm)
     home = np.empty(plant.num_positions())
     home[[plant.GetJointByName(j).position_start() for j in arm.arm_joints]] = arm.home
     return UnitMotion.for_arm(plant, arm.tcp_frame, home, arm.embodiment,
                               collision_model=make_collision_model(scenario, arm),
-                              limit_margin_deg=limit_margin_deg)
+                              limit_margin_deg=limit_margin_deg(arm))

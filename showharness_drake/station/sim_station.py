@@ -27,10 +27,11 @@ from pydrake.systems.sensors import RgbdSensor
 
 from showharness_drake.scenario import ArmConfig, Scenario, SupportSurface
 from showharness_drake.station import ports
-from showharness_drake.station.arm_models import make_collision_model, make_control_plant
+from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.station.controllers.builders import controller_stack
 from showharness_drake.station.parsing import StationBuildError, add_scenario_models
 from showharness_drake.station.renderers import RendererUnavailable, make_render_engine
+from showharness_drake.station.safety_projection import arm_unit_motion
 from showharness_drake.station.systems import FramePoseOutput, PoseMirror, WrenchEstimator
 
 RENDERER_NAME = "default"
@@ -217,7 +218,7 @@ def _add_arm(builder, scenario: Scenario, plant: MultibodyPlant, arm: ArmConfig)
 
     control = controller_stack(arm.controller).add(
         builder, arm, control_plant, arm_state.get_output_port(),
-        collision_model=functools.partial(make_collision_model, scenario, arm))
+        unit_motion=functools.partial(arm_unit_motion, scenario, arm))
     builder.ExportInput(control.command, ports.arm_port(name, "ee_pose_command"))
     torque, joint_targets = control.torque, control.joint_targets
 

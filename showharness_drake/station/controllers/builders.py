@@ -57,12 +57,12 @@ class ControllerStack(abc.ABC):
     @abc.abstractmethod
     def add(self, builder: DiagramBuilder, arm: ArmConfig, control_plant: MultibodyPlant,
             arm_state: OutputPort, *, pose_stage: bool = True, continuous: bool = False,
-            collision_model: Callable | None = None) -> ArmControl:
+            unit_motion: Callable | None = None) -> ArmControl:
         """Add `arm`'s stack (systems named `<arm>.<stage>`) on its control
         plant, reading `arm_state` [q; v]. `pose_stage=False`: the caller
         feeds the servo's setpoint. `continuous`: for a continuous plant.
-        `collision_model`: makes the arm's self-collision model, for a stack
-        that plans per unit."""
+        `unit_motion`: makes the arm's unit plan (safety_projection.arm_unit_motion,
+        the interpreter's reach check's), for a stack that plans per unit."""
 
     @abc.abstractmethod
     def servo_text(self, cfg) -> str:
@@ -92,7 +92,7 @@ class CartesianImpedanceStack(ControllerStack):
 
     def add(self, builder: DiagramBuilder, arm: ArmConfig, control_plant: MultibodyPlant,
             arm_state: OutputPort, *, pose_stage: bool = True, continuous: bool = False,
-            collision_model: Callable | None = None) -> ArmControl:
+            unit_motion: Callable | None = None) -> ArmControl:
         cfg, name = arm.controller, arm.name
         controller = builder.AddNamedSystem(
             f"{name}.cartesian_impedance",
@@ -115,7 +115,7 @@ class DiffIkJointPdStack(ControllerStack):
 
     def add(self, builder: DiagramBuilder, arm: ArmConfig, control_plant: MultibodyPlant,
             arm_state: OutputPort, *, pose_stage: bool = True, continuous: bool = False,
-            collision_model: Callable | None = None) -> ArmControl:
+            unit_motion: Callable | None = None) -> ArmControl:
         cfg, name = arm.controller, arm.name
         if pose_stage:
             ik = builder.AddNamedSystem(f"{name}.diff_ik", make_diff_ik(control_plant, arm))
@@ -141,16 +141,19 @@ class IkJointTargetsStack(ControllerStack):
 
     def add(self, builder: DiagramBuilder, arm: ArmConfig, control_plant: MultibodyPlant,
             arm_state: OutputPort, *, pose_stage: bool = True, continuous: bool = False,
-            collision_model: Callable | None = None) -> ArmControl:
-        """The per-unit IK keeps solutions clear of `collision_model()` (none:
-        unchecked). `continuous`: the PD as explicit gains (a continuous plant
-        has no implicit actuators); otherwise the targets are the plant's."""
+            unit_motion: Callable | None = None) -> ArmControl:
+        """The per-unit IK plans with `unit_motion()`, the plan the
+        interpreter's reach check makes, so what the check admits it executes.
+        `continuous`: the PD as explicit gains (a continuous plant has no
+        implicit actuators); otherwise the targets are the plant's."""
         cfg, name = arm.controller, arm.name
         command = targets = None
         if pose_stage:
+            if unit_motion is None:
+                raise ValueError(f"arm {name!r}: the per-unit IK stage needs the arm's unit plan "
+                                 "(station/safety_projection.arm_unit_motion)")
             ik = builder.AddNamedSystem(f"{name}.ik_joint_targets", IkJointRamp(
-                control_plant, arm.tcp_frame, arm.home, cfg.move_time, arm.embodiment,
-                collision_model=collision_model() if collision_model else None))
+                control_plant, unit_motion(), cfg.move_time))
             builder.Connect(arm_state, ik.GetInputPort("arm_state"))
             command, targets = ik.GetInputPort("X_desired"), ik.GetOutputPort("joint_positions")
         if continuous:

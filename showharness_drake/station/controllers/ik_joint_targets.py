@@ -45,16 +45,15 @@ class IkJointTargets(LeafSystem):
     """Inputs ``X_desired`` (RigidTransform, the tool pose command) and
     ``arm_state`` [q; v]; output ``joint_positions``, the servos' targets."""
 
-    def __init__(self, control_plant, tool_frame: str, home, move_time: float, embodiment,
-                 poll_period: float = 0.01, collision_model=None):
-        """`embodiment`: its workspace box and joint-step bound hold along the
-        ramp. `collision_model` (station/self_collision.py): solutions keep the
-        arm clear of itself, as the interpreter's reach check does."""
+    def __init__(self, control_plant, motion: UnitMotion, move_time: float,
+                 poll_period: float = 0.01):
+        """`motion`: the arm's unit plan (station/safety_projection.arm_unit_motion:
+        its joint limits and margin, self-collision model, workspace box and
+        joint-step bound), the one the interpreter's reach check asks."""
         super().__init__()
         self._n = control_plant.num_positions()
         self._move_time = float(move_time)
-        self._motion = UnitMotion.for_arm(control_plant, tool_frame, home, embodiment,
-                                          collision_model=collision_model)
+        self._motion = motion
         self._pose = self.DeclareAbstractInputPort("X_desired", AbstractValue.Make(RigidTransform()))
         self._state_port = self.DeclareVectorInputPort("arm_state", 2 * self._n)
         initial = _Ramp(None, np.zeros(self._n), np.zeros(self._n), 0.0)

@@ -21,6 +21,7 @@ so angles go over CAN unchanged (0.001 deg), gripper strokes in 0.001 mm.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import importlib.metadata
 import logging
 import threading
@@ -99,14 +100,11 @@ class PiperArm(ArmDriver):
         # Used by the stream thread only (and connect(), before it starts).
         self._kinematics = _Kinematics(plant, arm.tcp_frame, index)
         self._plant_index = index
-        # As the simulated Piper's IkJointTargets: the same plan (the arm's
-        # self-collision model, no branch flip, the tool in the box along the
-        # joint line the stream follows), home as the fallback seed; its limit
-        # margin a hair wider than the driver's own check, so every solution
-        # passes it.
-        self._motion = arm_unit_motion(
-            scenario, arm,
-            limit_margin_deg=self._limits.joint_limit_margin_deg + 0.1)
+        # The interpreter's check's plan (the arm's self-collision model, no
+        # branch flip, the tool in the box along the joint line the stream
+        # follows, home as the fallback seed), with the limit margin of this
+        # driver's own check, a hair wider, so every solution passes it.
+        self._motion = arm_unit_motion(scenario, dataclasses.replace(arm, driver=config))
         self._period = 1.0 / config.stream_rate
 
         self._sdk = None
