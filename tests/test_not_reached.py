@@ -96,7 +96,7 @@ def test_a_unit_that_caught_up_with_an_earlier_one_is_not_ok(piper):
     # The tool started 4 cm short of the setpoint (an earlier unit not
     # reached) and ended at this unit's setpoint: it moved 6 cm for 2.
     _, judged = _judged(piper, "MV_UP", 0.02, start_off=(0.0, -0.04, 0.0), moved=(0.0, 0.04, 0.02))
-    assert judged.status == "not_reached" and "caught up" in judged.reason
+    assert judged.status == "not_reached" and "started about 40.0 mm off the previous" in judged.reason
 
 
 @pytest.mark.parametrize("token", ["GRASP", "RELEASE", "STILL", "DONE"])

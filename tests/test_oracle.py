@@ -5,13 +5,16 @@ and the test decides what goes wrong (an object slipping out on the way)."""
 import dataclasses
 
 import numpy as np
+import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from showharness_drake.actions import Unit
+from showharness_drake.agent.execution import judge_motion
 from showharness_drake.agent.policies import OraclePolicy
 from showharness_drake.agent.policy import HistoryEntry, Observation, Proprioception
 from showharness_drake.embodiment import EmbodimentSpec, HandGeometry
 from showharness_drake.interpreter import ground
+from showharness_drake.scenario import DecisionConfig
 from showharness_drake.tasks import get_task
 from showharness_drake.tasks.catalogue import OBJECTS, RECEPTACLES
 from showharness_drake.tasks.layout import resting_pose
@@ -284,3 +287,94 @@ def test_a_wrist_out_of_range_after_turning_takes_the_grasp_yaw_the_other_way_ro
     assert decisions[-1].actions[0].unit is Unit.DONE and "task complete" in decisions[-1].reasoning
     block = world.poses["block::block"].translation()
     assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
+
+
+class StallingWorld(KinematicWorld):
+    """The kinematic world with an arm that does not follow setpoints inside
+    `stalls(X)`: the setpoint moves, the tool stays, and the history carries
+    the DecisionSystem's judgement of it (agent/execution.py: not_reached)."""
+
+    def __init__(self, task, seed, spec, stalls, fraction=0.0):
+        """`fraction`: how far toward such a setpoint the tool gets."""
+        super().__init__(task, seed, spec)
+        self.stalls, self.history, self.measured = stalls, (), self.setpoint
+        self.fraction = fraction
+        self.not_reached = []   # (the unit, the setpoint the next decision saw)
+
+    def observe(self) -> Observation:
+        obs = super().observe()
+        return dataclasses.replace(obs, history=self.history, proprio=dataclasses.replace(
+            obs.proprio, ee_pose=self.measured))
+
+    def apply(self, action, step) -> None:
+        before = self.measured
+        if action.is_move or action.is_rotation:
+            amount = step if action.is_move else self.spec.rotation_step_deg
+            setpoint, result = ground(self.spec, self.setpoint, action, amount, self.axis)
+            if self.stalls(setpoint):
+                self.measured = RigidTransform(before.rotation(), before.translation() + self.fraction
+                                               * (setpoint.translation() - before.translation()))
+            else:
+                self.measured = setpoint
+            result = judge_motion(self.spec, action, result, before, self.measured, setpoint,
+                                  DecisionConfig(), 1.5)
+            if result.not_reached:
+                self.not_reached.append(action.token)
+        else:
+            result = None
+        self.history += (HistoryEntry(self.step, action, result),)
+        super().apply(action, step)
+        if self.held:   # the object is where the hand is
+            self.poses[self.held[0]] = self.measured @ self.held[1]
+
+
+def test_a_unit_the_arm_did_not_follow_is_taken_back_and_planned_around():
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    carry = _first_carry_cell(task, 4, spec)
+    start, end = carry[1], carry[-1]
+    wall = start + 0.5 * (end - start)
+
+    def stalls(X):
+        p = X.translation()
+        return abs(p[0] - wall[0]) < 0.011 and abs(p[1] - wall[1]) < 0.011 and p[2] <= start[2] + 0.011
+
+    world = StallingWorld(task, 4, spec, stalls)
+    seen = []
+
+    def on_step(w, decision):
+        stalled = np.linalg.norm(w.measured.translation() - w.setpoint.translation()) > 1e-6
+        seen.append((stalled, decision))
+
+    decisions = play(world, OraclePolicy.for_task(spec, task), on_step)
+    assert world.not_reached, "the arm never stalled: the test checks nothing"
+    # A stalled unit is taken back at once (the setpoint returns to the arm),
+    # and the oracle never plays on from a setpoint the arm is not at.
+    assert all(d.reasoning.startswith("take back") == stalled for stalled, d in seen), [
+        (stalled, d.actions[0].token, d.reasoning) for stalled, d in seen]
+    assert decisions[-1].actions[0].unit is Unit.DONE and "task complete" in decisions[-1].reasoning
+    # Each stalled cell was tried once, then a way round it (the take-backs
+    # are not_reached too: the arm did not move for them).
+    stalled_units = sum(stalled for stalled, _ in seen)
+    assert 1 <= stalled_units <= 3 and len(world.not_reached) == 2 * stalled_units
+    # It released where the arm was: the block is on the plate.
+    block = world.poses["block::block"].translation()
+    assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.5])
+def test_an_arm_that_stalls_on_every_move_ends_the_goal_with_the_reason(fraction):
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    world = None
+
+    def stalls(X):   # once holding the block, the arm makes no move whole
+        return world.held is not None
+
+    world = StallingWorld(task, 4, spec, stalls, fraction)
+    decisions = play(world, OraclePolicy.for_task(spec, task), limit=100)
+    last = decisions[-1]
+    assert last.actions[0].unit is Unit.DONE and "give up" in last.reasoning
+    assert "not reached" in last.reasoning
+    if fraction:   # stopped half way back too: the unit and its take-back, then it stops
+        assert len(world.not_reached) == 2, world.not_reached
+    else:          # back where it was after each take-back: bounded like blocked units
+        assert len(world.not_reached) <= 2 * 8 and len(decisions) < 60

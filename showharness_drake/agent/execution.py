@@ -8,8 +8,9 @@ displacement and turn differ from the applied ones by no more than twice
 that tolerance (the tolerance at each end: where the unit started and where
 it ended). Otherwise it is STATUS_NOT_REACHED, with the measured move in the
 result and the reason: an arm that stalled (a controller or driver that
-refused the pose, an obstacle, a budget too short), or one that caught up
-with an earlier unit it had not reached.
+refused the pose, an obstacle, a budget too short), or one that started off
+the previous setpoint (an earlier unit it had not reached) and so made
+another move than this one's, though it ends at its setpoint.
 """
 
 from __future__ import annotations
@@ -58,8 +59,9 @@ def judge_motion(spec: EmbodimentSpec, action: Action, result: StepResult | None
                f"after {elapsed:.2f} s (tolerance {1000 * cfg.position_tolerance:g} mm, "
                f"{cfg.rotation_tolerance_deg:g} deg; budget {cfg.move_time_budget:g} s)")
     else:
-        why = ("it reached its setpoint, but started off the previous one: it caught up "
-               "with an earlier unit it had not reached")
+        start_off = float(np.linalg.norm(moved - applied))
+        why = (f"it is at its setpoint, but started about {1000 * start_off:.1f} mm off the "
+               f"previous one (an earlier unit not reached), so it did not make this move")
     reason = f"not reached: {what}; {why}"
     if result.reason:
         reason += f" ({result.reason})"

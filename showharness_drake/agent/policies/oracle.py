@@ -25,6 +25,11 @@ yaw (the wrist out of range), takes the same grasp yaw the other way round;
 after
 MAX_BLOCKED_UNITS blocked units for one goal, or when no path is left, it
 gives up with the interpreter's reason in its DONE.
+
+A unit the arm did not follow (not_reached: the setpoint moved on, the tool
+did not) counts as blocked too, and the oracle first takes it back, so the
+setpoint it plans from is where the arm is again, then plans around its
+cell; a take-back the arm does not follow either ends the goal.
 """
 
 from __future__ import annotations
@@ -54,6 +59,8 @@ DROP_DISTANCE = 0.03         # held object this far from where it sat in the han
 MAX_GRASP_ATTEMPTS = 3
 MAX_BLOCKED_UNITS = 8        # blocked units for one goal before the oracle gives up
 MAX_GOALS = 20               # a plan longer than this is a bug in the plan
+AT_SETPOINT_DISTANCE = 0.002  # m: a tool this near its setpoint made its unit...
+AT_SETPOINT_TURN_DEG = 1.0    # ... turned this near it
 
 _SEMANTIC_UNIT = {d: u for u, d in MOVE_DIRECTIONS.items()}
 
@@ -66,6 +73,23 @@ def _unit_for(displacement) -> Action:
             d[axis] = 1 if v > 0 else -1
             units.append(_SEMANTIC_UNIT[tuple(d)])
     return Action(tuple(units))
+
+
+def _at_setpoint(obs: Observation) -> bool:
+    X, X_d = obs.proprio.ee_pose, obs.proprio.ee_setpoint
+    turn = math.degrees(X_d.rotation().InvertAndCompose(X.rotation()).ToAngleAxis().angle())
+    return (np.linalg.norm(X.translation() - X_d.translation()) <= AT_SETPOINT_DISTANCE
+            and turn <= AT_SETPOINT_TURN_DEG)
+
+
+def _take_back(action: Action, result) -> Decision:
+    """The unit that returns the setpoint by what `action` applied to it."""
+    if action.is_rotation:
+        back = Unit.ROTATE_CW if action.unit is Unit.ROTATE_CCW else Unit.ROTATE_CCW
+        return Decision((single(back, action.axis),), "fine", "take back a turn the arm did not make")
+    d = action.translation_direction()
+    step = float(np.linalg.norm(result.applied_translation) / np.linalg.norm(d))
+    return Decision((_unit_for(-d),), step, "take back a move the arm did not make")
 
 
 class OraclePolicy(Policy):
@@ -102,6 +126,8 @@ class OraclePolicy(Policy):
         self._gave_up = False
         self._give_up_reason = ""
         self._pending = None         # (action, cell it leads to or None, turn sign) of the last unit
+        self._undo: Decision | None = None   # takes back a unit the arm did not follow
+        self._undoing = False        # the last unit was such a take-back
         self.shortest_steps: int | None = None
         self._start_goal()
 
@@ -196,13 +222,21 @@ class OraclePolicy(Policy):
                            fine_only=self._fine_only)
 
     def _note_blocked(self, obs: Observation) -> None:
-        """Learn from the last unit if the interpreter blocked it."""
+        """Learn from the last unit if the interpreter blocked it or the arm did not follow it."""
         pending, self._pending = self._pending, None
         if pending is None or not obs.history:
             return
         last = obs.history[-1]
         action, cell, turn = pending
-        if last.action != action or last.result is None or not last.result.blocked:
+        undoing, self._undoing = self._undoing, False
+        if (last.action == action and last.result is not None and last.result.not_reached
+                and not _at_setpoint(obs)):   # (at it: it caught up, nothing to take back)
+            if undoing:   # the arm follows neither way
+                self._gave_up = True
+                self._give_up_reason = last.result.reason
+                return
+            self._undo = _take_back(action, last.result)
+        elif last.action != action or last.result is None or not last.result.blocked:
             if turn and last.result is not None and not last.result.blocked:
                 self._turned += turn
                 self._blocked_cells = {}   # the hand turned: reach is another question now
@@ -240,6 +274,10 @@ class OraclePolicy(Policy):
             self._started = True
             self._goal = self._plan(obs.privileged, self._done)
         self._note_blocked(obs)
+        if self._undo is not None and not self._gave_up:
+            decision, self._undo = self._undo, None
+            self._pending, self._undoing = (decision.actions[0], None, 0), True
+            return decision
         while self._goal is not None and not self._gave_up:
             try:
                 decision = self._play(self._goal, obs)
