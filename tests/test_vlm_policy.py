@@ -364,3 +364,26 @@ def test_diagonals_are_offered_only_when_the_embodiment_grounds_them(diagonals):
     # Off, a diagonal is not in the alphabet: the harness asks for a repair.
     assert decision.actions[0].token == ("MV_FWD+MV_LEFT" if diagonals else "MV_FWD")
     assert len(calls) == (1 if diagonals else 2)
+
+
+def test_a_unit_not_reached_shows_in_the_recent_moves_and_the_recovery_note():
+    from showharness_drake.interpreter import StepResult
+    answers = Scripted(['{"decision":"MV_UP","reasoning":"WRIST: YES"}'] * 3)
+    obs = observation()
+    stalled = StepResult(seq=3, token="MV_LEFT", kind="move", step=0.04,
+                         commanded_translation=(0.0, 0.04, 0.0), applied_translation=(0.0, 0.04, 0.0),
+                         commanded_rotation_deg=0.0, applied_rotation_deg=0.0, status="not_reached",
+                         reason="not reached: ...", measured_translation=(0.0, 0.012, 0.0),
+                         measured_rotation_deg=0.0)
+    with FakeOpenAIServer(answers) as server:
+        policy, calls, events = make_policy(server)
+        policy.decide(obs)
+        after = dataclasses.replace(obs, step=3, history=obs.history + (
+            HistoryEntry(2, parse_action("MV_LEFT"), stalled, (0.0, 0.012, 0.0)),))
+        policy.decide(after)
+        policy.decide(dataclasses.replace(after, step=4, history=after.history + (
+            HistoryEntry(3, parse_action("MV_UP"), dataclasses.replace(stalled, status="ok")),)))
+    noted, later = answers.prompts[-2], answers.prompts[-1]
+    assert "Recent moves, newest first: MV_LEFT(not reached), MV_LEFT, MV_DOWN" in noted
+    assert "Recovery: The last unit was not made: the hand got 1.2 cm of the 4.0 cm asked" in noted
+    assert "MV_UP, MV_LEFT(not reached)" in later and "Recovery:" not in later

@@ -68,6 +68,13 @@ def judge_motion(spec: EmbodimentSpec, action: Action, result: StepResult | None
     return dataclasses.replace(result, status=STATUS_NOT_REACHED, reason=reason, **measured)
 
 
+def history_label(entry) -> str:
+    """A HistoryEntry as the model's recent moves show it: the token, marked
+    `(not reached)` when the arm did not make it."""
+    result = entry.result
+    return entry.action.token + ("(not reached)" if result is not None and result.not_reached else "")
+
+
 def pose_from_vector(v) -> RigidTransform:
     """A row's [x y z roll pitch yaw] pose (decision.pose_vector) as a transform."""
     return RigidTransform(RollPitchYaw(v[3:6]), v[:3])

@@ -27,6 +27,7 @@ from showharness_drake.agent.answers import (
     AnswerTally, DualAnswer, MalformedAnswer, parse_dual_answer)
 from showharness_drake.agent.backends.base import BackendError, ModelRequest
 from showharness_drake.agent.backends.usage import UsageMeter
+from showharness_drake.agent.execution import history_label
 from showharness_drake.agent.plugins import build_plugins
 from showharness_drake.agent.plugins.base import Memory, Turn
 from showharness_drake.agent.policy import Decision, JointPolicy, Observation
@@ -116,7 +117,7 @@ class JointVlmPolicy(JointPolicy):
         return dual_arm_contract(self.alphabet)
 
     def _turn(self, arm: str, observation: Observation) -> Turn:
-        memory = Memory(recent=[entry.action.token for entry in observation.history])
+        memory = Memory(recent=[history_label(entry) for entry in observation.history])
         return Turn(observation, self.embodiments[arm], memory, None, self.options.gripper_color,
                     wrist_sent=self.wrist_sent)
 

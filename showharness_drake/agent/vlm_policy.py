@@ -24,6 +24,7 @@ from showharness_drake.actions import Unit, parse_action, single
 from showharness_drake.agent.answers import AnswerTally, MalformedAnswer, ParsedAnswer, parse_answer
 from showharness_drake.agent.backends.base import BackendError, ModelRequest, extract_json_object
 from showharness_drake.agent.backends.usage import UsageMeter
+from showharness_drake.agent.execution import history_label
 from showharness_drake.agent.plan import Plan
 from showharness_drake.agent.planner import Planner
 from showharness_drake.agent.plugins import DEFAULT_ENABLED, build_plugins
@@ -199,7 +200,7 @@ class VlmPolicy(Policy):
     # -- prompt ------------------------------------------------------------------------
     def _turn(self, obs: Observation) -> Turn:
         empty = self.memory.empty_grasps
-        self.memory.recent = [f"{e.action.token}(empty)" if e.step in empty else e.action.token
+        self.memory.recent = [f"{e.action.token}(empty)" if e.step in empty else history_label(e)
                               for e in obs.history]
         return Turn(obs, self.spec, self.memory, self.plan, self.options.gripper_color,
                     wrist_sent=self.wrist_sent, hides_meaning=self.representation.hides_meaning,

@@ -6,7 +6,13 @@ close the fingers; unsettled: the closed width is still changing. The note
 for the situation goes into the next controller prompt (after a reopen, the
 first prompt after it), and the empty GRASP shows as `GRASP(empty)` among
 the recent moves.
+
+not_reached: the last move or turn was not made (the DecisionSystem measured
+it, agent/execution.py): the note says how far the hand got; the recent
+moves show the unit as `MV_LEFT(not reached)`.
 """
+
+import numpy as np
 
 from showharness_drake.actions import Unit, single
 from showharness_drake.agent.plugins.base import Plugin, Turn
@@ -20,6 +26,7 @@ EMPTY = "empty_grasp"
 LOST = "lost_grasp"
 UNVERIFIED = "unverified_grasp"
 UNSETTLED = "unsettled"
+NOT_REACHED = "not_reached"
 FAILURES_THAT_REOPEN = (EMPTY, LOST)
 
 
@@ -34,7 +41,7 @@ class FailureRecovery(Plugin):
         if found in FAILURES_THAT_REOPEN:
             turn.memory.recovery = found
             return self._reopen(agent, turn, found)
-        turn.memory.recovery = found or self.pending
+        turn.memory.recovery = found or self.pending or _not_reached(turn)
         self.pending = None
         return None
 
@@ -77,4 +84,24 @@ class FailureRecovery(Plugin):
     def slots(self, turn: Turn) -> dict[str, str]:
         if turn.memory.recovery is None:
             return {}
-        return {"recovery": self.text("context", note=self.text(turn.memory.recovery))}
+        if turn.memory.recovery == NOT_REACHED:
+            note = self.text(NOT_REACHED, turn, **_how_far(turn.observation.history[-1].result))
+        else:
+            note = self.text(turn.memory.recovery)
+        return {"recovery": self.text("context", note=note)}
+
+
+def _not_reached(turn: Turn) -> str | None:
+    history = turn.observation.history
+    last = history[-1].result if history else None
+    return NOT_REACHED if last is not None and last.not_reached else None
+
+
+def _how_far(result) -> dict[str, str]:
+    """What the hand made of the unit, and what was asked."""
+    if result.applied_rotation_deg:
+        return {"made": f"{abs(result.measured_rotation_deg):.0f} deg",
+                "asked": f"{abs(result.applied_rotation_deg):.0f} deg"}
+    moved = float(np.linalg.norm(result.measured_translation))
+    asked = float(np.linalg.norm(result.applied_translation))
+    return {"made": f"{100 * moved:.1f} cm", "asked": f"{100 * asked:.1f} cm"}
