@@ -225,3 +225,33 @@ def test_the_issue_episode_blocks_the_wrist_roll_past_its_limit_and_no_row_misst
     assert blocked and all("piper_joint6 would need" in r["reason"] for r in blocked)
     assert not any(r["timed_out"] and r["status"] == "ok" for r in rows)
     assert "RELEASE" not in [r["token"] for r in rows[rows.index(blocked[0]):]]
+
+
+@pytest.mark.slow
+def test_a_setpoint_the_driver_refuses_is_not_reached_on_the_double(tmp_path):
+    """On hardware (the Piper driver behind the real piper_sdk and the CAN
+    double): a driver whose own jump limit (3 cm) is below a coarse unit
+    refuses its setpoint and the arm holds; the row says so."""
+    from piper_can_double import PiperCanDouble
+    from test_hardware_piper import _on_doubles
+    from showharness_drake import cli
+    path, _, doubles = _on_doubles("piper_hardware", tmp_path)
+    for double in doubles.values():
+        double.close()
+    path.write_text(path.read_text().replace("max_setpoint_jump: 0.06", "max_setpoint_jump: 0.03"))
+    scenario = load_scenario(path)
+    double = PiperCanDouble(scenario.arms[0].driver.channel, scenario.arms[0].home).start()
+    out = tmp_path / "episode"
+    try:
+        code = cli.main(["run", "--scenario", str(path), "--policy", "scripted", "--tokens",
+                         "MV_BACK@fine", "MV_BACK@coarse", "DONE", "--yes", "--out", str(out)])
+    finally:
+        double.close()
+    assert code == 0
+    fine, coarse = read_episode(out).steps[:2]
+    assert fine["status"] == "ok" and not fine["timed_out"]
+    assert coarse["status"] == "not_reached" and coarse["timed_out"]
+    assert "setpoint 4.0 cm from the measured tool position; the limit is 3.0 cm" in \
+        " ".join(coarse["info"]["driver_refused"])
+    assert np.linalg.norm(coarse["result"]["measured_translation"]) < 0.002
+    assert coarse["result"]["applied_translation"][0] == pytest.approx(0.04)

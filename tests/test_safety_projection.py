@@ -249,6 +249,7 @@ def test_run_refuses_a_wider_hardware_box_with_one_error_line(tmp_path, capsys):
         "error: scenario.arms[0].embodiment.workspace.min[0]: 0.32 m takes the tool past")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("margin", [2.0, 5.0])
 def test_the_reach_check_admits_no_wrist_roll_the_driver_refuses(tmp_path, margin):
     """The interpreter's check plans with the driver's joint-limit margin: 15
