@@ -33,6 +33,7 @@ from showharness_drake.agent.answers import (
 from showharness_drake.agent.backends.base import BackendError, ModelRequest
 from showharness_drake.agent.backends.usage import UsageMeter
 from showharness_drake.agent.joint_arms import ArmAgent
+from showharness_drake.agent.execution import history_label
 from showharness_drake.agent.plugins import build_plugins
 from showharness_drake.agent.plugins.base import Memory, Turn
 from showharness_drake.agent.policy import Decision, JointPolicy, Observation
@@ -128,7 +129,7 @@ class JointVlmPolicy(JointPolicy):
         return "subtask_planning" in self.plugins
 
     def _turn(self, arm: str, observation: Observation) -> Turn:
-        memory = Memory(recent=[entry.action.token for entry in observation.history])
+        memory = Memory(recent=[history_label(entry) for entry in observation.history])
         return Turn(observation, self.embodiments[arm], memory, self.arm_agents[arm].plan,
                     self.options.gripper_color, wrist_sent=self.wrist_sent,
                     hides_meaning=self.options.representation == "names_only")
