@@ -10,6 +10,11 @@ import sys
 from showharness_drake.durable import check_writable_folder
 from showharness_drake.paths import DEFAULT_SCENARIO_NAME
 
+# The exit code of a run that measured nothing of a policy (README "Exit codes"):
+# sim's model server failed, or every eval trial of a policy was an error row.
+# Not 1, which says the policy itself failed the task.
+EXIT_NOTHING_MEASURED = 3
+
 
 def progress_printer(max_steps: int):
     def show(record) -> None:

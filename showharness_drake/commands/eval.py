@@ -9,7 +9,7 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
                                                add_scenario_text_option, check_common_options,
-                                               engine_flags,
+                                               EXIT_NOTHING_MEASURED, engine_flags,
                                                engine_from_args, say)
 from showharness_drake.commands.vlm_flags import (add_vlm_flags, vlm_flags_typed,
                                                   vlm_settings_from_args)
@@ -46,7 +46,7 @@ def cmd_eval(args) -> int:
     import shlex
 
     from showharness_drake.eval import (EvalError, EvalRuntimeError, UnknownSuiteError, run_suite,
-                                        suite_cells, summary, write_report)
+                                        suite_cells, summary, tabulate, write_report)
 
     try:
         cells = suite_cells(args.suite)
@@ -90,6 +90,11 @@ def cmd_eval(args) -> int:
     print(summary(rows))
     print(f"results: {out / 'results.jsonl'}  table: {paths['summary.md']}  "
           f"plots: {paths['success_per_task.png']}, {paths['steps_per_task.png']}")
+    unmeasured = [p for p, t in tabulate(rows).total.items() if t.errors and not t.trials]
+    if unmeasured:
+        say(f"error: every trial of {', '.join(unmeasured)} ended in an error, so nothing of it "
+            "was measured; fix the cause and rerun the same command with --retry-errors")
+        return EXIT_NOTHING_MEASURED
     return 0
 
 

@@ -11,7 +11,8 @@ from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
                                                add_scenario_text_option, check_common_options,
                                                check_plugins_option,
-                                               ft_options, policy_names, progress_printer, say)
+                                               EXIT_NOTHING_MEASURED, ft_options,
+                                               policy_names, progress_printer, say)
 from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.durable import FolderError, RecordingError, check_writable_folder
@@ -40,7 +41,7 @@ def add_parser(sub) -> None:
 
 def cmd_sim(args) -> int:
     from showharness_drake.data.recorder import EpisodeFolderTaken
-    from showharness_drake.episode import run_episode
+    from showharness_drake.episode import END_INFRASTRUCTURE, run_episode
     from showharness_drake.paths import resolve_scenario
     from showharness_drake.policy_registry import UnknownPolicyError, make_policy
     from showharness_drake.scenario import load_scenario
@@ -124,6 +125,9 @@ def cmd_sim(args) -> int:
     detail = f" ({result.detail})" if result.detail else ""
     print(f"success={result.success} steps={result.steps}{shortest} reason={result.reason}{detail} "
           f"sim={result.sim_time:.1f}s wall={result.wall_time:.1f}s out={out}", flush=True)
+    if result.reason == END_INFRASTRUCTURE:
+        say("error: the model server failed, so the episode measured nothing of the policy")
+        return EXIT_NOTHING_MEASURED
     return 0 if result.success else 1
 
 
