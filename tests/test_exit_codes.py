@@ -67,3 +67,19 @@ def test_eval_exits_3_only_when_every_trial_of_a_policy_was_an_error_row(tmp_pat
     # A policy that was scored (here: failed the task) is a finished eval.
     assert main(["eval", "--suite", "smoke", "--trials", "1", "--policy", "scripted:DONE",
                  "--out", str(tmp_path / "scored")]) == 0
+
+
+def hardware_scenarios() -> list[str]:
+    from showharness_drake.paths import resolve_scenario
+    from showharness_drake.scenario import load_scenario
+    names = sorted(p.stem for p in resolve_scenario("franka_sim").parent.glob("*.yaml"))
+    return [n for n in names if load_scenario(resolve_scenario(n)).is_hardware]
+
+
+@pytest.mark.parametrize("scenario", hardware_scenarios())
+def test_sim_refuses_every_hardware_scenario_in_one_line(tmp_path, capsys, scenario):
+    assert main(["sim", "--scenario", scenario, "--out", str(tmp_path / "ep")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: --scenario {scenario}: a hardware scenario (it names drivers); "
+                   "run it with `showharness run`"]
+    assert not (tmp_path / "ep").exists()

@@ -72,6 +72,9 @@ def cmd_sim(args) -> int:
             check_writable_folder(args.out, "--out")
         scenario_path = resolve_scenario(args.scenario)
         scenario = load_scenario(scenario_path, args.scenario_text)
+        if scenario.is_hardware:    # simulated anyway, it would look like a rehearsal of the rig
+            raise ValueError(f"--scenario {args.scenario}: a hardware scenario (it names "
+                             "drivers); run it with `showharness run`")
         task = get_task(args.task)
         check_condition(args.condition, task.name)
         policy = make_policy(args.policy, trial_scenario(scenario, task, args.condition), task,
