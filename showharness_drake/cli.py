@@ -20,6 +20,7 @@ from showharness_drake import interrupts
 from showharness_drake.commands import analyze, dataset, gumi, run, sim, train
 from showharness_drake.commands import eval as eval_suite  # the module name is the subcommand's
 from showharness_drake.commands.common import say
+from showharness_drake.commands.help_format import show_defaults
 
 
 def _version() -> str:
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     # The order here is the order `showharness --help` lists them in.
     for command in (sim, eval_suite, gumi, run, dataset, train, analyze):
         command.add_parser(sub)
+    show_defaults(parser)
     return parser
 
 

@@ -104,8 +104,7 @@ def policy_names() -> list[str]:
 
 def add_scenario_option(parser) -> None:
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO_NAME,
-                        help="a scenario YAML path, or the name of a packaged one "
-                             f"({DEFAULT_SCENARIO_NAME})")
+                        help="a scenario YAML path, or the name of a packaged one")
 
 
 def add_scenario_text_option(parser) -> None:

@@ -38,18 +38,21 @@ def add_parser(sub) -> None:
     add_engine_options(co)
     ex = actions.add_parser("export", help="export episode folders to another format")
     ex.add_argument("source", help="a folder of episode folders (or one episode)")
-    ex.add_argument("--format", required=True, choices=["lerobot", "sft", "showharness-rollouts"])
+    ex.add_argument("--format", required=True, choices=["lerobot", "sft", "showharness-rollouts"],
+                    help="LeRobot v3.0, one sft JSONL row per decision, or the original "
+                         "Show-Harness rollout layout (docs/datasets.md)")
     ex.add_argument("--out", required=True, help="a new folder (lerobot, rollouts) or *.jsonl (sft)")
     ex.add_argument("--only-success", action="store_true", help="only successful episodes")
     ex.add_argument("--fps", type=int, default=10, help="lerobot: frames per second of the videos")
     im = actions.add_parser("import", help="turn the original Show-Harness rollouts into episodes")
     im.add_argument("source", help="a folder of rollout_NNN folders (or one rollout)")
-    im.add_argument("--from", dest="source_format", required=True, choices=["showharness-rollouts"])
+    im.add_argument("--from", dest="source_format", required=True, choices=["showharness-rollouts"],
+                    help="the layout of SOURCE")
     im.add_argument("--out", required=True, help="a new folder for the episode folders")
     im.add_argument("--task", help="the task name to record (default: the rollout's metadata)")
     st = actions.add_parser("stats", help="episodes, successes, steps, units and sources")
-    st.add_argument("source")
-    st.add_argument("--json", action="store_true")
+    st.add_argument("source", help="a folder of episode folders (or one episode)")
+    st.add_argument("--json", action="store_true", help="print the stats as one JSON object")
     ds.set_defaults(func=cmd_dataset)
 
 

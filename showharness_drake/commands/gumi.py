@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
                                     "GET /snapshot/<view> (see /docs).")
     add_scenario_option(gu)
     add_scenario_text_option(gu)
-    gu.add_argument("--task", default="block_to_plate")
+    gu.add_argument("--task", default="block_to_plate", help="a task of the suites (docs/tasks.md)")
     gu.add_argument("--seed", type=int, default=0, help="the first episode's seed")
     gu.add_argument("--condition", default="default", help="an environment condition, as in sim")
     gu.add_argument("--out", default="runs/gumi", help="folder for the episode folders")

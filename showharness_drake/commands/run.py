@@ -30,7 +30,7 @@ def add_parser(sub) -> None:
     ru.add_argument("--policy", default="scripted",
                     help="a registered policy that needs no simulator state: " + ", ".join(policy_names()))
     ru.add_argument("--tokens", nargs="+", help="units for --policy scripted, e.g. MV_UP GRASP")
-    ru.add_argument("--seed", type=int, default=0)
+    ru.add_argument("--seed", type=int, default=0, help="the seed of the policy's draws")
     ru.add_argument("--out", help="episode folder (default: runs/<task>_<policy>_<time>); with "
                                   "--dry-run, the folder for the frames")
     ru.add_argument("--dry-run", action="store_true", help="connect, print, one frame per camera; move nothing")

@@ -22,11 +22,12 @@ def add_parser(sub) -> None:
     sim = sub.add_parser("sim", help="run one episode in the Drake simulation")
     add_scenario_option(sim)
     add_scenario_text_option(sim)
-    sim.add_argument("--task", default="block_to_plate")
+    sim.add_argument("--task", default="block_to_plate", help="a task of the suites (docs/tasks.md)")
     sim.add_argument("--policy", default="oracle",
                      help="a registered policy: " + ", ".join(policy_names()))
     sim.add_argument("--tokens", nargs="+", help="units for --policy scripted, e.g. MV_DOWN@coarse GRASP")
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--seed", type=int, default=0,
+                     help="the episode's seed: the objects' placement and the policy's draws")
     sim.add_argument("--out", help="episode folder (default: runs/<task>_<policy>_seed<N>_<time>)")
     sim.add_argument("--condition", default="default",
                      help="an environment variation (background, lighting, viewpoint, distractors, "

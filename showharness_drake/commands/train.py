@@ -8,12 +8,28 @@ from pathlib import Path
 from showharness_drake.config_errors import ConfigError
 
 
-# The flags of `showharness train`: each sets the TrainConfig field of the same name.
-TRAIN_FLAGS = {"epochs": float, "max_steps": int, "learning_rate": float, "warmup_ratio": float,
-               "weight_decay": float, "max_grad_norm": float, "batch_size": int, "grad_accum": int,
-               "lora_rank": int, "lora_alpha": int, "lora_dropout": float, "image_size": int,
-               "history_length": int, "holdout_fraction": float, "save_steps": int,
-               "keep_checkpoints": int, "seed": int, "device": str}
+# The flags of `showharness train`: each sets the TrainConfig field of the same
+# name (its type and help here; its default, shown in --help, is the field's).
+TRAIN_FLAGS = {
+    "epochs": (float, "passes over the training samples"),
+    "max_steps": (int, "> 0: stop after this many optimizer steps; 0: every epoch"),
+    "learning_rate": (float, "the peak of the cosine schedule"),
+    "warmup_ratio": (float, "share of the steps that warm the learning rate up"),
+    "weight_decay": (float, "AdamW's weight decay"),
+    "max_grad_norm": (float, "clip the gradients' global norm to this; 0: off"),
+    "batch_size": (int, "samples per forward pass"),
+    "grad_accum": (int, "forward passes per optimizer step (effective batch: batch size x this)"),
+    "lora_rank": (int, "the LoRA adapter's rank"),
+    "lora_alpha": (int, "LoRA's alpha (the adapter is scaled by alpha / rank)"),
+    "lora_dropout": (float, "dropout on the LoRA layers"),
+    "image_size": (int, "each view is resized to this square side (a multiple of 32)"),
+    "history_length": (int, "the most recent units shown in the prompt"),
+    "holdout_fraction": (float, "share of the episodes held out for the token accuracy"),
+    "save_steps": (int, "a checkpoint every this many optimizer steps (and at each epoch)"),
+    "keep_checkpoints": (int, "checkpoints kept in OUT/checkpoints"),
+    "seed": (int, "seed of the hold-out split, the shuffling and the adapter's start"),
+    "device": (str, "auto, cpu, cuda or cuda:N"),
+}
 
 
 def add_parser(sub) -> None:
@@ -36,8 +52,12 @@ def add_parser(sub) -> None:
     tr.add_argument("--merge-only", action="store_true", help="merge the finished run in --out, no training")
     tr.add_argument("--no-bf16", action="store_true", help="train in float32 on a GPU too")
     tr.add_argument("--include-failed", action="store_true", help="also train on failed episodes")
-    for name, kind in TRAIN_FLAGS.items():
-        tr.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name)
+    from showharness_drake.train.config import TrainConfig      # no torch: a dataclass
+    recipe = TrainConfig()
+    # default None: a flag left out keeps the --config file's value.
+    for name, (kind, text) in TRAIN_FLAGS.items():
+        tr.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name,
+                        help=f"{text} (default: {getattr(recipe, name)}, or the --config file's)")
     tr.set_defaults(func=cmd_train)
 
 
