@@ -216,7 +216,8 @@ def test_collect_keeps_successes_and_resumes(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "2 episodes (2 run now, 0 earlier" in captured.out
     # The progress lines speak of collecting episodes, not of an eval's trials.
-    assert "collect 2/2 episodes  2 successes" in captured.err and "eval" not in captured.err
+    assert "collect 2/2 episodes  block_to_plate [default]  oracle  success in " in captured.err
+    assert "eval" not in captured.err
     assert main(argv) == 0                               # resumed: nothing to run again
     assert "(0 run now, 2 earlier" in capsys.readouterr().out
 

@@ -291,7 +291,9 @@ def test_cli_oracle_succeeds(tmp_path, capsys):
     assert row["success"] and row["reason"] == "success" and row["steps"] > 0 and row["shortest_steps"] > 0
     assert f"| block_to_plate | 1/1 ({row['steps']:.1f}) |" in (out / "summary.md").read_text()
     assert "trials/min" in captured.out and "1/1 (" in captured.out
-    assert "\r" in captured.err and "eval 1/1 trials  1 successes" in captured.err
+    # Off a terminal: one line per finished trial, no carriage-return redraws.
+    assert "\r" not in captured.err
+    assert "eval 1/1 trials  block_to_plate [default]  oracle  success in " in captured.err
     assert captured.err.endswith("\n")
 
 

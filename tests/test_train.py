@@ -92,6 +92,18 @@ def test_training_changes_only_the_lora_weights(demos, checkpoint, tmp_path, cap
     assert any(v.abs().sum() > 0 for k, v in lora.items() if "lora_B" in k)  # B starts at zero
 
 
+def test_training_off_a_terminal_writes_whole_progress_lines(demos, checkpoint, tmp_path, capsys,
+                                                              monkeypatch):
+    from showharness_drake import progress_bar
+    monkeypatch.setattr(progress_bar, "LOG_EVERY_S", 0.0)    # a line per step, as in a long run
+    train(tiny_config(checkpoint, [demos], tmp_path / "run", max_steps=2))
+    # Whole lines (transformers' own "Loading weights" bar is not ours).
+    lines = capsys.readouterr().err.split("\n")
+    assert any(line.startswith("train 1/2 steps  loss=") for line in lines)
+    assert any(line.startswith("train 2/2 steps  loss=") for line in lines)
+    assert not [line for line in lines if "train " in line and "\r" in line]
+
+
 def test_the_tiny_vision_tower_takes_its_depth_width_and_patch_size(demos, tmp_path):
     """Patches of 8 px give four times the 16 px default's tokens per view, and
     the image processor cuts the patches the tower was built for."""

@@ -22,10 +22,10 @@ class Options:
 
     stability_grid: int = dataclasses.field(default=3, metadata={
         "type": int, "help": "stability: operating points per axis of the workspace box, "
-                             "plus home (0: home only) [3]"})
+                             "plus home (0: home only)"})
     reach_stride: int = dataclasses.field(default=2, metadata={
         "type": int, "help": "reach: every Nth point of the fine-step lattice (1: all of it; "
-                             "a 34k-cell box takes ~3 min) [2]"})
+                             "a 34k-cell box takes ~3 min)"})
 
     def __post_init__(self):
         if self.stability_grid < 0:
@@ -104,11 +104,15 @@ def select_arms(scenario: Scenario, name: str | None) -> list[ArmConfig]:
 
 
 def run_checks(scenario: Scenario, arms: list[ArmConfig], checks: list[str], criteria: Criteria,
-               options: Options, progress: Callable[[str], None] = lambda line: None) -> list:
+               options: Options, progress: Callable[[str], None] = lambda line: None,
+               starting: Callable[[str], None] = lambda line: None) -> list:
+    """Every check on every arm; `starting` hears of each stage before it runs
+    (some take minutes), `progress` gets its verdict after."""
     results = []
-    for arm in arms:
-        for check in checks:
-            result = CHECKS[check][1](scenario, arm, criteria, options)
-            progress(result.verdict())
-            results.append(result)
+    stages = [(arm, check) for arm in arms for check in checks]
+    for number, (arm, check) in enumerate(stages, 1):
+        starting(f"analyze {number}/{len(stages)}: {check} [{arm.name}]: {CHECKS[check][0]} ...")
+        result = CHECKS[check][1](scenario, arm, criteria, options)
+        progress(result.verdict())
+        results.append(result)
     return results

@@ -52,7 +52,10 @@ def cmd_analyze(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     try:
-        results = run_checks(scenario, arms, checks, criteria, options, progress=print)
+        # Flushed: a log shows each stage as it starts and ends, not all at exit.
+        show = lambda line: print(line, flush=True)
+        results = run_checks(scenario, arms, checks, criteria, options, progress=show,
+                             starting=show)
     except StationBuildError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -103,17 +103,23 @@ def _dataset_collect(args) -> int:
 
 def _dataset_export(args) -> int:
     from showharness_drake.data.export import select_episodes
+    from showharness_drake.progress_bar import progress_bar, stage
 
-    episodes = select_episodes(args.source, only_success=args.only_success)
+    # A stage that runs for a while says so (a quick one, or a refusal, stays
+    # silent); writing counts its episodes.
+    with stage(f"export: reading the episodes in {args.source} ..."):
+        episodes = select_episodes(args.source, only_success=args.only_success)
+    track = lambda items: progress_bar(items, desc=f"export {args.format} -> {args.out}",
+                                       unit="episode")
     if args.format == "lerobot":
         from showharness_drake.data.lerobot import export_lerobot
-        counts = export_lerobot(episodes, args.out, fps=args.fps)
+        counts = export_lerobot(episodes, args.out, fps=args.fps, track=track)
     elif args.format == "sft":
         from showharness_drake.data.sft import export_sft
-        counts = export_sft(episodes, args.out, root=args.source)
+        counts = export_sft(episodes, args.out, root=args.source, track=track)
     else:
         from showharness_drake.data.rollouts import export_rollouts
-        counts = export_rollouts(episodes, args.out)
+        counts = export_rollouts(episodes, args.out, track=track)
     print(f"{args.format}: " + ", ".join(f"{v} {k}" for k, v in counts.items()) + f" -> {args.out}")
     for episode in episodes:
         if episode.truncated_tail:     # what a killed run leaves; exported, and marked

@@ -18,6 +18,12 @@ class ExportError(ValueError):
     """Bad input to an export or import (the message names the file or field)."""
 
 
+def every(episodes):
+    """The exporters' default `track`: the episodes as they are (the CLI wraps
+    them in a progress bar)."""
+    return episodes
+
+
 def select_episodes(root: str | Path, only_success: bool = False) -> list[Episode]:
     """The episode folders at or below `root` (NotAnEpisodeError if none)."""
     episodes = find_episodes(root)

@@ -13,7 +13,7 @@ import numpy as np
 
 from showharness_drake.data.episodes import Episode
 from showharness_drake.data.export import (ExportError, atomic_output, canonical_token,
-                                           require_views, unit_vocabulary)
+                                           every, require_views, unit_vocabulary)
 from showharness_drake.video import CODEC_NAME, PIX_FMT, VideoEncoder
 
 CODEBASE_VERSION = "v3.0"
@@ -64,7 +64,9 @@ def _state(step: dict, joints: int) -> list[float]:
 
 
 def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
-                   robot_type: str = "") -> dict:
+                   robot_type: str = "", track=every) -> dict:
+    """Write the dataset folder `out`; returns counts. `track` wraps the
+    episodes' iteration (a progress bar)."""
     pd, pa, pq = _modules()
     episodes = [e for e in episodes if e.steps]
     if not episodes:
@@ -85,7 +87,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
             path.parent.mkdir(parents=True, exist_ok=True)
             writers[v] = VideoEncoder(path, shapes[v][1], shapes[v][0], fps)
         image_stats = {v: _ImageStats() for v in views}
-        for e_index, episode in enumerate(episodes):
+        for e_index, episode in enumerate(track(episodes)):
             start = len(columns["index"])
             video_start = writers[views[0]].frames / fps
             for f_index, step in enumerate(episode.steps):

@@ -19,7 +19,7 @@ from showharness_drake.actions import ActionParseError, parse_action
 from showharness_drake.records import StepRecord
 from showharness_drake.data.episode_files import EpisodeError, inside
 from showharness_drake.data.episodes import Episode, read_rgb
-from showharness_drake.data.export import ExportError, atomic_output, require_views
+from showharness_drake.data.export import ExportError, atomic_output, every, require_views
 from showharness_drake.data.recorder import EpisodeRecorder
 
 FORMAT = "showharness-rollouts"
@@ -27,11 +27,11 @@ VIEWS = ("agentview", "wrist")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def export_rollouts(episodes: list[Episode], out: str | Path) -> dict:
+def export_rollouts(episodes: list[Episode], out: str | Path, track=every) -> dict:
     require_views(episodes)
     frames = 0
     with atomic_output(out, is_dir=True) as root:
-        for number, episode in enumerate(episodes):
+        for number, episode in enumerate(track(episodes)):
             folder = root / f"rollout_{number:03d}"
             views = episode.views
             for view in views:

@@ -11,7 +11,8 @@ from pathlib import Path
 
 from showharness_drake.agent.minimal_prompt import VIEW_ORDER, minimal_messages, recent_moves
 from showharness_drake.data.episodes import Episode
-from showharness_drake.data.export import ExportError, atomic_output, prompt_actions, require_views
+from showharness_drake.data.export import (ExportError, atomic_output, every, prompt_actions,
+                                           require_views)
 
 DONE = "DONE"
 
@@ -33,12 +34,12 @@ def llama_factory_turns(messages: list[dict]) -> list[dict]:
     return turns
 
 
-def sft_rows(episodes: list[Episode], base: Path, root: Path):
+def sft_rows(episodes: list[Episode], base: Path, root: Path, track=every):
     """Every sample of `episodes`; image paths relative to `base` (the
     JSONL's folder), episode names relative to `root` (the exported folder)."""
     actions = prompt_actions(episodes)
     base = base.resolve()
-    for episode in episodes:
+    for episode in track(episodes):
         views = ordered_views(episode)
         name = _relative_name(episode.path, root)
         tokens = episode.tokens
@@ -65,8 +66,9 @@ def sft_rows(episodes: list[Episode], base: Path, root: Path):
                 yield row(len(tokens), DONE, finals, source, terminal=True)
 
 
-def export_sft(episodes: list[Episode], out: str | Path, root: str | Path) -> dict:
-    """Write the JSONL file `out`; returns counts."""
+def export_sft(episodes: list[Episode], out: str | Path, root: str | Path, track=every) -> dict:
+    """Write the JSONL file `out`; returns counts. `track` wraps the episodes'
+    iteration (a progress bar)."""
     out = Path(out)
     if out.suffix != ".jsonl":
         raise ExportError(f"--out {out}: the sft export is one JSONL file; name it *.jsonl")
@@ -74,7 +76,7 @@ def export_sft(episodes: list[Episode], out: str | Path, root: str | Path) -> di
     counts = {"rows": 0, "episodes": len(episodes), "done_rows": 0}
     with atomic_output(out, is_dir=False) as tmp:
         with open(tmp, "w") as f:
-            for row in sft_rows(episodes, out.parent, Path(root)):
+            for row in sft_rows(episodes, out.parent, Path(root), track):
                 f.write(json.dumps(row) + "\n")
                 counts["rows"] += 1
                 counts["done_rows"] += row["terminal"]

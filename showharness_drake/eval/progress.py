@@ -1,10 +1,13 @@
-"""The progress line of a run (eval, dataset collect), through tqdm on stderr:
+"""The progress of a run (eval, dataset collect) on stderr. On a terminal, one
+line through tqdm with a bar, redrawn as each trial finishes and at most once a
+second in between:
 
-    eval 12/40 trials  9 successes  1 errors  elapsed 3:10  ETA 7:24
+    eval 12/40 trials  9 successes  1 errors  elapsed 3:10  ETA 7:24  |#####     |
 
-A bar follows on a terminal. It is redrawn as each trial finishes and at most
-once a second in between; off a terminal tqdm writes the same updates, each
-after a carriage return, as the line before it did.
+Off a terminal (a log, CI) one whole line per finished trial instead, naming it
+and its outcome, and no redraws:
+
+    eval 12/40 trials  block_to_plate [default]  oracle  success in 33 steps  9 successes  1 errors  elapsed 3:10  ETA 7:24
 """
 
 from __future__ import annotations
@@ -14,12 +17,17 @@ import time
 
 from tqdm import tqdm
 
+from showharness_drake.progress_bar import clock as _clock
+from showharness_drake.progress_bar import is_terminal
 
-def _clock(seconds: float) -> str:
-    seconds = int(round(seconds))
-    h, rem = divmod(seconds, 3600)
-    m, s = divmod(rem, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m:d}:{s:02d}"
+
+def outcome(row: dict) -> str:
+    """A finished trial's outcome in a few words."""
+    if row.get("reason") == "error":
+        return f"error ({row.get('error_kind') or 'harness'})"
+    steps = row.get("steps")
+    steps = "" if steps is None else f" in {steps} step{'s' if steps != 1 else ''}"
+    return f"{'success' if row.get('success') else row.get('reason') or 'failure'}{steps}"
 
 
 class _Line(tqdm):
@@ -52,12 +60,14 @@ class Progress:
         self.start = time.perf_counter()
         self._last = 0.0
         stream = stream or sys.stderr
-        bar = "  {bar:24}" if getattr(stream, "isatty", lambda: False)() else ""
+        self._log = stream if enabled and not is_terminal(stream) else None
+        self._label, self._noun = label, noun
         self._line = _Line(
-            total=total, initial=done, file=stream, disable=not enabled, leave=True, miniters=1,
-            smoothing=0, mininterval=0, delay=0, dynamic_ncols=False, ncols=None,
-            bar_format=(f"{label} {{n}}/{{total}} {noun}  {{successes}} successes{{errors}}  "
-                        f"elapsed {{clock}}  ETA {{eta_clock}}{bar}"), successes=successes)
+            total=total, initial=done, file=stream, disable=not enabled or self._log is not None,
+            leave=True, miniters=1, smoothing=0, mininterval=0, delay=0, dynamic_ncols=False,
+            ncols=None, bar_format=(f"{label} {{n}}/{{total}} {noun}  {{successes}} successes"
+                                    f"{{errors}}  elapsed {{clock}}  ETA {{eta_clock}}  {{bar:24}}"),
+            successes=successes)
 
     def add(self, row: dict) -> None:
         self.done += 1
@@ -66,12 +76,29 @@ class Progress:
         self._line.errors += row.get("reason") == "error"
         self._line.update(1)
         self._last = time.perf_counter()
+        if self._log is not None:
+            self._write_trial(row)
+
+    def _write_trial(self, row: dict) -> None:
+        # The disabled tqdm line still counts (its fields above), but draws nothing.
+        line, elapsed = self._line, self.elapsed()
+        errors = f"  {line.errors} errors" if line.errors else ""
+        eta = _clock(elapsed / self.ran * (self.total - self.done))
+        try:
+            print(f"{self._label} {self.done}/{self.total} {self._noun}  {row.get('task')} "
+                  f"[{row.get('condition')}]  {row.get('policy')}  {outcome(row)}  "
+                  f"{line.successes} successes{errors}  elapsed {_clock(elapsed)}  ETA {eta}",
+                  file=self._log, flush=True)
+        except (OSError, ValueError):      # the log went away; the run goes on
+            pass
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start
 
     def show(self) -> None:
-        """Between rows: the clocks, at most once a second."""
+        """Between rows: the clocks, at most once a second (on a terminal)."""
+        if self._log is not None:
+            return
         now = time.perf_counter()
         if now - self._last >= 1.0:
             self._last = now

@@ -19,17 +19,16 @@ import json
 import math
 import random
 import shutil
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 from transformers import get_cosine_schedule_with_warmup
 
 from pydrake.common.yaml import yaml_dump
 from showharness_drake.durable import strict_json
+from showharness_drake.progress_bar import progress_bar
 from showharness_drake.train.collate import answer_token_stats, collate, encode_sample
 from showharness_drake.train.config import TrainConfig
 from showharness_drake.train.guards import (DivergedError, NonFinite, TrainError, diverged_message,
@@ -141,8 +140,8 @@ def _steps(config, model, processor, optimizer, scheduler, train_set, held_out, 
     encode = lambda s: encode_sample(processor, s, actions)
     pad = processor.pad_token_id
     model.train()
-    bar = tqdm(total=total_steps, initial=step, desc="train", unit="step", file=sys.stderr,
-               dynamic_ncols=True, disable=None)
+    # A bar on a terminal, a line every 10 s in a log: a long run is never silent.
+    bar = progress_bar(total=total_steps, initial=step, desc="train", unit="step")
     last_loss, evaluation = None, {}
     try:
         while step < total_steps:
@@ -177,8 +176,8 @@ def _steps(config, model, processor, optimizer, scheduler, train_set, held_out, 
             row = {"step": step, "epoch": step / per_epoch, "loss": last_loss,
                    "lr": scheduler.get_last_lr()[0], "grad_norm": grad_norm}
             metrics.write(strict_json(row) + "\n")
-            bar.update(1)
             bar.set_postfix(loss=f"{last_loss:.4f}", epoch=f"{step / per_epoch:.2f}")
+            bar.update(1)        # after the postfix: a log line shows this step's loss
             if epoch_end and held_out:
                 evaluation = evaluate(model, processor, held_out, actions, config.batch_size, device,
                                       autocast)
