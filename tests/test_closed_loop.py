@@ -164,3 +164,14 @@ def test_same_seed_same_placement_and_same_oracle_units(scenario, tmp_path):
         meta = read_metadata(tmp_path / name)
         runs.append((meta["placement"], [r["token"] for r in rows_of(tmp_path / name)]))
     assert runs[0] == runs[1]
+
+
+def test_the_peg_held_a_little_off_its_prediction_is_not_placed_in_fewer_units_than_the_shortest(
+        scenario):
+    # The seed where the measured hold put the place a cell lower than the
+    # count predicted (56 units against a "shortest" of 57).
+    from showharness_drake.policy_registry import make_policy
+    task = get_task("peg_insertion")
+    policy = make_policy("oracle", scenario, task, 833699576)
+    result = run_episode(scenario, task, policy, 833699576, None)
+    assert result.success and result.steps == result.shortest_steps

@@ -5,6 +5,7 @@ and the test decides what goes wrong (an object slipping out on the way)."""
 import dataclasses
 
 import numpy as np
+import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from showharness_drake.actions import Unit
@@ -89,6 +90,33 @@ def test_oracle_plays_the_shortest_sequence_in_a_kinematic_world():
     assert len(decisions) - 1 == oracle.shortest_steps
     block = world.poses["block::block"].translation()
     assert np.linalg.norm(block[:2] - world.poses["plate::plate"].translation()[:2]) < 0.075
+
+
+class SlidingGrasp(KinematicWorld):
+    """The object slides `slide` metres up or down between the closing fingers,
+    as a real grasp leaves it a little off the grasp cell's prediction."""
+
+    def __init__(self, task, seed, spec, slide):
+        super().__init__(task, seed, spec)
+        self.slide = slide
+
+    def apply(self, action, step) -> None:
+        if action.unit is Unit.GRASP:
+            body = self.task.bodies[0]
+            self.poses[body] = RigidTransform([0.0, 0.0, self.slide]) @ self.poses[body]
+        super().apply(action, step)
+
+
+@pytest.mark.parametrize("slide", [-0.009, -0.006, -0.003, 0.003, 0.006, 0.009])
+def test_the_shortest_count_follows_the_measured_hold_so_no_episode_beats_it(slide):
+    # A hold a few millimetres off the prediction moves the place and carry
+    # heights a whole cell: the count is redone from the first grasp.
+    spec, task = EmbodimentSpec(hand=FRANKA_HAND), get_task("block_to_plate")
+    for seed in range(4):
+        oracle = OraclePolicy.for_task(spec, task)
+        decisions = play(SlidingGrasp(task, seed, spec, slide), oracle)
+        assert decisions[-1].actions[0].unit is Unit.DONE
+        assert len(decisions) - 1 == oracle.shortest_steps, (seed, slide)
 
 
 def test_the_fine_only_oracle_moves_by_the_fine_step_alone_and_still_places_the_block():

@@ -103,6 +103,7 @@ class OraclePolicy(Policy):
         self._give_up_reason = ""
         self._pending = None         # (action, cell it leads to or None, turn sign) of the last unit
         self.shortest_steps: int | None = None
+        self._through_grasp: list[int] = []
         self._start_goal()
 
     def _start_goal(self) -> None:
@@ -298,6 +299,7 @@ class OraclePolicy(Policy):
             if g.align_held_object:
                 self._held_xy = centre[:2] - setpoint.translation()[:2]
             self._phase = "transport"
+            self._recount_from_grasp(obs)
             grasp, approach_guard, place, carry_guard = self._targets(
                 g, poses, self._hold_offset, self._held_xy)
         if self._phase == "transport":
@@ -336,21 +338,33 @@ class OraclePolicy(Policy):
     def _shortest_from_start(self, obs: Observation) -> int:
         """Units in a shortest sequence for this placement from the start pose:
         the plan played out on predicted poses, each goal's object set down
-        at its spot."""
-        poses = dict(obs.privileged)
-        hand = obs.proprio.ee_setpoint.rotation()
-        p = self._cell(obs.proprio.ee_setpoint.translation())
-        done: tuple[PickPlaceGoal, ...] = ()
-        total = 0
+        at its spot. (Re-counted from each first grasp: `_recount_from_grasp`.)"""
+        # Per goal: the count up to and with its GRASP.
+        total, self._through_grasp = self._count(
+            dict(obs.privileged), obs.proprio.ee_setpoint.rotation(),
+            self._cell(obs.proprio.ee_setpoint.translation()), ())
+        return total
+
+    def _count(self, poses, hand, p, done, held=None) -> tuple[int, list[int]]:
+        """Units of the plan's goals after `done` from cell `p`, and the units
+        up to and with each goal's GRASP. With `held` (hold offset, held_xy)
+        the first goal's object is in the hand at `p` already: only its carry,
+        RELEASE and rise count."""
+        total, through_grasp = 0, []
         while len(done) < MAX_GOALS and (g := self._plan(poses, done)) is not None:
-            grasp, approach_guard, place, carry_guard = self._targets(g, poses)
-            yaw = self._yaw_units(g, poses, hand)
-            hand = RotationMatrix(AngleAxis(math.radians(yaw * self._spec.rotation_step_deg),
-                                            [0.0, 0.0, 1.0])) @ hand
-            total += (abs(yaw) + 1 + guarded_leg_steps(p, grasp, approach_guard, self._composites,
-                                                       self._fine_only)
-                      + 1 + guarded_leg_steps(grasp, place, carry_guard, self._composites,
-                                              self._fine_only))
+            if held is None:
+                grasp, approach_guard, place, carry_guard = self._targets(g, poses)
+                yaw = self._yaw_units(g, poses, hand)
+                hand = RotationMatrix(AngleAxis(math.radians(yaw * self._spec.rotation_step_deg),
+                                                [0.0, 0.0, 1.0])) @ hand
+                total += abs(yaw) + 1 + guarded_leg_steps(p, grasp, approach_guard,
+                                                          self._composites, self._fine_only)
+                through_grasp.append(total)
+            else:
+                grasp, (_, _, place, carry_guard) = p, self._targets(g, poses, *held)
+                held = None
+            total += 1 + guarded_leg_steps(grasp, place, carry_guard, self._composites,
+                                           self._fine_only)
             # Where the object ends up: its centre over the spot, resting on the surface.
             spot = g.spot(poses)
             X = poses[g.object_body]
@@ -363,4 +377,22 @@ class OraclePolicy(Policy):
             total += vertical_steps(rise, self._fine_only)
             p = (place[0], place[1], place[2] + rise)
             done += (g,)
-        return total
+        return total, through_grasp
+
+    def _recount_from_grasp(self, obs: Observation) -> None:
+        """The count's carry was a prediction: where the object sits in the
+        fingers (the hold) is only known once they closed, and the place and
+        carry heights are whole cells of it, so a millimetre off moves them a
+        cell. From the first grasp of a goal the rest is counted from the
+        measured hold (the oracle carries with it), else an episode could end
+        in fewer units than its "shortest"."""
+        goal = len(self._done)
+        if self._attempts or goal >= len(self._through_grasp):
+            return                     # a retry: physics already moved the block
+        setpoint = obs.proprio.ee_setpoint
+        so_far = self._through_grasp[goal]
+        rest, later = self._count(dict(obs.privileged), setpoint.rotation(),
+                                  self._cell(setpoint.translation()), self._done,
+                                  held=(self._hold_offset, self._held_xy))
+        self.shortest_steps = so_far + rest
+        self._through_grasp[goal + 1:] = [so_far + n for n in later]
