@@ -18,6 +18,7 @@ import errno
 import json
 import math
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -166,6 +167,34 @@ def check_writable_folder(path: Path | str, flag: str) -> None:
         why = ("is on a read-only file system" if _read_only_fs(existing)
                else "is not writable by this user")
         raise FolderError(f"{flag} {_short(path)}: {_short(existing)} {why}")
+    _probe(path, existing, flag)
+
+
+def _probe(path: Path, existing: Path, flag: str) -> None:
+    """Make the missing folders and one file in `path`, then remove them: what
+    os.access cannot tell (proc and sysfs, some network and FUSE mounts)."""
+    missing = []
+    folder = path
+    while folder != existing:
+        missing.append(folder)
+        folder = folder.parent
+    made = []
+    try:
+        for folder in reversed(missing):
+            folder.mkdir()
+            made.append(folder)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".showharness-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise FolderError(f"{flag} {_short(path)}: cannot write there "
+                          f"({e.strerror or e})") from None
+    finally:
+        for folder in reversed(made):     # a refusal after this check leaves nothing
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
 
 
 def _read_only_fs(path: Path) -> bool:

@@ -16,16 +16,31 @@ from showharness_drake.paths import DEFAULT_SCENARIO_NAME
 EXIT_NOTHING_MEASURED = 3
 
 
-def progress_printer(max_steps: int):
+def progress_printer(max_steps: int, arms=()):
+    """The line of each settled unit; on a rig of several `arms` (names) each
+    names its arm, as every decision is one unit per arm under one step number."""
+    width = max(map(len, arms)) if len(arms) > 1 else 0
+
     def show(record) -> None:
         result = record.result
         status = result.status if result else "?"
         note = f"  ({result.reason})" if result and result.reason else ""
         late = "  TIMED OUT" if record.timed_out else ""
-        print(f"step {record.step + 1:2d}/{max_steps}  {record.token:18s} "
+        arm = f"{record.arm:{width}s}  " if width else ""
+        print(f"step {record.step + 1:2d}/{max_steps}  {arm}{record.token:18s} "
               f"{record.step_size:6.3f}  {status:9s} settled in {record.settle_time:.2f}s "
               f"width {record.gripper_width_after:.3f}{late}{note}", flush=True)
     return show
+
+
+def steps_kept(out) -> str:
+    """What a stopped episode left in `out`, counted: a folder that could not
+    be written holds no steps, and is never said to."""
+    from showharness_drake.data.episodes import steps_recorded
+    steps = steps_recorded(out)
+    if not steps:
+        return f"no step was saved in {out}"
+    return f"the {steps} step{'s' if steps != 1 else ''} before it are in {out}"
 
 
 def check_common_options(args) -> None:

@@ -11,7 +11,7 @@ from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (
     add_ft_options, add_scenario_text_option, check_plugins_option,
     confirm_first_motion, ft_options, policy_names,
-    progress_printer, say)
+    progress_printer, say, steps_kept)
 from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.durable import RecordingError, check_writable_folder
@@ -83,7 +83,7 @@ def cmd_run(args) -> int:
                 raise ValueError(f"--out {out} already holds an episode; choose another --out")
             max_steps = task.step_cap(scenario.decision.max_steps)
             episode = HardwareEpisode(scenario, task, policy, out, scenario_path=str(scenario_path),
-                                      seed=args.seed, progress=progress_printer(max_steps))
+                                      seed=args.seed, progress=progress_printer(max_steps, scenario.arm_names))
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
             UnknownPluginError, BackendError, PortContractError, DriverFault, FtUnavailableError,
             ValueError) as e:
@@ -106,7 +106,7 @@ def cmd_run(args) -> int:
             f"; every executed step is in {out}" if out.exists() else ""))
         return 1
     except RecordingError as e:
-        say(f"error: {e}; every arm holds, and every step before it is in {out}")
+        say(f"error: {e}; every arm holds, and {steps_kept(out)}")
         return 2
     except KeyboardInterrupt as e:
         kept = f"every executed step is in {out}" if out.exists() else "nothing was recorded"

@@ -12,7 +12,7 @@ from showharness_drake.commands.common import (add_ft_options, add_scenario_opti
                                                add_scenario_text_option, check_common_options,
                                                check_plugins_option,
                                                EXIT_NOTHING_MEASURED, ft_options,
-                                               policy_names, progress_printer, say)
+                                               policy_names, progress_printer, say, steps_kept)
 from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.durable import FolderError, RecordingError, check_writable_folder
@@ -107,13 +107,13 @@ def cmd_sim(args) -> int:
           f"-> {out}", flush=True)
     try:
         result = run_episode(scenario, task, policy, args.seed, out, scenario_path=str(scenario_path),
-                             meshcat=meshcat, progress=progress_printer(max_steps),
+                             meshcat=meshcat, progress=progress_printer(max_steps, scenario.arm_names),
                              condition=args.condition)
     except (StationBuildError, EpisodeFolderTaken) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except RecordingError as e:
-        say(f"error: {e}; the episode stopped there, and every step before it is in {out}")
+        say(f"error: {e}; the episode stopped there, and {steps_kept(out)}")
         return 2
     except KeyboardInterrupt as e:
         kept = f"every executed step is in {out}" if out.exists() else "nothing was recorded"

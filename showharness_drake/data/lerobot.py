@@ -58,6 +58,23 @@ def _shape_of(episodes: list[Episode]) -> tuple[list[str], dict[str, tuple], int
     return views, shapes, joints.pop() if joints else 0
 
 
+def recorded_robot_type(episodes: list[Episode]) -> str:
+    """info.json's robot_type: the recorded arms' embodiments ("franka"; a rig
+    "left:piper+right:piper"), which every episode of one dataset must share."""
+    def of(episode):
+        arms = episode.metadata.get("arms") or {}
+        kinds = {name: (arm or {}).get("embodiment") or "unknown" for name, arm in arms.items()}
+        if len(kinds) == 1:
+            return next(iter(kinds.values()))
+        return "+".join(f"{name}:{kind}" for name, kind in kinds.items()) or "unknown"
+    kinds = {of(e): e for e in episodes}
+    if len(kinds) > 1:
+        (a, first), (b, other) = list(kinds.items())[:2]
+        raise ExportError(f"{other.path}: arms {b} differ from {a} of {first.path}; a LeRobot "
+                          "dataset has one robot")
+    return next(iter(kinds))
+
+
 def _state(step: dict, joints: int) -> list[float]:
     q = list(step.get("joint_positions") or [float("nan")] * joints)
     return [*step["ee_pose"], step["gripper_width"], *q]
@@ -73,6 +90,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
         raise ExportError("no episode with an executed step to export")
     require_views(episodes)
     views, shapes, joints = _shape_of(episodes)
+    robot_type = robot_type or recorded_robot_type(episodes)
     vocabulary = unit_vocabulary()
     index_of = {w: i for i, w in enumerate(vocabulary)}
     tasks = list(dict.fromkeys(e.instruction for e in episodes))
@@ -163,7 +181,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
             "action.ee_target": {"dtype": "float32", "shape": [6], "names": POSE_NAMES},
             "sim_time": {"dtype": "float32", "shape": [1], "names": None},
             **BOOKKEEPING})
-        info = {"codebase_version": CODEBASE_VERSION, "robot_type": robot_type or "unknown",
+        info = {"codebase_version": CODEBASE_VERSION, "robot_type": robot_type,
                 "total_episodes": len(episodes), "total_frames": len(columns["index"]),
                 "total_tasks": len(tasks), "chunks_size": 1000, "data_files_size_in_mb": 100,
                 "video_files_size_in_mb": 500, "fps": fps,
