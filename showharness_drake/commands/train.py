@@ -52,6 +52,10 @@ def add_parser(sub) -> None:
     tr.add_argument("--merge-only", action="store_true", help="merge the finished run in --out, no training")
     tr.add_argument("--no-bf16", action="store_true", help="train in float32 on a GPU too")
     tr.add_argument("--include-failed", action="store_true", help="also train on failed episodes")
+    tr.add_argument("--init-tiny", metavar="FOLDER",
+                    help="write a tiny randomly initialised checkpoint of the real architecture "
+                         "into FOLDER (new or empty) and exit: a --model to try the whole loop "
+                         "offline in minutes (docs/finetune.md)")
     from showharness_drake.train.config import TrainConfig      # no torch: a dataclass
     recipe = TrainConfig()
     # default None: a flag left out keeps the --config file's value.
@@ -65,6 +69,8 @@ def cmd_train(args) -> int:
     from showharness_drake.train import FtUnavailableError, require_ft
     from showharness_drake.train.config import load_config
 
+    if args.init_tiny:
+        return init_tiny(args.init_tiny)
     try:
         require_ft()
         overrides = {name: getattr(args, name) for name in TRAIN_FLAGS}
@@ -102,4 +108,24 @@ def cmd_train(args) -> int:
                 if result.held_out_token_accuracy is not None else "")
     print(f"trained {result.steps} steps on {result.samples} samples in {result.seconds:.0f}s"
           f"{accuracy} -> {result.out}" + (f" (merged: {merged})" if merged else ""))
+    return 0
+
+
+def init_tiny(folder: str) -> int:
+    from showharness_drake.durable import FolderError, check_writable_folder
+    from showharness_drake.train import FtUnavailableError, require_ft
+
+    path = Path(folder)
+    try:
+        require_ft()
+        check_writable_folder(path, "--init-tiny")
+        if path.is_dir() and any(path.iterdir()):
+            raise FolderError(f"--init-tiny {path}: the folder is not empty; name a new one")
+    except (FolderError, FtUnavailableError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from showharness_drake.train.tiny import write_tiny_model
+    write_tiny_model(path)
+    print(f"tiny random checkpoint -> {path}; train on it with: showharness train "
+          f"--model {path} --data DATA --out RUN")
     return 0
