@@ -67,7 +67,8 @@ def cmd_gumi(args) -> int:
         from showharness_drake.gumi.messages import MAX_SEED
         from showharness_drake.gumi.server import is_loopback, serve
     except ImportError as e:
-        print(f'error: gumi needs FastAPI and uvicorn ({e}); pip install -e ".[gumi]"',
+        from showharness_drake.extras import install_hint
+        print(f"error: gumi needs FastAPI and uvicorn ({e}); {install_hint('gumi')}",
               file=sys.stderr)
         return 2
     if not 0 <= args.seed <= MAX_SEED:

@@ -14,6 +14,7 @@ import numpy as np
 from showharness_drake.data.episodes import Episode
 from showharness_drake.data.export import (ExportError, atomic_output, canonical_token,
                                            every, require_views, unit_vocabulary)
+from showharness_drake.extras import install_hint
 from showharness_drake.video import CODEC_NAME, PIX_FMT, VideoEncoder
 
 CODEBASE_VERSION = "v3.0"
@@ -33,7 +34,7 @@ def _modules():
         import pyarrow.parquet
     except ImportError as e:
         raise ExportError(f"the LeRobot export needs pyarrow and pandas ({e}); "
-                          'install them with pip install -e ".[data]"') from None
+                          f"install them with {install_hint('data')}") from None
     return pandas, pyarrow, pyarrow.parquet
 
 

@@ -56,6 +56,7 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.durable import RecordingError
+from showharness_drake.extras import install_hint
 from showharness_drake.data.recorder import moved_episode
 import showharness_drake.eval.ray_keeper as ray_keeper
 from showharness_drake.eval.engines import Engine
@@ -85,8 +86,8 @@ def _import_ray():
     try:
         import ray
     except ImportError:
-        raise EvalError("--engine ray needs Ray, which is not installed: pip install "
-                        "'showharness-drake[scale]'") from None
+        raise EvalError("--engine ray needs Ray, which is not installed: "
+                        + install_hint("scale")) from None
     return ray
 
 

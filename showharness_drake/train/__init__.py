@@ -18,7 +18,9 @@ Everything that needs torch lives behind `require_ft()`: torch, transformers
 and peft come with the optional extra `.[ft]`.
 """
 
-FT_INSTALL_HINT = "pip install -e '.[ft]'  (torch, transformers and peft for the fine-tuned mode)"
+from showharness_drake.extras import install_hint
+
+FT_INSTALL_HINT = install_hint("ft")
 
 
 class FtUnavailableError(RuntimeError):

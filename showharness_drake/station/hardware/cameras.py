@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from showharness_drake.extras import install_hint
 from showharness_drake.station.hardware.drivers import CameraDriver, CameraStalled, DriverFault
 
 # A device takes a moment to stream after it opens (USB negotiation, auto
@@ -298,8 +299,8 @@ def _import_realsense(device: str):
     try:
         import pyrealsense2
     except ImportError as e:
-        raise DriverFault(device, f'pyrealsense2 is not installed ({e}): '
-                                  f'pip install -e ".[hardware]"') from None
+        raise DriverFault(device, f"pyrealsense2 is not installed ({e}): "
+                                  f"{install_hint('hardware')}") from None
     return pyrealsense2
 
 

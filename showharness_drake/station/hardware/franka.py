@@ -35,6 +35,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.solvers import Solve
 
+from showharness_drake.extras import install_hint
 from showharness_drake.scenario import ArmConfig, Scenario
 from showharness_drake.station.arm_models import make_control_plant
 import showharness_drake.station.hardware.safety as safety
@@ -88,7 +89,8 @@ class FrankaArm(ArmDriver):
         try:
             import franky
         except ImportError as e:
-            raise DriverFault(self.device, f'franky is not installed ({e}); pip install -e ".[hardware]"')
+            raise DriverFault(self.device,
+                              f"franky is not installed ({e}); {install_hint('hardware')}")
         self._franky = franky
         realtime = franky.RealtimeConfig.Enforce if self._config.realtime else franky.RealtimeConfig.Ignore
         opened = {}
