@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from showharness_drake.actions import Unit, parse_action, single
+from showharness_drake.agent.answer_schema import contract_schema
 from showharness_drake.agent.answers import AnswerTally, MalformedAnswer, ParsedAnswer, parse_answer
 from showharness_drake.agent.backends.base import BackendError, ModelRequest, extract_json_object
 from showharness_drake.agent.backends.usage import UsageMeter
@@ -123,7 +124,7 @@ class VlmPolicy(Policy):
         self.plugins = build_plugins(options)   # checks the names and the plugins' options
         self.representation = Representation(options.representation,
                                              alphabet_for(embodiment, options.rotation))
-        if self.representation.hides_meaning and embodiment.composite_moves:
+        if self.representation.probes and embodiment.composite_moves:
             # Which symbols may be joined would tell which ones share an axis.
             raise ValueError("representation symbols_only cannot offer composite moves: "
                              "turn composite_moves off in the embodiment")
@@ -157,10 +158,11 @@ class VlmPolicy(Policy):
 
     # -- model calls -------------------------------------------------------------------
     def _call(self, role: str, prompt: str, images: dict[str, np.ndarray], step: int,
-              response: str = "json", alphabet=None):
+              response: str = "json", alphabet=None, json_schema=None):
         request = ModelRequest(
             role=role, prompt=prompt, images=tuple(images.items()), effort=self.options.effort,
-            max_tokens=self.options.max_tokens, response=response, alphabet=alphabet)
+            max_tokens=self.options.max_tokens, response=response, alphabet=alphabet,
+            json_schema=json_schema)
         try:
             result, record = call_model(self.backend, request, step)
         except BackendError as e:
@@ -207,7 +209,7 @@ class VlmPolicy(Policy):
 
     def contract(self, turn: Turn) -> str:
         extra = "".join(p.contract_fields(turn) for p in self.plugins.values())
-        if self.representation.hides_meaning:
+        if self.representation.probes:
             extra += prompt_sections("symbol_probe")["contract_field"]
         text = render(prompt_text("output_contract"), {
             "actions": ", ".join(self.representation.shown), "extra_fields": extra})
@@ -216,7 +218,7 @@ class VlmPolicy(Policy):
 
     def _symbol_texts(self, turn: Turn) -> tuple[str, str]:
         """Setting D: the probe instruction and what the model recorded so far."""
-        if not self.representation.hides_meaning:
+        if not self.representation.probes:
             return "", ""
         texts = prompt_sections("symbol_probe")
         symbols = self.representation.move_symbols
@@ -250,7 +252,8 @@ class VlmPolicy(Policy):
             task=obs.task,
             gripper_state="closed" if obs.proprio.gripper_closed else "open",
             conventions=render(conventions, self.representation.symbol_values()),
-            diagonal=prompt_text("diagonal") if self.spec.composite_moves else "",
+            diagonal=prompt_sections("diagonal")["no_meaning" if turn.hides_meaning
+                                                 else "conventions"] if self.spec.composite_moves else "",
             up_rules="" if turn.hides_meaning else rules["up_rules"],
             grasp_rule=render(grasp, {"affordance": stage.affordance if stage else "object"}),
             rotation=rotation_rule(self.spec) if self.options.rotation else "",
@@ -290,9 +293,12 @@ class VlmPolicy(Policy):
             if reply.ask_again:
                 continue
             self.memory.wrist_visible = parsed.wrist_visible
-            return Decision(reply.actions, reply.step, parsed.reasoning,
-                            info={"valid": True, "wrist": parsed.wrist_visible,
-                                  "chunk": len(reply.actions), "from_prose": parsed.from_prose})
+            info = {"valid": True, "wrist": parsed.wrist_visible, "chunk": len(reply.actions),
+                    "from_prose": parsed.from_prose}
+            stage = self.plan.current() if self.plan else None
+            if stage is not None:    # what FT conditioning trains on (train/conditioning.py)
+                info["subtask"] = stage.subtask
+            return Decision(reply.actions, reply.step, parsed.reasoning, info=info)
         return Decision((single(Unit.STILL),), "fine",
                         f"DONE {MAX_ASKS_PER_DECISION} times in one decision without ending "
                         "the plan: holding still", info={"valid": True})
@@ -301,12 +307,12 @@ class VlmPolicy(Policy):
         """The images of this decision; in setting D with the reference view
         at the previous decision put first, so the model can see what it did."""
         images = dict(views)
-        if self.representation.hides_meaning and before is not None:
+        if self.representation.probes and before is not None:
             images = {self._before_view(): before, **images}
         return dataclasses.replace(obs, images=images)
 
     def _record_learned(self, obs: Observation, parsed: ParsedAnswer) -> None:
-        if not self.representation.hides_meaning or not parsed.learned:
+        if not self.representation.probes or not parsed.learned:
             return
         symbols = set(self.representation.move_symbols)
         learned = {k: v for k, v in parsed.learned.items() if k in symbols and v}
@@ -319,8 +325,11 @@ class VlmPolicy(Policy):
     def _ask_controller(self, prompt, images, step, turn) -> tuple[ParsedAnswer | None, dict]:
         self.tally.decisions += 1
         alphabet = self.representation.shown
+        contract = self.contract(turn)
+        # The contract decoded as a schema (where the profile and provider take one).
+        schema = contract_schema(contract, alphabet, self.representation.move_symbols)
         result, record = self._call("controller", prompt, images, step, response="json",
-                                    alphabet=alphabet)
+                                    alphabet=alphabet, json_schema=schema)
         try:
             parsed = self._parse(result.text)
             record.update(parsed=dataclasses.asdict(parsed), valid=True)
@@ -332,9 +341,9 @@ class VlmPolicy(Policy):
             record.update(valid=False, problem=e.problem)
             self.call_log(record)
             repair = repair_prompt(prompt, e.problem, e.text,
-                                   self.representation.translate(self.contract(turn)))
-            result, record = self._call("repair", repair,
-                                        images, step, response="json", alphabet=alphabet)
+                                   self.representation.translate(contract))
+            result, record = self._call("repair", repair, images, step, response="json",
+                                        alphabet=alphabet, json_schema=schema)
             try:
                 parsed = self._parse(result.text)
             except MalformedAnswer as e2:

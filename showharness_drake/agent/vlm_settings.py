@@ -26,8 +26,10 @@ def _flag(default, help: str, **argparse_options):
 class VlmSettings:
     """Command-line choices for --policy vlm."""
 
-    backend: str = _flag("openai", "a packaged provider profile (diagrams/backends/: openai, vllm, "
-                         "sglang, ollama, openrouter, gemini, gemini_openai, anthropic) or a YAML path")
+    # The paper's default configuration (Sec. 4): Gemini-3.1 Pro, medium thinking effort.
+    backend: str = _flag("gemini", "a packaged provider profile (diagrams/backends/: gemini, the "
+                         "paper's default; openai, vllm, sglang, ollama, openrouter, "
+                         "gemini_openai, anthropic) or a YAML path")
     model: str | None = _flag(None, "override the profile's model")
     base_url: str | None = _flag(None, "override the profile's base URL")
     # See agent.plugins.parse_plugin_list.
@@ -35,7 +37,8 @@ class VlmSettings:
                                 "-action_chunking,+visual_prompt (write --plugins=-name)")
     effort: str | None = _flag(None, "thinking effort", choices=EFFORTS)  # None: the profile's
     cache: str | None = _flag(None, "cache model responses in this directory")  # read-through
-    replay: str | None = _flag(None, "replay an episode from this cache with no network calls")
+    replay: str | None = _flag(None, "replay an episode from this cache with no network calls, "
+                               "with the backend profile that recorded it")
     representation: str = _flag("names_conventions", "how the action alphabet is shown",
                                 choices=MODES)
     rotation: bool = _flag(False, "offer ROTATE_CW / ROTATE_CCW (tasks that need them always do)")
@@ -57,6 +60,8 @@ def _backend(settings: VlmSettings):
     from showharness_drake.agent.backends.factory import make_backend
     from showharness_drake.agent.backends.profiles import load_profile
 
+    from showharness_drake.agent.backends.replay import replay_profile
+
     profile = load_profile(settings.backend)
     overrides = {k: v for k, v in (("model", settings.model), ("base_url", settings.base_url),
                                    ("effort", settings.effort),
@@ -67,6 +72,9 @@ def _backend(settings: VlmSettings):
     cache = None
     if settings.replay:
         cache = ResponseCache(settings.replay, mode="replay")
+        # Replay what was recorded: the recording's profile rebuilds the same bodies.
+        profile = replay_profile(cache, profile, overrides)
+        profile.validate()
     elif settings.cache:
         cache = ResponseCache(settings.cache, mode="readwrite")
     return make_backend(profile, cache=cache), profile
@@ -97,8 +105,8 @@ def joint_vlm_options(settings: VlmSettings, scenario):
 
     plugins = parse_plugin_list(settings.plugins, base=JOINT_PLUGINS)
     if settings.demo_video:
-        raise ValueError("--demo-video feeds the planner, which the joint form does not have: "
-                         "use --arms independent")
+        raise ValueError("--demo-video feeds the single-arm planner; the joint form's per-arm "
+                         "planners take no video: use --arms independent")
     options = VlmOptions(plugins=plugins, representation=settings.representation,
                          rotation=settings.rotation, reference_view=scenario.reference_view)
     JointVlmPolicy.check({a.name: a.embodiment for a in scenario.arms}, options)

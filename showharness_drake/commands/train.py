@@ -56,6 +56,10 @@ def add_parser(sub) -> None:
                     help="write a tiny randomly initialised checkpoint of the real architecture "
                          "into FOLDER (new or empty) and exit: a --model to try the whole loop "
                          "offline in minutes (docs/finetune.md)")
+    tr.add_argument("--condition-on", choices=("subtask", "outline"), dest="condition_on",
+                    help="P_min also carries the current subtask or the task outline (Sec. 5.3; "
+                         "from the episodes' recorded subtasks, at inference from the planner; "
+                         "default: none, or the --config file's)")
     from showharness_drake.train.config import TrainConfig      # no torch: a dataclass
     recipe = TrainConfig()
     # default None: a flag left out keeps the --config file's value.
@@ -76,7 +80,8 @@ def cmd_train(args) -> int:
         overrides = {name: getattr(args, name) for name in TRAIN_FLAGS}
         overrides.update(model=args.model, out=args.out, data=args.data,
                          bf16=False if args.no_bf16 else None,
-                         successful_only=False if args.include_failed else None)
+                         successful_only=False if args.include_failed else None,
+                         condition_on=args.condition_on)
         config = load_config(args.config, overrides)
         if args.accept_changes and not args.resume:
             raise ConfigError("--accept-changes", "only goes with --resume")

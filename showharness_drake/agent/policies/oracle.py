@@ -7,12 +7,15 @@ the scene (lift the cups left to right until the block shows; lay the
 letters out in order). For each goal it plays a shortest unit sequence on
 the step lattice (see lattice.py): turn the hand to the object's faces, move
 over the object and descend onto it, GRASP, lift to a carry height, move over
-the spot, lower the object onto the support surface, RELEASE, rise clear.
+the spot, lower the object onto the support surface, RELEASE, rise clear
+(a goal with `hold_lift` instead lifts the object straight up and keeps it).
 Sideways moves stay above everything else standing on the table (the goal's
 obstacles). Coarse steps while far, fine steps for the last cell: adaptive
 step falls out of the shortest sequence (`fine_only` plays every move at
 the fine step instead, as the paper's fine-tuning demonstrations do, so
-that a policy that always moves by one step can imitate it). It re-plans
+that a policy that always moves by one step can imitate it; it also leaves
+the hand's yaw alone unless the task needs rotation, so its demonstrations
+use P_min's nine units, as the paper's do). It re-plans
 from the current setpoint and object poses at every decision, so an object
 that moved is followed, and an empty grasp (fingers closed on nothing) or
 an object that slipped out of the hand on the way is reopened and retried.
@@ -73,7 +76,7 @@ class OraclePolicy(Policy):
     privileged = True
 
     def __init__(self, embodiment: EmbodimentSpec, goal: PickPlaceGoal | None = None, *,
-                 plan: GoalPlan | None = None, fine_only: bool = False):
+                 plan: GoalPlan | None = None, fine_only: bool = False, align_yaw: bool = True):
         if abs(embodiment.coarse_step - 2 * embodiment.fine_step) > 1e-9:
             raise ValueError("the oracle plays on a lattice and needs coarse_step = 2 x fine_step")
         if not np.allclose(embodiment.R_E[:, 2], [0.0, 0.0, 1.0]):
@@ -86,13 +89,17 @@ class OraclePolicy(Policy):
         self._f = embodiment.fine_step
         self._composites = embodiment.composite_moves
         self._fine_only = fine_only
+        self._align_yaw = align_yaw     # turn the fingers to the object's faces before grasping
         self.reset("", 0)
 
     @classmethod
     def for_task(cls, embodiment: EmbodimentSpec, task, fine_only: bool = False) -> "OraclePolicy":
         if not task.playable:
             raise ValueError(f"task {task.name!r} has no goal an oracle can play")
-        return cls(embodiment, plan=task.next_goal, fine_only=fine_only)
+        # Fine-step demonstrations of a task that needs no rotation grasp at the
+        # hand's yaw, so they teach no ROTATE unit (P_min's nine units).
+        return cls(embodiment, plan=task.next_goal, fine_only=fine_only,
+                   align_yaw=task.needs_rotation or not fine_only)
 
     def reset(self, task: str, seed: int) -> None:
         self._origin = None          # semantic position of lattice cell (0, 0, 0)
@@ -164,7 +171,7 @@ class OraclePolicy(Policy):
         """Signed number of ROTATE_CCW (about semantic z) to align the fingers'
         closing direction with the object's grasp axis (negative: ROTATE_CW)."""
         sym = g.grasp_symmetry_deg
-        if sym <= 0:  # round objects: any yaw grasps
+        if sym <= 0 or not self._align_yaw:  # round objects: any yaw grasps
             return 0
         fingers = hand.matrix()[:, 1]
         faces = poses[g.object_body].rotation().matrix()[:, "xyz".index(g.grasp_axis)]
@@ -226,6 +233,15 @@ class OraclePolicy(Policy):
         if self._blocked_units >= MAX_BLOCKED_UNITS:
             self._gave_up = True
 
+    def _subtask(self, g: PickPlaceGoal) -> str:
+        """The stage being played, as the planner names one (`MOTION: target`):
+        what a demonstration records for FT conditioning (train/conditioning.py)."""
+        name = lambda body: body.split("::")[0].replace("_", " ")
+        where = name(g.target_body) if g.target_body else "table"
+        motion, target = {"transport": ("PLACE", where), "released": ("RETREAT", where)}.get(
+            self._phase, ("GRASP", name(g.object_body)))
+        return f"{motion}: {target}"
+
     def _rise_cells(self, z: float, top: float) -> int:
         return max(0, math.ceil((top + CLEAR_HEIGHT - z) / self._f - 1e-9))
 
@@ -250,6 +266,7 @@ class OraclePolicy(Policy):
                                         f"block: {self._give_up_reason}")
                 break
             if decision is not None:
+                decision.info["subtask"] = self._subtask(self._goal)
                 return decision
             # This goal is done: on to the next one the plan names.
             self._done += (self._goal,)
@@ -298,6 +315,8 @@ class OraclePolicy(Policy):
             self._in_hand = centre - obs.proprio.ee_pose.translation()
             if g.align_held_object:
                 self._held_xy = centre[:2] - setpoint.translation()[:2]
+            if g.hold_lift is not None:   # straight up from here, and hold it there
+                self._lift_cell = (p[0], p[1], p[2] + math.ceil(g.hold_lift / self._f - 1e-9))
             self._phase = "transport"
             self._recount_from_grasp(obs)
             grasp, approach_guard, place, carry_guard = self._targets(
@@ -311,7 +330,11 @@ class OraclePolicy(Policy):
                 self._phase = "approach"
                 self._hold_offset, self._held_xy = None, np.zeros(2)
                 return Decision((single(Unit.RELEASE),), "fine", "the object slipped out: go back for it")
+            if g.hold_lift is not None:
+                place, carry_guard = self._lift_cell, self._lift_cell[2]
             move = self._next_move(p, place, carry_guard)
+            if move is None and g.hold_lift is not None:
+                return None      # lifted: this goal ends with the object in the hand
             if move is None:
                 self._phase = "released"
                 # Judged from where the object will rest, not where it is
@@ -363,6 +386,10 @@ class OraclePolicy(Policy):
             else:
                 grasp, (_, _, place, carry_guard) = p, self._targets(g, poses, *held)
                 held = None
+            if g.hold_lift is not None:
+                lift = math.ceil(g.hold_lift / self._f - 1e-9)
+                total += 1 + vertical_steps(lift, self._fine_only)
+                break   # the object stays in the hand: nothing after it
             total += 1 + guarded_leg_steps(grasp, place, carry_guard, self._composites,
                                            self._fine_only)
             # Where the object ends up: its centre over the spot, resting on the surface.
