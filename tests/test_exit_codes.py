@@ -62,8 +62,8 @@ def test_eval_exits_3_only_when_every_trial_of_a_policy_was_an_error_row(tmp_pat
     run = ["eval", "--suite", "smoke", "--trials", "1", "--plugins", "none",
            "--out", str(tmp_path / "run")]
     assert main(run + ["--policy", "scripted:DONE", "--policy", f"vlm:{dead}"]) == 3
-    err = capsys.readouterr().err
-    assert f"every trial of vlm:{dead} ended in an error" in err and "scripted" not in err
+    [error] = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
+    assert f"every trial of vlm:{dead} ended in an error" in error and "scripted" not in error
     # A policy that was scored (here: failed the task) is a finished eval.
     assert main(["eval", "--suite", "smoke", "--trials", "1", "--policy", "scripted:DONE",
                  "--out", str(tmp_path / "scored")]) == 0
