@@ -43,18 +43,21 @@ def add_parser(sub) -> None:
     add_engine_options(co)
     ex = actions.add_parser("export", help="export episode folders to another format")
     ex.add_argument("source", help="a folder of episode folders (or one episode)")
-    ex.add_argument("--format", required=True, choices=["lerobot", "sft", "showharness-rollouts"])
+    ex.add_argument("--format", required=True, choices=["lerobot", "sft", "showharness-rollouts"],
+                    help="LeRobot v3.0, one sft JSONL row per decision, or the original "
+                         "Show-Harness rollout layout (docs/datasets.md)")
     ex.add_argument("--out", required=True, help="a new folder (lerobot, rollouts) or *.jsonl (sft)")
     ex.add_argument("--only-success", action="store_true", help="only successful episodes")
     ex.add_argument("--fps", type=int, default=10, help="lerobot: frames per second of the videos")
     im = actions.add_parser("import", help="turn the original Show-Harness rollouts into episodes")
     im.add_argument("source", help="a folder of rollout_NNN folders (or one rollout)")
-    im.add_argument("--from", dest="source_format", required=True, choices=["showharness-rollouts"])
+    im.add_argument("--from", dest="source_format", required=True, choices=["showharness-rollouts"],
+                    help="the layout of SOURCE")
     im.add_argument("--out", required=True, help="a new folder for the episode folders")
     im.add_argument("--task", help="the task name to record (default: the rollout's metadata)")
     st = actions.add_parser("stats", help="episodes, successes, steps, units and sources")
-    st.add_argument("source")
-    st.add_argument("--json", action="store_true")
+    st.add_argument("source", help="a folder of episode folders (or one episode)")
+    st.add_argument("--json", action="store_true", help="print the stats as one JSON object")
     ds.set_defaults(func=cmd_dataset)
 
 
@@ -108,17 +111,23 @@ def _dataset_collect(args) -> int:
 
 def _dataset_export(args) -> int:
     from showharness_drake.data.export import select_episodes
+    from showharness_drake.progress_bar import progress_bar, stage
 
-    episodes = select_episodes(args.source, only_success=args.only_success)
+    # A stage that runs for a while says so (a quick one, or a refusal, stays
+    # silent); writing counts its episodes.
+    with stage(f"export: reading the episodes in {args.source} ..."):
+        episodes = select_episodes(args.source, only_success=args.only_success)
+    track = lambda items: progress_bar(items, desc=f"export {args.format} -> {args.out}",
+                                       unit="episode")
     if args.format == "lerobot":
         from showharness_drake.data.lerobot import export_lerobot
-        counts = export_lerobot(episodes, args.out, fps=args.fps)
+        counts = export_lerobot(episodes, args.out, fps=args.fps, track=track)
     elif args.format == "sft":
         from showharness_drake.data.sft import export_sft
-        counts = export_sft(episodes, args.out, root=args.source)
+        counts = export_sft(episodes, args.out, root=args.source, track=track)
     else:
         from showharness_drake.data.rollouts import export_rollouts
-        counts = export_rollouts(episodes, args.out)
+        counts = export_rollouts(episodes, args.out, track=track)
     print(f"{args.format}: " + ", ".join(f"{v} {k}" for k, v in counts.items()) + f" -> {args.out}")
     for episode in episodes:
         if episode.truncated_tail:     # what a killed run leaves; exported, and marked

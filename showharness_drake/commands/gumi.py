@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
                                     "GET /snapshot/<view> (see /docs).")
     add_scenario_option(gu)
     add_scenario_text_option(gu)
-    gu.add_argument("--task", default="block_to_plate")
+    gu.add_argument("--task", default="block_to_plate", help="a task of the suites (docs/tasks.md)")
     gu.add_argument("--seed", type=int, default=0, help="the first episode's seed")
     gu.add_argument("--condition", default="default", help="an environment condition, as in sim")
     gu.add_argument("--out", default="runs/gumi", help="folder for the episode folders")
@@ -68,7 +68,8 @@ def cmd_gumi(args) -> int:
         from showharness_drake.gumi.messages import MAX_SEED
         from showharness_drake.gumi.server import is_loopback, serve
     except ImportError as e:
-        print(f'error: gumi needs FastAPI and uvicorn ({e}); pip install -e ".[gumi]"',
+        from showharness_drake.extras import install_hint
+        print(f"error: gumi needs FastAPI and uvicorn ({e}); {install_hint('gumi')}",
               file=sys.stderr)
         return 2
     if not 0 <= args.seed <= MAX_SEED:

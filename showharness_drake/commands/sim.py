@@ -12,7 +12,8 @@ from showharness_drake.commands.common import (add_ft_options, add_scenario_opti
                                                add_scenario_text_option,
                                                add_stop_on_success_option, check_common_options,
                                                check_plugins_option,
-                                               ft_options, policy_names, progress_printer, say)
+                                               EXIT_NOTHING_MEASURED, ft_options,
+                                               policy_names, progress_printer, say, steps_kept)
 from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.durable import FolderError, RecordingError, check_writable_folder
@@ -23,11 +24,12 @@ def add_parser(sub) -> None:
     sim = sub.add_parser("sim", help="run one episode in the Drake simulation")
     add_scenario_option(sim)
     add_scenario_text_option(sim)
-    sim.add_argument("--task", default="block_to_plate")
+    sim.add_argument("--task", default="block_to_plate", help="a task of the suites (docs/tasks.md)")
     sim.add_argument("--policy", default="oracle",
                      help="a registered policy: " + ", ".join(policy_names()))
     sim.add_argument("--tokens", nargs="+", help="units for --policy scripted, e.g. MV_DOWN@coarse GRASP")
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--seed", type=int, default=0,
+                     help="the episode's seed: the objects' placement and the policy's draws")
     sim.add_argument("--out", help="episode folder (default: runs/<task>_<policy>_seed<N>_<time>)")
     sim.add_argument("--condition", default="default",
                      help="an environment variation (background, lighting, viewpoint, distractors, "
@@ -43,7 +45,7 @@ def add_parser(sub) -> None:
 
 def cmd_sim(args) -> int:
     from showharness_drake.data.recorder import EpisodeFolderTaken
-    from showharness_drake.episode import run_episode
+    from showharness_drake.episode import END_INFRASTRUCTURE, run_episode
     from showharness_drake.paths import resolve_scenario
     from showharness_drake.policy_registry import UnknownPolicyError, make_policy
     from showharness_drake.scenario import load_scenario
@@ -74,6 +76,9 @@ def cmd_sim(args) -> int:
             check_writable_folder(args.out, "--out")
         scenario_path = resolve_scenario(args.scenario)
         scenario = load_scenario(scenario_path, args.scenario_text)
+        if scenario.is_hardware:    # simulated anyway, it would look like a rehearsal of the rig
+            raise ValueError(f"--scenario {args.scenario}: a hardware scenario (it names "
+                             "drivers); run it with `showharness run`")
         task = get_task(args.task)
         check_condition(args.condition, task.name)
         task = task_under(task, args.condition)
@@ -106,14 +111,14 @@ def cmd_sim(args) -> int:
           f"-> {out}", flush=True)
     try:
         result = run_episode(scenario, task, policy, args.seed, out, scenario_path=str(scenario_path),
-                             meshcat=meshcat, progress=progress_printer(max_steps),
+                             meshcat=meshcat, progress=progress_printer(max_steps, scenario.arm_names),
                              condition=args.condition,
                              protocol=from_stop_on_success(args.stop_on_success))
     except (StationBuildError, EpisodeFolderTaken) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except RecordingError as e:
-        say(f"error: {e}; the episode stopped there, and every step before it is in {out}")
+        say(f"error: {e}; the episode stopped there, and {steps_kept(out)}")
         return 2
     except KeyboardInterrupt as e:
         kept = f"every executed step is in {out}" if out.exists() else "nothing was recorded"
@@ -129,6 +134,9 @@ def cmd_sim(args) -> int:
     detail = f" ({result.detail})" if result.detail else ""
     print(f"success={result.success} steps={result.steps}{shortest} reason={result.reason}{detail} "
           f"sim={result.sim_time:.1f}s wall={result.wall_time:.1f}s out={out}", flush=True)
+    if result.reason == END_INFRASTRUCTURE:
+        say("error: the model server failed, so the episode measured nothing of the policy")
+        return EXIT_NOTHING_MEASURED
     return 0 if result.success else 1
 
 

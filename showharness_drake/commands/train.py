@@ -8,12 +8,28 @@ from pathlib import Path
 from showharness_drake.config_errors import ConfigError
 
 
-# The flags of `showharness train`: each sets the TrainConfig field of the same name.
-TRAIN_FLAGS = {"epochs": float, "max_steps": int, "learning_rate": float, "warmup_ratio": float,
-               "weight_decay": float, "max_grad_norm": float, "batch_size": int, "grad_accum": int,
-               "lora_rank": int, "lora_alpha": int, "lora_dropout": float, "image_size": int,
-               "history_length": int, "holdout_fraction": float, "save_steps": int,
-               "keep_checkpoints": int, "seed": int, "device": str}
+# The flags of `showharness train`: each sets the TrainConfig field of the same
+# name (its type and help here; its default, shown in --help, is the field's).
+TRAIN_FLAGS = {
+    "epochs": (float, "passes over the training samples"),
+    "max_steps": (int, "> 0: stop after this many optimizer steps; 0: every epoch"),
+    "learning_rate": (float, "the peak of the cosine schedule"),
+    "warmup_ratio": (float, "share of the steps that warm the learning rate up"),
+    "weight_decay": (float, "AdamW's weight decay"),
+    "max_grad_norm": (float, "clip the gradients' global norm to this; 0: off"),
+    "batch_size": (int, "samples per forward pass"),
+    "grad_accum": (int, "forward passes per optimizer step (effective batch: batch size x this)"),
+    "lora_rank": (int, "the LoRA adapter's rank"),
+    "lora_alpha": (int, "LoRA's alpha (the adapter is scaled by alpha / rank)"),
+    "lora_dropout": (float, "dropout on the LoRA layers"),
+    "image_size": (int, "each view is resized to this square side (a multiple of 32)"),
+    "history_length": (int, "the most recent units shown in the prompt"),
+    "holdout_fraction": (float, "share of the episodes held out for the token accuracy"),
+    "save_steps": (int, "a checkpoint every this many optimizer steps (and at each epoch)"),
+    "keep_checkpoints": (int, "checkpoints kept in OUT/checkpoints"),
+    "seed": (int, "seed of the hold-out split, the shuffling and the adapter's start"),
+    "device": (str, "auto, cpu, cuda or cuda:N"),
+}
 
 
 def add_parser(sub) -> None:
@@ -36,11 +52,20 @@ def add_parser(sub) -> None:
     tr.add_argument("--merge-only", action="store_true", help="merge the finished run in --out, no training")
     tr.add_argument("--no-bf16", action="store_true", help="train in float32 on a GPU too")
     tr.add_argument("--include-failed", action="store_true", help="also train on failed episodes")
+    tr.add_argument("--init-tiny", metavar="FOLDER",
+                    help="write a tiny randomly initialised checkpoint of the real architecture "
+                         "into FOLDER (new or empty) and exit: a --model to try the whole loop "
+                         "offline in minutes (docs/finetune.md)")
     tr.add_argument("--condition-on", choices=("subtask", "outline"), dest="condition_on",
                     help="P_min also carries the current subtask or the task outline (Sec. 5.3; "
-                         "from the episodes' recorded subtasks, at inference from the planner)")
-    for name, kind in TRAIN_FLAGS.items():
-        tr.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name)
+                         "from the episodes' recorded subtasks, at inference from the planner; "
+                         "default: none, or the --config file's)")
+    from showharness_drake.train.config import TrainConfig      # no torch: a dataclass
+    recipe = TrainConfig()
+    # default None: a flag left out keeps the --config file's value.
+    for name, (kind, text) in TRAIN_FLAGS.items():
+        tr.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name,
+                        help=f"{text} (default: {getattr(recipe, name)}, or the --config file's)")
     tr.set_defaults(func=cmd_train)
 
 
@@ -48,6 +73,8 @@ def cmd_train(args) -> int:
     from showharness_drake.train import FtUnavailableError, require_ft
     from showharness_drake.train.config import load_config
 
+    if args.init_tiny:
+        return init_tiny(args.init_tiny)
     try:
         require_ft()
         overrides = {name: getattr(args, name) for name in TRAIN_FLAGS}
@@ -86,4 +113,24 @@ def cmd_train(args) -> int:
                 if result.held_out_token_accuracy is not None else "")
     print(f"trained {result.steps} steps on {result.samples} samples in {result.seconds:.0f}s"
           f"{accuracy} -> {result.out}" + (f" (merged: {merged})" if merged else ""))
+    return 0
+
+
+def init_tiny(folder: str) -> int:
+    from showharness_drake.durable import FolderError, check_writable_folder
+    from showharness_drake.train import FtUnavailableError, require_ft
+
+    path = Path(folder)
+    try:
+        require_ft()
+        check_writable_folder(path, "--init-tiny")
+        if path.is_dir() and any(path.iterdir()):
+            raise FolderError(f"--init-tiny {path}: the folder is not empty; name a new one")
+    except (FolderError, FtUnavailableError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from showharness_drake.train.tiny import write_tiny_model
+    write_tiny_model(path)
+    print(f"tiny random checkpoint -> {path}; train on it with: showharness train "
+          f"--model {path} --data DATA --out RUN")
     return 0

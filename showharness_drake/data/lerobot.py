@@ -13,7 +13,8 @@ import numpy as np
 
 from showharness_drake.data.episodes import Episode
 from showharness_drake.data.export import (ExportError, atomic_output, canonical_token,
-                                           require_views, unit_vocabulary)
+                                           every, require_views, unit_vocabulary)
+from showharness_drake.extras import install_hint
 from showharness_drake.video import CODEC_NAME, PIX_FMT, VideoEncoder
 
 CODEBASE_VERSION = "v3.0"
@@ -33,7 +34,7 @@ def _modules():
         import pyarrow.parquet
     except ImportError as e:
         raise ExportError(f"the LeRobot export needs pyarrow and pandas ({e}); "
-                          'install them with pip install -e ".[data]"') from None
+                          f"install them with {install_hint('data')}") from None
     return pandas, pyarrow, pyarrow.parquet
 
 
@@ -58,19 +59,39 @@ def _shape_of(episodes: list[Episode]) -> tuple[list[str], dict[str, tuple], int
     return views, shapes, joints.pop() if joints else 0
 
 
+def recorded_robot_type(episodes: list[Episode]) -> str:
+    """info.json's robot_type: the recorded arms' embodiments ("franka"; a rig
+    "left:piper+right:piper"), which every episode of one dataset must share."""
+    def of(episode):
+        arms = episode.metadata.get("arms") or {}
+        kinds = {name: (arm or {}).get("embodiment") or "unknown" for name, arm in arms.items()}
+        if len(kinds) == 1:
+            return next(iter(kinds.values()))
+        return "+".join(f"{name}:{kind}" for name, kind in kinds.items()) or "unknown"
+    kinds = {of(e): e for e in episodes}
+    if len(kinds) > 1:
+        (a, first), (b, other) = list(kinds.items())[:2]
+        raise ExportError(f"{other.path}: arms {b} differ from {a} of {first.path}; a LeRobot "
+                          "dataset has one robot")
+    return next(iter(kinds))
+
+
 def _state(step: dict, joints: int) -> list[float]:
     q = list(step.get("joint_positions") or [float("nan")] * joints)
     return [*step["ee_pose"], step["gripper_width"], *q]
 
 
 def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
-                   robot_type: str = "") -> dict:
+                   robot_type: str = "", track=every) -> dict:
+    """Write the dataset folder `out`; returns counts. `track` wraps the
+    episodes' iteration (a progress bar)."""
     pd, pa, pq = _modules()
     episodes = [e for e in episodes if e.steps]
     if not episodes:
         raise ExportError("no episode with an executed step to export")
     require_views(episodes)
     views, shapes, joints = _shape_of(episodes)
+    robot_type = robot_type or recorded_robot_type(episodes)
     vocabulary = unit_vocabulary()
     index_of = {w: i for i, w in enumerate(vocabulary)}
     tasks = list(dict.fromkeys(e.instruction for e in episodes))
@@ -85,7 +106,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
             path.parent.mkdir(parents=True, exist_ok=True)
             writers[v] = VideoEncoder(path, shapes[v][1], shapes[v][0], fps)
         image_stats = {v: _ImageStats() for v in views}
-        for e_index, episode in enumerate(episodes):
+        for e_index, episode in enumerate(track(episodes)):
             start = len(columns["index"])
             video_start = writers[views[0]].frames / fps
             for f_index, step in enumerate(episode.steps):
@@ -161,7 +182,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
             "action.ee_target": {"dtype": "float32", "shape": [6], "names": POSE_NAMES},
             "sim_time": {"dtype": "float32", "shape": [1], "names": None},
             **BOOKKEEPING})
-        info = {"codebase_version": CODEBASE_VERSION, "robot_type": robot_type or "unknown",
+        info = {"codebase_version": CODEBASE_VERSION, "robot_type": robot_type,
                 "total_episodes": len(episodes), "total_frames": len(columns["index"]),
                 "total_tasks": len(tasks), "chunks_size": 1000, "data_files_size_in_mb": 100,
                 "video_files_size_in_mb": 500, "fps": fps,
