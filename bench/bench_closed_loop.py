@@ -34,6 +34,7 @@ from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import RENDERERS, controller_name, load_scenario
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 
 def rows_of(folder: Path):
@@ -46,8 +47,8 @@ def unit_accuracy(scenario, out: Path) -> None:
     print(f"\n== one unit (fine step 2 cm, rotation 15 deg), "
           f"{controller_name(scenario.arms[0].controller)} ==")
     print(f"{'unit':12s} {'along (cm)':>10s} {'off-axis (mm)':>13s} {'settle (s)':>10s}")
-    run_episode(scenario, get_task("block_to_plate"), ScriptedPolicy(moves + rotations), 0,
-                out / "units")
+    run_episode(prepare_trial(scenario, get_task("block_to_plate")),
+                ScriptedPolicy(moves + rotations), out / "units")
     rows = rows_of(out / "units")
     from pydrake.math import RollPitchYaw
     for r in rows[:len(moves)]:
@@ -80,8 +81,8 @@ def oracle_suite(scenario, task_name: str, seeds: int, out: Path) -> None:
     results, totals, cpus = [], [], []
     for seed in range(seeds):
         start, cpu_start = time.perf_counter(), time.process_time()
-        r = run_episode(scenario, task, make_policy("oracle", scenario, task, seed), seed,
-                        out / f"oracle_{seed:02d}")
+        trial = prepare_trial(scenario, task, seed=seed)
+        r = run_episode(trial, make_policy("oracle", trial), out / f"oracle_{seed:02d}")
         total = time.perf_counter() - start  # with closing the video
         cpu = time.process_time() - cpu_start
         cpus.append(cpu)

@@ -133,6 +133,7 @@ def main() -> None:
     from showharness_drake.paths import DEFAULT_SCENARIO, DIAGRAMS_DIR
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks import get_task
+    from showharness_drake.tasks.trial import prepare_trial
     from showharness_drake.train.config import TrainConfig
     from showharness_drake.train.loop import train
     from showharness_drake.train.model import write_tiny_checkpoint
@@ -150,13 +151,14 @@ def main() -> None:
     for seed in range(args.demos):
         folder = demos / f"seed{seed:03d}"
         if not (folder / "metadata.json").exists():
-            run_episode(scenario, task, WithToolRelativePositions(
-                make_policy("oracle", scenario, task, seed, oracle)), seed, folder)
+            trial = prepare_trial(scenario, task, seed=seed)
+            run_episode(trial, WithToolRelativePositions(make_policy("oracle", trial, oracle)), folder)
     piper = load_scenario(DIAGRAMS_DIR / "piper_sim.yaml") if args.piper_demos else None
     for seed in range(args.piper_demos):
         folder = piper_demos / f"seed{seed:03d}"
         if not (folder / "metadata.json").exists():
-            run_episode(piper, task, make_policy("oracle", piper, task, seed, oracle), seed, folder)
+            trial = prepare_trial(piper, task, seed=seed)
+            run_episode(trial, make_policy("oracle", trial, oracle), folder)
     print(f"demonstrations: {args.demos} Franka, {args.piper_demos} Piper in "
           f"{time.perf_counter() - start:.0f}s", flush=True)
 
@@ -232,6 +234,7 @@ def relabel(driver: Path, round_: int, args, scenario, task) -> Path:
     seeds, the oracle labels each state (kept: a later call reuses them)."""
     from showharness_drake.episode import run_episode
     from showharness_drake.policy_registry import OracleOptions, make_policy
+    from showharness_drake.tasks.trial import prepare_trial
     from ft_dagger import RelabellingPolicy          # beside this file
     from showharness_drake.train.policy import FtPolicy
     share = args.dagger_expert_share
@@ -246,11 +249,11 @@ def relabel(driver: Path, round_: int, args, scenario, task) -> Path:
     visited = agreed = 0
     prefix = "dagger" if round_ == 1 else f"dagger{round_}"     # episode names unique across rounds
     for seed in range(first, first + args.dagger_seeds):
+        trial = prepare_trial(scenario, task, seed=seed)
         policy = RelabellingPolicy(FtPolicy(driver, device="cpu", decoding=args.decoding),
-                                   make_policy("oracle", scenario, task, seed,
-                                               OracleOptions(fine_only=args.fine_only)),
+                                   make_policy("oracle", trial, OracleOptions(fine_only=args.fine_only)),
                                    partial, f"{prefix}_seed{seed:03d}", expert_share=share, seed=seed)
-        run_episode(scenario, task, policy, seed, None)
+        run_episode(trial, policy, None)
         visited, agreed = visited + policy.relabelled, agreed + policy.agreed
     partial.rename(labels)
     print(f"dagger round {round_}: {visited} states relabelled on seeds {first}-{first + args.dagger_seeds - 1}, "
@@ -376,6 +379,7 @@ def closed_loop(name: str, make, run: Path, scenario, task, seeds) -> None:
     """Episodes on `seeds`, summarised; a later bench call on the same run
     and seeds prints the saved summary instead of driving them again."""
     from showharness_drake.episode import run_episode
+    from showharness_drake.tasks.trial import prepare_trial
     summary = run / "episodes" / name / "summary.json"
     if summary.exists() and json.loads(summary.read_text())["seeds"] == list(seeds):
         print(json.loads(summary.read_text())["line"] + " (saved)", flush=True)
@@ -387,7 +391,7 @@ def closed_loop(name: str, make, run: Path, scenario, task, seeds) -> None:
         folder = run / "episodes" / name / f"seed{seed}"
         if (folder / "steps.jsonl").exists():
             shutil.rmtree(folder)
-        outcome = run_episode(scenario, task, policy, seed, folder)
+        outcome = run_episode(prepare_trial(scenario, task, seed=seed), policy, folder)
         successes += outcome.success
         steps.append(outcome.steps)
         if hasattr(policy, "stats") and policy.stats()["mean_decision_s"]:

@@ -44,6 +44,7 @@ from showharness_drake import interrupts  # noqa: E402
 from showharness_drake.hardware_episode import HardwareEpisode  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
 from showharness_drake.tasks.registry import get_task  # noqa: E402
+from showharness_drake.tasks.trial import prepare_trial  # noqa: E402
 
 MOVES = ["MV_UP", "MV_DOWN", "MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT"]
 BLOCK_S = 2.0
@@ -51,7 +52,7 @@ BLOCK_S = 2.0
 
 def _episode(scenario, tokens, progress=None, slow_step=None):
     task = get_task("block_to_plate")
-    policy = make_policy("scripted", scenario, task, 0, tokens=tokens)
+    policy = make_policy("scripted", prepare_trial(scenario, task), tokens=tokens)
     if slow_step is not None:   # one policy call that thinks for BLOCK_S
         decide = policy.decide
 

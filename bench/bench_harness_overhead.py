@@ -33,6 +33,7 @@ from showharness_drake.episode import run_episode  # noqa: E402
 from showharness_drake.paths import DEFAULT_SCENARIO  # noqa: E402
 from showharness_drake.scenario import load_scenario  # noqa: E402
 from showharness_drake.tasks import get_task  # noqa: E402
+from showharness_drake.tasks.trial import prepare_trial  # noqa: E402
 
 
 class Timed(OracleBehindTheServer):
@@ -67,7 +68,7 @@ def main():
             vlm = VlmPolicy(make_backend(profile_for(server, "openai", "bench")), scenario.embodiment,
                             VlmOptions(rotation=True))
             holder["p"] = policy = Timed(vlm, OraclePolicy(scenario.embodiment, task.goal))
-            result = run_episode(scenario, task, policy, seed, Path(tmp) / "ep")
+            result = run_episode(prepare_trial(scenario, task, seed=seed), policy, Path(tmp) / "ep")
             calls = [json.loads(l) for l in (Path(tmp) / "ep" / "calls.jsonl").read_text().splitlines()]
         controller = [c for c in calls if c["role"] == "controller"]
         # decide() of the first step also ran the planner call: skip it.

@@ -32,6 +32,7 @@ from showharness_drake.episode import run_episode  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
 from showharness_drake.scenario import load_scenario  # noqa: E402
 from showharness_drake.tasks import get_task  # noqa: E402
+from showharness_drake.tasks.trial import prepare_trial  # noqa: E402
 
 CYCLE = (("MV_UP", "MV_UP"), ("MV_LEFT", "STILL"), ("MV_DOWN", "MV_DOWN"), ("MV_RIGHT", "STILL"))
 
@@ -50,7 +51,8 @@ def main():
         return json.dumps({"left": left, "right": right, "reasoning": "scripted"})
 
     with FakeOpenAIServer(answer) as server, tempfile.TemporaryDirectory() as tmp:
-        policy = make_policy("vlm", scenario, task, 0, VlmSettings(
+        trial = prepare_trial(scenario, task)
+        policy = make_policy("vlm", trial, VlmSettings(
             backend="vllm", base_url=server.base_url, model="scripted"))
         decide_s = []
         decide = policy.decide_joint
@@ -63,7 +65,7 @@ def main():
 
         policy.decide_joint = timed
         start = time.perf_counter()
-        result = run_episode(scenario, task, policy, 0, Path(tmp) / "episode")
+        result = run_episode(trial, policy, Path(tmp) / "episode")
         episode_s = time.perf_counter() - start
         calls = [json.loads(line) for line in (Path(tmp) / "episode" / "calls.jsonl").open()]
     latency = [c["latency_s"] for c in calls]

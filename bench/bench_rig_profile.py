@@ -37,6 +37,7 @@ from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
 from showharness_drake.tasks.catalogue import RECEPTACLES
 from showharness_drake.tasks.dual import tidy_the_table_task
+from showharness_drake.tasks.trial import prepare_trial
 
 DEFAULT_VARIANTS = "base,catalogue_bowl,approx=sap,approx=similar,surface=triangle,point"
 
@@ -69,7 +70,8 @@ def episode(scenario, task, seed, out: Path, profile: bool = False):
     cpu = time.process_time()
     if profiler:
         profiler.enable()
-    result = run_episode(scenario, task, make_policy("oracle", scenario, task, seed), seed, out)
+    trial = prepare_trial(scenario, task, seed=seed)
+    result = run_episode(trial, make_policy("oracle", trial), out)
     if profiler:
         profiler.disable()
     return result, time.process_time() - cpu, profiler

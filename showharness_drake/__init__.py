@@ -1,11 +1,11 @@
 """showharness-drake: Show-Harness as a Drake systems diagram.
 
-    from showharness_drake import get_task, load_scenario, make_policy, run_episode
+    from showharness_drake import get_task, load_scenario, make_policy, prepare_trial, run_episode
 
     scenario = load_scenario("franka_sim")      # a packaged scenario, or a YAML path
-    task = get_task("block_to_plate")
-    policy = make_policy("oracle", scenario, task, seed=0)
-    result = run_episode(scenario, task, policy, seed=0, out_dir="runs/api_demo")
+    trial = prepare_trial(scenario, get_task("block_to_plate"), seed=0)   # condition= too
+    policy = make_policy("oracle", trial)
+    result = run_episode(trial, policy, out_dir="runs/api_demo")
 
 The names below are imported on first use, so `import showharness_drake`
 stays cheap (Drake loads with the first of them).
@@ -18,6 +18,7 @@ __version__ = "0.1.0"
 _API = {
     "load_scenario": "showharness_drake.scenario",
     "get_task": "showharness_drake.tasks.registry",
+    "prepare_trial": "showharness_drake.tasks.trial",
     "make_policy": "showharness_drake.policy_registry",
     "VlmSettings": "showharness_drake.agent.vlm_settings",
     "run_episode": "showharness_drake.episode",

@@ -30,8 +30,8 @@ from showharness_drake.station.safety_projection import arm_unit_motion
 from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.collisions import ArmCollisionMonitor
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
-from showharness_drake.tasks.variations import apply_variation
 from showharness_drake.tasks.task_types import TaskSpec
+from showharness_drake.tasks.trial import Trial
 
 
 # The episode ended because the policy's model server failed (5xx, timeouts,
@@ -158,14 +158,12 @@ class EpisodeResult:
         return dataclasses.asdict(self)
 
 
-def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
-                out_dir: Path | None = None, scenario_path: str = "", meshcat=None,
-                progress=None, condition: str = "default") -> EpisodeResult:
-    """Run one episode of `task` under an environment `condition` (see
-    tasks/variations.py); with `out_dir`, record it there. `progress(record)`
-    is called after every executed unit."""
-    session = EpisodeSession(scenario, task, policy, seed, out_dir, scenario_path=scenario_path,
-                             meshcat=meshcat, progress=progress, condition=condition)
+def run_episode(trial: Trial, policy: Policy, out_dir: Path | None = None,
+                scenario_path: str = "", meshcat=None, progress=None) -> EpisodeResult:
+    """Run one episode of a prepared trial (tasks/trial.py); with `out_dir`,
+    record it there. `progress(record)` is called after every executed unit."""
+    session = EpisodeSession(trial, policy, out_dir, scenario_path=scenario_path,
+                             meshcat=meshcat, progress=progress)
     with session:
         if not session.advance():
             raise RuntimeError(f"policy {policy.name!r} paused the episode (AwaitingInput): "
@@ -177,7 +175,7 @@ class EpisodeSession:
     """One episode that is advanced in pieces, for callers that feed the
     policy from outside (GUMI, the Gymnasium environment) or watch it live.
 
-        with EpisodeSession(scenario, task, policy, seed, out_dir) as session:
+        with EpisodeSession(trial, policy, out_dir) as session:   # trial: tasks/trial.py
             while not session.advance():   # False: the policy raised AwaitingInput
                 ...                        # give the policy its next decision
             result = session.finish()
@@ -187,14 +185,13 @@ class EpisodeSession:
     Leaving the `with` block without `finish()` (an exception, Ctrl-C) closes
     the episode folder marked `interrupted`, every executed step kept."""
 
-    def __init__(self, scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
-                 out_dir: Path | None = None, scenario_path: str = "", meshcat=None,
-                 progress=None, condition: str = "default",
+    def __init__(self, trial: Trial, policy: Policy, out_dir: Path | None = None,
+                 scenario_path: str = "", meshcat=None, progress=None,
                  realtime_rate: float | None = None):
         self._start = time.perf_counter()
-        self.task, self.policy, self.seed, self.condition = task, policy, seed, condition
-        self.scenario, placement = apply_variation(scenario, task, condition, seed)
-        scenario = self.scenario
+        scenario, task, seed, condition = trial.scenario, trial.task, trial.seed, trial.condition
+        self.trial, self.policy = trial, policy
+        self.scenario, self.task, self.seed, self.condition = scenario, task, seed, condition
         policy.reset(task.instruction, seed)
         # Built before the folder is made: a scenario the station refuses
         # leaves nothing behind. The recorder joins the listener once it exists.
@@ -214,7 +211,7 @@ class EpisodeSession:
                              for a in scenario.arms},
                     "placement": {name: {"translation": X.translation().tolist(),
                                          "rpy": X.rotation().ToRollPitchYaw().vector().tolist()}
-                                  for name, X in placement.items()},
+                                  for name, X in trial.placement.items()},
                     "cameras": [c.name for c in scenario.cameras],
                 }, views=[c.name for c in scenario.cameras], progress=progress)
             self._timed.inner = self.recorder
@@ -231,7 +228,7 @@ class EpisodeSession:
                 self._counter.attach(self.harness.collisions, self.context)
             station = self.harness.station
             plant_context = station.plant.GetMyMutableContextFromRoot(self.context)
-            for name, X in placement.items():
+            for name, X in trial.placement.items():
                 instance, body = name.split("::")
                 station.plant.SetFreeBodyPose(plant_context, station.plant.GetBodyByName(
                     body, station.plant.GetModelInstanceByName(instance)), X)

@@ -44,6 +44,7 @@ from showharness_drake.paths import DEFAULT_SCENARIO_NAME, DEFAULT_TWO_ARM_SCENA
 from showharness_drake.scenario import Scenario, load_scenario
 from showharness_drake.station import ports
 from showharness_drake.tasks.registry import TASKS, get_task
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.tasks.variations import trial_scenario
 
 NAMESPACE = "showharness"
@@ -122,6 +123,7 @@ class ShowHarnessEnv(gym.Env):
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         self.condition, self.render_mode = condition, render_mode
         self.record_dir = Path(record_dir) if record_dir is not None else None
+        # The spaces come before any seed: from what every trial of this condition shares.
         played = trial_scenario(self.scenario, self.task, condition)
         self.arms = played.arms
         self.joint = len(self.arms) > 1
@@ -162,8 +164,8 @@ class ShowHarnessEnv(gym.Env):
                         else QueuedPolicy("gym"))
         self._stack = contextlib.ExitStack()
         self._session = self._stack.enter_context(EpisodeSession(
-            self.scenario, self.task, self._policy, episode_seed, out_dir,
-            condition=self.condition))
+            prepare_trial(self.scenario, self.task, self.condition, episode_seed),
+            self._policy, out_dir))
         if self._session.advance():
             outcome = self._session.outcome()
             self._close_session()

@@ -2,11 +2,11 @@
 `eval`, GUMI and the Python API. A new policy is one module plus one
 `register(...)` call here.
 
-    policy = make_policy("vlm", scenario, task, seed, VlmSettings(backend="gemini"))
+    policy = make_policy("vlm", trial, VlmSettings(backend="gemini"))   # trial: tasks/trial.py
     spec = parse_policy_text("scripted:MV_UP,DONE")     # eval's NAME[:ARG] form
 
 A factory builds a policy for one arm from its options and a PolicyContext
-(the task's scenario, the task, the seed, the arm). On a rig with several
+(the trial's scenario, the task, the seed, the arm). On a rig with several
 arms the registry builds a joint policy: the entry's own `joint` factory
 where it has one (the oracle coordinates the arms), else one independent
 agent per arm (agent/policies/independent.py), each seeing only its arm's
@@ -20,13 +20,15 @@ vlm-independent:PROFILE).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from showharness_drake.actions import parse_action
 from showharness_drake.agent.vlm_settings import VlmSettings, make_vlm_policy
 from showharness_drake.scenario import Scenario
-from showharness_drake.tasks.scene import scenario_for_task
 from showharness_drake.tasks.task_types import TaskSpec
+
+if TYPE_CHECKING:
+    from showharness_drake.tasks.trial import Trial
 
 
 class UnknownPolicyError(ValueError):
@@ -35,7 +37,7 @@ class UnknownPolicyError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class PolicyContext:
-    scenario: Scenario          # the task's scenario (its embodiment overrides applied)
+    scenario: Scenario          # the trial's scenario (tasks/trial.py)
     task: TaskSpec
     seed: int
     arm: str                    # the arm a single-arm policy drives
@@ -102,10 +104,11 @@ def default_options(name: str):
     return e.options() if e.options is not None else None
 
 
-def make_policy(name: str, scenario: Scenario, task: TaskSpec, seed: int, options=None, *,
+def make_policy(name: str, trial: Trial, options=None, *,
                 tokens: list[str] | None = None, vlm: VlmSettings | None = None):
-    """The named policy, set up with the embodiment the task is played with.
-    `tokens` / `vlm` are the scripted and vlm options in their command-line form."""
+    """The named policy for a prepared trial, with the embodiment it is played
+    with. `tokens` / `vlm` are the scripted and vlm options in their
+    command-line form."""
     e = entry(name)
     if options is None:
         if tokens is not None and name == "scripted":
@@ -117,7 +120,7 @@ def make_policy(name: str, scenario: Scenario, task: TaskSpec, seed: int, option
     if e.options is not None and not isinstance(options, e.options):
         raise UnknownPolicyError(f"policy {name!r} takes {e.options.__name__}, "
                                  f"got {type(options).__name__}")
-    scenario = scenario_for_task(scenario, task)
+    scenario, task, seed = trial.scenario, trial.task, trial.seed
     if len(scenario.arms) == 1:
         return e.factory(options, PolicyContext(scenario, task, seed, scenario.arms[0].name))
     if e.joint is not None:

@@ -15,6 +15,7 @@ from showharness_drake.policy_registry import make_policy  # noqa: E402
 from showharness_drake.tasks import get_task  # noqa: E402
 from showharness_drake.train.config import TrainConfig  # noqa: E402
 from showharness_drake.train.model import write_tiny_checkpoint  # noqa: E402
+from showharness_drake.tasks.trial import prepare_trial
 
 TASK = "block_to_plate"
 EXTRA_UNITS = ("ROTATE_CCW", "ROTATE_CW")
@@ -23,8 +24,8 @@ EXTRA_UNITS = ("ROTATE_CCW", "ROTATE_CW")
 def record_demos(scenario, root, seeds):
     task = get_task(TASK)
     for seed in seeds:
-        policy = make_policy("oracle", scenario, task, seed)
-        result = run_episode(scenario, task, policy, seed, root / f"seed{seed}")
+        policy = make_policy("oracle", prepare_trial(scenario, task, seed=seed))
+        result = run_episode(prepare_trial(scenario, task, seed=seed), policy, root / f"seed{seed}")
         assert result.success
     return root
 

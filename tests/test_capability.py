@@ -8,7 +8,7 @@ from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.tasks import get_task
-from showharness_drake.tasks.variations import with_interface
+from showharness_drake.tasks.trial import prepare_trial
 
 
 def tokens_of(folder):
@@ -16,9 +16,8 @@ def tokens_of(folder):
 
 
 def play(scenario, task_name, seed, out, condition="default"):
-    task = get_task(task_name)
-    policy = make_policy("oracle", with_interface(scenario, condition), task, seed)
-    return run_episode(scenario, task, policy, seed, out, condition=condition)
+    trial = prepare_trial(scenario, get_task(task_name), condition, seed)
+    return run_episode(trial, make_policy("oracle", trial), out)
 
 
 def test_diagonals_shorten_the_same_episode(scenario, tmp_path):
@@ -47,9 +46,9 @@ def test_objects_are_put_away_in_the_demonstrated_order(scenario, tmp_path):
 
 def test_a_vlm_is_offered_rotations_where_the_task_needs_them(scenario):
     from showharness_drake.agent.vlm_settings import VlmSettings
-    units = lambda task: make_policy("vlm", scenario, get_task(task), 0,
+    units = lambda task: make_policy("vlm", prepare_trial(scenario, get_task(task)),
                                      vlm=VlmSettings(backend="ollama")).representation.units
     assert "ROTATE_CW:z" in units("carrot_grasp_90") and not any(u.startswith("ROTATE") for u in units("block_to_plate"))
-    diagonal = make_policy("vlm", with_interface(scenario, "diagonal_moves"), get_task("block_to_plate"),
-                           0, vlm=VlmSettings(backend="ollama")).representation.units
+    diagonal = make_policy("vlm", prepare_trial(scenario, get_task("block_to_plate"), "diagonal_moves"),
+                           vlm=VlmSettings(backend="ollama")).representation.units
     assert "MV_FWD+MV_LEFT" in diagonal and "MV_FWD+MV_LEFT" not in units("block_to_plate")

@@ -12,6 +12,7 @@ from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.scenario import DiffIkJointPd
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 
 def rows_of(folder):
@@ -21,7 +22,8 @@ def rows_of(folder):
 def test_oracle_puts_the_block_on_the_plate_and_leaves_a_complete_folder(scenario, tmp_path):
     task = get_task("block_to_plate")
     out = tmp_path / "episode"
-    result = run_episode(scenario, task, OraclePolicy(scenario.embodiment, task.goal), 3, out)
+    result = run_episode(prepare_trial(scenario, task, seed=3),
+                         OraclePolicy(scenario.embodiment, task.goal), out)
     assert result.success and result.reason == "success"
     assert result.steps <= 1.2 * result.shortest_steps
 
@@ -56,7 +58,7 @@ def test_scripted_units_move_two_centimetres_and_floor_blocks(scenario, tmp_path
     tokens = ["MV_FWD", "MV_LEFT+MV_UP@coarse", "ROTATE_CW"] + ["MV_DOWN@0.06"] * 9
     scenario.embodiment.composite_moves = True
     out = tmp_path / "scripted"
-    result = run_episode(scenario, task, ScriptedPolicy(tokens), 0, out)
+    result = run_episode(prepare_trial(scenario, task), ScriptedPolicy(tokens), out)
     assert not result.success and result.reason == "done"
     rows = rows_of(out)
     fwd = np.subtract(rows[0]["ee_pose_after"][:3], rows[0]["ee_pose"][:3])
@@ -74,8 +76,8 @@ def test_diff_ik_controller_path_tracks_units_too(scenario, tmp_path):
     # The Panda's joint gains for this controller, as the scenario's comment gives them.
     scenario.arms[0].controller = DiffIkJointPd(
         time_step=0.005, joint_kp=[600, 600, 600, 600, 250, 150, 50], joint_kd=[50, 50, 50, 50, 15, 12, 5])
-    result = run_episode(scenario, get_task("block_to_plate"),
-                         ScriptedPolicy(["MV_BACK", "MV_RIGHT"]), 0, tmp_path / "ik")
+    result = run_episode(prepare_trial(scenario, get_task("block_to_plate")),
+                         ScriptedPolicy(["MV_BACK", "MV_RIGHT"]), tmp_path / "ik")
     rows = rows_of(tmp_path / "ik")
     d0 = np.subtract(rows[0]["ee_pose_after"][:3], rows[0]["ee_pose"][:3])
     d1 = np.subtract(rows[1]["ee_pose_after"][:3], rows[1]["ee_pose"][:3])
@@ -101,7 +103,8 @@ class _Broken(ScriptedPolicy):
 def test_interrupted_episode_keeps_every_executed_step(scenario, tmp_path):
     out = tmp_path / "interrupted"
     with pytest.raises(KeyboardInterrupt):
-        run_episode(scenario, get_task("block_to_plate"), _Interrupting(["MV_UP"] * 5), 0, out)
+        run_episode(prepare_trial(scenario, get_task("block_to_plate")), _Interrupting(["MV_UP"] * 5),
+                    out)
     assert len(rows_of(out)) == 3
     meta = read_metadata(out)
     assert meta["status"] == "interrupted" and meta["steps_recorded"] == 3
@@ -109,7 +112,7 @@ def test_interrupted_episode_keeps_every_executed_step(scenario, tmp_path):
 
 
 def test_policy_error_ends_the_episode_with_a_reason(scenario, tmp_path):
-    result = run_episode(scenario, get_task("block_to_plate"), _Broken(["MV_UP"] * 5), 0,
+    result = run_episode(prepare_trial(scenario, get_task("block_to_plate")), _Broken(["MV_UP"] * 5),
                          tmp_path / "broken")
     assert result.reason == "policy_error" and "model server went away" in result.detail
     assert len(rows_of(tmp_path / "broken")) == 2
@@ -119,8 +122,8 @@ def test_policy_error_ends_the_episode_with_a_reason(scenario, tmp_path):
 def test_oracle_plays_capability_tasks_with_their_step_and_rotations(scenario, tmp_path, name):
     from showharness_drake.policy_registry import make_policy
     task = get_task(name)
-    policy = make_policy("oracle", scenario, task, 3)
-    result = run_episode(scenario, task, policy, 3, tmp_path / name)
+    trial = prepare_trial(scenario, task, seed=3)
+    result = run_episode(trial, make_policy("oracle", trial), tmp_path / name)
     assert result.success, result
     rows = rows_of(tmp_path / name)
     moves = {r["step_size"] for r in rows if r["kind"] == "move"}
@@ -136,7 +139,7 @@ def test_a_task_cap_past_the_scenarios_keeps_the_simulation_going(scenario, tmp_
     scenario.decision.max_steps = 2
     task = dataclasses.replace(get_task("block_to_plate"), max_steps=40)
     tokens = ["MV_UP", "MV_DOWN"] * 15 + ["DONE"]
-    result = run_episode(scenario, task, ScriptedPolicy(tokens), 0, tmp_path / "long")
+    result = run_episode(prepare_trial(scenario, task), ScriptedPolicy(tokens), tmp_path / "long")
     assert result.reason == "done" and result.steps == 31, result
     assert result.sim_time > scenario.decision.horizon(2, scenario.decision.done_settle_time)
 
@@ -160,7 +163,8 @@ def test_same_seed_same_placement_and_same_oracle_units(scenario, tmp_path):
     task = get_task("tennis_ball_to_plate")
     runs = []
     for name in ("a", "b"):
-        run_episode(scenario, task, OraclePolicy(scenario.embodiment, task.goal), 11, tmp_path / name)
+        run_episode(prepare_trial(scenario, task, seed=11), OraclePolicy(scenario.embodiment, task.goal),
+                    tmp_path / name)
         meta = read_metadata(tmp_path / name)
         runs.append((meta["placement"], [r["token"] for r in rows_of(tmp_path / name)]))
     assert runs[0] == runs[1]

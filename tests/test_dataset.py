@@ -17,6 +17,7 @@ from showharness_drake.episode import run_episode
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 av = pytest.importorskip("av", reason='the dataset exports need pip install -e ".[data]"')
 pd = pytest.importorskip("pandas")
@@ -30,8 +31,8 @@ def episodes_root(tmp_path_factory):
     scenario = load_scenario(DEFAULT_SCENARIO)
     task = get_task("block_to_plate")
     for seed in (1, 2):
-        result = run_episode(scenario, task, OraclePolicy.for_task(scenario.embodiment, task),
-                             seed, root / f"seed{seed}")
+        result = run_episode(prepare_trial(scenario, task, seed=seed),
+                             OraclePolicy.for_task(scenario.embodiment, task), root / f"seed{seed}")
         assert result.success
     torn = root / "torn"
     shutil.copytree(root / "seed1", torn)

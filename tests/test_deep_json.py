@@ -25,6 +25,7 @@ from showharness_drake.data.episodes import read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.eval import Cell, run_suite
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 DONE = json.dumps({"decision": "DONE", "reasoning": "The task looks finished."})
 KEY, KEY_ENV = "sk-deep-3b9f1c7e5a2d", "SHOWHARNESS_TEST_DEEP_KEY"
@@ -84,7 +85,7 @@ def test_an_episode_against_a_deep_json_server_ends_as_an_outage_with_small_logs
         backend = make_backend(profile(server.base_url))
         policy = VlmPolicy(backend, scenario.embodiment, VlmOptions(plugins=frozenset()))
         out = tmp_path / "episode"
-        result = run_episode(scenario, get_task("block_to_plate"), policy, 0, out)
+        result = run_episode(prepare_trial(scenario, get_task("block_to_plate")), policy, out)
     assert result.reason == "infrastructure_error" and not result.success
     assert "MalformedAnswerError" in result.detail and "nested deeper" in result.detail
     logs = [p for p in out.iterdir() if p.suffix in (".json", ".jsonl")]
@@ -134,7 +135,8 @@ def test_an_episode_repairs_a_deeply_nested_decision(scenario, tmp_path):
     with FakeOpenAIServer(respond) as server:
         backend = make_backend(profile(server.base_url))
         policy = VlmPolicy(backend, scenario.embodiment, VlmOptions(plugins=frozenset()))
-        result = run_episode(scenario, get_task("block_to_plate"), policy, 0, tmp_path / "ep")
+        result = run_episode(prepare_trial(scenario, get_task("block_to_plate")), policy,
+                             tmp_path / "ep")
     assert result.reason == "done"          # the policy's own decision, scored as such
     calls = [json.loads(line) for line in (tmp_path / "ep" / "calls.jsonl").read_text().splitlines()]
     assert calls[0]["valid"] is False and calls[1]["valid"] is True

@@ -12,6 +12,7 @@ from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import UnknownPolicyError, make_policy
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +27,8 @@ def rows_of(folder):
 def test_the_joint_oracle_tidies_the_table_with_both_arms_at_once(rig, tmp_path):
     task = get_task("tidy_the_table")
     out = tmp_path / "tidy"
-    result = run_episode(rig, task, make_policy("oracle", rig, task, 0), 0, out)
+    trial = prepare_trial(rig, task)
+    result = run_episode(trial, make_policy("oracle", trial), out)
     assert result.success and result.collisions == 0
     rows = rows_of(out)
     # One row per arm per step, both arms acting in the same steps.
@@ -51,7 +53,7 @@ def test_arms_driven_into_each_other_count_collisions(rig, tmp_path):
     policy = IndependentArms({"left": ScriptedPolicy(["MV_DOWN@coarse"] + ["MV_RIGHT@coarse"] * 6),
                               "right": ScriptedPolicy(["MV_DOWN@coarse"] + ["MV_LEFT@coarse"] * 6)})
     out = tmp_path / "crash"
-    result = run_episode(rig, task, policy, 0, out)
+    result = run_episode(prepare_trial(rig, task), policy, out)
     assert result.collisions >= 1
     rows = rows_of(out)
     # Each step's count is the rig's, in both arms' rows of that step.
@@ -65,17 +67,17 @@ def test_two_arm_tasks_need_the_two_arm_rig(tmp_path):
     franka = load_scenario("franka_sim")
     task = get_task("pass_the_banana")
     with pytest.raises(UnknownPolicyError, match="rig with arms"):
-        make_policy("oracle", franka, task, 0)
+        make_policy("oracle", prepare_trial(franka, task))
     with pytest.raises(ValueError, match="written for arms"):
-        run_episode(franka, task, ScriptedPolicy(["DONE"]), 0)
+        run_episode(prepare_trial(franka, task), ScriptedPolicy(["DONE"]))
 
 
 def test_the_fine_step_oracle_is_refused_on_the_rig(rig):
     from showharness_drake.policy_registry import OracleOptions
     with pytest.raises(UnknownPolicyError, match="oracle:fine is for one arm"):
-        make_policy("oracle", rig, get_task("tidy_the_table"), 0, OracleOptions(fine_only=True))
+        make_policy("oracle", prepare_trial(rig, get_task("tidy_the_table")), OracleOptions(fine_only=True))
 
 
 def test_a_one_arm_policy_cannot_drive_two_arms(rig):
     with pytest.raises(ValueError, match="give it a joint policy"):
-        run_episode(rig, get_task("tidy_the_table"), ScriptedPolicy(["DONE"]), 0)
+        run_episode(prepare_trial(rig, get_task("tidy_the_table")), ScriptedPolicy(["DONE"]))

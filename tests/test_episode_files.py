@@ -18,6 +18,7 @@ from showharness_drake.data.episodes import EpisodeError, find_episodes, read_ep
 from showharness_drake.episode import run_episode
 from showharness_drake.tasks import get_task
 from showharness_drake.train.samples import DatasetError, load_dataset
+from showharness_drake.tasks.trial import prepare_trial
 
 pytest.importorskip("av", reason='the dataset exports need pip install -e ".[data]"')
 pytest.importorskip("pyarrow.parquet")
@@ -33,8 +34,8 @@ def recorded(tmp_path_factory):
     from showharness_drake.paths import DEFAULT_SCENARIO
     from showharness_drake.scenario import load_scenario
     out = tmp_path_factory.mktemp("ep") / "one"
-    run_episode(load_scenario(DEFAULT_SCENARIO), get_task("block_to_plate"),
-                ScriptedPolicy(["MV_UP", "MV_LEFT@coarse"]), 0, out)
+    run_episode(prepare_trial(load_scenario(DEFAULT_SCENARIO), get_task("block_to_plate")),
+                ScriptedPolicy(["MV_UP", "MV_LEFT@coarse"]), out)
     meta = json.loads((out / "metadata.json").read_text())
     meta["mark"] = {"success": True, "by": "human"}
     (out / "metadata.json").write_text(json.dumps(meta))

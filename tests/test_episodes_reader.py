@@ -8,6 +8,7 @@ from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.data.episodes import NotAnEpisodeError, find_episodes, read_episode
 from showharness_drake.episode import run_episode
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 
 @pytest.fixture(scope="module")
@@ -15,8 +16,8 @@ def recorded(tmp_path_factory):
     from showharness_drake.paths import DEFAULT_SCENARIO
     from showharness_drake.scenario import load_scenario
     out = tmp_path_factory.mktemp("ep") / "one"
-    run_episode(load_scenario(DEFAULT_SCENARIO), get_task("block_to_plate"),
-                ScriptedPolicy(["MV_UP", "MV_LEFT@coarse"]), 0, out)
+    run_episode(prepare_trial(load_scenario(DEFAULT_SCENARIO), get_task("block_to_plate")),
+                ScriptedPolicy(["MV_UP", "MV_LEFT@coarse"]), out)
     return out
 
 

@@ -20,6 +20,7 @@ from showharness_drake.gumi.keys import KEYS  # noqa: E402
 from showharness_drake.paths import DEFAULT_SCENARIO  # noqa: E402
 from showharness_drake.scenario import load_scenario  # noqa: E402
 from showharness_drake.tasks import get_task  # noqa: E402
+from showharness_drake.tasks.trial import prepare_trial  # noqa: E402
 
 from gumi_helpers import CHROMIUM, launch_chromium, running_gumi  # noqa: E402
 
@@ -44,7 +45,8 @@ def oracle_run(tmp_path_factory):
     scenario = load_scenario(DEFAULT_SCENARIO)
     task = get_task("block_to_plate")
     out = tmp_path_factory.mktemp("oracle") / "episode"
-    result = run_episode(scenario, task, OraclePolicy.for_task(scenario.embodiment, task), SEED, out)
+    result = run_episode(prepare_trial(scenario, task, seed=SEED),
+                         OraclePolicy.for_task(scenario.embodiment, task), out)
     assert result.success
     return read_episode(out)
 

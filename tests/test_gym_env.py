@@ -17,6 +17,7 @@ from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.gym_env import ShowHarnessEnv, action_table, env_id
 from showharness_drake.tasks import TASKS, get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "library.md"
 
@@ -85,7 +86,8 @@ def test_reset_with_a_seed_gives_the_clis_placement_for_that_seed(tmp_path, caps
 
 def test_the_oracles_units_played_through_step_earn_the_sparse_reward(scenario, tmp_path):
     task = get_task("block_to_plate")
-    run_episode(scenario, task, make_policy("oracle", scenario, task, 1), 1, tmp_path / "oracle")
+    trial = prepare_trial(scenario, task, seed=1)
+    run_episode(trial, make_policy("oracle", trial), tmp_path / "oracle")
     played = read_episode(tmp_path / "oracle")
     assert played.success
     step_names = {scenario.embodiment.fine_step: "", scenario.embodiment.coarse_step: "@coarse"}

@@ -41,6 +41,7 @@ from showharness_drake.station.hardware.drivers import DriverFault, SetpointRefu
 from showharness_drake.station.hardware.franka import FrankaArm  # noqa: E402
 from showharness_drake.station.hardware.station import HardwareStation  # noqa: E402
 from showharness_drake.tasks.registry import get_task  # noqa: E402
+from showharness_drake.tasks.trial import prepare_trial  # noqa: E402
 
 
 @pytest.fixture
@@ -50,7 +51,7 @@ def scenario(sim, tmp_path):
 
 def _episode(scenario, tokens, out=None, progress=None):
     task = get_task("block_to_plate")
-    policy = make_policy("scripted", scenario, task, 0, tokens=tokens)
+    policy = make_policy("scripted", prepare_trial(scenario, task), tokens=tokens)
     return HardwareEpisode(scenario, task, policy, out, progress=progress)
 
 

@@ -30,6 +30,7 @@ from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.station.hardware import make_arm_driver
 from showharness_drake.station.hardware.drivers import DriverFault, SetpointRefused
 from showharness_drake.tasks.registry import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 # The Piper gripper's tool centre, 0.120 m out of the flange (models/agilex/README.md).
 TCP_OFFSET = 0.120
@@ -458,7 +459,8 @@ def test_feedback_lost_mid_episode_ends_it_clearly_with_every_step_kept(hardware
         if record.step == 0:
             double.stop_feedback()
     task = get_task("block_to_plate")
-    policy = make_policy("scripted", scenario, task, 0, tokens=["MV_UP", "MV_DOWN", "MV_UP", "DONE"])
+    policy = make_policy("scripted", prepare_trial(scenario, task),
+                         tokens=["MV_UP", "MV_DOWN", "MV_UP", "DONE"])
     result = HardwareEpisode(scenario, task, policy, out, progress=silence_after_first).run()
     assert result.reason == END_DRIVER_FAULT and "no joint feedback" in result.detail
     rows = _rows(out)
@@ -477,7 +479,7 @@ def test_a_camera_that_stops_delivering_ends_the_episode_clearly_with_every_step
         if record.step == 0:    # the capture thread stops: the last frame only ages from here
             episode.station.camera_drivers["agentview"].close()
     task = get_task("block_to_plate")
-    policy = make_policy("scripted", scenario, task, 0,
+    policy = make_policy("scripted", prepare_trial(scenario, task),
                          tokens=["MV_UP", "MV_DOWN"] * 4 + ["DONE"])
     episode = HardwareEpisode(scenario, task, policy, out, progress=freeze_after_first)
     result = episode.run()

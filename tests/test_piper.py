@@ -14,6 +14,7 @@ from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
 from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +28,8 @@ def rows_of(folder):
 
 def test_each_unit_moves_its_step_along_its_axis(piper, tmp_path):
     tokens = ["MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_DOWN", "MV_UP", "ROTATE_CCW", "ROTATE_CW"]
-    run_episode(piper, get_task("block_to_plate"), ScriptedPolicy(tokens), 0, tmp_path / "units")
+    run_episode(prepare_trial(piper, get_task("block_to_plate")), ScriptedPolicy(tokens),
+                tmp_path / "units")
     rows = rows_of(tmp_path / "units")
     R_E = piper.embodiment.R_E
     semantic = {"MV_FWD": (1, 0, 0), "MV_BACK": (-1, 0, 0), "MV_LEFT": (0, 1, 0),
@@ -47,8 +49,8 @@ def test_each_unit_moves_its_step_along_its_axis(piper, tmp_path):
 def test_a_unit_the_arm_cannot_reach_is_blocked_with_the_reason(piper, tmp_path):
     # Tilting the tool toward the base: the six joints run out of range after
     # two 15 degree units, well inside the 45 degree tilt the interpreter allows.
-    result = run_episode(piper, get_task("block_to_plate"),
-                         ScriptedPolicy(["ROTATE_CW:y"] * 3), 0, tmp_path / "tilt")
+    result = run_episode(prepare_trial(piper, get_task("block_to_plate")),
+                         ScriptedPolicy(["ROTATE_CW:y"] * 3), tmp_path / "tilt")
     rows = rows_of(tmp_path / "tilt")
     assert [r["status"] for r in rows[:3]] == ["ok", "ok", "blocked"]
     assert rows[2]["reason"].startswith("the arm cannot reach it: joint limit: piper_joint")
@@ -60,7 +62,8 @@ def test_a_unit_the_arm_cannot_reach_is_blocked_with_the_reason(piper, tmp_path)
 
 def test_the_oracle_plays_the_piper_unchanged(piper, tmp_path):
     task = get_task("block_to_plate")
-    result = run_episode(piper, task, make_policy("oracle", piper, task, 2), 2, tmp_path / "oracle")
+    trial = prepare_trial(piper, task, seed=2)
+    result = run_episode(trial, make_policy("oracle", trial), tmp_path / "oracle")
     assert result.success and result.steps == result.shortest_steps
 
 
@@ -75,7 +78,8 @@ def test_a_ball_is_judged_once_it_has_stopped_rolling_on_the_plate(piper, tmp_pa
     assert task.settle_time(piper.decision.done_settle_time) == 3.0
     assert get_task("block_to_plate").settle_time(piper.decision.done_settle_time) == 1.0
     seed = 237112061
-    result = run_episode(piper, task, make_policy("oracle", piper, task, seed), seed, tmp_path / "ball")
+    trial = prepare_trial(piper, task, seed=seed)
+    result = run_episode(trial, make_policy("oracle", trial), tmp_path / "ball")
     assert result.success, result.detail
     assert result.final_state["bodies"]["tennis_ball::tennis_ball"]["speed"] <= 0.03
 
@@ -87,7 +91,7 @@ def test_a_ball_is_judged_once_it_has_stopped_rolling_on_the_plate(piper, tmp_pa
 def test_no_joint_ever_passes_its_limit(piper, tmp_path_factory, units, sizes):
     out = tmp_path_factory.mktemp("random") / "ep"
     tokens = [f"{u}@{s}" if u.startswith("MV_") else u for u, s in zip(units, sizes)]
-    run_episode(piper, get_task("block_to_plate"), ScriptedPolicy(tokens), 0, out)
+    run_episode(prepare_trial(piper, get_task("block_to_plate")), ScriptedPolicy(tokens), out)
     plant = make_control_plant(piper, piper.arms[0])
     lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
     for row in rows_of(out):
@@ -99,7 +103,8 @@ def test_units_through_the_wrist_singularity_settle_without_spinning_the_wrist(p
     # Low over the table near the base the tool-down wrist passes j5 = 0, where
     # j4 and j6 line up (a differential-IK integrator got stuck spinning them).
     tokens = ["MV_DOWN@coarse"] * 3 + ["MV_FWD"] * 2 + ["MV_BACK"] * 3
-    run_episode(piper, get_task("block_to_plate"), ScriptedPolicy(tokens), 0, tmp_path / "wrist")
+    run_episode(prepare_trial(piper, get_task("block_to_plate")), ScriptedPolicy(tokens),
+                tmp_path / "wrist")
     rows = rows_of(tmp_path / "wrist")[:len(tokens)]
     j5 = [np.degrees(r["joint_positions"][4]) for r in rows]
     assert min(j5) < 0.0 < max(j5)                 # it did cross the singularity

@@ -29,6 +29,7 @@ from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.scenario import load_scenario
 from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.tasks.registry import get_task
+from showharness_drake.tasks.trial import prepare_trial
 from scenario_texts import inline_presets
 
 CLI = [sys.executable, "-m", "showharness_drake.cli"]
@@ -448,7 +449,7 @@ class _NaNReporter(ScriptedPolicy):
 
 def test_recorded_json_stays_strict(scenario, tmp_path):
     out = tmp_path / "ep"
-    run_episode(scenario, get_task("block_to_plate"), _NaNReporter(["MV_UP"]), 0, out)
+    run_episode(prepare_trial(scenario, get_task("block_to_plate")), _NaNReporter(["MV_UP"]), out)
     rows = rows_of(out)                                 # strict: no bare NaN / Infinity
     assert rows[0]["info"] == {"confidence": None, "cost": None}
     metadata_of(out)

@@ -31,6 +31,7 @@ from showharness_drake.data.episodes import read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.eval import Cell, run_suite, write_report
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 CELLS = [Cell("block_to_plate")]
 DONE = json.dumps({"decision": "DONE", "reasoning": "The task looks finished."})
@@ -89,7 +90,7 @@ def test_an_episode_against_a_50_mb_server_ends_as_an_outage_with_small_logs(sce
         backend = make_backend(profile(server.base_url), cache=ResponseCache(tmp_path / "cache"))
         policy = VlmPolicy(backend, scenario.embodiment, VlmOptions(plugins=frozenset()))
         out = tmp_path / "episode"
-        result = run_episode(scenario, get_task("block_to_plate"), policy, 0, out)
+        result = run_episode(prepare_trial(scenario, get_task("block_to_plate")), policy, out)
     assert result.reason == "infrastructure_error" and not result.success
     assert "ResponseTooLargeError" in result.detail and "max_response_bytes" in result.detail
     logs = [p for p in out.iterdir() if p.suffix in (".json", ".jsonl")]

@@ -11,6 +11,7 @@ from showharness_drake.agent.policy import Decision
 from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import EpisodeSession, run_episode
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 
 def unit(token, step="fine"):
@@ -20,7 +21,8 @@ def unit(token, step="fine"):
 def test_a_queued_policy_pauses_the_simulation_until_it_is_given_a_unit(scenario, tmp_path):
     policy = QueuedPolicy("human")
     out = tmp_path / "episode"
-    with EpisodeSession(scenario, get_task("block_to_plate"), policy, 0, out) as session:
+    with EpisodeSession(prepare_trial(scenario, get_task("block_to_plate")), policy,
+                        out) as session:
         assert session.advance() is False            # paused before the first unit
         assert session.history() == () and policy.last_observation is not None
         start_z = policy.last_observation.proprio.ee_pose.translation()[2]
@@ -50,7 +52,8 @@ def test_a_queued_policy_pauses_the_simulation_until_it_is_given_a_unit(scenario
 def test_a_session_left_unfinished_is_closed_as_interrupted(scenario, tmp_path):
     policy = QueuedPolicy()
     out = tmp_path / "episode"
-    with EpisodeSession(scenario, get_task("block_to_plate"), policy, 0, out) as session:
+    with EpisodeSession(prepare_trial(scenario, get_task("block_to_plate")), policy,
+                        out) as session:
         policy.submit(unit("MV_LEFT"))
         session.advance()
     meta = read_metadata(out)
@@ -59,4 +62,4 @@ def test_a_session_left_unfinished_is_closed_as_interrupted(scenario, tmp_path):
 
 def test_run_episode_refuses_a_policy_that_pauses(scenario):
     with pytest.raises(RuntimeError, match="AwaitingInput"):
-        run_episode(scenario, get_task("block_to_plate"), QueuedPolicy(), 0)
+        run_episode(prepare_trial(scenario, get_task("block_to_plate")), QueuedPolicy())

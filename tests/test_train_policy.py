@@ -18,6 +18,7 @@ from showharness_drake.eval.columns import parse_policy
 from showharness_drake.eval.errors import EvalError
 from showharness_drake.tasks import get_task
 from showharness_drake.train.loop import train
+from showharness_drake.tasks.trial import prepare_trial
 
 sys.path.append(str(Path(__file__).resolve().parents[1] / "bench"))   # ft_dagger
 
@@ -39,9 +40,9 @@ def trained(tmp_path_factory):
 def test_an_ft_policy_episode_runs_closed_loop_and_leaves_a_full_folder(scenario, trained, tmp_path):
     import dataclasses
     task = dataclasses.replace(get_task(TASK), max_steps=8)     # a short episode is enough here
-    policy = make_policy("ft", scenario, task, 0, FtOptions(str(trained["run"])))
+    policy = make_policy("ft", prepare_trial(scenario, task), FtOptions(str(trained["run"])))
     out = tmp_path / "episode"
-    result = run_episode(scenario, task, policy, 5, out)
+    result = run_episode(prepare_trial(scenario, task, seed=5), policy, out)
     assert result.steps >= 2, "the trained tiny model ended the episode on its first unit"
     metadata = read_metadata(out)
     assert metadata["status"] == "finished" and metadata["policy"] == "ft"
@@ -63,8 +64,9 @@ def test_an_ft_policy_episode_runs_closed_loop_and_leaves_a_full_folder(scenario
 
     # Greedy decoding within the units' trie: also valid units, logged per token.
     short = dataclasses.replace(task, max_steps=2)
-    trie = make_policy("ft", scenario, short, 0, FtOptions(str(trained["run"]), decoding="trie"))
-    run_episode(scenario, short, trie, 5, tmp_path / "trie")
+    trie = make_policy("ft", prepare_trial(scenario, short),
+                       FtOptions(str(trained["run"]), decoding="trie"))
+    run_episode(prepare_trial(scenario, short, seed=5), trie, tmp_path / "trie")
     calls = [json.loads(line) for line in (tmp_path / "trie" / "calls.jsonl").read_text().splitlines()]
     assert calls and all(c["decoding"] == "trie" and c["chosen"] in actions for c in calls)
 
@@ -105,10 +107,11 @@ def test_relabelling_lets_the_ft_policy_drive_and_labels_each_state_with_the_ora
     from showharness_drake.train.samples import load_dataset
     task = dataclasses.replace(get_task(TASK), max_steps=6)
     labels = tmp_path / "dagger" / "labels.jsonl"
+    trial = prepare_trial(scenario, task)
     policy = RelabellingPolicy(FtPolicy(trained["run"], device="cpu"),
-                               make_policy("oracle", scenario, task, 0), labels, "seed000")
+                               make_policy("oracle", trial), labels, "seed000")
     out = tmp_path / "episode"
-    result = run_episode(scenario, task, policy, 0, out)
+    result = run_episode(trial, policy, out)
     rows = read_episode(out).steps
     calls = [json.loads(line) for line in (out / "calls.jsonl").read_text().splitlines()]
     dataset = load_dataset([labels])
@@ -126,10 +129,9 @@ def test_relabelling_lets_the_ft_policy_drive_and_labels_each_state_with_the_ora
     assert policy.agreed == sum(c["chosen"] == s.answer for c, s in zip(calls, dataset.samples))
 
     # DAgger's beta = 1: every unit goes the oracle's way, as in its demonstration.
-    expert = RelabellingPolicy(FtPolicy(trained["run"], device="cpu"),
-                               make_policy("oracle", scenario, task, 0),
+    expert = RelabellingPolicy(FtPolicy(trained["run"], device="cpu"), make_policy("oracle", trial),
                                tmp_path / "all_expert" / "labels.jsonl", "seed000", expert_share=1.0)
-    run_episode(scenario, task, expert, 0, tmp_path / "expert_episode")
+    run_episode(trial, expert, tmp_path / "expert_episode")
     executed = read_episode(tmp_path / "expert_episode").tokens
     assert executed == [r["token"] for r in demo[:len(executed)]]
     with pytest.raises(ValueError, match="expert_share"):

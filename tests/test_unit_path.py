@@ -16,6 +16,7 @@ from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.episode import EpisodeSession
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 # The servos' static error at a setpoint on the box's face is ~0.25 mm.
 BOX_SLACK = 1e-3
@@ -37,7 +38,7 @@ def piper():
 
 def trace(scenario, tokens, out):
     """Run `tokens`; (the steps.jsonl rows, [(time, tcp xyz, arm q)] at every plant step)."""
-    session = EpisodeSession(scenario, get_task("block_to_plate"), ScriptedPolicy(tokens), 0, out)
+    session = EpisodeSession(prepare_trial(scenario, get_task("block_to_plate")), ScriptedPolicy(tokens), out)
     plant, arm = session.harness.station.plant, scenario.arms[0]
     tcp = plant.GetFrameByName(arm.tcp_frame)
     joints = [plant.GetJointByName(j).position_start() for j in arm.arm_joints]

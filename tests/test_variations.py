@@ -8,6 +8,7 @@ from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.tasks.variations import (
     SHIFT_LEVELS, SHIFT_REFERENCE, UnknownVariationError, VISUAL_VARIATIONS, apply_variation)
 
@@ -16,8 +17,8 @@ TOKENS = ["MV_DOWN@coarse", "MV_FWD", "MV_LEFT", "GRASP"]
 
 def run(scenario, tmp_path, condition):
     out = tmp_path / condition
-    run_episode(scenario, get_task("block_to_plate"), ScriptedPolicy(TOKENS), 4, out,
-                condition=condition)
+    run_episode(prepare_trial(scenario, get_task("block_to_plate"), condition, 4),
+                ScriptedPolicy(TOKENS), out)
     rows = read_episode(out).steps
     return rows, out
 

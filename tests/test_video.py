@@ -17,9 +17,11 @@ from config_helpers import load_scenario_text
 
 from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.video import MAX_SIDE, VideoEncoder, size_problem
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 
 def _decoded(path):
@@ -31,10 +33,10 @@ def _decoded(path):
 
 def test_the_episode_video_is_h264_and_plays_from_its_first_frame(scenario, tmp_path):
     out = tmp_path / "ep"
-    run_episode(scenario, get_task("block_to_plate"), ScriptedPolicy(["MV_UP", "MV_FWD", "MV_DOWN"]),
-                0, out)
-    rows = (out / "steps.jsonl").read_text().splitlines()
-    assert json.loads((out / "metadata.json").read_text())["video"] == "video.mp4"
+    run_episode(prepare_trial(scenario, get_task("block_to_plate")),
+                ScriptedPolicy(["MV_UP", "MV_FWD", "MV_DOWN"]), out)
+    rows = read_episode(out).steps
+    assert read_metadata(out)["video"] == "video.mp4"
     (codec, pix_fmt, width, height), frames = _decoded(out / "video.mp4")
     assert (codec, pix_fmt, width, height) == ("h264", "yuv420p", 512, 256)
     assert len(frames) == len(rows) + 1                     # one per decision, and the final frame

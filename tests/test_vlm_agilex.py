@@ -28,6 +28,7 @@ from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 DUAL_TASK = "tidy_the_table"
 
@@ -92,7 +93,8 @@ def test_single_piper_plays_the_answered_units_and_logs_each_call(tmp_path):
     with FakeOpenAIServer(script) as server:
         vlm = VlmPolicy(make_backend(profile_for(server)), scenario.embodiment,
                         VlmOptions(reference_view=scenario.reference_view))
-        result = run_episode(scenario, get_task("block_to_plate"), vlm, 0, tmp_path / "piper")
+        result = run_episode(prepare_trial(scenario, get_task("block_to_plate")), vlm,
+                             tmp_path / "piper")
     steps = read_episode(tmp_path / "piper").steps
     calls = rows(tmp_path / "piper", "calls.jsonl")
     assert [s["token"] for s in steps] == units + ["DONE"]
@@ -123,9 +125,10 @@ def test_joint_form_moves_both_arms_with_one_call_per_decision(dual, tmp_path):
     script = Script(answers)
     task = get_task(DUAL_TASK)
     with FakeOpenAIServer(script) as server:
-        policy = make_policy("vlm", dual, task, 0, vlm_settings(server, "joint"))
+        trial = prepare_trial(dual, task)
+        policy = make_policy("vlm", trial, vlm_settings(server, "joint"))
         assert isinstance(policy, JointVlmPolicy)
-        result = run_episode(dual, task, policy, 0, tmp_path / "joint")
+        result = run_episode(trial, policy, tmp_path / "joint")
     out = tmp_path / "joint"
     steps, calls = read_episode(out).steps, rows(out, "calls.jsonl")
     events = rows(out, "events.jsonl") if (out / "events.jsonl").exists() else []
@@ -205,13 +208,13 @@ def test_joint_form_repairs_once_then_holds_both_arms_still(dual):
 
 
 def test_joint_form_refuses_what_it_cannot_play(dual):
-    task = get_task(DUAL_TASK)
+    trial = prepare_trial(dual, get_task(DUAL_TASK))
     with pytest.raises(ValueError, match="subtask_planning"):
-        make_policy("vlm", dual, task, 0, VlmSettings(backend="vllm", plugins="+subtask_planning"))
+        make_policy("vlm", trial, VlmSettings(backend="vllm", plugins="+subtask_planning"))
     with pytest.raises(ValueError, match="symbols_only"):
-        make_policy("vlm", dual, task, 0, VlmSettings(backend="vllm", representation="symbols_only"))
+        make_policy("vlm", trial, VlmSettings(backend="vllm", representation="symbols_only"))
     with pytest.raises(ValueError, match="arms: 'both'"):
-        make_policy("vlm", dual, task, 0, VlmSettings(backend="vllm", arms="both"))
+        make_policy("vlm", trial, VlmSettings(backend="vllm", arms="both"))
 
 
 # -- (c) two independent single-arm agents ---------------------------------------------------
@@ -231,10 +234,11 @@ def test_independent_agents_each_see_only_their_own_views(dual, tmp_path, name, 
 
     task = get_task(DUAL_TASK)
     with FakeOpenAIServer(answer) as server:
-        policy = make_policy(name, dual, task, 0,
+        trial = prepare_trial(dual, task)
+        policy = make_policy(name, trial,
                              vlm_settings(server, arms, plugins="multi_view,proprioception,action_history"))
         assert isinstance(policy, IndependentArms)
-        result = run_episode(dual, task, policy, 0, tmp_path / name)
+        result = run_episode(trial, policy, tmp_path / name)
     out = tmp_path / name
     steps, calls = read_episode(out).steps, rows(out, "calls.jsonl")
     assert result.reason == "done" and not any(scripts.values())

@@ -26,6 +26,7 @@ from showharness_drake.agent.plugins import DEFAULT_ENABLED
 from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.tasks import get_task
 from showharness_drake.tasks.capability import CUPS
+from showharness_drake.tasks.trial import prepare_trial
 
 
 
@@ -135,7 +136,7 @@ def run(scenario, tmp_path, server_cls, provider, model, cache=None, name="episo
         vlm = VlmPolicy(backend, scenario.embodiment, VlmOptions(rotation=True, **options))
         holder["bridge"] = OracleBehindTheServer(vlm, OraclePolicy.for_task(scenario.embodiment, task),
                                                  planner, resolver)
-        result = run_episode(scenario, task, holder["bridge"], seed, tmp_path / name)
+        result = run_episode(prepare_trial(scenario, task, seed=seed), holder["bridge"], tmp_path / name)
         return result, server, tmp_path / name
 
 
@@ -219,7 +220,7 @@ def test_cached_episode_replays_with_zero_network_calls(scenario, tmp_path):
     profile = dataclasses.replace(profile_for(server, "openai", "gpt-test"), max_retries=0)
     vlm = VlmPolicy(make_backend(profile, cache=ResponseCache(cache_dir, mode="replay")),
                     scenario.embodiment, VlmOptions(rotation=True))
-    replay = run_episode(scenario, task, vlm, 1, tmp_path / "replay")
+    replay = run_episode(prepare_trial(scenario, task, seed=1), vlm, tmp_path / "replay")
     assert replay.success and replay.steps == first.steps
     assert [r["token"] for r in read_episode(tmp_path / "replay").steps] == \
         [r["token"] for r in read_episode(out).steps]
@@ -233,7 +234,7 @@ def test_unusable_answers_get_one_repair_then_a_logged_no_motion(scenario, tmp_p
     with FakeOpenAIServer(lambda request: next(answers)) as server:
         backend = make_backend(profile_for(server, "openai", "gpt-test"))
         vlm = VlmPolicy(backend, scenario.embodiment, VlmOptions(plugins=frozenset()))
-        result = run_episode(scenario, task, vlm, 0, tmp_path / "bad")
+        result = run_episode(prepare_trial(scenario, task), vlm, tmp_path / "bad")
     steps = read_episode(tmp_path / "bad").steps
     calls = rows(tmp_path / "bad", "calls.jsonl")
     # Prose naming a unit is recovered; junk gets one repair; junk twice -> STILL.

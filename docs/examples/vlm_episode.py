@@ -11,7 +11,8 @@ the first cell): the last cell plays the episode inline, frame by frame.
 # %% Which model, which task.
 import argparse
 
-from showharness_drake import VlmSettings, get_task, load_scenario, make_policy, read_episode, run_episode
+from showharness_drake import (VlmSettings, get_task, load_scenario, make_policy, prepare_trial,
+                               read_episode, run_episode)
 
 parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
 parser.add_argument("--backend", default="gemini", help="a packaged backend profile or a YAML path")
@@ -25,9 +26,10 @@ args, _ = parser.parse_known_args()   # a notebook kernel's own arguments are le
 # %% One episode: the harness calls the model once per unit and records everything.
 scenario = load_scenario("franka_sim")
 task = get_task(args.task)
-policy = make_policy("vlm", scenario, task, args.seed,
+trial = prepare_trial(scenario, task, seed=args.seed)
+policy = make_policy("vlm", trial,
                      vlm=VlmSettings(backend=args.backend, model=args.model, base_url=args.base_url))
-result = run_episode(scenario, task, policy, args.seed, out_dir=args.out)
+result = run_episode(trial, policy, out_dir=args.out)
 stats = result.policy_stats or {}
 print(f"success={result.success} steps={result.steps} reason={result.reason} "
       f"valid_answers={stats.get('valid_answer_rate')} model_calls={stats.get('model_calls')}")

@@ -180,24 +180,23 @@ def _stop_holding_signals(controller) -> int:
 
 
 def _gumi_policy_factory(args, scenario, task):
-    """None (a person drives) or seed -> the policy the person watches; built
+    """None (a person drives) or trial -> the policy the person watches; built
     once now so that a bad policy or backend fails before the page opens."""
     if args.policy == "human":
         return None
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
     from showharness_drake.policy_registry import UnknownPolicyError, make_policy
-    from showharness_drake.tasks.variations import trial_scenario
+    from showharness_drake.tasks.trial import prepare_trial
     from showharness_drake.train import FtUnavailableError
 
     vlm = vlm_settings_from_args(args)
-    scenario = trial_scenario(scenario, task, args.condition)
 
-    def build(seed: int):
-        return make_policy(args.policy, scenario, task, seed, tokens=args.tokens, vlm=vlm,
+    def build(trial):
+        return make_policy(args.policy, trial, tokens=args.tokens, vlm=vlm,
                            options=ft_options(args))
     try:
-        policy = build(args.seed)
+        policy = build(prepare_trial(scenario, task, args.condition, args.seed))
     except (UnknownPolicyError, UnknownPluginError, BackendError, FtUnavailableError) as e:
         raise ValueError(str(e)) from None
     if scenario.is_hardware and policy.privileged:

@@ -53,6 +53,7 @@ def cmd_run(args) -> int:
     from showharness_drake.station.hardware.drivers import DriverFault
     from showharness_drake.station.ports import PortContractError
     from showharness_drake.tasks.registry import UnknownTaskError, get_task
+    from showharness_drake.tasks.trial import prepare_trial
     from showharness_drake.train import FtUnavailableError
 
     vlm = vlm_settings_from_args(args)
@@ -75,8 +76,8 @@ def cmd_run(args) -> int:
             station = make_station(scenario)
         else:
             task = get_task(args.task)
-            policy = make_policy(args.policy, scenario, task, args.seed, tokens=args.tokens, vlm=vlm,
-                                 options=ft_options(args))
+            policy = make_policy(args.policy, prepare_trial(scenario, task, seed=args.seed),
+                                 tokens=args.tokens, vlm=vlm, options=ft_options(args))
             out = Path(args.out) if args.out else Path("runs") / f"{task.name}_{policy.name}_{stamp}"
             check_writable_folder(out, "--out")
             if (out / "steps.jsonl").exists():

@@ -47,7 +47,7 @@ def cmd_sim(args) -> int:
     from showharness_drake.station.parsing import StationBuildError
     from showharness_drake.eval.suites import check_condition
     from showharness_drake.tasks.registry import UnknownTaskError, get_task
-    from showharness_drake.tasks.variations import trial_scenario
+    from showharness_drake.tasks.trial import prepare_trial
 
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
@@ -73,8 +73,8 @@ def cmd_sim(args) -> int:
         scenario = load_scenario(scenario_path, args.scenario_text)
         task = get_task(args.task)
         check_condition(args.condition, task.name)
-        policy = make_policy(args.policy, trial_scenario(scenario, task, args.condition), task,
-                             args.seed, tokens=args.tokens, vlm=vlm,
+        trial = prepare_trial(scenario, task, args.condition, args.seed)
+        policy = make_policy(args.policy, trial, tokens=args.tokens, vlm=vlm,
                              options=ft_options(args))
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
             UnknownPluginError, BackendError, FtUnavailableError, ValueError) as e:
@@ -101,9 +101,8 @@ def cmd_sim(args) -> int:
     print(f"{task.name}: \"{task.instruction}\"  policy={policy.name} seed={args.seed}{condition} "
           f"-> {out}", flush=True)
     try:
-        result = run_episode(scenario, task, policy, args.seed, out, scenario_path=str(scenario_path),
-                             meshcat=meshcat, progress=progress_printer(max_steps),
-                             condition=args.condition)
+        result = run_episode(trial, policy, out, scenario_path=str(scenario_path),
+                             meshcat=meshcat, progress=progress_printer(max_steps))
     except (StationBuildError, EpisodeFolderTaken) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -68,5 +68,5 @@ def column_options(spec: PolicySpec, vlm_settings):
     return dataclasses.replace(vlm_settings or VlmSettings(), backend=spec.options.backend)
 
 
-def make_column_policy(spec: PolicySpec, scenario, task, seed: int, vlm_settings):
-    return make_policy(spec.kind, scenario, task, seed, column_options(spec, vlm_settings))
+def make_column_policy(spec: PolicySpec, trial, vlm_settings):
+    return make_policy(spec.kind, trial, column_options(spec, vlm_settings))

@@ -25,7 +25,8 @@ from showharness_drake.eval.suites import Cell
 from showharness_drake.paths import resolve_scenario
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks.registry import get_task
-from showharness_drake.tasks.variations import SAME_SCENE_CONDITIONS, trial_scenario
+from showharness_drake.tasks.trial import prepare_trial
+from showharness_drake.tasks.variations import SAME_SCENE_CONDITIONS
 
 # Why an error row (reason "error") holds no score; `error_kind` in the row.
 ERROR_INFRASTRUCTURE = "infrastructure"   # the policy's model server failed
@@ -113,11 +114,9 @@ def run_trial(scenarios: Scenarios, job: Job, out: Path, vlm_settings=None) -> d
     start = time.perf_counter()
     try:
         scenario, scenario_path = scenarios.for_cell(job.cell)
-        task = get_task(job.cell.task)
-        policy = make_column_policy(job.policy, trial_scenario(scenario, task, job.cell.condition),
-                                    task, job.seed, vlm_settings)
-        result = run_episode(scenario, task, policy, job.seed, folder,
-                             scenario_path=scenario_path, condition=job.cell.condition)
+        trial = prepare_trial(scenario, get_task(job.cell.task), job.cell.condition, job.seed)
+        policy = make_column_policy(job.policy, trial, vlm_settings)
+        result = run_episode(trial, policy, folder, scenario_path=scenario_path)
     except RecordingError:
         raise  # the disk, not the trial, failed: stop the run; resuming reruns this trial
     except Exception as e:

@@ -14,7 +14,8 @@ condition, changed through the interpreter alone (Sec. 5.3):
 
     diagonal_moves composite diagonals (MV_FWD+MV_LEFT) on
 
-`apply_variation` returns the trial's scenario and placement for any of them.
+`apply_variation` returns the trial's scenario and placement for any of them
+(callers take both as one Trial, tasks/trial.py).
 """
 
 from __future__ import annotations
@@ -155,17 +156,17 @@ def _distractors(scenario: Scenario, task: TaskSpec, placement: dict, rng):
 
 def with_interface(scenario: Scenario, condition: str) -> Scenario:
     """The scenario with an interface condition's embodiment (unchanged for
-    any other condition). Policies are made from this too, so that an oracle
-    plays the diagonals the interpreter now grounds."""
+    any other condition). The trial carries it to the policy too, so that an
+    oracle plays the diagonals the interpreter now grounds."""
     if condition not in INTERFACE_CONDITIONS:
         return scenario
     return scenario.with_embodiments(**INTERFACE_CONDITIONS[condition])
 
 
 def trial_scenario(scenario: Scenario, task: TaskSpec, condition: str) -> Scenario:
-    """The scenario one trial of `task` under `condition` is played with: the
-    interface condition's embodiment, then the task's scene and embodiment
-    overrides. The one derivation for the policy and the episode session."""
+    """What every trial of `task` under `condition` shares: the interface
+    condition's embodiment, then the task's scene and embodiment overrides.
+    A trial (tasks/trial.py) adds its seed's variation and placement."""
     return scenario_for_task(with_interface(scenario, condition), task)
 
 
