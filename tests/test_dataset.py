@@ -12,6 +12,7 @@ from showharness_drake.agent.minimal_prompt import minimal_messages, recent_move
 from showharness_drake.agent.policies import OraclePolicy
 from showharness_drake.cli import main
 from showharness_drake.data.episodes import find_episodes, read_episode, read_metadata
+from showharness_drake.eval.results import read_results
 from showharness_drake.data.export import canonical_token, unit_vocabulary
 from showharness_drake.episode import run_episode
 from showharness_drake.paths import DEFAULT_SCENARIO
@@ -225,7 +226,7 @@ def test_collect_keeps_successes_and_resumes(tmp_path, capsys):
     assert main(["dataset", "collect", "--policy", "scripted:MV_UP,DONE", "--episodes", "1",
                  "--out", str(failing)]) == 0
     assert "0 episode folders" in capsys.readouterr().out
-    rows = [json.loads(l) for l in (failing / "results.jsonl").read_text().splitlines()]
+    rows = read_results(failing / "results.jsonl")
     assert len(rows) == 1 and not rows[0]["success"]
     assert not (failing / rows[0]["episode"]).exists()
 

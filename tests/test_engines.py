@@ -17,6 +17,7 @@ import pytest
 import ray
 
 from showharness_drake.cli import main
+from showharness_drake.data.episodes import read_metadata
 from showharness_drake.eval import Cell, read_results, run_suite
 from showharness_drake.eval.ray_engine import STAGING, TASK_NAME, TRIAL_TMP_PREFIX, RayEngine
 from showharness_drake.paths import DEFAULT_SCENARIO
@@ -85,7 +86,7 @@ def test_ray_gives_the_local_rows_in_both_episode_modes(cluster, tmp_path):
             files = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))
             assert files == sorted(p.relative_to(local_folder).as_posix()
                                    for p in local_folder.rglob("*"))
-            meta = json.loads((folder / "metadata.json").read_text())
+            meta = read_metadata(folder)
             assert meta["status"] == "finished" and meta["seed"] == row["seed"]
             # In archive mode too it names where the folder lives, not the worker's temp folder.
             assert meta["result"]["out_dir"] == str(folder.resolve())
@@ -131,7 +132,7 @@ def test_a_trial_on_a_killed_worker_is_rerun_never_duplicated(cluster, tmp_path,
     assert sorted(r["trial"] for r in written) == [0, 1, 2, 3]
     assert all(r["reason"] == "done" and r["steps"] == 11 for r in rows), rows
     for r in rows:   # the killed attempt's partial folder was replaced by the rerun's
-        assert json.loads((out / r["episode"] / "metadata.json").read_text())["status"] == "finished"
+        assert read_metadata(out / r["episode"])["status"] == "finished"
     # The killed worker's temporary folder went with the next trial on the node.
     assert not glob.glob(str(Path(tempfile.gettempdir()) / f"{TRIAL_TMP_PREFIX}{killed[0]}-*"))
 
@@ -182,7 +183,7 @@ def test_ctrl_c_stops_the_trials_and_the_run_resumes(cluster, tmp_path, transfer
     written = read_results(results)
     assert sorted(r["trial"] for r in written) == [0, 1, 2, 3]
     for r in rows:
-        assert json.loads((out / r["episode"] / "metadata.json").read_text())["status"] == "finished"
+        assert read_metadata(out / r["episode"])["status"] == "finished"
 
 
 def test_ctrl_c_during_a_model_call_stops_the_trial_when_the_call_returns(cluster, tmp_path):

@@ -15,6 +15,7 @@ import cv2
 import pytest
 
 from showharness_drake.cli import main
+from showharness_drake.data.episodes import read_metadata
 from showharness_drake.eval import (Cell, EvalError, read_results, run_suite, suite_cells, summary,
                                     trial_seed, write_report)
 from showharness_drake.eval.columns import parse_policy
@@ -53,7 +54,7 @@ def test_rows_seeds_and_episode_folders(base_run):
         assert r["success"] is False and r["reason"] == "done" and r["steps"] == 2
         assert (r["invalid_answers"], r["tokens"], r["cost_usd"]) == (0, 0, None)
         assert r["sim_time"] > 0 and r["wall_time"] > 0
-        meta = json.loads((out / r["episode"] / "metadata.json").read_text())
+        meta = read_metadata(out / r["episode"])
         assert meta["status"] == "finished" and meta["seed"] == r["seed"]
     assert rows[0]["episode"] == "episodes/scripted-MV_UP-DONE/block_to_plate/default/trial_00"
     # Every policy meets the same placements; seeds differ between trials and are pinned.
@@ -64,7 +65,7 @@ def test_rows_seeds_and_episode_folders(base_run):
     assert trial_seed(0, "block_to_plate", "lighting", 0) == 924025320
     assert trial_seed(0, "block_to_plate", "diagonal_moves", 0) == 924025320
     assert trial_seed(0, "block_to_plate", "shift_s3", 0) != 924025320
-    placements = [json.loads((out / r["episode"] / "metadata.json").read_text())["placement"]
+    placements = [read_metadata(out / r["episode"])["placement"]
                   for r in (rows[0], rows[2])]
     assert placements[0] == placements[1]
     assert json.loads((out / "run.json").read_text())["scenario_resolved"] == str(DEFAULT_SCENARIO.resolve())
@@ -319,4 +320,4 @@ def test_ctrl_c_keeps_finished_rows_and_resumes(tmp_path):
     assert rows.ran == 4 - len(kept) and len(read_results(results)) == 4
     assert all(r["steps"] == 11 and r["reason"] == "done" for r in rows)
     for r in rows:
-        assert json.loads((out / r["episode"] / "metadata.json").read_text())["status"] == "finished"
+        assert read_metadata(out / r["episode"])["status"] == "finished"

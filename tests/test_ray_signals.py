@@ -18,6 +18,7 @@ import time
 import pytest
 import ray
 
+from showharness_drake.data.episodes import read_metadata
 from showharness_drake.eval import Cell, read_results, run_suite
 from showharness_drake.eval.ray_engine import RayEngine
 from showharness_drake.eval.ray_keeper import GRACE_S
@@ -149,7 +150,7 @@ def test_sigterm_or_sighup_stops_a_ray_driver_as_ctrl_c_does(cluster, tmp_path, 
                      engine=RayEngine(episode_transfer="shared"))     # on the module's cluster
     assert rows.ran == 2 - len(kept) and rows.reused == len(kept)
     assert sorted(r["trial"] for r in read_results(out / "results.jsonl")) == [0, 1]
-    assert all(json.loads((out / r["episode"] / "metadata.json").read_text())["status"]
+    assert all(read_metadata(out / r["episode"])["status"]
                == "finished" for r in rows)
 
 

@@ -1,6 +1,7 @@
 """Which way the episode's rows and writes are imported: records.py and
 durable.py sit low, the agent reaches none of data/, and only the reader
-opens steps.jsonl and metadata.json for reading."""
+opens steps.jsonl and metadata.json for reading (in the tests too, apart from
+those whose point is the files on disk)."""
 
 import ast
 import re
@@ -55,4 +56,28 @@ def test_only_the_reader_parses_the_episode_files():
         found += [f"{name}: {m.group(0)}" for m in parse.finditer(text)]
         if re.search(r'"metadata\.json"', text) and "json.loads" in text:
             found.append(f"{name}: names metadata.json and parses JSON")
+    assert found == []
+
+
+# Tests whose point is the files on disk themselves: the format the reader
+# reads, a file damaged on purpose, whole rows left after a failure.
+RAW_READERS = {
+    "test_episode_files.py": "the episode format itself",
+    "test_episodes_reader.py": "the reader and the damaged files it refuses",
+    "test_record_layers.py": "this check",
+    "test_dataset.py": "a torn copy of steps.jsonl, made on purpose",
+    "test_reliability.py": "strict JSON (no bare NaN) and whole rows after a full disk",
+    "test_video.py": "whole rows on disk after a write error or a signal at every line",
+}
+
+
+def test_tests_read_what_the_product_wrote_through_the_reader():
+    # Episodes through data/episodes.py, results through eval/results.py.
+    parse = re.compile(r"json\.loads?\(.*(steps\.jsonl|metadata\.json|results\.jsonl)|"
+                       r"(steps\.jsonl|metadata\.json|results\.jsonl).*\.read(_text|_bytes)?\(")
+    found = []
+    for path in sorted(Path(__file__).parent.rglob("*.py")):
+        if path.name in RAW_READERS:
+            continue
+        found += [f"{path.name}: {m.group(0)}" for m in parse.finditer(path.read_text())]
     assert found == []

@@ -29,7 +29,7 @@ from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.agent.vlm_settings import VlmSettings
 from showharness_drake.data.episodes import read_metadata
 from showharness_drake.episode import run_episode
-from showharness_drake.eval import Cell, run_suite, write_report
+from showharness_drake.eval import Cell, read_results, run_suite, write_report
 from showharness_drake.tasks import get_task
 from showharness_drake.tasks.trial import prepare_trial
 
@@ -308,7 +308,7 @@ def test_eval_workers_exit_when_their_parent_is_killed(tmp_path, signum):
             # The trial in progress closed its episode as interrupted: a resume reruns it.
             states = [read_metadata(p.parent)["status"] for p in out.rglob("metadata.json")]
             assert "interrupted" in states and "running" not in states
-            assert not (out / "results.jsonl").read_text().strip()
+            assert read_results(out / "results.jsonl") == []
         finally:
             release.set()
             for pid in workers:             # today's main leaves them behind

@@ -11,6 +11,8 @@ import pytest
 
 from showharness_drake import cli
 from showharness_drake.config_errors import ConfigError
+from showharness_drake.data.episodes import read_episode, read_metadata
+from showharness_drake.eval.results import read_results
 from showharness_drake.paths import DIAGRAMS_DIR, packaged_scenarios
 from config_helpers import load_scenario_text
 from showharness_drake.scenario import CartesianImpedance, IkJointTargets, load_scenario
@@ -100,9 +102,9 @@ def test_sim_runs_with_the_override(tmp_path):
             "arms: [{name: franka, embodiment: {fine_step: 0.01}}]}")
     assert cli.main(["sim", "--policy", "scripted", "--tokens", "MV_UP", "MV_UP", "--out", str(out),
                      "--scenario-text", text]) == 1
-    (row,) = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    (row,) = read_episode(out).steps
     assert row["result"]["applied_translation"] == pytest.approx([0.0, 0.0, 0.01])
-    assert json.loads((out / "metadata.json").read_text())["result"]["reason"] == "step_cap"
+    assert read_metadata(out)["result"]["reason"] == "step_cap"
     assert cv2.imread(str(out / "frames" / "agentview" / "0000.png")).shape[:2] == (96, 128)
 
 
@@ -158,7 +160,7 @@ def test_eval_and_collect_run_their_trials_with_the_override(tmp_path, workers):
     args = ["eval", "--suite", "smoke", "--policy", "scripted:MV_UP,MV_UP,MV_UP", "--trials",
             str(workers), "--workers", str(workers), "--out", str(out)]
     assert cli.main(args + ["--scenario-text", "{decision: {max_steps: 1}}"]) == 0
-    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    rows = read_results(out / "results.jsonl")
     assert rows and all(r["steps"] == 1 and r["reason"] == "step_cap" for r in rows), rows
     assert json.loads((out / "run.json").read_text())["scenario_text"] == "{decision: {max_steps: 1}}"
     assert cli.main(args + ["--scenario-text", "{decision: {max_steps: 2}}"]) == 2
@@ -167,5 +169,5 @@ def test_eval_and_collect_run_their_trials_with_the_override(tmp_path, workers):
     assert cli.main(["dataset", "collect", "--policy", "scripted:MV_UP,MV_UP", "--episodes", "1",
                      "--keep-failed", "--out", str(data), "--scenario-text",
                      "{decision: {max_steps: 1}}"]) == 0
-    (row,) = [json.loads(line) for line in (data / "results.jsonl").read_text().splitlines()]
+    (row,) = read_results(data / "results.jsonl")
     assert row["steps"] == 1 and row["reason"] == "step_cap"

@@ -5,7 +5,6 @@ and an arm that starts outside the box is only brought back
 (station/unit_motion.py, interpreter.ground)."""
 
 import copy
-import json
 
 import numpy as np
 import pytest
@@ -13,6 +12,7 @@ from hypothesis import HealthCheck, Phase, given, settings, strategies as st
 from pydrake.systems.framework import EventStatus
 
 from showharness_drake.agent.policies import ScriptedPolicy
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import EpisodeSession
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
@@ -54,7 +54,7 @@ def trace(scenario, tokens, out):
     with session:
         session.advance()
         session.finish()
-    rows = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    rows = read_episode(out).steps
     return rows, log
 
 

@@ -1,5 +1,3 @@
-import json
-
 import cv2
 import numpy as np
 import pytest
@@ -42,8 +40,7 @@ def test_visual_variation_changes_the_image_and_nothing_in_the_physics(scenario,
     base = cv2.imread(str(base_out / "frames/agentview/0000.png")).astype(float)
     assert np.abs(frame - base).mean() > 3.0
     meta = read_metadata(out)
-    assert meta["condition"] == condition and meta["placement"] == json.loads(
-        (base_out / "metadata.json").read_text())["placement"]
+    assert meta["condition"] == condition and meta["placement"] == read_metadata(base_out)["placement"]
 
 
 @pytest.mark.parametrize("level", sorted(SHIFT_LEVELS))
