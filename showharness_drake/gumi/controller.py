@@ -33,14 +33,14 @@ import threading
 import time
 from pathlib import Path
 
-import cv2
-
 from showharness_drake import interrupts
 from showharness_drake.actions import parse_action
 from showharness_drake.agent.policy import Decision
 from showharness_drake.data.recorder import update_metadata
 from showharness_drake.gumi.keys import Unit
 from showharness_drake.gumi.takeover import DRIVING, JointTakeoverPolicy, TakeoverPolicy
+from showharness_drake.gumi.view_state import arm_state, encode_views, history_row
+from showharness_drake.tasks.trial import prepare_trial
 
 SLICE = 0.05                 # s of simulated time between two published views
 IDLE_REFRESH = 0.2           # s between two live views of a hardware rig while it holds
@@ -71,7 +71,7 @@ class GumiController:
         self.out_root = Path(out_root)
         self.seed = seed
         self.rate, self.max_fps, self.jpeg_quality = rate, max_fps, jpeg_quality
-        # A callable (seed) -> Policy for policy mode; None: the person drives.
+        # A callable (trial) -> Policy for policy mode; None: the person drives.
         self._make_inner = make_inner_policy
         self.views = [c.name for c in scenario.cameras]
         self.arms = tuple(a.name for a in scenario.arms)
@@ -343,7 +343,8 @@ class GumiController:
     # -- episodes ----------------------------------------------------------------------------
     def _open(self, seed: int) -> None:
         self.seed = seed
-        inner = self._make_inner(seed) if self._make_inner else None
+        trial = prepare_trial(self.scenario, self.task, self.condition, seed)
+        inner = self._make_inner(trial) if self._make_inner else None
         self._policy = JointTakeoverPolicy(self.arms, inner) if self.joint else TakeoverPolicy(inner)
         self._rows, self._result, self._mark, self._pending_mark = [], None, None, None
         folder = self._folder(seed)
@@ -359,9 +360,8 @@ class GumiController:
                 on_failure.pop_all()
         else:
             from showharness_drake.episode import EpisodeSession
-            session = EpisodeSession(self.scenario, self.task, self._policy, seed, folder,
-                                     scenario_path=self.scenario_path, progress=self._on_step,
-                                     condition=self.condition)
+            session = EpisodeSession(trial, self._policy, folder,
+                                     scenario_path=self.scenario_path, progress=self._on_step)
             session.__enter__()
         self._session = session
         session.recorder.metadata["gumi"] = {"mode": "policy" if inner else "human"}
@@ -380,15 +380,7 @@ class GumiController:
         return folder
 
     def _on_step(self, record) -> None:
-        result = record.result
-        self._rows.append({
-            "step": record.step, "arm": record.arm, "token": record.token,
-            "step_size": record.step_size,
-            "source": (record.info or {}).get("source", self._policy.name),
-            "status": result.status if result else ("timed out" if record.timed_out else "?"),
-            "clipped": bool(result and result.clipped), "blocked": bool(result and result.blocked),
-            "reason": result.reason if result else "", "reasoning": record.reasoning,
-            "gripper_width": record.gripper_width_after})
+        self._rows.append(history_row(record, self._policy.name))
 
     def _end(self) -> None:
         self._result = self._session.finish()
@@ -434,27 +426,17 @@ class GumiController:
             "outcome": outcome, "mark": self._mark, "error": self._error}
 
     def _arm_state(self, arm: str) -> dict:
-        """One arm's gripper width, last executed unit and whether it said DONE."""
-        rows = [row for row in self._rows if row["arm"] == arm]
         human = self._policy.human if self._policy else None
         observation = None
         if human is not None:
             observation = (human.last_observations.get(arm) if self.joint
                            else human.last_observation)
-        width = (rows[-1]["gripper_width"] if rows else
-                 observation.proprio.gripper_width if observation else None)
-        return {"gripper_width": width, "last": rows[-1] if rows else None,
-                "done": any(row["token"] == "DONE" for row in rows)}
+        return arm_state(self._rows, arm, observation)
 
     def _publish(self) -> None:
-        # A view that has no new frame (its camera stalled or failed) keeps its last one.
-        jpegs = dict(self._jpegs)
+        jpegs = self._jpegs
         if self._session is not None:
-            for view, rgb in self._session.frames().items():
-                ok, data = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                                        [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-                if ok:
-                    jpegs[view] = data.tobytes()
+            jpegs = encode_views(self._session.frames(), self.jpeg_quality, self._jpegs)
         state = self._state_dict()
         with self._lock:
             self._frame_seq += 1

@@ -7,11 +7,12 @@ model, seeded at the joints the arm holds, no branch flip, the tool in the
 workspace box along the joint line), checked against the joint limits
 less the driver's margin, and streamed by this driver's own thread at the
 configured rate, each step capped by the joint-speed and tool-speed limits
-(the arm runs in CAN control, MOVE J, and follows each small step). The same
-thread watches the feedback frames: joint angles become the measured state,
-with the tool pose by forward kinematics of the control plant; stale
-feedback, an e-stop, motors that drop their enable, or the arm leaving CAN
-control are faults, and the stream then holds the last target.
+(piper_motion.py; the arm runs in CAN control, MOVE J, and follows each
+small step). The same thread watches the feedback frames: joint angles
+become the measured state, with the tool pose by forward kinematics of the
+control plant; stale feedback, an e-stop, motors that drop their enable,
+or the arm leaving CAN control are faults, and the stream then holds the
+last target.
 
 Joint order: the scenario's `arm_joints` are the Piper's joints 1-6 in the
 SDK's order; the SDK's zero is the model's zero (models/agilex/README.md),
@@ -29,13 +30,13 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform
 
 import showharness_drake.station.hardware.safety as safety
 from showharness_drake.station.hardware.config import PiperCanDriver
 from showharness_drake.station.hardware.drivers import (
     ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)
+from showharness_drake.station.hardware.piper_motion import JointVelocity, PiperKinematics
 from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.station.safety_projection import arm_unit_motion
 
@@ -53,32 +54,12 @@ FIRMWARE_WAIT = 1.0          # s connect waits for the firmware version's answer
 MOVE_SPEED_PERCENT = 100
 CTRL_CAN, MOVE_J, POSITION_VELOCITY = 0x01, 0x01, 0x00
 ARM_ESTOP = 0x01
-VELOCITY_WINDOW = 0.02       # s of joint readings a velocity is taken over
 GRIPPER_ENABLE = 0x01
 PIPER_JOINTS = 6
 
 
 def _mdeg(q_rad) -> list[int]:
     return [int(round(a)) for a in np.degrees(q_rad) * 1000.0]
-
-
-class _Kinematics:
-    """The tool pose of the arm's control plant at joint angles in the
-    scenario's order (its own plant context: one thread's)."""
-
-    def __init__(self, plant, tool_frame: str, plant_index: np.ndarray):
-        self._plant, self._index = plant, plant_index
-        self._context = plant.CreateDefaultContext()
-        self._tool = plant.GetFrameByName(tool_frame)
-
-    def to_plant(self, q) -> np.ndarray:
-        q_plant = np.empty(len(self._index))
-        q_plant[self._index] = q
-        return q_plant
-
-    def tool_pose(self, q):
-        self._plant.SetPositions(self._context, self.to_plant(q))
-        return self._tool.CalcPoseInWorld(self._context)
 
 
 class PiperArm(ArmDriver):
@@ -97,7 +78,7 @@ class PiperArm(ArmDriver):
         self._lower = plant.GetPositionLowerLimits()[index]
         self._upper = plant.GetPositionUpperLimits()[index]
         # Used by the stream thread only (and connect(), before it starts).
-        self._kinematics = _Kinematics(plant, arm.tcp_frame, index)
+        self._kinematics = PiperKinematics(plant, arm.tcp_frame, index)
         self._plant_index = index
         # As the simulated Piper's IkJointTargets: the same plan (the arm's
         # self-collision model, no branch flip, the tool in the box along the
@@ -118,7 +99,7 @@ class PiperArm(ArmDriver):
         # A gap of 3 stream periods between ticks means the process stood still.
         self._stall = max(0.05, 3 * self._period)
         self._watch = FeedbackWatch(self._stall)
-        self._joint_history: collections.deque = collections.deque()   # (stamp, q) for velocities
+        self._velocity = JointVelocity(PIPER_JOINTS)
         self._q_cmd: np.ndarray | None = None    # the target streamed now
         self._q_goal: np.ndarray | None = None   # where the stream is heading
         self._gripper_goal: float | None = None
@@ -383,7 +364,7 @@ class PiperArm(ArmDriver):
             js = joints.joint_state
             q = np.radians([js.joint_1, js.joint_2, js.joint_3, js.joint_4, js.joint_5,
                             js.joint_6]) / 1000.0
-            v = self._velocity(stamp, q)
+            v = self._velocity.add(stamp, q)
             width = sdk.GetArmGripperMsgs().gripper_state.grippers_angle / 1e6
             state = ArmState(stamp=now, q=q, v=v, X_WT=self._kinematics.tool_pose(q),
                              gripper_width=width, wrench=np.zeros(6))
@@ -406,17 +387,6 @@ class PiperArm(ArmDriver):
             if new:
                 log.error("%s; holding", fault)
 
-    def _velocity(self, stamp: float, q: np.ndarray) -> np.ndarray:
-        """Joint velocities over the readings of the last VELOCITY_WINDOW: one
-        frame period apart, a reading that repeats the last (a late frame) or
-        half-updated joints (three frames per reading) would read as a stop."""
-        history = self._joint_history
-        history.append((stamp, q))
-        while len(history) > 2 and stamp - history[1][0] >= VELOCITY_WINDOW:
-            history.popleft()
-        t_old, q_old = history[0]
-        return (q - q_old) / (stamp - t_old) if stamp - t_old > 1e-3 else np.zeros(PIPER_JOINTS)
-
     def _arm_fault(self, sdk) -> DriverFault | None:
         status = sdk.GetArmStatus().arm_status
         if status.arm_status == ARM_ESTOP:
@@ -432,7 +402,8 @@ class PiperArm(ArmDriver):
             if not self._enabled or self._q_cmd is None:
                 return
             if self._fault is None:
-                self._q_cmd = self._step(self._q_cmd, self._q_goal)
+                self._q_cmd = self._kinematics.step(self._q_cmd, self._q_goal, self._period,
+                                                    self._limits)
             q_cmd = self._q_cmd.copy()   # in a fault: the held target, unchanged
             gripper = self._gripper_goal if self._gripper_goal != self._gripper_sent else None
             self._gripper_sent = self._gripper_goal
@@ -440,20 +411,3 @@ class PiperArm(ArmDriver):
         if gripper is not None:
             self._sdk.GripperCtrl(int(round(gripper * 1e6)),
                                   int(round(self._config.gripper_effort * 1000)), GRIPPER_ENABLE, 0)
-
-    def _step(self, q_from: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
-        """One period toward the goal: the joint-speed cap, then the tool's
-        linear and angular speed caps, scaling the whole joint step."""
-        q_next = safety.step_joints_toward(q_from, q_goal, self._period, self._limits)
-        if np.array_equal(q_next, q_from):
-            return q_next
-        X_from = self._kinematics.tool_pose(q_from)
-        X_next = self._kinematics.tool_pose(q_next)
-        distance = np.linalg.norm(X_next.translation() - X_from.translation())
-        turn = AngleAxis((X_from.rotation().inverse() @ X_next.rotation()).matrix()).angle()
-        scale = 1.0
-        if distance > 0:
-            scale = min(scale, self._limits.max_tool_speed * self._period / distance)
-        if turn > 0:
-            scale = min(scale, np.radians(self._limits.max_tool_rotation_speed_deg) * self._period / turn)
-        return q_from + (q_next - q_from) * scale
