@@ -70,3 +70,14 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture
 def scenario():
     return load_scenario(DEFAULT_SCENARIO)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """One Ray of this machine for the module (2 CPUs); its address, for a
+    second driver. Ray loads only for the modules that ask for it."""
+    import ray
+    context = ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING",
+                       object_store_memory=256 * 2**20)
+    yield context.address_info["gcs_address"]
+    ray.shutdown()

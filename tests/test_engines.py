@@ -26,15 +26,6 @@ CELLS = [Cell("block_to_plate")]
 LONG_SCRIPT = "scripted:" + ",".join(["MV_UP", "MV_DOWN"] * 5)   # 11 steps, ends with DONE
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    """One Ray of this machine for the module; its address, for a second driver."""
-    context = ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING",
-                       object_store_memory=256 * 2**20)
-    yield context.address_info["gcs_address"]
-    ray.shutdown()
-
-
 def _trial_processes() -> list[int]:
     """The workers of this test's Ray (started under this process) running a
     trial now: Ray titles a busy worker ray::<task>."""

@@ -30,14 +30,6 @@ SCRIPT = "scripted:" + ",".join(["MV_UP", "MV_DOWN"] * 20)
 GONE_WITHIN_S = GRACE_S + 12
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    context = ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING",
-                       object_store_memory=256 * 2**20)
-    yield context.address_info["gcs_address"]
-    ray.shutdown()
-
-
 @pytest.fixture
 def ray_tmp():
     """A short folder for a Ray the driver starts (its socket paths must stay short)."""

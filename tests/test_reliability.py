@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pytest
 from config_helpers import load_scenario_text
+from process_helpers import children, running
 from pydrake.math import RigidTransform
 
 from showharness_drake.actions import parse_action
@@ -236,22 +237,6 @@ def test_sim_stop_signal_closes_the_episode(tmp_path, signum):
     assert video.read()[0], "the video was not finalized"
 
 
-def _children(pid: int) -> list[int]:
-    found = []
-    for task in os.listdir(f"/proc/{pid}/task"):
-        with open(f"/proc/{pid}/task/{task}/children") as f:
-            found += [int(c) for c in f.read().split()]
-    return found
-
-
-def _running(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
-    except FileNotFoundError:
-        return False
-
-
 def test_eval_sigterm_stops_workers_and_says_how_to_resume(tmp_path):
     out = tmp_path / "run"
     policy = "scripted:" + ",".join(LONG_SCRIPT)
@@ -264,16 +249,16 @@ def test_eval_sigterm_stops_workers_and_says_how_to_resume(tmp_path):
         if any(p.read_text().count("\n") >= 2 for p in out.glob("episodes/*/*/*/*/steps.jsonl")):
             break
         time.sleep(0.05)
-    workers = _children(proc.pid)
+    workers = children(proc.pid)
     assert workers, "no worker processes"
     os.kill(proc.pid, signal.SIGTERM)                    # `docker stop`: the parent alone
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "resume with: showharness eval" in err and "Traceback" not in err
     deadline = time.monotonic() + 15
-    while time.monotonic() < deadline and any(_running(w) for w in workers):
+    while time.monotonic() < deadline and any(running(w) for w in workers):
         time.sleep(0.1)
-    assert not any(_running(w) for w in workers), "a worker outlived the stopped eval"
+    assert not any(running(w) for w in workers), "a worker outlived the stopped eval"
 
 
 # -- 5. write failures: whole rows, checked frames, one clear error -----------------------

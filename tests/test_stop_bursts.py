@@ -13,6 +13,7 @@ import time
 
 import cv2
 import pytest
+from process_helpers import children, running
 
 from showharness_drake import interrupts
 from showharness_drake.data.episodes import read_metadata
@@ -107,22 +108,6 @@ def test_sim_stopped_while_it_writes_its_end_keeps_a_whole_folder(tmp_path):
     _assert_closed(out, ("finished", "interrupted"))
 
 
-def _children(pid: int) -> list[int]:
-    found = []
-    for task in os.listdir(f"/proc/{pid}/task"):
-        with open(f"/proc/{pid}/task/{task}/children") as f:
-            found += [int(c) for c in f.read().split()]
-    return found
-
-
-def _running(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
-    except FileNotFoundError:
-        return False
-
-
 @pytest.mark.parametrize("signals, gap_ms, group", [
     ((INT, TERM), 0, True),             # Ctrl-C, then `docker stop`: the workers get both
     ((TERM, INT, HUP), 20, False),      # to the parent alone, which stops its pool
@@ -136,7 +121,7 @@ def test_eval_pool_stops_whole_after_a_burst(tmp_path, signals, gap_ms, group):
                             start_new_session=True)
     steps = lambda: list(out.glob("episodes/*/*/*/*/steps.jsonl"))
     _wait_for(lambda: len(steps()) == 2 and all(_rows(p) >= 1 for p in steps()), proc)
-    workers = _children(proc.pid)
+    workers = children(proc.pid)
     assert len(workers) >= 2, workers
     _burst(proc.pid, signals, gap_ms, group)
     _, err = proc.communicate(timeout=90)
@@ -144,9 +129,9 @@ def test_eval_pool_stops_whole_after_a_burst(tmp_path, signals, gap_ms, group):
     assert "resume with: showharness eval" in err and "Traceback" not in err, err
     assert "interrupted: 0 of 2 trials are finished" in err, err
     deadline = time.monotonic() + 15
-    while time.monotonic() < deadline and any(_running(w) for w in workers):
+    while time.monotonic() < deadline and any(running(w) for w in workers):
         time.sleep(0.1)
-    assert not any(_running(w) for w in workers), "a worker outlived the stopped eval"
+    assert not any(running(w) for w in workers), "a worker outlived the stopped eval"
     assert _rows(out / "results.jsonl") == 0
     for path in steps():                   # each worker closed its trial's folder
         _assert_closed(path.parent)
