@@ -119,3 +119,11 @@ def test_policy_defaults_do_nothing():
     assert isinstance(arms, JointPolicy)
     assert arms.stats() is None and arms.infrastructure_failure is None
     arms.attach_logs(print, print)
+
+
+def test_the_pages_registry_line_is_the_registry_with_the_example_after_chunking():
+    block = re.search(r"joins\s+`PLUGIN_CLASSES`.*?```\n(.*?)```", DOC.read_text(), re.S)
+    assert block, "the worked example's registry line is missing from docs/architecture.md"
+    real = [cls.__name__ for cls in registry.PLUGIN_CLASSES.values()]
+    after = real.index("ActionChunking") + 1
+    assert re.findall(r"\b[A-Z]\w+", block.group(1)) == real[:after] + ["TableGuard"] + real[after:]
