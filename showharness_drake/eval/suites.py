@@ -8,7 +8,7 @@ is one line:
 A condition other than "default" names an environment variation of
 tasks/variations.py (background, lighting, viewpoint, distractors, the
 workspace-shift levels) or an interface condition (diagonal_moves), which
-run_episode applies to each trial.
+each trial's preparation (tasks/trial.py) applies.
 """
 
 from __future__ import annotations
