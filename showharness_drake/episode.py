@@ -31,9 +31,8 @@ from showharness_drake.station.safety_projection import arm_unit_motion
 from showharness_drake.station.sim_station import SimStation, build_sim_station
 from showharness_drake.tasks.collisions import ArmCollisionMonitor
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
-from showharness_drake.tasks.cues import cued_task
-from showharness_drake.tasks.variations import apply_variation
 from showharness_drake.tasks.task_types import TaskSpec
+from showharness_drake.tasks.trial import Trial
 
 
 # The episode ended because the policy's model server failed (5xx, timeouts,
@@ -163,17 +162,14 @@ class EpisodeResult:
         return dataclasses.asdict(self)
 
 
-def run_episode(scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
-                out_dir: Path | None = None, scenario_path: str = "", meshcat=None,
-                progress=None, condition: str = "default",
+def run_episode(trial: Trial, policy: Policy, out_dir: Path | None = None,
+                scenario_path: str = "", meshcat=None, progress=None,
                 protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> EpisodeResult:
-    """Run one episode of `task` under an environment `condition` (see
-    tasks/variations.py) and the episode `protocol` (protocol.py); with
-    `out_dir`, record it there. `progress(record)` is called after every
-    executed unit."""
-    session = EpisodeSession(scenario, task, policy, seed, out_dir, scenario_path=scenario_path,
-                             meshcat=meshcat, progress=progress, condition=condition,
-                             protocol=protocol)
+    """Run one episode of a prepared trial (tasks/trial.py) under the episode
+    `protocol` (protocol.py); with `out_dir`, record it there.
+    `progress(record)` is called after every executed unit."""
+    session = EpisodeSession(trial, policy, out_dir, scenario_path=scenario_path,
+                             meshcat=meshcat, progress=progress, protocol=protocol)
     with session:
         if not session.advance():
             raise RuntimeError(f"policy {policy.name!r} paused the episode (AwaitingInput): "
@@ -185,7 +181,7 @@ class EpisodeSession:
     """One episode that is advanced in pieces, for callers that feed the
     policy from outside (GUMI, the Gymnasium environment) or watch it live.
 
-        with EpisodeSession(scenario, task, policy, seed, out_dir) as session:
+        with EpisodeSession(trial, policy, out_dir) as session:   # trial: tasks/trial.py
             while not session.advance():   # False: the policy raised AwaitingInput
                 ...                        # give the policy its next decision
             result = session.finish()
@@ -195,17 +191,15 @@ class EpisodeSession:
     Leaving the `with` block without `finish()` (an exception, Ctrl-C) closes
     the episode folder marked `interrupted`, every executed step kept."""
 
-    def __init__(self, scenario: Scenario, task: TaskSpec, policy: Policy, seed: int,
-                 out_dir: Path | None = None, scenario_path: str = "", meshcat=None,
-                 progress=None, condition: str = "default",
+    def __init__(self, trial: Trial, policy: Policy, out_dir: Path | None = None,
+                 scenario_path: str = "", meshcat=None, progress=None,
                  realtime_rate: float | None = None,
                  protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE):
         self._start = time.perf_counter()
         self.protocol = protocol = EpisodeProtocol(protocol)
-        self.task, self.policy, self.seed, self.condition = task, policy, seed, condition
-        self.scenario, placement = apply_variation(scenario, task, condition, seed)
-        task = self.task = cued_task(task, condition, self.scenario, placement)
-        scenario = self.scenario
+        scenario, task, seed, condition = trial.scenario, trial.task, trial.seed, trial.condition
+        self.trial, self.policy = trial, policy
+        self.scenario, self.task, self.seed, self.condition = scenario, task, seed, condition
         policy.reset(task.instruction, seed)
         # Built before the folder is made: a scenario the station refuses
         # leaves nothing behind. The recorder joins the listener once it exists.
@@ -225,7 +219,7 @@ class EpisodeSession:
                              for a in scenario.arms},
                     "placement": {name: {"translation": X.translation().tolist(),
                                          "rpy": X.rotation().ToRollPitchYaw().vector().tolist()}
-                                  for name, X in placement.items()},
+                                  for name, X in trial.placement.items()},
                     "cameras": [c.name for c in scenario.cameras],
                 }, views=[c.name for c in scenario.cameras], progress=progress)
             self._timed.inner = self.recorder
@@ -242,7 +236,7 @@ class EpisodeSession:
                 self._counter.attach(self.harness.collisions, self.context)
             station = self.harness.station
             plant_context = station.plant.GetMyMutableContextFromRoot(self.context)
-            for name, X in placement.items():
+            for name, X in trial.placement.items():
                 instance, body = name.split("::")
                 station.plant.SetFreeBodyPose(plant_context, station.plant.GetBodyByName(
                     body, station.plant.GetModelInstanceByName(instance)), X)

@@ -9,6 +9,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.eval.suites import suite_cells
@@ -72,7 +73,7 @@ def test_the_drawer_task_is_a_suite_for_the_rig():
 def test_the_joint_oracle_opens_the_drawer_holds_it_and_places_the_block(tmp_path):
     rig = load_scenario("agilex_dual_sim")
     task = get_task("open_drawer_place")
-    result = run_episode(rig, task, make_policy("oracle", rig, task, 0), 0, tmp_path / "e")
+    result = run_episode(trial := prepare_trial(rig, task), make_policy("oracle", trial), tmp_path / "e")
     assert result.success, result.detail
     rows = read_episode(tmp_path / "e").steps
     left = [r for r in rows if r["arm"] == "left"]

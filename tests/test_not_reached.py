@@ -12,6 +12,7 @@ import pytest
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
 
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.actions import parse_action
 from showharness_drake.agent.execution import judge_motion, pose_from_vector
 from showharness_drake.agent.policies import ScriptedPolicy
@@ -133,7 +134,7 @@ def test_units_cut_short_by_their_budget_are_not_reached_and_the_policy_sees_it(
     scenario.decision.move_time_budget = 0.1
     tokens = ["MV_FWD@coarse", "MV_LEFT", "ROTATE_CW", "GRASP"]
     policy = _Watching(tokens)
-    run_episode(scenario, get_task("block_to_plate"), policy, 0, tmp_path / "ep")
+    run_episode(prepare_trial(scenario, get_task("block_to_plate")), policy, tmp_path / "ep")
     rows = read_episode(tmp_path / "ep").steps
     assert [r["status"] for r in rows[:4]] == ["not_reached"] * 3 + ["gripper"]
     for row in rows[:3]:
@@ -193,7 +194,7 @@ def test_random_units_on_the_piper_no_ok_row_misstates_the_move(piper, tmp_path,
     if budget is not None:   # units that cannot finish in time are among them
         scenario.decision.move_time_budget = budget
     tokens = _random_tokens(np.random.default_rng(seed), 12)
-    run_episode(scenario, get_task("block_to_plate"), ScriptedPolicy(tokens), 0, tmp_path / "ep")
+    run_episode(prepare_trial(scenario, get_task("block_to_plate")), ScriptedPolicy(tokens), tmp_path / "ep")
     statuses = _assert_rows_say_what_happened(read_episode(tmp_path / "ep").steps, scenario.decision)
     assert "ok" in statuses
     if budget is not None:
@@ -205,7 +206,7 @@ def test_random_units_on_the_piper_no_ok_row_misstates_the_move(piper, tmp_path,
 def test_random_units_on_the_rig_no_ok_row_misstates_the_move(rig, tmp_path, seed):
     rng = np.random.default_rng(seed)
     policy = IndependentArms({arm: ScriptedPolicy(_random_tokens(rng, 10)) for arm in ("left", "right")})
-    run_episode(rig, get_task("tidy_the_table"), policy, 0, tmp_path / "ep")
+    run_episode(prepare_trial(rig, get_task("tidy_the_table")), policy, tmp_path / "ep")
     statuses = _assert_rows_say_what_happened(read_episode(tmp_path / "ep").steps, rig.decision)
     assert "ok" in statuses
 
@@ -218,7 +219,8 @@ def test_the_issue_episode_blocks_the_wrist_roll_past_its_limit_and_no_row_misst
     # moved, and the banana was released from 6 cm.
     from showharness_drake.policy_registry import make_policy
     task, seed = get_task("banana_to_plate"), 77127
-    run_episode(piper, task, make_policy("oracle", piper, task, seed), seed, tmp_path / "ep")
+    trial = prepare_trial(piper, task, seed=seed)
+    run_episode(trial, make_policy("oracle", trial), tmp_path / "ep")
     rows = read_episode(tmp_path / "ep").steps
     _assert_rows_say_what_happened(rows, piper.decision)
     blocked = [r for r in rows if r["status"] == "blocked"]

@@ -11,6 +11,7 @@ import json
 
 import pytest
 
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.agent.policies import OraclePolicy, ScriptedPolicy
 from showharness_drake.agent.policies.independent import IndependentArms
 from showharness_drake.agent.policy import Decision, Policy
@@ -42,7 +43,7 @@ def open_hand_task(name="block_to_plate", cap=None):
 
 
 def play(scenario, task, tokens, protocol, out):
-    return run_episode(scenario, task, ScriptedPolicy(tokens), 0, out, protocol=protocol)
+    return run_episode(prepare_trial(scenario, task), ScriptedPolicy(tokens), out, protocol=protocol)
 
 
 @pytest.mark.parametrize("tail, until_done", [
@@ -89,12 +90,12 @@ def test_a_rig_episode_ends_when_both_arms_said_done(tmp_path):
     task = open_hand_task("tidy_the_table")
     policy = lambda: IndependentArms({"left": ScriptedPolicy(["MV_UP"]),
                                       "right": ScriptedPolicy(["MV_UP", "MV_DOWN"])})
-    paper = run_episode(rig, task, policy(), 0, tmp_path / "paper", protocol=UNTIL_DONE)
+    paper = run_episode(prepare_trial(rig, task), policy(), tmp_path / "paper", protocol=UNTIL_DONE)
     # left: MV_UP DONE STILL; right: MV_UP MV_DOWN DONE
     assert (paper.success, paper.reason, paper.steps) == (True, "success", 3)
     rows = read_episode(tmp_path / "paper").steps
     assert [r["token"] for r in rows if r["arm"] == "left"] == ["MV_UP", "DONE", "STILL"]
-    early = run_episode(rig, task, policy(), 0, tmp_path / "early", protocol=STOP)
+    early = run_episode(prepare_trial(rig, task), policy(), tmp_path / "early", protocol=STOP)
     assert (early.success, early.steps) == (True, 0)
 
 
@@ -123,11 +124,11 @@ def test_a_placed_block_spoiled_before_done_fails_and_counts_only_when_stopping_
         scenario, tmp_path):
     task = get_task("block_to_plate")
     make = lambda: SpoilsAfterOracle(OraclePolicy.for_task(scenario.embodiment, task))
-    paper = run_episode(scenario, task, make(), 1, tmp_path / "paper")
+    paper = run_episode(prepare_trial(scenario, task, seed=1), make(), tmp_path / "paper")
     tokens = [s["token"] for s in read_episode(tmp_path / "paper").steps]
     assert tokens[-3:] == ["MV_UP", "GRASP", "DONE"]
     assert (paper.success, paper.reason) == (False, "done")
-    early = run_episode(scenario, task, make(), 1, tmp_path / "early", protocol=STOP)
+    early = run_episode(prepare_trial(scenario, task, seed=1), make(), tmp_path / "early", protocol=STOP)
     assert (early.success, early.reason, early.steps) == (True, "success", len(tokens) - 2)
 
 

@@ -18,6 +18,7 @@ import time
 import pytest
 import ray
 
+from showharness_drake.data.episodes import read_metadata
 from showharness_drake.eval import Cell, read_results, run_suite
 from showharness_drake.eval.ray_engine import RayEngine
 from showharness_drake.eval.ray_keeper import GRACE_S
@@ -27,14 +28,6 @@ from showharness_drake.paths import DEFAULT_SCENARIO
 # running when the signal's stop flag reaches it, on an idle machine too.
 SCRIPT = "scripted:" + ",".join(["MV_UP", "MV_DOWN"] * 20)
 GONE_WITHIN_S = GRACE_S + 12
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    context = ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING",
-                       object_store_memory=256 * 2**20)
-    yield context.address_info["gcs_address"]
-    ray.shutdown()
 
 
 @pytest.fixture
@@ -149,7 +142,7 @@ def test_sigterm_or_sighup_stops_a_ray_driver_as_ctrl_c_does(cluster, tmp_path, 
                      engine=RayEngine(episode_transfer="shared"))     # on the module's cluster
     assert rows.ran == 2 - len(kept) and rows.reused == len(kept)
     assert sorted(r["trial"] for r in read_results(out / "results.jsonl")) == [0, 1]
-    assert all(json.loads((out / r["episode"] / "metadata.json").read_text())["status"]
+    assert all(read_metadata(out / r["episode"])["status"]
                == "finished" for r in rows)
 
 

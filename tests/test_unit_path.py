@@ -5,7 +5,6 @@ and an arm that starts outside the box is only brought back
 (station/unit_motion.py, interpreter.ground)."""
 
 import copy
-import json
 
 import numpy as np
 import pytest
@@ -13,9 +12,11 @@ from hypothesis import HealthCheck, Phase, given, settings, strategies as st
 from pydrake.systems.framework import EventStatus
 
 from showharness_drake.agent.policies import ScriptedPolicy
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import EpisodeSession
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 # The servos' static error at a setpoint on the box's face is ~0.25 mm.
 BOX_SLACK = 1e-3
@@ -37,7 +38,7 @@ def piper():
 
 def trace(scenario, tokens, out):
     """Run `tokens`; (the steps.jsonl rows, [(time, tcp xyz, arm q)] at every plant step)."""
-    session = EpisodeSession(scenario, get_task("block_to_plate"), ScriptedPolicy(tokens), 0, out)
+    session = EpisodeSession(prepare_trial(scenario, get_task("block_to_plate")), ScriptedPolicy(tokens), out)
     plant, arm = session.harness.station.plant, scenario.arms[0]
     tcp = plant.GetFrameByName(arm.tcp_frame)
     joints = [plant.GetJointByName(j).position_start() for j in arm.arm_joints]
@@ -53,7 +54,7 @@ def trace(scenario, tokens, out):
     with session:
         session.advance()
         session.finish()
-    rows = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    rows = read_episode(out).steps
     return rows, log
 
 

@@ -1,5 +1,3 @@
-import json
-
 import cv2
 import numpy as np
 import pytest
@@ -8,6 +6,7 @@ from showharness_drake.agent.policies import ScriptedPolicy
 from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.tasks.variations import (
     SHIFT_LEVELS, SHIFT_REFERENCE, UnknownVariationError, VISUAL_VARIATIONS, apply_variation)
 
@@ -16,8 +15,8 @@ TOKENS = ["MV_DOWN@coarse", "MV_FWD", "MV_LEFT", "GRASP"]
 
 def run(scenario, tmp_path, condition):
     out = tmp_path / condition
-    run_episode(scenario, get_task("block_to_plate"), ScriptedPolicy(TOKENS), 4, out,
-                condition=condition)
+    run_episode(prepare_trial(scenario, get_task("block_to_plate"), condition, 4),
+                ScriptedPolicy(TOKENS), out)
     rows = read_episode(out).steps
     return rows, out
 
@@ -41,8 +40,7 @@ def test_visual_variation_changes_the_image_and_nothing_in_the_physics(scenario,
     base = cv2.imread(str(base_out / "frames/agentview/0000.png")).astype(float)
     assert np.abs(frame - base).mean() > 3.0
     meta = read_metadata(out)
-    assert meta["condition"] == condition and meta["placement"] == json.loads(
-        (base_out / "metadata.json").read_text())["placement"]
+    assert meta["condition"] == condition and meta["placement"] == read_metadata(base_out)["placement"]
 
 
 @pytest.mark.parametrize("level", sorted(SHIFT_LEVELS))

@@ -20,7 +20,8 @@ and one prompt cue, which adds to the instruction (tasks/cues.py):
 
     target_bbox    the target's bounding box in the agent view
 
-`apply_variation` returns the trial's scenario and placement for any of them.
+`apply_variation` returns the trial's scenario and placement for any of them
+(callers take both as one Trial, tasks/trial.py).
 """
 
 from __future__ import annotations
@@ -166,8 +167,8 @@ def _distractors(scenario: Scenario, task: TaskSpec, placement: dict, rng):
 
 def with_interface(scenario: Scenario, condition: str) -> Scenario:
     """The scenario with an interface condition's embodiment (unchanged for
-    any other condition). Policies are made from this too, so that an oracle
-    plays the diagonals the interpreter now grounds."""
+    any other condition). The trial carries it to the policy too, so that an
+    oracle plays the diagonals the interpreter now grounds."""
     if condition not in INTERFACE_CONDITIONS:
         return scenario
     return scenario.with_embodiments(**INTERFACE_CONDITIONS[condition])
@@ -185,9 +186,9 @@ def task_under(task: TaskSpec, condition: str) -> TaskSpec:
 
 
 def trial_scenario(scenario: Scenario, task: TaskSpec, condition: str) -> Scenario:
-    """The scenario one trial of `task` under `condition` is played with: the
-    interface condition's embodiment, then the task's scene and embodiment
-    overrides. The one derivation for the policy and the episode session."""
+    """What every trial of `task` under `condition` shares: the interface
+    condition's embodiment, then the task's scene and embodiment overrides.
+    A trial (tasks/trial.py) adds its seed's variation and placement."""
     return scenario_for_task(with_interface(scenario, condition), task)
 
 
