@@ -2,13 +2,13 @@
 option's parsing, and one recorded collection whose episode carries an
 injected failure, recovered, with its units marked."""
 
-import json
 
 import numpy as np
 import pytest
 
 from test_oracle import FRANKA_HAND, KinematicWorld, play
 
+from showharness_drake.eval.results import read_results
 from showharness_drake.actions import Unit
 from showharness_drake.agent.policies import OraclePolicy
 from showharness_drake.agent.policies.injected_failures import (
@@ -108,5 +108,5 @@ def test_dataset_collect_records_recovery_episodes_with_the_failures_marked(tmp_
     assert recovery[0]["step"] == injected[0]["step"] + 1
     # After the recovery the object is grasped again and placed.
     assert [r["token"] for r in rows if r["step"] > recovery[0]["step"]].count("GRASP") == 1
-    row = json.loads((out / "results.jsonl").read_text().splitlines()[0])
+    row = read_results(out / "results.jsonl")[0]
     assert row["policy"] == "oracle:recover=1"

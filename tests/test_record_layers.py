@@ -68,6 +68,7 @@ RAW_READERS = {
     "test_dataset.py": "a torn copy of steps.jsonl, made on purpose",
     "test_reliability.py": "strict JSON (no bare NaN) and whole rows after a full disk",
     "test_video.py": "whole rows on disk after a write error or a signal at every line",
+    "test_protocol.py": "a refused resume leaves results.jsonl and run.json byte for byte",
 }
 
 

@@ -13,6 +13,7 @@ import sys
 
 import pytest
 
+from showharness_drake.data.episodes import read_metadata
 from showharness_drake.cli import main
 
 CLI = [sys.executable, "-m", "showharness_drake.cli"]
@@ -77,7 +78,7 @@ def test_the_lerobot_export_names_the_recorded_robot(tmp_path, capsys):
         assert json.loads((out / "meta" / "info.json").read_text())["robot_type"] == robot
     # Episodes of two robots are not one dataset.
     meta = tmp_path / "franka_sim" / "seed1" / "metadata.json"
-    recorded = json.loads(meta.read_text())
+    recorded = read_metadata(meta.parent)
     recorded["arms"]["franka"]["embodiment"] = "franka_fr3"
     meta.write_text(json.dumps(recorded))
     capsys.readouterr()
