@@ -51,7 +51,10 @@ def main(argv=None) -> int:
     # SIGTERM and SIGHUP take Ctrl-C's path: the same cleanup, exit 128 + signal.
     # A command that may drive a rig has no hard exit: its arms must be told
     # to hold and its devices closed, however many signals come.
-    with interrupts.stop_signals_interrupt(hard_exit=args.command not in RIG_COMMANDS):
+    # Run from the command line (no argv), the process exits right after:
+    # a late signal must not turn its chosen status into a traceback.
+    with interrupts.stop_signals_interrupt(hard_exit=args.command not in RIG_COMMANDS,
+                                           then_ignore=argv is None):
         try:
             return args.func(args)
         except KeyboardInterrupt as e:  # before a run started: nothing to clean up

@@ -120,12 +120,15 @@ def _ignore_while_exiting() -> None:
 
 
 @contextlib.contextmanager
-def stop_signals_interrupt(hard_exit: bool = True):
+def stop_signals_interrupt(hard_exit: bool = True, then_ignore: bool = False):
     """While the block runs, the first stop signal raises Interrupted (main
     thread only). After a stop the handler stays, and the signals are ignored
     once the exit functions have run: the process is not killed half-way out.
     `hard_exit` False: no stop signal ever cuts the cleanup (a command that
-    drives a rig must tell every arm to hold and close its devices)."""
+    drives a rig must tell every arm to hold and close its devices).
+    `then_ignore`: a block that ends normally leaves the signals ignored, not
+    the previous handlers (the CLI: its exit status is chosen, and a signal
+    before the exit functions ran would turn it into a traceback)."""
     global _stopping, _further, _force_after, _used
     _stopping, _further, _used = None, 0, True
     _force_after = FORCE_AFTER_S if hard_exit else None
@@ -135,7 +138,7 @@ def stop_signals_interrupt(hard_exit: bool = True):
     finally:
         if _stopping is None:
             for s, handler in previous.items():
-                signal.signal(s, handler)
+                signal.signal(s, signal.SIG_IGN if then_ignore else handler)
 
 
 @contextlib.contextmanager

@@ -12,7 +12,7 @@ from showharness_drake.episode import EpisodeSession
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.tasks import get_task
 from showharness_drake.tasks.trial import prepare_trial
-from showharness_drake.tasks.variations import CONDITIONS, INTERFACE_CONDITIONS, trial_scenario
+from showharness_drake.tasks.variations import CONDITIONS, trial_scenario
 
 
 def policy_view(scenario):
@@ -27,14 +27,20 @@ def test_a_trials_variation_changes_nothing_a_policy_reads(scenario, condition, 
     task = get_task(task_name)
     if task.fixed_layout and condition.startswith("shift_"):
         pytest.skip("a fixed layout has no workspace shift")
+    if condition == "target_bbox":    # a cue needs a target: see test_tasks_xiangqi.py
+        with pytest.raises(ValueError, match="no target"):
+            prepare_trial(scenario, task, condition, seed=3)
+        return
     trial = prepare_trial(scenario, task, condition, seed=3)
-    assert policy_view(trial.scenario) == policy_view(trial_scenario(scenario, task, condition))
+    assert policy_view(trial.scenario) == policy_view(trial_scenario(scenario, trial.task, condition))
     units = make_policy("vlm", trial, vlm=VlmSettings(backend="ollama")).representation.units
     default = make_policy("vlm", prepare_trial(scenario, task, seed=3),
                           vlm=VlmSettings(backend="ollama")).representation.units
-    assert (units != default) == (condition in INTERFACE_CONDITIONS)
-    # The task's overrides reach the policy through the trial: block_stacking's 1 cm step.
-    assert trial.scenario.embodiment.fine_step == (0.01 if task_name == "block_stacking" else 0.02)
+    assert (units != default) == (condition == "diagonal_moves")
+    # The task's overrides reach the policy through the trial (block_stacking's
+    # 1 cm step), and an interface condition's step is laid over them.
+    fine = 0.01 if task_name == "block_stacking" and condition != "step_2cm" else 0.02
+    assert trial.scenario.embodiment.fine_step == fine
 
 
 def test_the_session_plays_the_trials_scenario_and_placement(scenario, tmp_path):

@@ -62,10 +62,11 @@ def _watched_by_gumi(*flags):
     from showharness_drake.paths import resolve_scenario
     from showharness_drake.scenario import load_scenario
     from showharness_drake.tasks.registry import get_task
+    from showharness_drake.tasks.trial import prepare_trial
 
     args = build_parser().parse_args(["gumi", "--policy", "vlm", "--backend", "vllm", *flags])
-    scenario = load_scenario(resolve_scenario(args.scenario))
-    return _gumi_policy_factory(args, scenario, get_task(args.task))(0)
+    scenario, task = load_scenario(resolve_scenario(args.scenario)), get_task(args.task)
+    return _gumi_policy_factory(args, scenario, task)(prepare_trial(scenario, task))
 
 
 def test_gumi_builds_the_watched_agent_with_the_flags_asked_for():
