@@ -20,22 +20,13 @@ from the current setpoint and object poses at every decision, so an object
 that moved is followed, and an empty grasp (fingers closed on nothing) or
 an object that slipped out of the hand on the way is reopened and retried.
 
-A unit the interpreter blocked (an arm's reach check: a joint limit, a
-self-collision) is information, not noise: the oracle remembers the cell
-(for the hand's present orientation) and plans around it on the lattice;
-a blocked turn, or a joint limit met on the way after turning to the grasp
-yaw (the wrist out of range), takes the same grasp yaw the other way round;
-after
-MAX_BLOCKED_UNITS blocked units for one goal, or when no path is left, it
-gives up with the interpreter's reason in its DONE.
+A unit the interpreter blocked or the arm did not follow is planned
+around (oracle_blocked.py); the benchmark's shortest-steps count is the
+plan played out on predicted poses (oracle_count.py).
 
 Handed a FailureSchedule (injected_failures.py, `oracle:recover`), it plays
 recovery demonstrations: now and then a grasp that misses on purpose or a
 hand that opens during the carry, recovered through the same paths.
-A unit the arm did not follow (not_reached: the setpoint moved on, the tool
-did not) counts as blocked too, and the oracle first takes it back, so the
-setpoint it plans from is where the arm is again, then plans around its
-cell; a take-back the arm does not follow either ends the goal.
 """
 
 from __future__ import annotations
@@ -44,14 +35,14 @@ import dataclasses
 import math
 
 import numpy as np
-from pydrake.common.eigen_geometry import AngleAxis
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RotationMatrix
 
-from showharness_drake.actions import MOVE_DIRECTIONS, Action, Unit, single
+from showharness_drake.actions import Unit, single
 from showharness_drake.agent.policies.injected_failures import (
     MISSED_GRASP, SLIP, SLIP_LIFT_CELLS, FailureSchedule, miss_offset_cells)
-from showharness_drake.agent.policies.lattice import (
-    NoPath, detour_move, guarded_leg_steps, next_move, vertical_steps)
+from showharness_drake.agent.policies.lattice import NoPath
+from showharness_drake.agent.policies.oracle_blocked import BlockedUnits, unit_for
+from showharness_drake.agent.policies.oracle_count import MAX_GOALS, ShortestCount
 from showharness_drake.agent.policy import Decision, Observation, Policy
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.tasks.task_types import GoalPlan, PickPlaceGoal
@@ -66,42 +57,9 @@ CLEAR_HEIGHT = 0.016         # tool centre above the released object top (succes
 EMPTY_GRASP_WIDTH = 0.01     # fingers closed this far: nothing between them
 DROP_DISTANCE = 0.03         # held object this far from where it sat in the hand: dropped
 MAX_GRASP_ATTEMPTS = 3
-MAX_BLOCKED_UNITS = 8        # blocked units for one goal before the oracle gives up
-MAX_GOALS = 20               # a plan longer than this is a bug in the plan
-AT_SETPOINT_DISTANCE = 0.002  # m: a tool this near its setpoint made its unit...
-AT_SETPOINT_TURN_DEG = 1.0    # ... turned this near it
-
-_SEMANTIC_UNIT = {d: u for u, d in MOVE_DIRECTIONS.items()}
 
 
-def _unit_for(displacement) -> Action:
-    units = []
-    for axis, v in enumerate(displacement):
-        if v:
-            d = [0, 0, 0]
-            d[axis] = 1 if v > 0 else -1
-            units.append(_SEMANTIC_UNIT[tuple(d)])
-    return Action(tuple(units))
-
-
-def _at_setpoint(obs: Observation) -> bool:
-    X, X_d = obs.proprio.ee_pose, obs.proprio.ee_setpoint
-    turn = math.degrees(X_d.rotation().InvertAndCompose(X.rotation()).ToAngleAxis().angle())
-    return (np.linalg.norm(X.translation() - X_d.translation()) <= AT_SETPOINT_DISTANCE
-            and turn <= AT_SETPOINT_TURN_DEG)
-
-
-def _take_back(action: Action, result) -> Decision:
-    """The unit that returns the setpoint by what `action` applied to it."""
-    if action.is_rotation:
-        back = Unit.ROTATE_CW if action.unit is Unit.ROTATE_CCW else Unit.ROTATE_CCW
-        return Decision((single(back, action.axis),), "fine", "take back a turn the arm did not make")
-    d = action.translation_direction()
-    step = float(np.linalg.norm(result.applied_translation) / np.linalg.norm(d))
-    return Decision((_unit_for(-d),), step, "take back a move the arm did not make")
-
-
-class OraclePolicy(Policy):
+class OraclePolicy(BlockedUnits, ShortestCount, Policy):
     name = "oracle"
     privileged = True
 
@@ -226,62 +184,6 @@ class OraclePolicy(Policy):
             # That way was blocked: the same grasp yaw the other way round.
             units = int(round((error - self._blocked_turn * sym) / self._spec.rotation_step_deg))
         return units
-
-    def _inside_workspace(self, cell) -> bool:
-        """Pi_E would not block a move ending in `cell`."""
-        x = self._R @ (self._origin + self._f * np.asarray(cell, dtype=float))
-        lo, hi = self._spec.workspace_bounds()
-        return bool(np.all(x >= lo - 1e-9) and np.all(x <= hi + 1e-9))
-
-    def _allowed(self, cell) -> bool:
-        return cell not in self._blocked_cells and self._inside_workspace(cell)
-
-    def _next_move(self, p, target, guard):
-        """The shortest sequence's first unit; around the cells found blocked
-        once there are any. Raises NoPath."""
-        if not self._blocked_cells:
-            return next_move(p, target, guard, self._inside_workspace, self._composites,
-                             self._fine_only)
-        return detour_move(p, target, guard, self._allowed, self._composites,
-                           fine_only=self._fine_only)
-
-    def _note_blocked(self, obs: Observation) -> None:
-        """Learn from the last unit if the interpreter blocked it or the arm did not follow it."""
-        pending, self._pending = self._pending, None
-        if pending is None or not obs.history:
-            return
-        last = obs.history[-1]
-        action, cell, turn = pending
-        undoing, self._undoing = self._undoing, False
-        if (last.action == action and last.result is not None and last.result.not_reached
-                and not _at_setpoint(obs)):   # (at it: it caught up, nothing to take back)
-            if undoing:   # the arm follows neither way
-                self._gave_up = True
-                self._give_up_reason = last.result.reason
-                return
-            self._undo = _take_back(action, last.result)
-        elif last.action != action or last.result is None or not last.result.blocked:
-            if turn and last.result is not None and not last.result.blocked:
-                self._turned += turn
-                self._blocked_cells = {}   # the hand turned: reach is another question now
-            return
-        self._blocked_units += 1
-        self._give_up_reason = last.result.reason
-        if cell is not None:
-            self._blocked_cells[cell] = last.result.reason
-            if (self._phase == "approach" and self._turned and self._yaw_target is None
-                    and "joint limit" in last.result.reason and self._goal is not None):
-                # Turned to the grasp yaw, the wrist has no room left for the
-                # way there: the same grasp yaw the other way round, once.
-                sign = 1 if self._turned > 0 else -1
-                left = self._yaw_units(self._goal, obs.privileged, obs.proprio.ee_setpoint.rotation())
-                self._yaw_target = self._turned + left - sign * round(
-                    self._goal.grasp_symmetry_deg / self._spec.rotation_step_deg)
-                self._blocked_cells = {}
-        if turn:
-            self._blocked_turn = turn
-        if self._blocked_units >= MAX_BLOCKED_UNITS:
-            self._gave_up = True
 
     def _subtask(self, g: PickPlaceGoal) -> str:
         """The stage being played, as the planner names one (`MOTION: target`):
@@ -453,75 +355,9 @@ class OraclePolicy(Policy):
 
     def _move(self, p, move, why: str) -> Decision:
         d, k = move
-        action = _unit_for(d)
+        action = unit_for(d)
         self._pending = (action, (p[0] + d[0], p[1] + d[1], p[2] + d[2]), 0)
         return Decision((action,), "coarse" if k == 2 else "fine", why)
-
-    def _shortest_from_start(self, obs: Observation) -> int:
-        """Units in a shortest sequence for this placement from the start pose:
-        the plan played out on predicted poses, each goal's object set down
-        at its spot. (Re-counted from each first grasp: `_recount_from_grasp`.)"""
-        # Per goal: the count up to and with its GRASP.
-        total, self._through_grasp = self._count(
-            dict(obs.privileged), obs.proprio.ee_setpoint.rotation(),
-            self._cell(obs.proprio.ee_setpoint.translation()), ())
-        return total
-
-    def _count(self, poses, hand, p, done, held=None) -> tuple[int, list[int]]:
-        """Units of the plan's goals after `done` from cell `p`, and the units
-        up to and with each goal's GRASP. With `held` (hold offset, held_xy)
-        the first goal's object is in the hand at `p` already: only its carry,
-        RELEASE and rise count."""
-        total, through_grasp = 0, []
-        while len(done) < MAX_GOALS and (g := self._plan(poses, done)) is not None:
-            if held is None:
-                grasp, approach_guard, place, carry_guard = self._targets(g, poses)
-                yaw = self._yaw_units(g, poses, hand)
-                hand = RotationMatrix(AngleAxis(math.radians(yaw * self._spec.rotation_step_deg),
-                                                [0.0, 0.0, 1.0])) @ hand
-                total += abs(yaw) + 1 + guarded_leg_steps(p, grasp, approach_guard,
-                                                          self._composites, self._fine_only)
-                through_grasp.append(total)
-            else:
-                grasp, (_, _, place, carry_guard) = p, self._targets(g, poses, *held)
-                held = None
-            if g.hold_lift is not None:
-                lift = math.ceil(g.hold_lift / self._f - 1e-9)
-                total += 1 + vertical_steps(lift, self._fine_only)
-                break   # the object stays in the hand: nothing after it
-            total += 1 + guarded_leg_steps(grasp, place, carry_guard, self._composites,
-                                           self._fine_only)
-            # Where the object ends up: its centre over the spot, resting on the surface.
-            spot = g.spot(poses)
-            X = poses[g.object_body]
-            centre = X.rotation() @ np.asarray(g.object_centre, dtype=float)
-            poses[g.object_body] = RigidTransform(
-                X.rotation(), [spot[0] - centre[0], spot[1] - centre[1],
-                               spot[2] + g.object_half_height - centre[2]])
-            place_z = self._origin[2] + place[2] * self._f
-            rise = self._rise_cells(place_z, spot[2] + 2 * g.object_half_height)
-            total += vertical_steps(rise, self._fine_only)
-            p = (place[0], place[1], place[2] + rise)
-            done += (g,)
-        return total, through_grasp
-
-    def _recount_from_grasp(self, obs: Observation) -> None:
-        """The count's carry was a prediction: where the object sits in the
-        fingers (the hold) is only known once they closed, and the place and
-        carry heights are whole cells of it, so a millimetre off moves them a
-        cell. From the first grasp of a goal the rest is counted from the
-        measured hold (the oracle carries with it), else an episode could end
-        in fewer units than its "shortest"."""
-        goal = len(self._done)
-        if self._attempts or goal >= len(self._through_grasp):
-            return                     # a retry: physics already moved the block
-        setpoint = obs.proprio.ee_setpoint
-        so_far = self._through_grasp[goal]
-        rest, later = self._count(dict(obs.privileged), setpoint.rotation(),
-                                  self._cell(setpoint.translation()), self._done,
-                                  held=(self._hold_offset, self._held_xy))
-        self.shortest_steps = so_far + rest
-        self._through_grasp[goal + 1:] = [so_far + n for n in later]
 
 
 def _injected(decision: Decision, missing: bool) -> Decision:
