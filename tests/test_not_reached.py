@@ -211,20 +211,27 @@ def test_random_units_on_the_rig_no_ok_row_misstates_the_move(rig, tmp_path, see
 
 
 @pytest.mark.slow
-def test_the_issue_episode_blocks_the_wrist_roll_past_its_limit_and_no_row_misstates(piper, tmp_path):
+def test_the_issue_episode_blocks_the_wrist_roll_then_turns_the_banana_round_and_places_it(piper, tmp_path):
     # banana_to_plate seed 77127 (the oracle): carrying left turns piper_joint6
     # toward its 120 deg limit. Once the reach check and the arm's IK differed,
     # MV_LEFT / MV_DOWN / MV_UP were logged ok from there while the joints never
     # moved, and the banana was released from 6 cm.
+    # Blocked there, with no way round at that grasp yaw, the oracle turns the
+    # banana round in the hand (180 deg, its grasp symmetry) and places it.
     from showharness_drake.policy_registry import make_policy
     task, seed = get_task("banana_to_plate"), 77127
-    run_episode(piper, task, make_policy("oracle", piper, task, seed), seed, tmp_path / "ep")
+    result = run_episode(piper, task, make_policy("oracle", piper, task, seed), seed,
+                         tmp_path / "ep")
     rows = read_episode(tmp_path / "ep").steps
     _assert_rows_say_what_happened(rows, piper.decision)
     blocked = [r for r in rows if r["status"] == "blocked"]
     assert blocked and all("piper_joint6 would need" in r["reason"] for r in blocked)
     assert not any(r["timed_out"] and r["status"] == "ok" for r in rows)
-    assert "RELEASE" not in [r["token"] for r in rows[rows.index(blocked[0]):]]
+    after = [r["token"] for r in rows[rows.index(blocked[-1]):]]
+    assert "RELEASE" in after, after
+    turns = [t for t in after[:after.index("RELEASE")] if t.startswith("ROTATE")]
+    assert len(set(turns)) == 1 and len(turns) * 15 == 180, after
+    assert after.count("RELEASE") == 1 and result.success, result.reason
 
 
 @pytest.mark.slow

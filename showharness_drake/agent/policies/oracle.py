@@ -43,6 +43,7 @@ from showharness_drake.agent.policies.injected_failures import (
 from showharness_drake.agent.policies.lattice import NoPath
 from showharness_drake.agent.policies.oracle_blocked import BlockedUnits, unit_for
 from showharness_drake.agent.policies.oracle_count import MAX_GOALS, ShortestCount
+from showharness_drake.agent.policies.oracle_held_turn import HeldTurn
 from showharness_drake.agent.policy import Decision, Observation, Policy
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.tasks.task_types import GoalPlan, PickPlaceGoal
@@ -59,7 +60,7 @@ DROP_DISTANCE = 0.03         # held object this far from where it sat in the han
 MAX_GRASP_ATTEMPTS = 3
 
 
-class OraclePolicy(BlockedUnits, ShortestCount, Policy):
+class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
     name = "oracle"
     privileged = True
 
@@ -125,6 +126,7 @@ class OraclePolicy(BlockedUnits, ShortestCount, Policy):
         self._inject = self._failures.draw() if self._failures is not None else None
         self._miss = None
         self._lift_from = None       # lattice height the object was grasped at
+        self._reset_held_turn()
 
     # -- lattice helpers ---------------------------------------------------------------
     def _cell(self, x_motion) -> tuple[int, int, int]:
@@ -217,6 +219,9 @@ class OraclePolicy(BlockedUnits, ShortestCount, Policy):
             try:
                 decision = self._play(self._goal, obs)
             except NoPath as no_path:
+                if self._phase == "transport" and self._begin_held_turn(self._goal,
+                                                                        self._give_up_reason):
+                    continue     # turn the object round, then plan the carry again
                 self._gave_up = True
                 self._give_up_reason = (f"no path around the blocked cells ({no_path}); last "
                                         f"block: {self._give_up_reason}")
@@ -282,6 +287,7 @@ class OraclePolicy(BlockedUnits, ShortestCount, Policy):
             if g.hold_lift is not None:   # straight up from here, and hold it there
                 self._lift_cell = (p[0], p[1], p[2] + math.ceil(g.hold_lift / self._f - 1e-9))
             self._phase = "transport"
+            self._held_turn = None       # (a turn cut short by a slip is not resumed)
             self._recount_from_grasp(obs)
             grasp, approach_guard, place, carry_guard = self._targets(
                 g, poses, self._hold_offset, self._held_xy)
@@ -302,6 +308,9 @@ class OraclePolicy(BlockedUnits, ShortestCount, Policy):
                                 info={"injected": SLIP})
             if g.hold_lift is not None:
                 place, carry_guard = self._lift_cell, self._lift_cell[2]
+            turn = self._held_turn_unit(p, carry_guard)
+            if turn is not None:
+                return turn
             move = self._next_move(p, place, carry_guard)
             if move is None and g.hold_lift is not None:
                 return None      # lifted: this goal ends with the object in the hand

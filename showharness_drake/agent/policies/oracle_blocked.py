@@ -4,8 +4,9 @@ A unit the interpreter blocked (an arm's reach check: a joint limit, a
 self-collision) is information, not noise: the oracle remembers the cell
 (for the hand's present orientation) and plans around it on the lattice;
 a blocked turn, or a joint limit met on the way after turning to the grasp
-yaw (the wrist out of range), takes the same grasp yaw the other way round;
-after MAX_BLOCKED_UNITS blocked units for one goal, or when no path is
+yaw (the wrist out of range), takes the same grasp yaw the other way round,
+and joint limits that leave a carry no path turn the held object round
+once (oracle_held_turn.py); after MAX_BLOCKED_UNITS blocked units for one goal, or when no path is
 left, it gives up with the interpreter's reason in its DONE.
 
 A unit the arm did not follow (not_reached: the setpoint moved on, the tool
@@ -98,6 +99,8 @@ class BlockedUnits:
             if turn and last.result is not None and not last.result.blocked:
                 self._turned += turn
                 self._blocked_cells = {}   # the hand turned: reach is another question now
+                if self._phase == "transport":
+                    self._turned_in_hand(turn)
             return
         self._blocked_units += 1
         self._give_up_reason = last.result.reason
@@ -114,5 +117,8 @@ class BlockedUnits:
                 self._blocked_cells = {}
         if turn:
             self._blocked_turn = turn
-        if self._blocked_units >= MAX_BLOCKED_UNITS:
+            if self._phase == "transport" and self._held_turn is not None:
+                self._held_turn_blocked()
+        if self._blocked_units >= MAX_BLOCKED_UNITS and not (
+                self._phase == "transport" and self._begin_held_turn(self._goal, last.result.reason)):
             self._gave_up = True
