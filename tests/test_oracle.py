@@ -432,4 +432,3 @@ def test_an_arm_that_stalls_on_every_move_ends_the_goal_with_the_reason(fraction
         assert len(world.not_reached) == 2, world.not_reached
     else:          # back where it was after each take-back: bounded like blocked units
         assert len(world.not_reached) <= 2 * 8 and len(decisions) < 60
-
