@@ -260,8 +260,11 @@ def test_the_oracle_gives_up_with_the_reason_when_nothing_is_reachable():
     last = decisions[-1]
     assert last.actions[0].unit is Unit.DONE
     assert "give up" in last.reasoning and "piper_joint6 would need -131.0 deg" in last.reasoning
-    # Bounded: never the same blocked unit to the step cap.
-    assert len(world.blocked) <= 8 and len(decisions) < 60
+    # Bounded: never the same blocked unit to the step cap (8 blocked units,
+    # the block turned round in the hand once, 8 more).
+    turns = [d for d in decisions if d.actions[0].is_rotation and "turn the object round" in d.reasoning]
+    assert len(turns) == 90 / spec.rotation_step_deg
+    assert len(world.blocked) <= 16 and len(decisions) < 80
 
 
 def test_a_blocked_turn_goes_the_other_way_round():
