@@ -27,7 +27,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.tree import SpatialInertia
 
 OUT = Path(__file__).resolve().parents[1]
@@ -293,6 +294,24 @@ def banana():
           "TCP target: middle segment, close the fingers along x")
 
 
+# A compliant sphere at the tennis ball's radius and hint is tessellated by
+# Drake as an octahedron refined twice, its vertices pushed out onto the
+# sphere (tests/test_resting_objects.py checks this against Drake's mesh). The
+# facet at the centre of each octant is an equilateral triangle, corners along
+# (1,2,-1), (2,1,-1), (1,1,-2) in the (+x,+y,-z) octant; the poles are vertices.
+_OCTANT_FACET_NORMAL = np.array([1.0, 1.0, -1.0]) / math.sqrt(3.0)
+_OCTANT_FACET_DEPTH = float(_OCTANT_FACET_NORMAL @ (np.array([1.0, 2.0, -1.0]) / math.sqrt(6.0)))
+
+
+def sphere_facet_down_rpy():
+    """The collision pose's rotation that lays that octant facet flat on the
+    table (its normal to -z)."""
+    down = np.array([0.0, 0.0, -1.0])
+    axis = np.cross(_OCTANT_FACET_NORMAL, down)
+    angle = math.atan2(np.linalg.norm(axis), _OCTANT_FACET_NORMAL @ down)
+    return tuple(RollPitchYaw(RotationMatrix(AngleAxis(angle, axis / np.linalg.norm(axis)))).vector())
+
+
 def tennis_ball():
     r, ri, m = 0.0325, 0.0265, 0.058
     # hollow rubber shell (inner radius ri) under felt
@@ -303,7 +322,8 @@ def tennis_ball():
     vis += visual("seam", "ellipsoid", (r * 1.02, r * 1.02, 0.0025),
                   (0, 0, r), seam, (1.2, 0.0, 0.4))
     col = collision("ball", "sphere", (r,), (0, 0, r), 3.0e6, 0.7, 0.02,
-                    note="hint 0.02: 128 tets / 128 facets")
+                    rpy=sphere_facet_down_rpy(),
+                    note="hint 0.02: 128 tets / 128 facets, turned to rest on a facet")
     header = f"""\
   Tennis ball: {2 * r:.3f} m sphere, {m * 1000:.0f} g, fluorescent yellow-green with a
   whitish seam band; hollow-shell inertia (inner radius {ri} m).
@@ -316,7 +336,12 @@ def tennis_ball():
   With the lagged discrete approximation it rolls: launched at 0.3 m/s it
   travels ~0.65 m in 4 s (about 0.09 m/s^2 deceleration); a finer mesh (hint
   0.012, 512 tets) costs twice as much per step and rolls LESS far; SAP
-  instead of lagged stops it within ~15 cm. A nudge sends it rolling."""
+  instead of lagged stops it within ~15 cm. A nudge sends it rolling.
+  The collision sphere is turned so that a facet of that polyhedron, not a
+  vertex, faces the table: on a vertex the ball balanced for ~2.5 s and then
+  tipped over in a direction set by rounding (Drake's SIMD path), so the same
+  seed gave other episodes on other CPUs. On the facet it lies still, the
+  visual sphere {1000 * r * (1 - _OCTANT_FACET_DEPTH):.1f} mm into the table."""
     body = inertial_xml(m, (0, 0, r), np.eye(3) * I,
                         "hollow sphere: 2/5 m (r^5 - ri^5) / (r^3 - ri^3)") \
         + vis + col
