@@ -3,6 +3,7 @@
     showharness sim --scenario diagrams/franka_sim.yaml --task block_to_plate \\
                     --policy oracle --seed 0 --out runs/demo [--meshcat]
     showharness sim --policy vlm --backend gemini --model gemini-3.1-pro-preview --effort medium
+    showharness view runs/demo
     showharness eval --suite cross_task --policy oracle --policy random --trials 10 --seed 0 \\
                      --workers 2 --out runs/eval_cross_task
     showharness train --data data/sim_block --model Qwen/Qwen3.5-2B --out runs/ft/qwen2b
@@ -17,7 +18,7 @@ import argparse
 import sys
 
 from showharness_drake import interrupts
-from showharness_drake.commands import analyze, dataset, gumi, run, sim, train
+from showharness_drake.commands import analyze, dataset, gumi, run, sim, train, view
 from showharness_drake.commands import eval as eval_suite  # the module name is the subcommand's
 from showharness_drake.commands.common import say
 from showharness_drake.commands.help_format import show_defaults
@@ -40,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     # The order here is the order `showharness --help` lists them in.
-    for command in (sim, eval_suite, gumi, run, dataset, train, analyze):
+    for command in (sim, eval_suite, view, gumi, run, dataset, train, analyze):
         command.add_parser(sub)
     show_defaults(parser)
     return parser

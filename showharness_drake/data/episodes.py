@@ -11,6 +11,7 @@ files themselves:
     episode.records                           # the same rows typed (records.RecordedStep)
     read_metadata("runs/seed3")              # metadata.json alone, checked the same way
     episode.complete                          # False for a run that crashed or was interrupted
+    episode.calls, episode.events             # calls.jsonl / events.jsonl rows ([] without them)
 
 A folder that is not an episode raises NotAnEpisodeError naming it; a
 damaged one (a row that is not JSON or has a field of the wrong type,
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from functools import cached_property
 from pathlib import Path
 
@@ -141,6 +143,17 @@ class Episode:
         path = self.final_frame_path(view)
         return read_rgb(path) if path else None
 
+    @cached_property
+    def calls(self) -> list[dict]:
+        """calls.jsonl: every model call (prompt, answer, parsed decision) with
+        the `step` it was made for; [] for a policy that calls no model."""
+        return read_log(self.path, "calls.jsonl")
+
+    @cached_property
+    def events(self) -> list[dict]:
+        """events.jsonl: the plan and its stage transitions, each with its `step`."""
+        return read_log(self.path, "events.jsonl")
+
 
 def read_rgb(path: Path) -> np.ndarray:
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
@@ -200,6 +213,35 @@ def _read(folder: Path, name: str) -> bytes:
         return file.read_bytes()
     except OSError as e:
         raise EpisodeError(f"{folder}/{name} cannot be read: {e.strerror or e}") from None
+
+
+def read_log(path: str | Path, name: str) -> list[dict]:
+    """The rows of one of an episode's JSON-lines logs (calls.jsonl,
+    events.jsonl), [] when the folder has none. A partial last row (a crash
+    mid-write) is dropped; a damaged row elsewhere, or one whose `step` is not
+    an integer, raises EpisodeError naming the line."""
+    path = Path(path)
+    if not os.path.lexists(path / name):
+        return []
+    rows = []
+    lines = _read(path, name).split(b"\n")
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        where = f"{path}/{name} line {number}"
+        try:
+            row = json.loads(line)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            if all(not rest.strip() for rest in lines[number:]):
+                break
+            raise EpisodeError(f"{where} is not valid JSON (and not the last row, which a "
+                               "crash can leave half-written)") from None
+        step = row.get("step") if isinstance(row, dict) else None
+        if not isinstance(row, dict) or (step is not None and (
+                not isinstance(step, int) or isinstance(step, bool))):
+            raise EpisodeError(f"{where}: a row is a JSON object whose step is an integer")
+        rows.append(row)
+    return rows
 
 
 def find_episodes(root: str | Path) -> list[Episode]:

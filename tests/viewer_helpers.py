@@ -1,0 +1,112 @@
+"""Real episodes for the viewer's tests, and `showharness view` run as a real
+process on 127.0.0.1, stopped with Ctrl-C as a person would."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+from fake_providers import FakeOpenAIServer
+from showharness_drake.agent.backends.factory import make_backend
+from showharness_drake.agent.backends.profiles import BackendProfile
+from showharness_drake.agent.policies import ScriptedPolicy
+from showharness_drake.agent.policies.independent import IndependentArms
+from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
+from showharness_drake.episode import run_episode
+from showharness_drake.scenario import load_scenario
+from showharness_drake.tasks import get_task
+
+SCRIPT = ["MV_FWD", "MV_LEFT@coarse", "GRASP", "MV_UP"]
+# What the scripted model answers, one decision each.
+ANSWERS = [{"decision": "MV_FWD", "reasoning": "The block is ahead of the gripper."},
+           {"decision": "MV_LEFT", "reasoning": "Now the block is to the left."},
+           {"decision": "DONE", "reasoning": "Close enough to stop here."}]
+
+
+class _Interrupting(ScriptedPolicy):
+    """Ctrl-C while deciding the third unit."""
+
+    def decide(self, observation):
+        if observation.step == 2:
+            raise KeyboardInterrupt
+        return super().decide(observation)
+
+
+def record_scripted(out: Path) -> Path:
+    run_episode(load_scenario("franka_sim"), get_task("block_to_plate"), ScriptedPolicy(SCRIPT),
+                0, out)
+    return out
+
+
+def record_vlm(out: Path) -> Path:
+    """A VLM episode whose model is a real HTTP server on 127.0.0.1 answering ANSWERS."""
+    scenario = load_scenario("franka_sim")
+    answers = iter(json.dumps(a) for a in ANSWERS)
+    with FakeOpenAIServer(lambda request: next(answers)) as server:
+        profile = BackendProfile(provider="openai", base_url=server.base_url, model="gpt-test",
+                                 api_key_env=None, image_size=128, max_retries=0)
+        vlm = VlmPolicy(make_backend(profile), scenario.embodiment,
+                        VlmOptions(plugins=frozenset()))
+        run_episode(scenario, get_task("block_to_plate"), vlm, 1, out)
+    return out
+
+
+def record_interrupted(out: Path) -> Path:
+    try:
+        run_episode(load_scenario("franka_sim"), get_task("block_to_plate"),
+                    _Interrupting(["MV_UP"] * 5), 0, out)
+    except KeyboardInterrupt:
+        return out
+    raise AssertionError("the episode was not interrupted")
+
+
+def record_two_arm(out: Path) -> Path:
+    rig = load_scenario("agilex_dual_sim")
+    policy = IndependentArms({"left": ScriptedPolicy(["MV_UP", "MV_FWD"]),
+                              "right": ScriptedPolicy(["MV_DOWN", "GRASP"])})
+    run_episode(rig, get_task("tidy_the_table"), policy, 0, out)
+    return out
+
+
+@contextlib.contextmanager
+def running_view(path: Path, *args: str, env: dict | None = None, startup_timeout: float = 60.0):
+    """Yields (url, lines) of `showharness view PATH --port 0 ARGS`; on leaving,
+    Ctrl-C, and the process must exit 0."""
+    command = [sys.executable, "-m", "showharness_drake.cli", "view", str(path), "--port", "0",
+               *args]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=dict(env if env is not None else os.environ, PYTHONUNBUFFERED="1"))
+    lines: list[str] = []
+    ready = threading.Event()
+
+    def read():
+        for line in proc.stdout:
+            lines.append(line)
+            if "view: open" in line:
+                ready.set()
+        ready.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        if not ready.wait(startup_timeout) or proc.poll() is not None:
+            raise RuntimeError("view did not start:\n" + "".join(lines))
+        yield re.search(r"view: open (\S+)", "".join(lines)).group(1), lines
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        reader.join(5)
+    assert proc.returncode == 0, "view exited with %s:\n%s" % (proc.returncode, "".join(lines))
+    assert "view stopped" in "".join(lines)
