@@ -18,7 +18,9 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import shlex
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 
@@ -165,6 +167,26 @@ def _error_rows(rows: list[dict], policies: list[str]) -> tuple[list[str], list[
     return header, body
 
 
+def _trials_section(rows: list[dict], out: Path, policies: list[str]) -> list[str]:
+    """One line per trial: its result, a link to its episode folder (relative
+    to summary.md) and the command that opens it in the browser viewer."""
+    trials = [r for r in rows if r["policy"] in policies and r.get("episode")]
+    if not trials:
+        return []
+    body = []
+    for r in trials:
+        result = "error" if r.get("reason") == "error" else (
+            "success" if r.get("success") else "failure")
+        command = shlex.join(["showharness", "view", str(Path(out) / r["episode"])])
+        body.append([r["policy"], _label(*_cell_of(r)), str(r["trial"]), result,
+                     str(r.get("steps", "–")),
+                     f"[{Path(r['episode']).name}]({quote(r['episode'], safe='/@+=')}/)",
+                     f"`{command}`"])
+    header = ["policy", "task", "trial", "result", "steps", "episode", "open it"]
+    return ["## Trials", "", f"`showharness view {shlex.quote(str(out))}` lists them all.", "",
+            _markdown_table(header, [[c.replace("|", "\\|") for c in r] for r in body]), ""]
+
+
 _PROTOCOL_NOTES = {
     EpisodeProtocol.UNTIL_DONE.value: "until_done (the paper's: an episode runs until the policy "
                                       "says DONE or the step cap; success is judged after DONE's "
@@ -206,6 +228,7 @@ def write_report(rows: list[dict], out: Path, policies: list[str] | None = None)
           "## Per policy", "", _markdown_table(totals_header, totals_body), ""]
     if errors:
         md += ["## Not scored", "", _markdown_table(*_error_rows(rows, table.policies)), ""]
+    md += _trials_section(rows, out, table.policies)
     paths = {"summary.md": out / "summary.md", "summary.csv": out / "summary.csv"}
     paths["summary.md"].write_text("\n".join(md))
 
