@@ -19,6 +19,10 @@ function mm(vector) {
   return vector.map((v) => (v === null ? "?" : (1000 * v).toFixed(1))).join(", ");
 }
 
+function width(value) {
+  return value === null || value === undefined ? "?" : value.toFixed(3);
+}
+
 function query(extra) {
   const q = new URLSearchParams(extra);
   q.set("path", episode.path);
@@ -151,18 +155,19 @@ function showRows(at) {
   if (at.end) {
     const tr = document.createElement("tr");
     const td = el("td", `${episode.status}: ${episode.reason || "–"} ${episode.detail || ""}`);
-    td.colSpan = 6;
+    td.colSpan = 7;
     tr.appendChild(td);
     body.appendChild(tr);
   }
   for (const row of at.rows || []) {
     const tr = document.createElement("tr");
     const status = row.status + (row.timed_out ? " (timed out)" : "");
-    const rotation = (deg) => (deg ? ` ⟳${deg.toFixed(1)}°` : "");
+    const rotation = (deg) => (Math.abs(deg) >= 0.05 ? ` ⟳${deg.toFixed(1)}°` : "");
     tr.append(el("td", row.arm), el("td", `${row.token} ${row.step_size ?? ""}`),
               el("td", status, row.timed_out ? "timed_out" : row.status),
               el("td", mm(row.applied) + rotation(row.applied_rotation_deg)),
               el("td", mm(row.measured) + rotation(row.measured_rotation_deg)),
+              el("td", width(row.gripper_width) + " → " + width(row.gripper_width_after)),
               el("td", row.source));
     body.appendChild(tr);
     if (row.reason) reasons.appendChild(el("div", `${row.arm ? row.arm + ": " : ""}${row.reason}`));
