@@ -91,7 +91,10 @@ def test_the_sdist_and_the_wheel_carry_the_models_scenarios_profiles_and_prompts
                  "showharness_drake/agent/prompts/controller.txt",
                  "showharness_drake/agent/plugins/multi_view.txt",
                  "showharness_drake/gumi/static/index.html", "showharness_drake/gumi/static/app.js",
-                 "showharness_drake/gumi/static/style.css"):
+                 "showharness_drake/gumi/static/style.css",
+                 "showharness_drake/viewer/static/index.html",
+                 "showharness_drake/viewer/static/app.js",
+                 "showharness_drake/viewer/static/style.css"):
         assert name in in_wheel, name
     # Every file under models/ and diagrams/ ships (new ones too, by the globs),
     # except the models' authoring tools.

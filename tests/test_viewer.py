@@ -151,6 +151,27 @@ def test_a_frame_a_row_names_out_of_its_episode_is_never_served(served, run_fold
         assert answer.status_code == 404, params
 
 
+def test_a_crashed_episode_shows_the_calls_of_the_unit_that_never_settled(served, run_folder):
+    crashed = run_folder / "episodes" / "crashed"
+    if not crashed.exists():           # killed (-9) after a call was logged, before its row
+        shutil.copytree(run_folder / "episodes" / "vlm", crashed)
+        metadata = json.loads((crashed / "metadata.json").read_text())
+        (crashed / "metadata.json").write_text(json.dumps(dict(metadata, status="running")))
+        for final in crashed.glob("frames/*/final.png"):
+            final.unlink()
+        last = json.loads((crashed / "calls.jsonl").read_text().splitlines()[-1])
+        with open(crashed / "calls.jsonl", "a") as f:
+            f.write(json.dumps(dict(last, step=3, answer="MV_UP")) + "\n")
+        (crashed / "events.jsonl").write_text(json.dumps({"step": 1, "event": "plan"}) + "\n")
+    shown = served.get("/api/episode", params={"path": "episodes/crashed"}).json()
+    assert shown["status"] == "running" and shown["final"] == []
+    assert [s["step"] for s in shown["steps"]] == [0, 1, 2, 3]
+    unsettled = shown["steps"][3]
+    assert unsettled["row"] is None and unsettled["rows"] == []
+    assert [c["answer"] for c in unsettled["calls"]] == ["MV_UP"]
+    assert shown["steps"][1]["events"] == [{"step": 1, "event": "plan"}]
+
+
 def test_nothing_writes_and_another_host_is_refused(served, run_folder):
     before = _tree(run_folder / "episodes" / "scripted")
     for method in ("POST", "PUT", "DELETE", "PATCH"):
@@ -223,6 +244,15 @@ def test_bad_input_is_one_error_line(tmp_path, run_folder, capsys):
                               capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and done.stderr.startswith(f"error: --port {port}:")
     assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
+
+
+def test_without_fastapi_view_names_the_extra_to_install(run_folder, monkeypatch, capsys):
+    for name in [m for m in sys.modules if m.startswith("showharness_drake.viewer")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "fastapi", None)        # its import now raises ImportError
+    assert main(["view", str(run_folder), "--no-open"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install 'showharness-drake[gumi]'" in err[0]
 
 
 # -- calls.jsonl through the reader ----------------------------------------------------
