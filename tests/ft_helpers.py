@@ -16,6 +16,7 @@ from showharness_drake.protocol import EpisodeProtocol  # noqa: E402
 from showharness_drake.tasks import get_task  # noqa: E402
 from showharness_drake.train.config import TrainConfig  # noqa: E402
 from showharness_drake.train.model import write_tiny_checkpoint  # noqa: E402
+from showharness_drake.tasks.trial import prepare_trial
 
 TASK = "block_to_plate"
 EXTRA_UNITS = ("ROTATE_CCW", "ROTATE_CW")
@@ -26,8 +27,8 @@ def record_demos(scenario, root, seeds):
     the first success (no DONE row; the samples add the terminal DONE)."""
     task = get_task(TASK)
     for seed in seeds:
-        policy = make_policy("oracle", scenario, task, seed)
-        result = run_episode(scenario, task, policy, seed, root / f"seed{seed}",
+        trial = prepare_trial(scenario, task, seed=seed)
+        result = run_episode(trial, make_policy("oracle", trial), root / f"seed{seed}",
                              protocol=EpisodeProtocol.STOP_ON_SUCCESS)
         assert result.success
     return root

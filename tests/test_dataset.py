@@ -12,12 +12,14 @@ from showharness_drake.agent.minimal_prompt import minimal_messages, recent_move
 from showharness_drake.agent.policies import OraclePolicy
 from showharness_drake.cli import main
 from showharness_drake.data.episodes import find_episodes, read_episode, read_metadata
+from showharness_drake.eval.results import read_results
 from showharness_drake.data.export import canonical_token, unit_vocabulary
 from showharness_drake.episode import run_episode
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.protocol import EpisodeProtocol
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 av = pytest.importorskip("av", reason='the dataset exports need pip install -e ".[data]"')
 pd = pytest.importorskip("pandas")
@@ -33,8 +35,9 @@ def episodes_root(tmp_path_factory):
     scenario = load_scenario(DEFAULT_SCENARIO)
     task = get_task("block_to_plate")
     for seed in (1, 2):
-        result = run_episode(scenario, task, OraclePolicy.for_task(scenario.embodiment, task),
-                             seed, root / f"seed{seed}", protocol=EpisodeProtocol.STOP_ON_SUCCESS)
+        result = run_episode(prepare_trial(scenario, task, seed=seed),
+                             OraclePolicy.for_task(scenario.embodiment, task), root / f"seed{seed}",
+                             protocol=EpisodeProtocol.STOP_ON_SUCCESS)
         assert result.success
     torn = root / "torn"
     shutil.copytree(root / "seed1", torn)
@@ -228,7 +231,7 @@ def test_collect_keeps_successes_and_resumes(tmp_path, capsys):
     assert main(["dataset", "collect", "--policy", "scripted:MV_UP,DONE", "--episodes", "1",
                  "--out", str(failing)]) == 0
     assert "0 episode folders" in capsys.readouterr().out
-    rows = [json.loads(l) for l in (failing / "results.jsonl").read_text().splitlines()]
+    rows = read_results(failing / "results.jsonl")
     assert len(rows) == 1 and not rows[0]["success"]
     assert not (failing / rows[0]["episode"]).exists()
 

@@ -5,6 +5,7 @@ policy alike."""
 
 import pytest
 
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.data.episodes import read_episode
 from showharness_drake.eval import Cell, run_suite, suite_cells
 from showharness_drake.policy_registry import make_policy
@@ -44,7 +45,7 @@ def test_fine_grained_has_the_2cm_arm_next_to_1cm():
 def test_a_step_condition_reaches_the_scene_and_the_policy(scenario, task, condition, fine, coarse):
     played = task_under(get_task(task), condition)
     spec = trial_scenario(scenario, played, condition).arms[0].embodiment
-    oracle = make_policy("oracle", trial_scenario(scenario, played, condition), played, 0)
+    oracle = make_policy("oracle", prepare_trial(scenario, get_task(task), condition))
     assert (spec.fine_step, spec.coarse_step) == (fine, coarse)
     assert (oracle.embodiment.fine_step, oracle.embodiment.coarse_step) == (fine, coarse)
     assert spec.composite_moves == (condition == "diagonal_moves")

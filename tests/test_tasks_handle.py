@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.tasks import get_task
@@ -64,8 +65,8 @@ def test_placements_are_seeded_and_face_the_handle_to_the_camera():
 
 
 def play(scenario, task, seed, out):
-    policy = make_policy("oracle", scenario, task, seed)
-    return run_episode(scenario, task, policy, seed, out)
+    trial = prepare_trial(scenario, task, seed=seed)
+    return run_episode(trial, make_policy("oracle", trial), out)
 
 
 @pytest.mark.slow

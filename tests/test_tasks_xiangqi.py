@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.agent.policy import Decision, Policy
 from showharness_drake.actions import Unit, single
 from showharness_drake.episode import EpisodeSession, run_episode
@@ -92,7 +93,7 @@ def test_the_cue_reaches_the_policy_only_under_its_condition(scenario):
     seen = {}
     for condition in ("default", "target_bbox"):
         policy = Reader()
-        run_episode(scenario, task, policy, 3, None, condition=condition)
+        run_episode(prepare_trial(scenario, task, condition, 3), policy, None)
         assert policy.seen == policy.reset_with
         seen[condition] = policy.seen
     assert seen["default"] == task.instruction
@@ -115,8 +116,9 @@ def test_the_box_frames_what_the_camera_shows(scenario):
     where = {MOVED.body: RigidTransform([0.60, -0.16, 0.0]),
              OTHER.body: RigidTransform([0.44, 0.06, 0.0]), BOARD.body: RigidTransform([0.52, 0, 0])}
     task = dataclasses.replace(task, sample_placement=lambda rng, region: dict(where))
-    policy = make_policy("scripted", scenario, task, 0, tokens=["MV_UP"])
-    with EpisodeSession(scenario, task, policy, 5, None) as session:
+    trial = prepare_trial(scenario, task, seed=5)
+    policy = make_policy("scripted", trial, tokens=["MV_UP"])
+    with EpisodeSession(trial, policy, None) as session:
         image = session.frames()[scenario.reference_view]
     h, w = image.shape[:2]
     red = red_pixels(image) * [1000 / h, 1000 / w]        # (row, col) in 0..1000
@@ -133,6 +135,6 @@ def test_the_box_frames_what_the_camera_shows(scenario):
 @pytest.mark.slow
 def test_the_oracle_plays_cannon_two_to_five(scenario, tmp_path):
     task = get_task("chess_cannon")
-    policy = make_policy("oracle", scenario, task, 1000)
-    result = run_episode(scenario, task, policy, 1000, tmp_path / "cannon", condition="target_bbox")
+    trial = prepare_trial(scenario, task, "target_bbox", 1000)
+    result = run_episode(trial, make_policy("oracle", trial), tmp_path / "cannon")
     assert result.success, result.detail

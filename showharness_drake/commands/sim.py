@@ -52,7 +52,7 @@ def cmd_sim(args) -> int:
     from showharness_drake.station.parsing import StationBuildError
     from showharness_drake.eval.suites import check_condition
     from showharness_drake.tasks.registry import UnknownTaskError, get_task
-    from showharness_drake.tasks.variations import task_under, trial_scenario
+    from showharness_drake.tasks.trial import prepare_trial
 
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
@@ -81,9 +81,8 @@ def cmd_sim(args) -> int:
                              "drivers); run it with `showharness run`")
         task = get_task(args.task)
         check_condition(args.condition, task.name)
-        task = task_under(task, args.condition)
-        policy = make_policy(args.policy, trial_scenario(scenario, task, args.condition), task,
-                             args.seed, tokens=args.tokens, vlm=vlm,
+        trial = prepare_trial(scenario, task, args.condition, args.seed)
+        policy = make_policy(args.policy, trial, tokens=args.tokens, vlm=vlm,
                              options=ft_options(args))
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
             UnknownPluginError, BackendError, FtUnavailableError, ValueError) as e:
@@ -110,9 +109,8 @@ def cmd_sim(args) -> int:
     print(f"{task.name}: \"{task.instruction}\"  policy={policy.name} seed={args.seed}{condition} "
           f"-> {out}", flush=True)
     try:
-        result = run_episode(scenario, task, policy, args.seed, out, scenario_path=str(scenario_path),
+        result = run_episode(trial, policy, out, scenario_path=str(scenario_path),
                              meshcat=meshcat, progress=progress_printer(max_steps, scenario.arm_names),
-                             condition=args.condition,
                              protocol=from_stop_on_success(args.stop_on_success))
     except (StationBuildError, EpisodeFolderTaken) as e:
         print(f"error: {e}", file=sys.stderr)

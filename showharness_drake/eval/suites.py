@@ -8,7 +8,8 @@ is one line:
 A condition other than "default" names an environment variation of
 tasks/variations.py (background, lighting, viewpoint, distractors, the
 workspace-shift levels), an interface condition (diagonal_moves, step_2cm)
-or a prompt cue (target_bbox), which run_episode applies to each trial.
+or a prompt cue (target_bbox), which each trial's preparation
+(tasks/trial.py) applies.
 """
 
 from __future__ import annotations
