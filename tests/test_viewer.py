@@ -22,6 +22,7 @@ from showharness_drake.cli import main  # noqa: E402
 from showharness_drake.commands import view as view_command  # noqa: E402
 from showharness_drake.data.episode_files import EpisodeError  # noqa: E402
 from showharness_drake.data.episodes import read_episode  # noqa: E402
+from showharness_drake.data.recorder import update_metadata  # noqa: E402
 from showharness_drake.eval import write_report  # noqa: E402
 
 import viewer_helpers as helpers  # noqa: E402
@@ -114,7 +115,8 @@ def test_an_interrupted_episode_shows_its_steps_and_says_it_has_no_end(served, r
     assert final.status_code == 404 and "no final frame" in final.json()["detail"]
     done = served.get("/api/frame", params={"path": "episodes/scripted", "view": "wrist",
                                             "final": 1})
-    assert done.content == (run_folder / "episodes/scripted/frames/wrist/final.png").read_bytes()
+    assert done.content == read_episode(run_folder / "episodes/scripted").final_frame_path(
+        "wrist").read_bytes()
 
 
 @pytest.fixture(scope="module")
@@ -155,11 +157,10 @@ def test_a_crashed_episode_shows_the_calls_of_the_unit_that_never_settled(served
     crashed = run_folder / "episodes" / "crashed"
     if not crashed.exists():           # killed (-9) after a call was logged, before its row
         shutil.copytree(run_folder / "episodes" / "vlm", crashed)
-        metadata = json.loads((crashed / "metadata.json").read_text())
-        (crashed / "metadata.json").write_text(json.dumps(dict(metadata, status="running")))
+        update_metadata(crashed, status="running")
         for final in crashed.glob("frames/*/final.png"):
             final.unlink()
-        last = json.loads((crashed / "calls.jsonl").read_text().splitlines()[-1])
+        last = read_episode(crashed).calls[-1]
         with open(crashed / "calls.jsonl", "a") as f:
             f.write(json.dumps(dict(last, step=3, answer="MV_UP")) + "\n")
         (crashed / "events.jsonl").write_text(json.dumps({"step": 1, "event": "plan"}) + "\n")

@@ -22,6 +22,7 @@ from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.episode import run_episode
 from showharness_drake.scenario import load_scenario
 from showharness_drake.tasks import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 SCRIPT = ["MV_FWD", "MV_LEFT@coarse", "GRASP", "MV_UP"]
 # What the scripted model answers, one decision each.
@@ -40,8 +41,8 @@ class _Interrupting(ScriptedPolicy):
 
 
 def record_scripted(out: Path) -> Path:
-    run_episode(load_scenario("franka_sim"), get_task("block_to_plate"), ScriptedPolicy(SCRIPT),
-                0, out)
+    run_episode(prepare_trial(load_scenario("franka_sim"), get_task("block_to_plate")),
+                ScriptedPolicy(SCRIPT), out)
     return out
 
 
@@ -54,14 +55,14 @@ def record_vlm(out: Path) -> Path:
                                  api_key_env=None, image_size=128, max_retries=0)
         vlm = VlmPolicy(make_backend(profile), scenario.embodiment,
                         VlmOptions(plugins=frozenset()))
-        run_episode(scenario, get_task("block_to_plate"), vlm, 1, out)
+        run_episode(prepare_trial(scenario, get_task("block_to_plate"), seed=1), vlm, out)
     return out
 
 
 def record_interrupted(out: Path) -> Path:
     try:
-        run_episode(load_scenario("franka_sim"), get_task("block_to_plate"),
-                    _Interrupting(["MV_UP"] * 5), 0, out)
+        run_episode(prepare_trial(load_scenario("franka_sim"), get_task("block_to_plate")),
+                    _Interrupting(["MV_UP"] * 5), out)
     except KeyboardInterrupt:
         return out
     raise AssertionError("the episode was not interrupted")
@@ -71,7 +72,7 @@ def record_two_arm(out: Path) -> Path:
     rig = load_scenario("agilex_dual_sim")
     policy = IndependentArms({"left": ScriptedPolicy(["MV_UP", "MV_FWD"]),
                               "right": ScriptedPolicy(["MV_DOWN", "GRASP"])})
-    run_episode(rig, get_task("tidy_the_table"), policy, 0, out)
+    run_episode(prepare_trial(rig, get_task("tidy_the_table")), policy, out)
     return out
 
 
