@@ -1,5 +1,5 @@
 """The Piper driver (station/hardware/piper.py) against the CAN-level Piper
-double (tests/piper_can_double.py) on python-can's virtual bus, through the
+double (showharness_drake/station/hardware/doubles/piper_can.py) on python-can's virtual bus, through the
 real piper_sdk. Prints, for diagrams/piper_hardware.yaml's limits:
 
   - unit accuracy: 2 cm MV units along +-x, +-y, +-z from home, the tool's
@@ -23,21 +23,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import platform
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from pydrake.math import RigidTransform
 
-from piper_can_double import PiperCanDouble  # noqa: E402
-
-from pydrake.math import RigidTransform  # noqa: E402
-
-from showharness_drake.paths import resolve_scenario  # noqa: E402
-from showharness_drake.scenario import load_scenario  # noqa: E402
-from showharness_drake.station.hardware import make_arm_driver  # noqa: E402
+from showharness_drake.paths import resolve_scenario
+from showharness_drake.scenario import load_scenario
+from showharness_drake.station.hardware import make_arm_driver
+from showharness_drake.station.hardware.doubles.piper_can import PiperCanDouble
 
 TCP_OFFSET = 0.120   # the Piper gripper's TCP out of the flange (models/agilex/README.md)
 UNITS = {"+x": (0.02, 0, 0), "-x": (-0.02, 0, 0), "+y": (0, 0.02, 0), "-y": (0, -0.02, 0),

@@ -9,6 +9,7 @@
     showharness sim --policy ft --model-path runs/ft/qwen2b --task banana_to_plate
     showharness analyze --scenario diagrams/piper_sim.yaml --checks stability,reach
     showharness run --scenario diagrams/franka_hardware.yaml --policy scripted --tokens MV_UP --dry-run
+    showharness double piper --rig     # a simulated rig to rehearse `run` on (docs/hardware.md)
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import argparse
 import sys
 
 from showharness_drake import interrupts
-from showharness_drake.commands import analyze, dataset, gumi, run, sim, train
+from showharness_drake.commands import analyze, dataset, double, gumi, run, sim, train
 from showharness_drake.commands import eval as eval_suite  # the module name is the subcommand's
 from showharness_drake.commands.common import say
 from showharness_drake.commands.help_format import show_defaults
@@ -40,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     # The order here is the order `showharness --help` lists them in.
-    for command in (sim, eval_suite, gumi, run, dataset, train, analyze):
+    for command in (sim, eval_suite, gumi, run, double, dataset, train, analyze):
         command.add_parser(sub)
     show_defaults(parser)
     return parser

@@ -1,5 +1,5 @@
 """The Piper driver (station/hardware/piper.py) through the real piper_sdk and
-python-can, against the CAN-level Piper double (tests/piper_can_double.py) on
+python-can, against the CAN-level Piper double (showharness_drake/station/hardware/doubles/piper_can.py) on
 python-can's virtual bus. Tool motion is measured with the double's own
 kinematics (the SDK's DH table), independent of this project's model."""
 
@@ -19,7 +19,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from franky_sim_helpers import write_frames
 from process_stall import hold_the_gil
-from piper_can_double import ENABLE, JOINT_LIMITS_DEG, PiperCanDouble, flange_pose
+from showharness_drake.station.hardware.doubles.piper_can import ENABLE, JOINT_LIMITS_DEG, PiperCanDouble, flange_pose
 from showharness_drake import cli
 from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.hardware_episode import END_DRIVER_FAULT, HardwareEpisode

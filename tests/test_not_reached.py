@@ -232,7 +232,7 @@ def test_a_setpoint_the_driver_refuses_is_not_reached_on_the_double(tmp_path):
     """On hardware (the Piper driver behind the real piper_sdk and the CAN
     double): a driver whose own jump limit (3 cm) is below a coarse unit
     refuses its setpoint and the arm holds; the row says so."""
-    from piper_can_double import PiperCanDouble
+    from showharness_drake.station.hardware.doubles.piper_can import PiperCanDouble
     from test_hardware_piper import _on_doubles
     from showharness_drake import cli
     path, _, doubles = _on_doubles("piper_hardware", tmp_path)

@@ -3,7 +3,7 @@ showharness_drake/safety_envelope.py): the same reach check, with the arm's
 self-collision model, on a real arm's driver and harness as in simulation, and
 the same box, which a hardware scenario may only narrow.
 
-The arms are the CAN-level Piper double (tests/piper_can_double.py) behind the
+The arms are the CAN-level Piper double (showharness_drake/station/hardware/doubles/piper_can.py) behind the
 real piper_sdk on python-can's virtual bus; every joint target the double
 received is measured on the arm's collision model."""
 
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-from piper_can_double import PiperCanDouble
+from showharness_drake.station.hardware.doubles.piper_can import PiperCanDouble
 from test_hardware_piper import Rig, _on_doubles, wait_until
 from showharness_drake import cli
 from showharness_drake.config_errors import ConfigError, load_typed

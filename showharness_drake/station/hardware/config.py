@@ -89,7 +89,7 @@ class FrankyDriver:
 @dataclasses.dataclass
 class PiperCanDriver:
     """An AgileX Piper through piper_sdk over python-can (`socketcan` on a
-    robot, `virtual` in the tests)."""
+    robot, `virtual` in the tests, `udp_multicast_group` for `showharness double piper`)."""
 
     interface: str = "socketcan"    # python-can bustype
     channel: str = "can0"

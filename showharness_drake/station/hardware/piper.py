@@ -35,6 +35,7 @@ from pydrake.math import RigidTransform
 
 import showharness_drake.station.hardware.safety as safety
 from showharness_drake.station.hardware.config import PiperCanDriver
+from showharness_drake.station.hardware.doubles import group_bus
 from showharness_drake.station.hardware.drivers import (
     ArmDriver, ArmState, DriverFault, FeedbackWatch, SetpointRefused)
 from showharness_drake.station.arm_models import make_control_plant
@@ -138,6 +139,8 @@ class PiperArm(ArmDriver):
         config = self._config
         if config.interface == "socketcan":
             self._check_socketcan_up(config.channel)
+        elif config.interface == group_bus.INTERFACE:    # `showharness double piper`'s bus
+            group_bus.register()
         # The SDK keeps one interface per channel name and reuses it.
         sdk = C_PiperInterface_V2(config.channel, judge_flag=False, can_auto_init=False)
         # Fresh feedback only: a reused interface still holds the last session's.

@@ -1,7 +1,9 @@
-"""A CAN-level AgileX Piper for tests: a peer on python-can's `virtual` bus
-(this kernel has no CAN or vcan) that takes the frames piper_sdk sends and
+"""A CAN-level AgileX Piper: a peer that takes the frames piper_sdk sends and
 answers with the feedback frames piper_sdk parses, so the real SDK, and the
-driver on top of it, run unchanged against it.
+driver on top of it, run unchanged against it. The tests run it on python-can's
+`virtual` bus (in their own process; this kernel has no CAN or vcan);
+`showharness double piper` on `udp_multicast_group` (group_bus.py), which
+reaches `showharness run` in another process.
 
 Frame layouts follow piper_sdk 0.6.2's V2 protocol (big-endian, positions in
 0.001 mm, angles in 0.001 deg); the encoding here is this module's own.
@@ -29,6 +31,8 @@ import time
 import can
 import numpy as np
 
+from showharness_drake.station.hardware.doubles import group_bus
+
 log = logging.getLogger(__name__)
 
 # Frames the SDK sends.
@@ -46,6 +50,7 @@ JOINTS = (0x2A5, 0x2A6, 0x2A7)
 GRIPPER = 0x2A8
 HIGH_SPEED = tuple(range(0x251, 0x257))
 LOW_SPEED = tuple(range(0x261, 0x267))
+FEEDBACK = frozenset((STATUS, *END_POSE, *JOINTS, GRIPPER, *HIGH_SPEED, *LOW_SPEED))
 
 CTRL_STANDBY, CTRL_CAN = 0x00, 0x01
 MOVE_J = 0x01
@@ -107,8 +112,9 @@ class PiperCanDouble:
     injects goes through the methods below; they are thread-safe."""
 
     def __init__(self, channel: str, q0, *, feedback_rate: float = 200.0,
-                 low_speed_every: int = 10, gripper_width: float = 0.0):
-        self.channel = channel
+                 low_speed_every: int = 10, gripper_width: float = 0.0,
+                 interface: str = "virtual"):
+        self.channel, self.interface = channel, interface
         self._period = 1.0 / feedback_rate
         self._low_speed_every = low_speed_every
         self._lock = threading.Lock()
@@ -139,7 +145,12 @@ class PiperCanDouble:
 
     # -- lifecycle -----------------------------------------------------------
     def start(self) -> "PiperCanDouble":
-        self._bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
+        if self.interface == group_bus.INTERFACE:
+            group_bus.register()
+            self._bus = can.Bus(interface=self.interface, channel=self.channel)
+        else:
+            self._bus = can.Bus(interface=self.interface, channel=self.channel,
+                                receive_own_messages=False)
         self._thread = threading.Thread(target=self._run, name=f"piper-double-{self.channel}",
                                         daemon=True)
         self._thread.start()
@@ -267,8 +278,9 @@ class PiperCanDouble:
                 log.info("piper double %s: end-pose command 0x%X ignored (MOVE P is not modelled)",
                          self.channel, can_id)
             elif can_id == FIRMWARE:
-                self._reply_firmware = True
-            else:
+                # A multicast group loops this double's own answer back to it.
+                self._reply_firmware = data != FIRMWARE_VERSION
+            elif can_id not in FEEDBACK:     # its own feedback, looped back by a group
                 log.debug("piper double %s: frame 0x%X ignored", self.channel, can_id)
 
     def _accept_target(self, target: np.ndarray) -> None:
