@@ -6,6 +6,7 @@ nothing listens on."""
 
 import socket
 
+import numpy as np
 import pytest
 
 from fake_providers import FakeOpenAIServer
@@ -83,3 +84,33 @@ def test_sim_refuses_every_hardware_scenario_in_one_line(tmp_path, capsys, scena
     assert err == [f"error: --scenario {scenario}: a hardware scenario (it names drivers); "
                    "run it with `showharness run`"]
     assert not (tmp_path / "ep").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("server", ["unreachable", "http_503"])
+def test_run_whose_model_server_fails_exits_with_its_own_code(tmp_path, capsys, server):
+    """`run` on the Piper double (in this process, python-can's virtual bus):
+    a model server that fails is exit 3, as in `sim`, and the arm holds."""
+    from showharness_drake.scenario import load_scenario
+    from showharness_drake.station.hardware.doubles.piper_can import PiperCanDouble
+    from showharness_drake.station.hardware.doubles.rehearsal import write_rehearsal
+
+    channel = f"exit-codes-{server}-{tmp_path.name}"
+    path = write_rehearsal("piper_hardware", tmp_path / "rig",
+                           {"piper": {"interface": "virtual", "channel": channel}}, why="a test")
+    arm = load_scenario(path).arms[0]
+    out = tmp_path / "ep"
+    with PiperCanDouble(channel, arm.home) as double, FakeOpenAIServer(lambda r: DONE) as fake:
+        if server == "http_503":
+            fake.fail_next(503)
+        url = f"http://127.0.0.1:{closed_port()}/v1" if server == "unreachable" else fake.base_url
+        profile = write_profile(tmp_path / "local.yaml", url)
+        code = main(["run", "--scenario", str(path), "--policy", "vlm", "--backend", str(profile),
+                     "--plugins", "none", "--yes", "--out", str(out)])
+        q_end = double.q
+    captured = capsys.readouterr()
+    assert code == EXIT_NOTHING_MEASURED == 3
+    assert "reason=infrastructure_error" in captured.out.strip().splitlines()[-1]
+    assert captured.err.strip().splitlines()[-1].startswith("error: the model server failed")
+    assert read_metadata(out)["status"] == "finished"
+    assert np.allclose(q_end, arm.home, atol=1e-3)       # nothing moved

@@ -9,7 +9,7 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
 from showharness_drake.commands.common import (
-    add_ft_options, add_scenario_text_option, check_plugins_option,
+    EXIT_NOTHING_MEASURED, add_ft_options, add_scenario_text_option, check_plugins_option,
     confirm_first_motion, ft_options, policy_names,
     progress_printer, say, steps_kept)
 from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
@@ -45,6 +45,7 @@ def cmd_run(args) -> int:
     from showharness_drake.agent.backends.base import BackendError
     from showharness_drake.agent.plugins import UnknownPluginError
     from showharness_drake.data.recorder import EpisodeFolderTaken
+    from showharness_drake.episode import END_INFRASTRUCTURE
     from showharness_drake.hardware_episode import (END_DRIVER_FAULT, ConfirmationDeclined,
                                                     HardwareEpisode)
     from showharness_drake.paths import resolve_scenario
@@ -119,6 +120,10 @@ def cmd_run(args) -> int:
     detail = f" ({result.detail})" if result.detail else ""
     print(f"reason={result.reason} steps={result.steps}{detail} wall={result.wall_time:.1f}s "
           f"out={out}", flush=True)
+    if result.reason == END_INFRASTRUCTURE:
+        say(f"error: the model server failed, so the episode measured nothing of the policy; "
+            "every arm holds")
+        return EXIT_NOTHING_MEASURED
     return 0 if result.reason == "done" else 1
 
 
