@@ -11,8 +11,10 @@ same port names. What differs:
   The `task_success` input is a constant 0, so an episode ends on DONE, the
   step cap, a policy error or a driver fault, and its `success` is None
   (unknown) until a person judges it from the recorded frames.
-- The Simulator is paced at real time: it advances one station period at a
-  time, each at least a period of wall time. A policy call blocks the loop
+- The Simulator is paced at real time, or at the pace of a device whose own
+  clock runs slower (franky-sim under load; station/hardware/pacing.py): it
+  advances one station period at a time, each at least a period of that
+  time. A policy call blocks the loop
   while the arms hold their setpoints in their drivers' threads; afterwards
   the pacing restarts from now, so the loop does not race through the time
   the call took, and every settle check and time budget stays in step with
@@ -49,6 +51,7 @@ from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
 from showharness_drake.station.factory import make_station
 from showharness_drake.station.hardware.drivers import ArmState, DriverFault
+from showharness_drake.station.hardware.pacing import DeviceClock
 from showharness_drake.station.hardware.station import HardwareStation
 from showharness_drake.station.safety_projection import arm_unit_motion
 from showharness_drake.tasks.task_types import TaskSpec
@@ -164,6 +167,7 @@ class HardwareEpisode:
         self.harness = build_hardware_harness(scenario, task, policy, self.station, self._listener)
         self.recorder: EpisodeRecorder | None = None
         self.context = self.simulator = None
+        self._clock: DeviceClock | None = None     # set by open()
         self._connected = self._closed = False
         self._start = self._loop_start = 0.0
         self._result: EpisodeResult | None = None
@@ -210,11 +214,12 @@ class HardwareEpisode:
         station.latch(self.context)
         self.simulator = Simulator(self.harness.diagram, self.context)
         self.simulator.Initialize()
+        self._clock = DeviceClock(station.arm_drivers.values())
         self._loop_start = time.perf_counter()
 
     def advance(self, until: float | None = None) -> bool:
         """Advance one station period at a time, each taking at least that long
-        in wall time, until the episode ends, a driver faults or the horizon
+        in wall time (or device time, the slower), until the episode ends, a driver faults or the horizon
         runs out (True), or the policy pauses or simulated time `until` is
         reached (False). Running late (a policy call blocked the loop), the
         next period starts from now rather than catching up: periods run back
@@ -225,7 +230,8 @@ class HardwareEpisode:
         period = station.publish_period
         decision_context = decision.GetMyContextFromRoot(context)
         target = self.horizon if until is None else min(until, self.horizon)
-        due = time.perf_counter()
+        clock = self._clock
+        due = clock.now()
         while context.get_time() < target - 1e-9:
             before = context.get_time()
             status = simulator.AdvanceTo(min(before + period, target))
@@ -234,11 +240,10 @@ class HardwareEpisode:
             if status.reason() == SimulatorStatus.ReturnReason.kReachedTerminationCondition:
                 return False       # paused: the policy has no decision yet
             due += context.get_time() - before     # a last piece shorter than a period
-            late = time.perf_counter() - due
-            if late < 0:
-                time.sleep(-late)
+            if clock.now() < due:
+                clock.wait_until(due)
             else:
-                due = time.perf_counter()
+                due = clock.now()
         return context.get_time() >= self.horizon - 1e-9
 
     def check_while_paused(self) -> bool:

@@ -103,3 +103,26 @@ def test_a_group_bus_hears_its_own_group_only():
     finally:
         for bus in buses:
             bus.shutdown()
+
+
+@pytest.mark.slow
+def test_run_completes_a_scripted_episode_on_the_franka_double_command(tmp_path, monkeypatch):
+    pytest.importorskip("franky_sim")
+    from franky_sim_helpers import free_loopback
+    host = free_loopback()
+    double = Double(["franka", "--host", host, "--out", "rehearsal"], cwd=tmp_path)
+    try:
+        assert f"franky-sim listening on {host}:1337\n" in double.lines
+        _, scripted = double.next_commands()
+        monkeypatch.chdir(tmp_path)
+        assert cli.main(scripted + ["--out", "episode"]) == 0
+    finally:
+        code, rest = double.stop()
+    assert code == 0 and "franky-sim stopped" in rest
+    rows = read_episode(tmp_path / "episode").steps
+    assert [r["token"] for r in rows] == ["MV_UP", "MV_FWD", "GRASP", "DONE"]
+    assert not any(r["timed_out"] for r in rows[:2])
+    # franky-sim is gone: nothing listens on its address any more.
+    import socket
+    with socket.socket() as s:
+        assert s.connect_ex((host, 1337)) != 0

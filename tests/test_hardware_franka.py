@@ -272,7 +272,7 @@ def test_ctrl_c_or_sigterm_holds_the_arm_closes_the_folder_and_exits_128_plus_si
     def interrupt_after_first(record):
         if record.step == 0:
             threading.Timer(0.3, os.kill, (os.getpid(), signum)).start()
-    monkeypatch.setattr(run_command, "progress_printer", lambda max_steps: interrupt_after_first)
+    monkeypatch.setattr(run_command, "progress_printer", lambda max_steps, arms=(): interrupt_after_first)
     code = cli.main(["run", "--scenario", str(path), "--policy", "scripted", "--tokens",
                      "MV_UP", "MV_DOWN", "MV_UP", "MV_DOWN", "DONE", "--yes", "--out", str(out)])
     assert code == status

@@ -146,6 +146,12 @@ class ArmDriver(abc.ABC):
     def versions(self) -> dict[str, str]:
         """Library and device versions for the episode's metadata.json."""
 
+    def clock(self) -> float | None:
+        """The device's own clock (s, any origin) where it reports one, so a
+        simulated peer that runs slower than real time paces the episode
+        (station/hardware/pacing.py); None: it keeps real time."""
+        return None
+
 
 class CameraDriver(abc.ABC):
     """One camera. Lifecycle: start() -> latest() ... -> close()."""

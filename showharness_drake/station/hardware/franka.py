@@ -70,6 +70,7 @@ class FrankaArm(ArmDriver):
         self._lock = threading.Lock()
         self._state: ArmState | None = None
         self._fault: DriverFault | None = None
+        self._last_robot_time: int | None = None     # ms, the robot state's stamp
         self._enabled = False
         self._target: RigidTransform | None = None      # newest accepted pose, not yet sent
         self._width: float | None = None                 # newest gripper width, not yet sent
@@ -229,6 +230,12 @@ class FrankaArm(ArmDriver):
         return out
 
     # -- helpers -----------------------------------------------------------------------
+    def clock(self) -> float | None:
+        """The robot state's time stamp: libfranka's controller clock, which
+        franky-sim advances by its simulation steps (slower under load)."""
+        last = self._last_robot_time
+        return None if last is None else last / 1000.0
+
     def _raise_fault(self) -> None:
         if self._fault is not None:
             raise self._fault
