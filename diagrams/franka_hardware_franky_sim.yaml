@@ -1,16 +1,16 @@
 # franka_hardware.yaml against franky-sim, a simulated FR3 that speaks
-# libfranka's network protocol on a loopback address (the tests and
-# bench/bench_hardware.py start it):
+# libfranka's network protocol on a loopback address. `showharness double
+# franka` starts it and writes this file with frames for its cameras
+# (docs/hardware_franka.md, "Rehearsal against franky-sim"):
 #
-#   franky-sim --simulator mujoco --hostname 127.0.0.1 &
-#   mkdir -p frames/agentview frames/wrist    # and put a few 256x256 PNGs in each
-#   showharness run --scenario diagrams/franka_hardware_franky_sim.yaml \
-#                   --policy scripted --tokens MV_UP MV_DOWN GRASP RELEASE --yes
+#   showharness double franka
+#   showharness run --scenario rehearsal/franka_hardware_franky_sim_rehearsal.yaml \
+#                   --policy scripted --tokens MV_UP MV_FWD GRASP DONE --yes
 #
 # Differences from the real robot's file: the host, no real-time kernel, image
-# folders for cameras, and time budgets for franky-sim's pace (0.4-0.8x real
-# time on 2 cores). franky-sim enforces no joint limits and raises no
-# reflexes: the driver's own checks are what holds it.
+# folders for cameras, and longer time budgets (counted on franky-sim's own
+# clock, which runs at 0.4-0.8x real time on 2 cores). franky-sim enforces
+# no joint limits and raises no reflexes: the driver's own checks hold it.
 
 directives:
 - add_model:
@@ -80,7 +80,8 @@ decision:
   # while before it calls a command done: a gripper unit may start late.
   gripper_min_time: 1.0
   gripper_speed_tolerance: 0.002
-  # franky-sim runs slower than real time: the budgets allow for it.
+  # franky-sim's motions and its hand are slower than the real arm's; the
+  # episode runs at franky-sim's pace, so these count its time.
   move_time_budget: 4.0
   gripper_time_budget: 6.0
   max_steps: 50

@@ -287,7 +287,8 @@ def test_two_arm_policy_mode_take_over_and_hand_back(tmp_path):
     takes over both arms for one decision; the page's hand-back returns it."""
     script = ["MV_UP", "MV_DOWN"] * 5
     with running_gumi(tmp_path, "--scenario", "agilex_dual_sim", "--task", "tidy_the_table",
-                      "--policy", "scripted", "--tokens", *script, "--rate", "4") as (url, _):
+                      "--policy", "scripted", "--tokens", *script, "--rate", "4",
+                      "--autostart") as (url, _):
         while httpx.get(url + "api/state").json()["step"] < 1:   # the policy has driven
             time.sleep(0.05)
         taken = httpx.post(url + "api/step", json={"command": "right: g"}, timeout=120).json()

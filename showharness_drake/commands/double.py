@@ -18,6 +18,7 @@ from pathlib import Path
 from showharness_drake import interrupts
 from showharness_drake.commands.common import say
 from showharness_drake.config_errors import ConfigError
+from showharness_drake.extras import install_hint
 
 FRANKY_SIM_START = 60.0      # s franky-sim may take to listen (MuJoCo loads, numba compiles)
 FRANKY_SIM_STOP = 10.0       # s it gets to shut down on SIGINT before it is killed
@@ -137,7 +138,7 @@ def cmd_franka(args) -> int:
     command = franky_sim_command()
     try:
         if command is None:
-            raise ValueError("franky-sim is not installed: pip install franky-sim")
+            raise ValueError(f"franky-sim is not installed: {install_hint('hardware-test')}")
         if _listening(args.host):
             raise ValueError(f"--host {args.host}: something already listens on port "
                              f"{FRANKY_PORT} (another franky-sim?)")

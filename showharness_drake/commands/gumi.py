@@ -45,6 +45,9 @@ def add_parser(sub) -> None:
                     help="human (default), or a policy of the registry to watch and take over: oracle, vlm, "
                          "random, scripted, ...")
     gu.add_argument("--tokens", nargs="+", help="units for --policy scripted")
+    gu.add_argument("--autostart", action="store_true",
+                    help="with --policy: drive at once; default: the policy holds before its "
+                         "first unit until a page connects")
     vlm = gu.add_argument_group("--policy vlm")
     add_vlm_flags(vlm, profile=True)
     add_ft_options(gu)
@@ -105,7 +108,8 @@ def cmd_gumi(args) -> int:
             controller = GumiController(scenario, task, Path(args.out), seed=args.seed,
                                         scenario_path=str(scenario_path), condition=args.condition,
                                         make_inner_policy=make_policy, rate=args.rate,
-                                        devices=devices)
+                                        devices=devices,
+                                        wait_for_page=not args.autostart)
         except BaseException:
             if devices is not None:
                 devices.close()
@@ -126,7 +130,7 @@ def cmd_gumi(args) -> int:
     try:
         serve(controller, args.host, args.port, token,
               on_ready=lambda url: print(f"GUMI: open {url}  (episodes -> {args.out}; "
-                                         "Ctrl-C to stop)", flush=True))
+                                         f"{_start_note(args)}Ctrl-C to stop)", flush=True))
     except OSError as e:
         _stop_holding_signals(controller)
         print(f"error: --host {args.host} --port {args.port}: {e}", file=sys.stderr)
@@ -140,6 +144,12 @@ def cmd_gumi(args) -> int:
     with contextlib.suppress(OSError):      # after SIGHUP the terminal may be gone
         print("GUMI stopped; the open episode folder was closed", flush=True)
     return status or _stopped_status(stop)
+
+
+def _start_note(args) -> str:
+    if args.policy == "human" or args.autostart:
+        return ""
+    return f"{args.policy} starts when a page connects; "
 
 
 def _stopped_status(stop: KeyboardInterrupt | None) -> int:

@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
     sim.add_argument("--condition", default="default",
                      help="an environment variation (background, lighting, viewpoint, distractors, "
                           "shift_s1..s3) or interface condition (diagonal_moves, step_2cm)")
-    sim.add_argument("--meshcat", action="store_true", help="open Drake's Meshcat 3D view")
+    sim.add_argument("--meshcat", action="store_true",
+                     help="open Drake's Meshcat 3D view; it stays open after the episode until Ctrl-C")
     add_stop_on_success_option(sim)
     vlm = sim.add_argument_group("--policy vlm (zero-shot VLM agent)")
     add_vlm_flags(vlm, profile=True, replay=True)
@@ -134,10 +135,25 @@ def cmd_sim(args) -> int:
     detail = f" ({result.detail})" if result.detail else ""
     print(f"success={result.success} steps={result.steps}{shortest} reason={result.reason}{detail} "
           f"sim={result.sim_time:.1f}s wall={result.wall_time:.1f}s out={out}", flush=True)
+    code = 0 if result.success else 1
     if result.reason == END_INFRASTRUCTURE:
         say("error: the model server failed, so the episode measured nothing of the policy")
-        return EXIT_NOTHING_MEASURED
-    return 0 if result.success else 1
+        code = EXIT_NOTHING_MEASURED
+    if meshcat is not None:
+        _keep_viewer_open(meshcat)
+    return code
+
+
+def _keep_viewer_open(meshcat) -> None:
+    """--meshcat: the 3D view stays up after the episode, to look at how it
+    ended, until Ctrl-C (or another stop signal); the exit code stays the episode's."""
+    import time
+    print(f"meshcat: the view stays open at {meshcat.web_url()}; Ctrl-C to exit", flush=True)
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
 
 
 def list_plugins(selection: str | None) -> int:

@@ -40,7 +40,7 @@ from showharness_drake.actions import parse_action
 from showharness_drake.agent.policy import Decision
 from showharness_drake.data.recorder import update_metadata
 from showharness_drake.gumi.keys import Unit
-from showharness_drake.gumi.takeover import DRIVING, JointTakeoverPolicy, TakeoverPolicy
+from showharness_drake.gumi.takeover import DRIVING, PAUSED, JointTakeoverPolicy, TakeoverPolicy
 
 SLICE = 0.05                 # s of simulated time between two published views
 IDLE_REFRESH = 0.2           # s between two live views of a hardware rig while it holds
@@ -61,10 +61,13 @@ class _Command:
 class GumiController:
     def __init__(self, scenario, task, out_root: Path, seed: int = 0, scenario_path: str = "",
                  condition: str = "default", make_inner_policy=None, rate: float = 1.0,
-                 max_fps: float = 20.0, jpeg_quality: int = 85, devices=None):
+                 max_fps: float = 20.0, jpeg_quality: int = 85, devices=None,
+                 wait_for_page: bool = False):
         """`devices`: a hardware rig's station, already connected (the command
         confirmed the first motion on it); the controller closes it when it
-        stops. None on hardware: the controller connects when it starts."""
+        stops. None on hardware: the controller connects when it starts.
+        `wait_for_page`: in policy mode, the first episode's policy holds
+        before its first unit until a page connects (page_connected())."""
         self.check_rate(scenario, rate)
         self.scenario, self.task, self.condition = scenario, task, condition
         self.scenario_path = scenario_path
@@ -96,6 +99,7 @@ class GumiController:
         self._error = ""
         self._published = 0.0
         self._frame_seq = 0
+        self._awaiting_page = wait_for_page and make_inner_policy is not None
         self._ready = threading.Event()
         self._start_error: BaseException | None = None
         # The stop signal that ends the session: named in the open episode's result.
@@ -144,6 +148,11 @@ class GumiController:
     def snapshot(self) -> tuple[dict, dict[str, bytes]]:
         with self._lock:
             return dict(self._state), dict(self._jpegs)
+
+    def page_connected(self) -> None:
+        """A page opened its live connection: a policy waiting for one starts."""
+        if self._awaiting_page:
+            self.submit("page")
 
     def submit(self, kind: str, **args) -> concurrent.futures.Future:
         future = concurrent.futures.Future()
@@ -298,6 +307,13 @@ class GumiController:
         """The arms that said DONE this episode."""
         return {row["arm"] for row in self._rows if row["token"] == "DONE"}
 
+    def _do_page(self):
+        # Only a policy still held for the page: a pause the person chose stays.
+        if self._awaiting_page:
+            self._awaiting_page = False
+            if self._policy is not None and self._policy.mode == PAUSED and not self._rows:
+                self._policy.mode = DRIVING      # a start, not a resume: no event
+
     def _do_step_size(self, value: str | float):
         self._step_size = value
 
@@ -364,6 +380,8 @@ class GumiController:
                                      condition=self.condition)
             session.__enter__()
         self._session = session
+        if self._awaiting_page:     # no one watches yet: hold before the first unit (after reset)
+            self._policy.mode = PAUSED
         session.recorder.metadata["gumi"] = {"mode": "policy" if inner else "human"}
         self._publish()
 
@@ -431,7 +449,8 @@ class GumiController:
             "step_size": self._step_size, "gripper_width": arms[self._selected]["gripper_width"],
             "time": session.context.get_time() if session else None,
             "last": self._rows[-1] if self._rows else None, "history": list(self._rows),
-            "outcome": outcome, "mark": self._mark, "error": self._error}
+            "outcome": outcome, "mark": self._mark, "error": self._error,
+            "waiting_for_page": self._awaiting_page}
 
     def _arm_state(self, arm: str) -> dict:
         """One arm's gripper width, last executed unit and whether it said DONE."""

@@ -218,6 +218,7 @@ def create_app(controller: GumiController, token: str | None, bound_host: str):
             return
         await ws.accept()
         client = clients.join()
+        controller.page_connected()
         loop = asyncio.get_running_loop()
         changed = asyncio.Event()
         notify = lambda: loop.call_soon_threadsafe(changed.set)
