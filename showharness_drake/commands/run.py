@@ -121,7 +121,7 @@ def cmd_run(args) -> int:
     print(f"reason={result.reason} steps={result.steps}{detail} wall={result.wall_time:.1f}s "
           f"out={out}", flush=True)
     if result.reason == END_INFRASTRUCTURE:
-        say(f"error: the model server failed, so the episode measured nothing of the policy; "
+        say("error: the model server failed, so the episode measured nothing of the policy; "
             "every arm holds")
         return EXIT_NOTHING_MEASURED
     return 0 if result.reason == "done" else 1
