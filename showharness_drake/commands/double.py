@@ -107,7 +107,7 @@ def cmd_piper(args) -> int:
             print(f"piper double {arm.name}: {INTERFACE} group {arm.driver.channel}, at home "
                   f"[{' '.join(f'{q:.3f}' for q in arm.home)}] rad", flush=True)
         _next_steps(path, "the double" + ("s" if len(doubles) > 1 else ""))
-        _wait_for_stop(lambda: all(d._thread.is_alive() for d in doubles))
+        _wait_for_stop(lambda: all(d.running for d in doubles))
     finally:
         with interrupts.held():
             for double in doubles:

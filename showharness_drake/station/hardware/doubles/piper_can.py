@@ -170,6 +170,11 @@ class PiperCanDouble:
     def __exit__(self, *exc):
         self.close()
 
+    @property
+    def running(self) -> bool:
+        """Its loop runs (started, not closed, not died of an error)."""
+        return self._thread is not None and self._thread.is_alive()
+
     # -- what a test reads ---------------------------------------------------
     @property
     def q(self) -> np.ndarray:
