@@ -304,3 +304,36 @@ register(PolicyEntry("vlm-independent", "the zero-shot VLM agent, one independen
                      from_arg=_vlm_arg("independent"), check=_vlm_check("vlm-independent")))
 register(PolicyEntry("ft", "a small VLM fine-tuned on demonstrations (showharness train), in process",
                      _ft, options=FtOptions, from_arg=_ft_arg, check=_ft_check))
+
+
+def _cap_entry() -> PolicyEntry:
+    """`cap`, the code-as-policy agent (agent/cap/): the VLM's settings plus
+    perception and turns; its option errors are the registry's."""
+    def refusing(function):
+        def wrapped(*args):
+            from showharness_drake.agent.cap.policy import CapError
+            try:
+                return function(*args)
+            except CapError as e:
+                raise UnknownPolicyError(str(e)) from None
+        return wrapped
+
+    def factory(options: VlmSettings, ctx: PolicyContext):
+        from showharness_drake.agent.cap.settings import make_cap_policy
+        return make_cap_policy(options, ctx.embodiment, ctx.scenario.reference_view)
+
+    def from_arg(text: str):
+        from showharness_drake.agent.cap.settings import cap_arg
+        return cap_arg(text)
+
+    def check(options: VlmSettings, scenario: Scenario, rigs: tuple) -> None:
+        from showharness_drake.agent.cap.settings import cap_options
+        cap_options(options)
+
+    return PolicyEntry("cap", "code as policy (CaP-X): the VLM writes a Python program over "
+                       "locate/move/grasp primitives, run sandboxed through the units",
+                       refusing(factory), options=VlmSettings, from_arg=refusing(from_arg),
+                       check=refusing(check))
+
+
+register(_cap_entry())

@@ -61,11 +61,15 @@ def check_policy(spec: PolicySpec, scenario, vlm_settings, rigs=()) -> None:
 
 
 def column_options(spec: PolicySpec, vlm_settings):
-    """The column's options; a VLM column (vlm, vlm-independent) takes the run's
-    VLM options (plugins, effort, ...) with its own backend."""
+    """The column's options; a VLM column (vlm, vlm-independent, cap) takes the
+    run's VLM options (plugins, effort, ...) with its own backend (and keeps
+    what its settings add to VlmSettings: cap's perception and turns)."""
     if not isinstance(spec.options, VlmSettings):
         return spec.options
-    return dataclasses.replace(vlm_settings or VlmSettings(), backend=spec.options.backend)
+    run = vlm_settings or VlmSettings()
+    return dataclasses.replace(spec.options, **{f.name: getattr(run, f.name)
+                                                for f in dataclasses.fields(VlmSettings)
+                                                if f.name != "backend"})
 
 
 def make_column_policy(spec: PolicySpec, scenario, task, seed: int, vlm_settings):
