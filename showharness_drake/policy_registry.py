@@ -320,7 +320,8 @@ def _cap_entry() -> PolicyEntry:
 
     def factory(options: VlmSettings, ctx: PolicyContext):
         from showharness_drake.agent.cap.settings import make_cap_policy
-        return make_cap_policy(options, ctx.embodiment, ctx.scenario.reference_view)
+        return make_cap_policy(options, ctx.embodiment, ctx.scenario.reference_view,
+                               ctx.task.bodies)
 
     def from_arg(text: str):
         from showharness_drake.agent.cap.settings import cap_arg

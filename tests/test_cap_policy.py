@@ -61,3 +61,105 @@ def test_a_good_program_plays_block_to_plate(scenario, tmp_path):
     # No unit longer than the embodiment's per-step limit: the program commands what units can.
     assert max(r["step_size"] for r in steps if r["kind"] == "move") <= 0.06 + 1e-9
     assert "locate(name)" in FakeOpenAIServer.request_text(server.requests[0].json)
+
+
+# One turn each: how it ends, and what its row must say.
+HOSTILE = [
+    ("import os\ndone()", "rejected", "imports are not allowed"),
+    ("x = ().__class__", "rejected", "attribute access"),
+    ("def f(:\n", "rejected", "syntax error"),
+    ("while True:\n    pass", "timeout", "1 s cap"),
+    ("x = [0] * 10 ** 10", "error", "MemoryError"),
+    ("move_to(0.5, 0.1)", "error", "takes 3 arguments"),
+    ("locate('banana')", "error", "objects: block, plate"),
+    ("move_by(0, 0, -1.0)", "error", "blocked: would leave the safe workspace"),
+]
+
+
+def test_hostile_programs_end_their_turns_with_a_row(scenario, tmp_path):
+    from showharness_drake.agent.backends.factory import make_backend
+    from showharness_drake.agent.backends.profiles import load_profile
+    from showharness_drake.agent.cap.policy import CapOptions, CapPolicy
+    from showharness_drake.agent.cap.sandbox import SandboxLimits
+    import dataclasses
+
+    answers = iter(f"```python\n{text}\n```" for text, _, _ in HOSTILE)
+    task = get_task("block_to_plate")
+    with FakeOpenAIServer(lambda request: next(answers)) as server:
+        profile = dataclasses.replace(load_profile("vllm"), base_url=server.base_url,
+                                      model="coder", max_retries=0)
+        options = CapOptions(max_turns=len(HOSTILE), limits=SandboxLimits(wall_s=1.0))
+        policy = CapPolicy(make_backend(profile), scenario.embodiment, options, task.bodies)
+        result = run_episode(scenario, task, policy, 1, tmp_path / "episode")
+        prompts = [FakeOpenAIServer.request_text(r.json) for r in server.requests]
+    assert not result.success
+    steps, calls = rows(tmp_path / "episode", "steps.jsonl"), rows(tmp_path / "episode", "calls.jsonl")
+    ends = [r for r in steps if r["token"] == "STILL"]
+    assert [(e["info"]["cap"]["turn"], e["info"]["cap"]["end"]) for e in ends] == [
+        (i + 1, how) for i, (_, how, _) in enumerate(HOSTILE)]
+    for end, (_, _, what) in zip(ends, HOSTILE):
+        assert what in end["reasoning"], end["reasoning"]
+    # The refused move's own row says blocked, with the interpreter's reason.
+    blocked = [r for r in steps if (r.get("result") or {}).get("status") == "blocked"]
+    assert len(blocked) == 1 and blocked[0]["info"]["cap"]["call"]["name"] == "move_by"
+    assert steps[-1]["token"] == "DONE" and steps[-1]["info"]["cap"]["end"] == "turn_cap"
+    assert [c["check"] for c in calls] == ["rejected"] * 3 + ["ok"] * 5
+    # Each next program is asked with how the last one ended.
+    assert "It ended: rejected: imports are not allowed (line 1)" in prompts[1]
+    assert "import os" in prompts[1]
+
+
+def test_visual_perception_is_one_clear_error(scenario):
+    from showharness_drake.agent.cap.settings import CapSettings
+    with pytest.raises(UnknownPolicyError, match="perception=visual .* not implemented"):
+        make_policy("cap", scenario, get_task("block_to_plate"), 0,
+                    CapSettings(backend="vllm", perception="visual"))
+
+
+@pytest.mark.parametrize("column, why", [
+    ("cap:vllm,perception=visual", "perception=visual"),
+    ("cap:vllm,perception=sonar", "'sonar' is not one of privileged, visual"),
+    ("cap:vllm,turns=0", "turns must be at least 1"),
+    ("cap:vllm,turns=many", "got 'turns=many'"),
+])
+def test_eval_refuses_bad_cap_columns_in_one_line(tmp_path, capsys, column, why):
+    from showharness_drake.cli import main
+    assert main(["eval", "--suite", "smoke", "--policy", column, "--trials", "1",
+                 "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and why in err and "Traceback" not in err
+
+
+def program_or_unit(request) -> str:
+    """The cap agent gets the good program, the vlm agent a DONE."""
+    if "ROLE: code-as-policy" in FakeOpenAIServer.request_text(request):
+        return f"```python\n{GOOD}```"
+    return '{"decision": "DONE", "reasoning": "nothing to do"}'
+
+
+@pytest.mark.slow
+def test_eval_has_a_cap_column_next_to_vlm(tmp_path):
+    from showharness_drake.cli import main
+    from showharness_drake.eval.results import read_results
+    out = tmp_path / "run"
+    with FakeOpenAIServer(program_or_unit) as server:
+        profile = tmp_path / "coder.yaml"
+        profile.write_text(f"provider: openai\nbase_url: {server.base_url}\nmodel: coder\n"
+                           "api_key_env: null\n")
+        code = main(["eval", "--suite", "smoke", "--policy", f"cap:{profile},turns=2",
+                     "--policy", f"vlm:{profile}", "--plugins", "none", "--trials", "1",
+                     "--out", str(out)])
+    assert code == 0
+    by_policy = {row["policy"]: row for row in read_results(out / "results.jsonl")}
+    cap, vlm = by_policy[f"cap:{profile},turns=2"], by_policy[f"vlm:{profile}"]
+    assert cap["success"] and not vlm["success"]
+    table = (out / "summary.md").read_text()
+    assert f"cap:{profile},turns=2" in table and f"vlm:{profile}" in table
+
+
+def test_an_eval_column_keeps_its_cap_options_and_takes_the_runs():
+    from showharness_drake.eval.columns import column_options, parse_policy
+    options = column_options(parse_policy("cap:vllm,turns=2"), VlmSettings(plugins="none"))
+    assert (options.backend, options.turns, options.plugins) == ("vllm", 2, "none")
+    vlm = column_options(parse_policy("vlm:ollama"), VlmSettings(plugins="none", effort="low"))
+    assert (type(vlm), vlm.backend, vlm.plugins, vlm.effort) == (VlmSettings, "ollama", "none", "low")

@@ -98,3 +98,13 @@ def test_a_good_program_talks_the_protocol():
     assert calls[1].args == (0.5, 0.1, pytest.approx(0.12))
 
 
+
+
+def test_a_dropped_run_takes_its_process_along():
+    import gc
+    run = ProgramRun("p = locate('block')\ndone()", API, FAST)
+    assert run.next() == Call("locate", ("block",))      # now waiting for its answer
+    process = run._process
+    del run
+    gc.collect()
+    assert process.poll() is not None

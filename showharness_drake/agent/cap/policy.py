@@ -83,9 +83,11 @@ class CapPolicy(Policy):
     privileged = True       # locate() reads body poses; nothing else of ground truth is used
 
     def __init__(self, backend, embodiment: EmbodimentSpec, options: CapOptions = CapOptions(),
-                 call_log=None):
+                 objects: tuple[str, ...] | None = None, call_log=None):
         options.check()
         self.backend, self.spec, self.options = backend, embodiment, options
+        # The bodies locate() answers for ('block::block'): the task's; None: every body.
+        self.objects = objects
         self.call_log = call_log or (lambda record: None)
         self._run: ProgramRun | None = None
         self.reset("", 0)
@@ -195,7 +197,7 @@ class CapPolicy(Policy):
 
     def _prompt(self, obs: Observation) -> str:
         lo, hi = self.spec.workspace_bounds()
-        objects = sorted({key.split("::")[0] for key in (obs.privileged or {})})
+        objects = sorted({key.split("::")[0] for key in self._poses(obs)})
         previous = ""
         if self._ended is not None:
             previous = (f"YOUR LAST PROGRAM (program {self._turn - 1}):\n```python\n"
@@ -231,7 +233,7 @@ class CapPolicy(Policy):
         return ""
 
     def _locate(self, obs: Observation, call: Call) -> None:
-        poses = obs.privileged or {}
+        poses = self._poses(obs)
         want = call.args[0].strip().lower().replace(" ", "_")
         found = sorted({key for key in poses
                         if want in (key.lower(), *key.lower().split("::"))})
@@ -298,6 +300,10 @@ class CapPolicy(Policy):
         if self._located:
             info["located"], self._located = self._located, []
         return info
+
+    def _poses(self, obs: Observation) -> dict:
+        poses = obs.privileged or {}
+        return poses if self.objects is None else {k: poses[k] for k in self.objects if k in poses}
 
     @staticmethod
     def _position(obs: Observation) -> list[float]:

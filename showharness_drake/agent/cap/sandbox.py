@@ -24,6 +24,7 @@ import select
 import subprocess
 import sys
 import time
+import weakref
 from pathlib import Path
 
 from showharness_drake.agent.cap.runner import SAFE_BUILTINS
@@ -142,6 +143,8 @@ class ProgramRun:
             [sys.executable, "-I", "-S", str(RUNNER)], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, close_fds=True,
             start_new_session=True)
+        # A run dropped mid-program (the episode hit its step cap) takes its process along.
+        weakref.finalize(self, _kill, self._process)
         self._write({"program": text, "api": list(api), "memory_bytes": limits.memory_bytes,
                      "cpu_s": limits.wall_s})
 
@@ -172,9 +175,7 @@ class ProgramRun:
             self._write({"error": error} if error is not None else {"value": value})
 
     def close(self) -> None:
-        if self._process.poll() is None:
-            self._process.kill()
-        self._process.wait()
+        _kill(self._process)
         for stream in (self._process.stdin, self._process.stdout):
             try:
                 stream.close()
@@ -220,3 +221,9 @@ class ProgramRun:
         if not isinstance(message, dict):
             return End("crashed", "the program process sent a message out of protocol")
         return message
+
+
+def _kill(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.kill()
+    process.wait()

@@ -47,7 +47,7 @@ def cap_arg(text: str) -> CapSettings:
     return settings
 
 
-def make_cap_policy(settings: VlmSettings, embodiment, reference_view: str):
+def make_cap_policy(settings: VlmSettings, embodiment, reference_view: str, objects=None):
     from showharness_drake.agent.cap.policy import CapPolicy
     from showharness_drake.agent.vlm_settings import _backend
 
@@ -55,4 +55,4 @@ def make_cap_policy(settings: VlmSettings, embodiment, reference_view: str):
     backend, profile = _backend(settings)
     options = dataclasses.replace(options, reference_view=reference_view, effort=profile.effort,
                                   max_tokens=max(profile.max_tokens, MIN_PROGRAM_TOKENS))
-    return CapPolicy(backend, embodiment, options)
+    return CapPolicy(backend, embodiment, options, objects)
