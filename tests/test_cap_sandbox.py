@@ -2,7 +2,6 @@
 the static check refuses what it can see, the program's own process and the
 harness's budgets end what only running shows, and the harness lives on."""
 
-import os
 import time
 
 import pytest

@@ -25,8 +25,8 @@ def add_parser(sub) -> None:
                                     "plots. Rerun the same command to resume an interrupted run.")
     ev.add_argument("--suite", default="cross_task", help="a suite name (cross_task, smoke, ...)")
     ev.add_argument("--policy", action="append",
-                    help="repeatable: oracle, random, scripted:TOKEN,TOKEN, vlm:<backend profile> or "
-                         "vlm-independent:<backend profile> "
+                    help="repeatable: oracle, random, scripted:TOKEN,TOKEN, vlm:<backend profile>, "
+                         "vlm-independent:<backend profile> or cap:<backend profile>[,turns=N] "
                          "(default: oracle)")
     ev.add_argument("--trials", type=int, default=10, help="trials per task and policy")
     ev.add_argument("--seed", type=int, default=0, help="base seed of the trial placements")
