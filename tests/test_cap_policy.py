@@ -76,6 +76,7 @@ HOSTILE = [
 ]
 
 
+@pytest.mark.slow
 def test_hostile_programs_end_their_turns_with_a_row(scenario, tmp_path):
     from showharness_drake.agent.backends.factory import make_backend
     from showharness_drake.agent.backends.profiles import load_profile

@@ -34,6 +34,7 @@ from showharness_drake.agent.cap.sandbox import (
     Call, End, ProgramRejected, ProgramRun, SandboxLimits, check_program)
 from showharness_drake.agent.policy import Decision, Observation, Policy
 from showharness_drake.agent.prompting import prompt_text, render
+from showharness_drake.agent.representation import BEFORE_SUFFIX
 from showharness_drake.agent.vlm_policy import call_model
 from showharness_drake.embodiment import EmbodimentSpec
 
@@ -162,7 +163,7 @@ class CapPolicy(Policy):
         """Ask for the next program and start it; a refused one ends the turn (its row)."""
         self._turn += 1
         self._call_index = 0
-        images = {k: v for k, v in obs.images.items() if not k.endswith("_before")}
+        images = {k: v for k, v in obs.images.items() if not k.endswith(BEFORE_SUFFIX)}
         request = ModelRequest(role="cap", prompt=self._prompt(obs), images=tuple(images.items()),
                                effort=self.options.effort, max_tokens=self.options.max_tokens,
                                response="text")

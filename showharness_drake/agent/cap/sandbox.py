@@ -142,7 +142,7 @@ class ProgramRun:
         self._process = subprocess.Popen(
             [sys.executable, "-I", "-S", str(RUNNER)], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, close_fds=True,
-            start_new_session=True)
+            start_new_session=True, env={})      # no API key or path reaches the program
         # A run dropped mid-program (the episode hit its step cap) takes its process along.
         weakref.finalize(self, _kill, self._process)
         self._write({"program": text, "api": list(api), "memory_bytes": limits.memory_bytes,
