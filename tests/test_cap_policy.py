@@ -12,6 +12,7 @@ from fake_providers import FakeOpenAIServer
 from showharness_drake.agent.vlm_settings import VlmSettings
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import UnknownPolicyError, make_policy
+from showharness_drake.tasks.trial import prepare_trial
 from showharness_drake.tasks import get_task
 
 GOOD = """\
@@ -41,8 +42,8 @@ def run_cap(scenario, tmp_path, answers, settings=None, seed=1):
         settings = type(settings)(**{**settings.__dict__, "backend": "vllm",
                                      "base_url": server.base_url, "model": "coder"})
         task = get_task("block_to_plate")
-        policy = make_policy("cap", scenario, task, seed, settings)
-        result = run_episode(scenario, task, policy, seed, tmp_path / "episode")
+        trial = prepare_trial(scenario, task, seed=seed)
+        result = run_episode(trial, make_policy("cap", trial, settings), tmp_path / "episode")
         return result, server, tmp_path / "episode"
 
 
@@ -91,7 +92,7 @@ def test_hostile_programs_end_their_turns_with_a_row(scenario, tmp_path):
                                       model="coder", max_retries=0)
         options = CapOptions(max_turns=len(HOSTILE), limits=SandboxLimits(wall_s=1.0))
         policy = CapPolicy(make_backend(profile), scenario.embodiment, options, task.bodies)
-        result = run_episode(scenario, task, policy, 1, tmp_path / "episode")
+        result = run_episode(prepare_trial(scenario, task, seed=1), policy, tmp_path / "episode")
         prompts = [FakeOpenAIServer.request_text(r.json) for r in server.requests]
     assert not result.success
     steps, calls = rows(tmp_path / "episode", "steps.jsonl"), rows(tmp_path / "episode", "calls.jsonl")
@@ -113,7 +114,7 @@ def test_hostile_programs_end_their_turns_with_a_row(scenario, tmp_path):
 def test_visual_perception_is_one_clear_error(scenario):
     from showharness_drake.agent.cap.settings import CapSettings
     with pytest.raises(UnknownPolicyError, match="perception=visual .* not implemented"):
-        make_policy("cap", scenario, get_task("block_to_plate"), 0,
+        make_policy("cap", prepare_trial(scenario, get_task("block_to_plate")),
                     CapSettings(backend="vllm", perception="visual"))
 
 

@@ -8,7 +8,6 @@ DRAKE_DISABLE_CPU_FEATURES=AVX2, 42 and a success in the recorded table)."""
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -21,6 +20,7 @@ from pydrake.geometry import Role
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
 
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import EpisodeSession
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.policy_registry import make_policy
@@ -28,6 +28,7 @@ from showharness_drake.scenario import load_scenario
 from showharness_drake.station.parsing import make_parser
 from showharness_drake.tasks.pick_place import CROSS_TASK_OBJECTS
 from showharness_drake.tasks.registry import get_task
+from showharness_drake.tasks.trial import prepare_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,9 +76,10 @@ def _idle_drift(task_name: str, seed: int, seconds: float = 4.0) -> dict[str, fl
     the arm standing still (only its gripper closes and opens)."""
     scenario = load_scenario(DEFAULT_SCENARIO)
     task = get_task(task_name)
-    policy = make_policy("scripted", scenario, task, seed, tokens=["GRASP", "RELEASE"] * 8)
+    trial = prepare_trial(scenario, task, seed=seed)
+    policy = make_policy("scripted", trial, tokens=["GRASP", "RELEASE"] * 8)
     drift = {}
-    with EpisodeSession(scenario, task, policy, seed) as session:
+    with EpisodeSession(trial, policy) as session:
         plant = session.harness.station.plant
         context = plant.GetMyContextFromRoot(session.context)
         bodies = {plant.GetModelInstanceName(plant.get_body(i).model_instance()): plant.get_body(i)
@@ -112,7 +114,7 @@ def test_the_oracle_episode_is_the_same_on_another_simd_path(tmp_path):
         subprocess.run([sys.executable, "-m", "showharness_drake.cli", "sim", "--task",
                         "tennis_ball_to_bowl", "--seed", "1653985148", "--policy", "oracle",
                         "--out", str(out)], cwd=ROOT, env=env, capture_output=True)
-        return [json.loads(line)["token"] for line in (out / "steps.jsonl").read_text().splitlines()]
+        return [row["token"] for row in read_episode(out).steps]
     default = units({}, tmp_path / "default")
     portable = units({"DRAKE_DISABLE_CPU_FEATURES": "AVX2"}, tmp_path / "portable")
     assert default == portable
