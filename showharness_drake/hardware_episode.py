@@ -158,6 +158,10 @@ class HardwareEpisode:
     def __init__(self, scenario: Scenario, task: TaskSpec, policy: Policy,
                  out_dir: Path | None, scenario_path: str = "", seed: int = 0, progress=None,
                  station: HardwareStation | None = None):
+        # The task's embodiment overrides (block_stacking's 1 cm step), as the
+        # policy made from its trial plays them; no scene: the rig's is real.
+        if task.embodiment_overrides:
+            scenario = scenario.with_embodiments(**task.embodiment_overrides)
         self.scenario, self.task, self.policy, self.seed = scenario, task, policy, seed
         self.out_dir, self.scenario_path, self.progress = out_dir, scenario_path, progress
         policy.reset(task.instruction, seed)

@@ -437,6 +437,19 @@ def test_a_scripted_episode_runs_on_the_double_through_the_unchanged_harness(har
     assert wait_until(lambda: not double.enabled, 1.0)   # closed: motors disabled
 
 
+def test_a_tasks_step_reaches_the_rig_as_it_reaches_the_policy(hardware_file, tmp_path):
+    # block_stacking plays 1 cm units (its embodiment override): the rig
+    # grounds them so too, not at the scenario's 2 cm.
+    path, scenario, double = hardware_file
+    before = double.tool_pose(TCP_OFFSET)[:3, 3]
+    out = tmp_path / "episode"
+    assert cli.main(["run", "--scenario", str(path), "--task", "block_stacking", "--policy",
+                     "scripted", "--tokens", "MV_UP", "DONE", "--yes", "--out", str(out)]) == 0
+    moved = double.tool_pose(TCP_OFFSET)[:3, 3] - before
+    assert np.allclose(moved, [0.0, 0.0, 0.01], atol=0.003), moved
+    assert read_metadata(out)["task"] == "block_stacking"
+
+
 def test_dry_run_on_the_double_prints_the_state_and_moves_nothing(hardware_file, tmp_path, capsys):
     path, scenario, double = hardware_file
     code = cli.main(["run", "--scenario", str(path), "--tokens", "MV_UP", "--dry-run",
