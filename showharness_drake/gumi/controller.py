@@ -38,6 +38,7 @@ from showharness_drake.actions import parse_action
 from showharness_drake.agent.policy import Decision
 from showharness_drake.data.recorder import update_metadata
 from showharness_drake.gumi.keys import Unit
+from showharness_drake.gumi.published import Published
 from showharness_drake.gumi.takeover import DRIVING, PAUSED, JointTakeoverPolicy, TakeoverPolicy
 from showharness_drake.gumi.view_state import arm_state, encode_views, history_row
 from showharness_drake.tasks.trial import prepare_trial
@@ -58,7 +59,7 @@ class _Command:
     future: concurrent.futures.Future
 
 
-class GumiController:
+class GumiController(Published):
     def __init__(self, scenario, task, out_root: Path, seed: int = 0, scenario_path: str = "",
                  condition: str = "default", make_inner_policy=None, rate: float = 1.0,
                  max_fps: float = 20.0, jpeg_quality: int = 85, devices=None,
@@ -68,6 +69,7 @@ class GumiController:
         stops. None on hardware: the controller connects when it starts.
         `wait_for_page`: in policy mode, the first episode's policy holds
         before its first unit until a page connects (page_connected())."""
+        super().__init__()
         self.check_rate(scenario, rate)
         self.scenario, self.task, self.condition = scenario, task, condition
         self.scenario_path = scenario_path
@@ -82,10 +84,6 @@ class GumiController:
         self._selected = self.arms[0]      # the arm unaddressed units go to
         self.cap = task.step_cap(scenario.decision.max_steps)
         self._commands: queue.Queue = queue.Queue()
-        self._lock = threading.Lock()
-        self._listeners: list = []
-        self._state: dict = {}
-        self._jpegs: dict[str, bytes] = {}
         self._session = None
         self._devices = devices              # a hardware rig's station, connected once
         self._policy: TakeoverPolicy | None = None
@@ -97,8 +95,6 @@ class GumiController:
         self._idle_waiters: list[concurrent.futures.Future] = []
         self._step_size: str | float = "fine"
         self._error = ""
-        self._published = 0.0
-        self._frame_seq = 0
         self._awaiting_page = wait_for_page and make_inner_policy is not None
         self._ready = threading.Event()
         self._start_error: BaseException | None = None
@@ -127,27 +123,6 @@ class GumiController:
         deadline = None if self.scenario.is_hardware else time.monotonic() + timeout
         while self._thread.is_alive() and (deadline is None or time.monotonic() < deadline):
             self._thread.join(0.2)
-
-    def subscribe(self, callback) -> None:
-        """`callback()` runs on the sim thread after every publish."""
-        with self._lock:
-            self._listeners.append(callback)
-
-    def unsubscribe(self, callback) -> None:
-        with self._lock:
-            if callback in self._listeners:
-                self._listeners.remove(callback)
-
-    def notify(self) -> None:
-        """Tell every subscriber to look again (a page joined or left)."""
-        with self._lock:
-            listeners = list(self._listeners)
-        for callback in listeners:
-            callback()
-
-    def snapshot(self) -> tuple[dict, dict[str, bytes]]:
-        with self._lock:
-            return dict(self._state), dict(self._jpegs)
 
     def page_connected(self) -> None:
         """A page opened its live connection: a policy waiting for one starts."""
@@ -456,12 +431,4 @@ class GumiController:
         jpegs = self._jpegs
         if self._session is not None:
             jpegs = encode_views(self._session.frames(), self.jpeg_quality, self._jpegs)
-        state = self._state_dict()
-        with self._lock:
-            self._frame_seq += 1
-            self._state = dict(state, frame=self._frame_seq)
-            self._jpegs = jpegs
-            listeners = list(self._listeners)
-        self._published = time.perf_counter()
-        for callback in listeners:
-            callback()
+        self._put(self._state_dict(), jpegs)
