@@ -4,13 +4,10 @@ Ctrl-C (SIGINT), as a person would (or with another signal)."""
 from __future__ import annotations
 
 import contextlib
-import os
-import re
 import signal
-import subprocess
-import sys
-import threading
 from pathlib import Path
+
+from serving import cli_server
 
 CHROMIUM = "/usr/lib/chromium/chromium"
 
@@ -28,41 +25,10 @@ def gumi_process(out: Path, *args: str, startup_timeout: float = 120.0, answer: 
                  stop: int = signal.SIGINT, status: int = 0):
     """running_gumi, also yielding the process; stopped with signal `stop`
     (unless it ended already), it must exit with `status`."""
-    command = [sys.executable, "-m", "showharness_drake.cli", "gumi", "--port", "0",
-               "--out", str(out), *args]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            stdin=subprocess.PIPE if answer is not None else None,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    if answer is not None:
-        proc.stdin.write(answer)
-        proc.stdin.close()
-    lines: list[str] = []
-    ready = threading.Event()
-
-    def read():
-        for line in proc.stdout:
-            lines.append(line)
-            if "GUMI: open" in line:
-                ready.set()
-        ready.set()
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    try:
-        if not ready.wait(startup_timeout) or proc.poll() is not None:
-            raise RuntimeError("gumi did not start:\n" + "".join(lines))
-        url = re.search(r"GUMI: open (\S+)", "".join(lines)).group(1)
-        yield url, lines, proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(stop)
-            try:
-                proc.wait(60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        reader.join(5)
-    assert proc.returncode == status, "gumi exited with %s:\n%s" % (proc.returncode, "".join(lines))
+    with cli_server(["gumi", "--port", "0", "--out", str(out), *args], "GUMI: open",
+                    startup_timeout=startup_timeout, answer=answer, stop=stop,
+                    status=status) as served:
+        yield served
 
 
 def launch_chromium(playwright):

@@ -5,15 +5,10 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
-import re
-import signal
-import subprocess
-import sys
-import threading
 from pathlib import Path
 
 from fake_providers import FakeOpenAIServer
+from serving import cli_server
 from showharness_drake.agent.backends.factory import make_backend
 from showharness_drake.agent.backends.profiles import BackendProfile
 from showharness_drake.agent.policies import ScriptedPolicy
@@ -80,34 +75,7 @@ def record_two_arm(out: Path) -> Path:
 def running_view(path: Path, *args: str, env: dict | None = None, startup_timeout: float = 60.0):
     """Yields (url, lines) of `showharness view PATH --port 0 ARGS`; on leaving,
     Ctrl-C, and the process must exit 0."""
-    command = [sys.executable, "-m", "showharness_drake.cli", "view", str(path), "--port", "0",
-               *args]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=dict(env if env is not None else os.environ, PYTHONUNBUFFERED="1"))
-    lines: list[str] = []
-    ready = threading.Event()
-
-    def read():
-        for line in proc.stdout:
-            lines.append(line)
-            if "view: open" in line:
-                ready.set()
-        ready.set()
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    try:
-        if not ready.wait(startup_timeout) or proc.poll() is not None:
-            raise RuntimeError("view did not start:\n" + "".join(lines))
-        yield re.search(r"view: open (\S+)", "".join(lines)).group(1), lines
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        reader.join(5)
-    assert proc.returncode == 0, "view exited with %s:\n%s" % (proc.returncode, "".join(lines))
+    with cli_server(["view", str(path), "--port", "0", *args], "view: open", env=env,
+                    startup_timeout=startup_timeout, stop_timeout=30) as (url, lines, _):
+        yield url, lines
     assert "view stopped" in "".join(lines)

@@ -273,11 +273,7 @@ class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
             return _injected(self._move(p, move, "approach the object"), missing)
         if self._phase == "grasping":
             if obs.proprio.gripper_width < EMPTY_GRASP_WIDTH:
-                self._attempts += 1
-                self._phase = "approach"
-                self._gave_up = self._attempts >= MAX_GRASP_ATTEMPTS
-                return Decision((single(Unit.RELEASE),), "fine", "empty grasp: reopen and retry",
-                                info={"recovery": "empty_grasp"})
+                return self._retry_empty_grasp()
             self._lift_from = p[2]
             centre = poses[g.object_body] @ np.asarray(g.object_centre, dtype=float)
             self._hold_offset = setpoint.translation()[2] - (centre[2] - g.object_half_height)
@@ -368,6 +364,15 @@ class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
         self._pending = (action, (p[0] + d[0], p[1] + d[1], p[2] + d[2]), 0)
         return Decision((action,), "coarse" if k == 2 else "fine", why)
 
+
+    def _retry_empty_grasp(self) -> Decision:
+        """The fingers closed on nothing: open, go back, try again (up to
+        MAX_GRASP_ATTEMPTS in all)."""
+        self._attempts += 1
+        self._phase = "approach"
+        self._gave_up = self._attempts >= MAX_GRASP_ATTEMPTS
+        return Decision((single(Unit.RELEASE),), "fine", "empty grasp: reopen and retry",
+                        info={"recovery": "empty_grasp"})
 
 def _injected(decision: Decision, missing: bool) -> Decision:
     """A unit of an injected missed grasp carries it in its info."""

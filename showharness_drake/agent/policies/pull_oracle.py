@@ -47,11 +47,7 @@ class PullHoldOracle(OraclePolicy):
         handle = poses[g.object_body] @ np.asarray(g.grasp_point, dtype=float)
         if self._phase == "grasping":
             if obs.proprio.gripper_width < EMPTY_GRASP_WIDTH:
-                self._attempts += 1
-                self._phase = "approach"
-                self._gave_up = self._attempts >= MAX_GRASP_ATTEMPTS
-                return Decision((single(Unit.RELEASE),), "fine", "empty grasp: reopen and retry",
-                                info={"recovery": "empty_grasp"})
+                return self._retry_empty_grasp()
             self._in_hand = handle - obs.proprio.ee_pose.translation()
             if self._pulled_to is None:
                 self._pulled_to = handle[:2] + np.asarray(self._pull_goal.pull, dtype=float)
