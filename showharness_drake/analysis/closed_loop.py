@@ -12,6 +12,7 @@ the linear model holds.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -25,6 +26,7 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 from showharness_drake.scenario import ArmConfig, Scenario
 from showharness_drake.station.arm_models import make_control_plant
 from showharness_drake.station.controllers.builders import controller_stack
+from showharness_drake.station.safety_projection import arm_unit_motion
 
 
 @dataclasses.dataclass
@@ -112,7 +114,8 @@ def build_closed_loop(scenario: Scenario, arm: ArmConfig, q_op,
     # The station's own stack; a servo the station's plant runs implicitly
     # (IkJointTargets' joint PD) as the same law in explicit gains.
     control = stack.add(builder, arm, control_plant, plant.get_state_output_port(),
-                        pose_stage=pose_stage, continuous=True)
+                        pose_stage=pose_stage, continuous=True,
+                        unit_motion=functools.partial(arm_unit_motion, scenario, arm))
     builder.Connect(builder.AddSystem(setpoint).get_output_port(), control.command)
     builder.Connect(control.torque, to_actuation.get_input_port())
     omitted += stack.continuous_omits(arm.controller)
