@@ -21,6 +21,7 @@ import dataclasses
 import json
 import os
 import select
+import signal
 import subprocess
 import sys
 import time
@@ -210,8 +211,10 @@ class ProgramRun:
             chunk = os.read(fd, 4096)
             if not chunk:
                 code = self._process.wait()
-                return End("crashed", f"the program process ended with code {code}"
-                           + (" (CPU limit)" if code == -24 else ""))
+                if code == -signal.SIGXCPU:   # the kernel's side of the same time cap
+                    return End("timeout", f"the program ran past its {self.limits.wall_s:g} s "
+                                          "cap (its CPU limit)")
+                return End("crashed", f"the program process ended with code {code}")
             self._buffer += chunk
         line, self._buffer = self._buffer.split(b"\n", 1)
         try:
