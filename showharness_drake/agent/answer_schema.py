@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from showharness_drake.agent.backends.base import extract_json_object
 
-# The contract's placeholder for "one unit of the alphabet".
+# The word the contract's example object writes where one unit of the alphabet goes.
 UNIT_PLACEHOLDER = "ONE_ACTION"
 
 
