@@ -64,7 +64,6 @@ def cmd_gumi(args) -> int:
     from showharness_drake.station.ports import PortContractError
     from showharness_drake.station.parsing import StationBuildError
     from showharness_drake.tasks.registry import UnknownTaskError, get_task
-    from showharness_drake.tasks.variations import task_under
 
     try:
         from showharness_drake.gumi.controller import GumiController
@@ -94,7 +93,6 @@ def cmd_gumi(args) -> int:
         scenario = load_scenario(scenario_path, args.scenario_text)
         task = get_task(args.task)
         check_condition(args.condition, task.name)
-        task = task_under(task, args.condition)
         if scenario.is_hardware and args.condition != "default":
             raise ValueError(f"--condition {args.condition}: conditions are for the simulation; "
                              "a hardware rig runs the default")
