@@ -28,7 +28,7 @@ from showharness_drake.records import END_POLICY_ERROR, EpisodeListener, Episode
 from showharness_drake.scenario import Scenario, controller_name
 from showharness_drake.station import ports
 from showharness_drake.station.safety_projection import arm_unit_motion
-from showharness_drake.station.sim_station import SimStation, build_sim_station
+from showharness_drake.station.sim_station import SimStation, build_sim_station, with_depth
 from showharness_drake.tasks.collisions import ArmCollisionMonitor
 from showharness_drake.tasks.monitor import TaskSuccessMonitor
 from showharness_drake.tasks.task_types import TaskSpec
@@ -56,7 +56,9 @@ def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     if task.arms is not None and sorted(task.arms) != sorted(scenario.arm_names):
         raise ValueError(f"task {task.name!r} is written for arms {list(task.arms)}; "
                          f"the scenario has {scenario.arm_names}")
-    station = build_sim_station(scenario, meshcat=meshcat)
+    # Depth is rendered only for the views the policy reads it from.
+    station = build_sim_station(with_depth(scenario, getattr(policy, "depth_views", ())),
+                                meshcat=meshcat)
     bodies = station.body_indices()
     missing = [b for b in task.bodies if b not in bodies]
     if missing:
@@ -89,6 +91,9 @@ def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     for camera in station.camera_names:
         builder.Connect(st.GetOutputPort(ports.camera_port(camera)),
                         decision.GetInputPort(ports.camera_port(camera)))
+    for camera in getattr(policy, "depth_views", ()):
+        depth = ports.camera_port(camera, "depth_image")
+        builder.Connect(st.GetOutputPort(depth), decision.GetInputPort(depth))
     builder.Connect(st.GetOutputPort("body_poses"), monitor.GetInputPort("body_poses"))
     builder.Connect(st.GetOutputPort("body_spatial_velocities"),
                     monitor.GetInputPort("body_spatial_velocities"))

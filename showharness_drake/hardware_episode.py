@@ -78,6 +78,9 @@ def build_hardware_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     if policy.privileged:
         raise ValueError(f"policy {policy.name!r} reads the simulator's object poses; a hardware "
                          "station has none (use a policy that looks at the cameras)")
+    if getattr(policy, "depth_views", ()):
+        raise ValueError(f"policy {policy.name!r} reads depth from {list(policy.depth_views)}; "
+                         "the hardware cameras give colour frames only")
     if task.arms is not None and sorted(task.arms) != sorted(scenario.arm_names):
         raise ValueError(f"task {task.name!r} is written for arms {list(task.arms)}; "
                          f"the scenario has {scenario.arm_names}")

@@ -30,7 +30,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import EventStatus, LeafSystem
-from pydrake.systems.sensors import ImageRgba8U
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from showharness_drake.actions import Action, Unit, single
 from showharness_drake.agent.execution import judge_motion, pose_from_vector
@@ -140,6 +140,10 @@ class DecisionSystem(LeafSystem):
         self._images = {
             c: self.DeclareAbstractInputPort(ports.camera_port(c), AbstractValue.Make(ImageRgba8U()))
             for c in cameras}
+        self._depth = {
+            c: self.DeclareAbstractInputPort(ports.camera_port(c, "depth_image"),
+                                             AbstractValue.Make(ImageDepth32F()))
+            for c in getattr(policy, "depth_views", ())}
         self._success = self.DeclareVectorInputPort("task_success", 1)
         self._body_poses = (self.DeclareAbstractInputPort(
             "body_poses", AbstractValue.Make([RigidTransform()])) if self._bodies else None)
@@ -389,6 +393,8 @@ class DecisionSystem(LeafSystem):
         if self._bodies is not None:
             poses = self._body_poses.Eval(context)
             privileged = {name: poses[i] for name, i in self._bodies.items()}
+        depth = {name: np.array(port.Eval(context).data[:, :, 0], copy=True)
+                 for name, port in self._depth.items()}
         return Observation(step=steps, time=context.get_time(), task=self._task,
                            images=frames, proprio=proprio, history=arm.history,
-                           privileged=privileged, arm=binding.name)
+                           privileged=privileged, arm=binding.name, depth=depth)

@@ -48,6 +48,10 @@ class Observation:
     # model-scoped body name ('block::block') -> world pose.
     privileged: dict[str, RigidTransform] | None = None
     arm: str = ""                     # the arm this observation's proprio and history are of
+    # Depth images of the views the policy names in `depth_views` (others get
+    # none): camera name -> HxW float32, metres along the optical axis (inf:
+    # beyond the camera's depth range, 0: nearer than it).
+    depth: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +77,9 @@ class Policy:
 
     name: str = ""
     privileged: bool = False
+    # The cameras whose depth images the policy reads (Observation.depth): the
+    # harness renders depth for these only, and a station without depth refuses it.
+    depth_views: tuple[str, ...] = ()
     # The fewest units the task takes from this episode's start, where the
     # policy can tell (the oracle).
     shortest_steps: int | None = None

@@ -23,6 +23,12 @@ ARM_OUTPUTS = {
 CAMERA_OUTPUTS = {
     "rgb_image": "ImageRgba8U (abstract): the colour frame",
 }
+# Only for a camera whose config says `depth: true` (the harness sets it for
+# the views a policy reads depth from, episode.py): off, nothing renders it.
+DEPTH_OUTPUTS = {
+    "depth_image": "ImageDepth32F (abstract): metres along the optical axis; inf past the "
+                   "far depth range, 0 nearer than the near one",
+}
 # Simulation only. Only the oracle policy and task success checks may read them.
 PRIVILEGED_OUTPUTS = {
     "body_poses": "list of RigidTransform, indexed by the plant's BodyIndex",
@@ -40,10 +46,12 @@ def camera_port(camera: str, signal: str = "rgb_image") -> str:
     return f"{camera}.{signal}"
 
 
-def expected_ports(arms: list[str], cameras: list[str], privileged: bool) -> tuple[set, set]:
+def expected_ports(arms: list[str], cameras: list[str], privileged: bool,
+                   depth_cameras: list[str] = ()) -> tuple[set, set]:
     inputs = {arm_port(a, s) for a in arms for s in ARM_INPUTS}
     outputs = {arm_port(a, s) for a in arms for s in ARM_OUTPUTS}
     outputs |= {camera_port(c, s) for c in cameras for s in CAMERA_OUTPUTS}
+    outputs |= {camera_port(c, s) for c in depth_cameras for s in DEPTH_OUTPUTS}
     if privileged:
         outputs |= set(PRIVILEGED_OUTPUTS)
     return inputs, outputs
@@ -53,11 +61,13 @@ class PortContractError(RuntimeError):
     pass
 
 
-def check_station_ports(station, arms: list[str], cameras: list[str], *, hardware: bool) -> None:
+def check_station_ports(station, arms: list[str], cameras: list[str], *, hardware: bool,
+                        depth_cameras: list[str] = ()) -> None:
     """Raise PortContractError unless `station` exposes exactly the contract's ports."""
     inputs = {station.get_input_port(i).get_name() for i in range(station.num_input_ports())}
     outputs = {station.get_output_port(i).get_name() for i in range(station.num_output_ports())}
-    want_in, want_out = expected_ports(arms, cameras, privileged=not hardware)
+    want_in, want_out = expected_ports(arms, cameras, privileged=not hardware,
+                                       depth_cameras=depth_cameras)
     problems = []
     if missing := sorted(want_in - inputs):
         problems.append(f"missing inputs {missing}")

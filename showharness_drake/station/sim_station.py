@@ -10,6 +10,7 @@ ports.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import logging
@@ -56,6 +57,7 @@ class SimStation:
     arms: dict[str, ArmHandles]
     camera_names: list[str]
     renderer: str          # the engine drawing the cameras: "vtk" or "gl"
+    depth_cameras: list[str] = dataclasses.field(default_factory=list)   # with a depth port
 
     def plant_context(self, root_context):
         return self.plant.GetMyMutableContextFromRoot(root_context)
@@ -111,9 +113,29 @@ def build_sim_station(scenario: Scenario, meshcat=None) -> SimStation:
     diagram = builder.Build()
     diagram.set_name("sim_station")
     station = SimStation(diagram, plant, scene_graph, render_scene_graph, scenario, arms,
-                         [c.name for c in scenario.cameras], renderer)
-    ports.check_station_ports(diagram, list(arms), station.camera_names, hardware=False)
+                         [c.name for c in scenario.cameras], renderer,
+                         [c.name for c in scenario.cameras if c.depth])
+    ports.check_station_ports(diagram, list(arms), station.camera_names, hardware=False,
+                              depth_cameras=station.depth_cameras)
     return station
+
+
+def with_depth(scenario: Scenario, views) -> Scenario:
+    """The scenario with a depth port on each camera in `views` (what a policy
+    reads depth from); the others stay as they are."""
+    views = set(views)
+    if unknown := sorted(views - {c.name for c in scenario.cameras}):
+        raise StationBuildError(f"depth asked of {unknown}, which are not cameras of this "
+                                f"scenario {[c.name for c in scenario.cameras]}")
+    if not views:
+        return scenario
+    cameras = []
+    for camera in scenario.cameras:
+        if camera.name in views and not camera.depth:
+            camera = copy.copy(camera)
+            camera.depth = True
+        cameras.append(camera)
+    return dataclasses.replace(scenario, cameras=cameras)
 
 
 def add_support_surface(plant: MultibodyPlant, surface: SupportSurface) -> None:
@@ -326,6 +348,9 @@ def _add_camera(builder, plant, render_scene_graph, frame_map, config) -> None:
         frame_map[plant.GetBodyFrameIdOrThrow(frame.body().index())], X_BodyCamera, color, depth))
     builder.Connect(render_scene_graph.get_query_output_port(), sensor.query_object_input_port())
     builder.ExportOutput(sensor.color_image_output_port(), ports.camera_port(config.name))
+    if config.depth:    # only where asked: the contract then lists it (ports.DEPTH_OUTPUTS)
+        builder.ExportOutput(sensor.depth_image_32F_output_port(),
+                             ports.camera_port(config.name, "depth_image"))
 
 
 def _scoped_frame(plant, scoped: str):

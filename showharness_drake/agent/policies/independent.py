@@ -20,6 +20,8 @@ class IndependentArms(JointPolicy):
         first = next(iter(self._policies.values()))
         self.name = first.name
         self.privileged = any(p.privileged for p in self._policies.values())
+        self.depth_views = tuple(sorted({v for p in self._policies.values()
+                                         for v in getattr(p, "depth_views", ())}))
 
     def policy(self, arm: str) -> Policy:
         return self._policies[arm]
