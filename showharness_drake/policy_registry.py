@@ -323,16 +323,16 @@ def _cap_entry() -> PolicyEntry:
 
     def factory(options: VlmSettings, ctx: PolicyContext):
         from showharness_drake.agent.cap.settings import make_cap_policy
-        return make_cap_policy(options, ctx.embodiment, ctx.scenario.reference_view,
-                               ctx.task.bodies)
+        return make_cap_policy(options, ctx.embodiment, ctx.scenario, ctx.task.bodies)
 
     def from_arg(text: str):
         from showharness_drake.agent.cap.settings import cap_arg
         return cap_arg(text)
 
     def check(options: VlmSettings, scenario: Scenario, rigs: tuple) -> None:
-        from showharness_drake.agent.cap.settings import cap_options
-        cap_options(options)
+        from showharness_drake.agent.cap.settings import camera_model, cap_options
+        for played in (scenario, *rigs):
+            camera_model(cap_options(options), played)
 
     return PolicyEntry("cap", "code as policy (CaP-X): the VLM writes a Python program over "
                        "locate/move/grasp primitives, run sandboxed through the units",

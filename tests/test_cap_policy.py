@@ -111,23 +111,27 @@ def test_hostile_programs_end_their_turns_with_a_row(scenario, tmp_path):
     assert "import os" in prompts[1]
 
 
-def test_visual_perception_is_one_clear_error(scenario):
+def test_visual_perception_on_a_moving_reference_camera_is_one_clear_error(scenario):
+    import dataclasses
     from showharness_drake.agent.cap.settings import CapSettings
-    with pytest.raises(UnknownPolicyError, match="perception=visual .* not implemented"):
-        make_policy("cap", prepare_trial(scenario, get_task("block_to_plate")),
+    on_hand = dataclasses.replace(scenario, reference_view="wrist")
+    with pytest.raises(UnknownPolicyError, match="perception=visual: camera 'wrist' rides on "
+                                                 "'panda::panda_hand'"):
+        make_policy("cap", prepare_trial(on_hand, get_task("block_to_plate")),
                     CapSettings(backend="vllm", perception="visual"))
 
 
 @pytest.mark.parametrize("column, why", [
-    ("cap:vllm,perception=visual", "perception=visual"),
+    ("cap:vllm,perception=visual", "perception=visual: camera 'wrist' rides on"),
     ("cap:vllm,perception=sonar", "'sonar' is not one of privileged, visual"),
     ("cap:vllm,turns=0", "turns must be at least 1"),
     ("cap:vllm,turns=many", "got 'turns=many'"),
 ])
 def test_eval_refuses_bad_cap_columns_in_one_line(tmp_path, capsys, column, why):
     from showharness_drake.cli import main
+    # The wrist camera as the reference view: visual perception needs a fixed one.
     assert main(["eval", "--suite", "smoke", "--policy", column, "--trials", "1",
-                 "--out", str(tmp_path / "run")]) == 2
+                 "--scenario-text", "reference_view: wrist", "--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and why in err and "Traceback" not in err
 

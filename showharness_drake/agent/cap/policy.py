@@ -15,8 +15,9 @@ another program with the new views, up to `max_turns` programs.
 
 Perception: `privileged` answers locate(name) from the simulator's body
 poses (Observation.privileged, as the oracle reads them), the upper bound
-of CaP-X. `visual` (the VLM's own locator on a view plus depth through the
-camera model) is not implemented: asking for it is one clear error.
+of CaP-X. `visual` asks the VLM's own locator for the object's pixel in the
+reference view and turns the camera's depth there into a point (visual.py):
+no ground truth, and the station renders that camera's depth for it.
 """
 
 from __future__ import annotations
@@ -32,8 +33,9 @@ from showharness_drake.agent.backends.base import BackendError, ModelRequest
 from showharness_drake.agent.backends.usage import UsageMeter
 from showharness_drake.agent.cap.sandbox import (
     Call, End, ProgramRejected, ProgramRun, SandboxLimits, check_program)
+from showharness_drake.agent.cap.visual import CameraModel, LocateError, VisualLocator
 from showharness_drake.agent.policy import Decision, Observation, Policy
-from showharness_drake.agent.prompting import prompt_text, render
+from showharness_drake.agent.prompting import prompt_sections, prompt_text, render
 from showharness_drake.agent.representation import BEFORE_SUFFIX
 from showharness_drake.agent.vlm_policy import call_model
 from showharness_drake.embodiment import EmbodimentSpec
@@ -66,9 +68,6 @@ class CapOptions:
     def check(self) -> None:
         if self.perception not in PERCEPTION:
             raise CapError(f"perception {self.perception!r} is not one of {', '.join(PERCEPTION)}")
-        if self.perception == "visual":
-            raise CapError("perception=visual (the VLM's locator on a view plus depth) is not "
-                           "implemented yet; use perception=privileged")
         if self.max_turns < 1:
             raise CapError(f"turns must be at least 1, got {self.max_turns}")
 
@@ -81,14 +80,23 @@ def program_of(answer: str) -> str:
 
 class CapPolicy(Policy):
     name = "cap"
-    privileged = True       # locate() reads body poses; nothing else of ground truth is used
 
     def __init__(self, backend, embodiment: EmbodimentSpec, options: CapOptions = CapOptions(),
-                 objects: tuple[str, ...] | None = None, call_log=None):
+                 objects: tuple[str, ...] | None = None, call_log=None,
+                 camera: CameraModel | None = None):
+        """`camera`: the reference view's model, which visual perception needs."""
         options.check()
         self.backend, self.spec, self.options = backend, embodiment, options
         # The bodies locate() answers for ('block::block'): the task's; None: every body.
         self.objects = objects
+        self.locator = None
+        # Privileged: locate() reads body poses; nothing else of ground truth is used.
+        self.privileged = options.perception == "privileged"
+        if not self.privileged:
+            if camera is None:
+                raise CapError("perception=visual needs the reference camera's model")
+            self.locator = VisualLocator(backend, camera, options.max_tokens, options.effort)
+            self.depth_views = (camera.name,)
         self.call_log = call_log or (lambda record: None)
         self._run: ProgramRun | None = None
         self.reset("", 0)
@@ -172,8 +180,7 @@ class CapPolicy(Policy):
         except BackendError as e:
             self.infrastructure_failure = e
             raise
-        self.model_calls += 1
-        self.usage.record(result)
+        self._answered(result)
         self._program = program_of(result.text)
         record.update(turn=self._turn, program=self._program)
         try:
@@ -187,18 +194,26 @@ class CapPolicy(Policy):
         self._run = ProgramRun(self._program, API, self.options.limits)
         return None
 
+    def _answered(self, result) -> None:
+        self.model_calls += 1
+        self.usage.record(result)
+
     def _program_ended(self, end: End) -> Decision:
         """The row that ends a turn without done(): hold still, say how it ended."""
         if self._run is not None:
             self._run.close()
         self._run, self._ended = None, end
         info = {"turn": self._turn, "end": end.how, "message": end.message, "line": end.line}
+        if self._located:       # the answers this program got, a failed one's reason too
+            info["located"], self._located = self._located, []
         return Decision((single(Unit.STILL),), "fine",
                         f"program {self._turn} ended: {end.text}", info={"cap": info})
 
     def _prompt(self, obs: Observation) -> str:
         lo, hi = self.spec.workspace_bounds()
-        objects = sorted({key.split("::")[0] for key in self._poses(obs)})
+        bodies = self._poses(obs) if self.privileged else (self.objects or ())
+        objects = sorted({key.split("::")[0] for key in bodies})
+        locate = prompt_sections("cap_locate")[self.options.perception]
         previous = ""
         if self._ended is not None:
             previous = (f"YOUR LAST PROGRAM (program {self._turn - 1}):\n```python\n"
@@ -211,7 +226,8 @@ class CapPolicy(Policy):
             "rotation_step": f"{self.spec.rotation_step_deg:g}",
             "floor": f"{self.spec.table_floor:.3f}",
             "x_range": f"{lo[0]:.2f}..{hi[0]:.2f}", "y_range": f"{lo[1]:.2f}..{hi[1]:.2f}",
-            "z_range": f"{lo[2]:.2f}..{hi[2]:.2f}", "previous": previous})
+            "z_range": f"{lo[2]:.2f}..{hi[2]:.2f}", "previous": previous,
+            "locate": render(locate, {"view": self.locator.camera.name if self.locator else ""})})
 
     # -- primitives ----------------------------------------------------------------------
     def _arguments_problem(self, call: Call) -> str:
@@ -234,6 +250,9 @@ class CapPolicy(Policy):
         return ""
 
     def _locate(self, obs: Observation, call: Call) -> None:
+        if self.locator is not None:
+            self._locate_visual(obs, call)
+            return
         poses = self._poses(obs)
         want = call.args[0].strip().lower().replace(" ", "_")
         found = sorted({key for key in poses
@@ -245,6 +264,20 @@ class CapPolicy(Policy):
             return
         point = [float(v) for v in poses[found[0]].translation()]
         self._located.append({"name": call.args[0], "point": [round(v, 4) for v in point]})
+        self._run.answer(value=point)
+
+    def _locate_visual(self, obs: Observation, call: Call) -> None:
+        name = call.args[0]
+        try:
+            point, seen = self.locator.locate(obs, name, self._answered, self.call_log)
+        except BackendError as e:
+            self.infrastructure_failure = e
+            raise
+        except LocateError as e:
+            self._located.append({"name": name, "problem": str(e)})
+            self._run.answer(error=f"locate({name!r}): {e}")
+            return
+        self._located.append({"name": name, "point": [round(v, 4) for v in point], **seen})
         self._run.answer(value=point)
 
     def _units_for(self, obs: Observation, call: Call) -> list[tuple[Action, float]]:

@@ -47,12 +47,25 @@ def cap_arg(text: str) -> CapSettings:
     return settings
 
 
-def make_cap_policy(settings: VlmSettings, embodiment, reference_view: str, objects=None):
+def camera_model(options: CapOptions, scenario):
+    """The reference camera's model where the perception is visual (None otherwise)."""
+    if options.perception != "visual":
+        return None
+    from showharness_drake.agent.cap.visual import CameraModel, CameraModelError
+    try:
+        return CameraModel.of(scenario.camera(scenario.reference_view))
+    except CameraModelError as e:
+        raise CapError(f"perception=visual: {e}") from None
+
+
+def make_cap_policy(settings: VlmSettings, embodiment, scenario, objects=None):
     from showharness_drake.agent.cap.policy import CapPolicy
     from showharness_drake.agent.vlm_settings import _backend
 
     options = cap_options(settings)
+    camera = camera_model(options, scenario)
     backend, profile = _backend(settings)
-    options = dataclasses.replace(options, reference_view=reference_view, effort=profile.effort,
+    options = dataclasses.replace(options, reference_view=scenario.reference_view,
+                                  effort=profile.effort,
                                   max_tokens=max(profile.max_tokens, MIN_PROGRAM_TOKENS))
-    return CapPolicy(backend, embodiment, options, objects)
+    return CapPolicy(backend, embodiment, options, objects, camera=camera)
