@@ -75,8 +75,8 @@ def test_deprojection_of_a_known_camera():
     # 8 cm along world x, 0.2 m above the floor; 20 px down is world -y.
     np.testing.assert_allclose(model.deproject(109.5, 49.5, 0.8), [0.08, 0, 0.2], atol=1e-12)
     np.testing.assert_allclose(model.deproject(99.5, 69.5, 0.5), [0, -0.1, 0.5], atol=1e-12)
-    # 0..1000 image points -> pixel indices, the cue's scale (u = x / 1000 * width).
-    assert model.pixel((500, 500)) == (100, 50)
+    # 0..1000 image points -> the pixel holding them, the cue's scale (u = x / 1000 * width).
+    assert model.pixel((500, 500)) == (100, 50) and model.pixel((499.9, 495)) == (99, 49)
     assert model.pixel((0, 0)) == (0, 0) and model.pixel((1000, 1000)) == (199, 99)
     assert model.pixel((252.4, 999)) == (50, 99)
 
@@ -88,7 +88,7 @@ def test_deprojection_inverts_the_cue_projection_of_a_tilted_camera(scenario):
     for p_W in ([0.45, -0.2, 0.02], [0.6, 0.15, 0.1], [0.35, 0.0, 0.3]):
         p_C = model.X_WC.inverse() @ np.array(p_W)
         u, v = model.pixel(image_point(scenario, p_W))
-        back = model.deproject(u, v, p_C[2])
+        back = model.point_at(u, v, p_C[2])
         # One pixel at ~1 m with focal ~250 px is ~4 mm.
         assert np.linalg.norm(back - p_W) < 0.006, (p_W, back)
 
@@ -127,6 +127,20 @@ def render(station, context, block: RigidTransform | None = None):
     return images, depth
 
 
+def test_the_camera_model_deprojects_the_rendered_table_flat(rendered):
+    """Every table pixel of the agentview's depth, deprojected at its centre,
+    lies on the table plane z = 0: the camera model is the renderer's."""
+    trial, station, context = rendered
+    _, depth = render(station, context)
+    model = CameraModel.of(trial.scenario.camera("agentview"))
+    points = [model.point_at(u, v, float(depth[v, u]))
+              for v in range(130, 256, 5) for u in range(0, 256, 5) if math.isfinite(depth[v, u])]
+    table = np.array([p for p in points if abs(p[2]) < 0.01 and abs(p[1]) < 0.55])
+    assert len(table) > 300
+    # (A few hit other things within a centimetre of the table, the plate's edge.)
+    assert np.percentile(np.abs(table[:, 2]), 90) < 1e-4, np.percentile(np.abs(table[:, 2]), 90)
+
+
 def test_only_the_asked_camera_gets_a_depth_port(rendered):
     trial, station, _ = rendered
     names = {station.diagram.get_output_port(i).get_name()
@@ -155,6 +169,7 @@ def test_locate_finds_the_block_top_in_the_drake_render(rendered, xy, yaw):
                                      "block", lambda result: None, calls.append)
         sent = server.requests[0].json
     assert np.linalg.norm(np.array(point) - top) < 0.015, (point, top)
+    assert abs(point[2] - top[2]) < 0.002, (point, top)     # on the top face: its height
     assert seen["view"] == "agentview" and calls[0]["point"] == [round(v, 4) for v in point]
     # Schema-decoded, with the agentview frame alone.
     assert sent["response_format"]["type"] == "json_schema"
@@ -243,7 +258,7 @@ def test_a_good_answer_on_the_known_camera_is_the_deprojected_point():
     def respond(request):
         if "ROLE: code-as-policy" in FakeOpenAIServer.request_text(request):
             return f"```python\n{program}\n```"
-        return '{"point": [500, 500]}'      # pixel (100, 50), depth 0.75 m
+        return '{"point": [500, 500]}'      # pixel (100, 50), its centre (100.5, 50.5), 0.75 m
 
     from showharness_drake.paths import DEFAULT_SCENARIO
     from showharness_drake.scenario import load_scenario
@@ -257,8 +272,8 @@ def test_a_good_answer_on_the_known_camera_is_the_deprojected_point():
                                         {"top": depth}))
         prompt = FakeOpenAIServer.request_text(server.requests[0].json)
     located = row.info["cap"]["located"][0]
-    # p_C = (0.5 px * 0.75 m / 100 px, the same, 0.75 m) under the down-looking camera.
-    np.testing.assert_allclose(located["point"], [0.00375, -0.00375, 0.25], atol=1e-4)
+    # p_C = (1 px * 0.75 m / 100 px, the same, 0.75 m) under the down-looking camera.
+    np.testing.assert_allclose(located["point"], [0.0075, -0.0075, 0.25], atol=1e-6)
     assert located["pixel"] == [100, 50] and located["depth"] == 0.75
     assert "that the top camera sees at its middle" in prompt and "OBJECTS: block" in prompt
 
@@ -324,3 +339,69 @@ def test_a_hardware_harness_refuses_a_policy_that_reads_depth(scenario):
     with pytest.raises(ValueError, match=r"reads depth from \['agentview'\]; the hardware "
                                          "cameras give colour frames only"):
         build_hardware_harness(scenario, get_task("block_to_plate"), policy, station=None)
+
+
+BOTH_RENDERERS = """
+import dataclasses, json, sys
+import numpy as np
+from pydrake.math import RigidTransform
+from showharness_drake.agent.cap.visual import CameraModel
+from showharness_drake.paths import DEFAULT_SCENARIO
+from showharness_drake.scenario import load_scenario
+from showharness_drake.station.sim_station import build_sim_station, with_depth
+from showharness_drake.tasks.cues import box_in_view
+top = np.array([0.55, -0.1, 0.04])
+out = {}
+for renderer in ("gl", "vtk"):     # GL first: VTK then draws through GLX in the same process
+    scenario = with_depth(dataclasses.replace(load_scenario(DEFAULT_SCENARIO),
+                                              renderer=renderer), ["agentview"])
+    station = build_sim_station(scenario)
+    context = station.diagram.CreateDefaultContext()
+    station.set_arm_home(context, "franka")
+    plant = station.plant
+    plant.SetFreeBodyPose(station.plant_context(context), plant.GetBodyByName("block"),
+                          RigidTransform(top - [0, 0, 0.02]))
+    depth = station.diagram.GetOutputPort("agentview.depth_image").Eval(context).data[:, :, 0]
+    model = CameraModel.of(scenario.camera("agentview"))
+    x, y, _, _ = box_in_view(scenario, [top])
+    u, v = model.pixel((x, y))
+    out[station.renderer] = [float(c) for c in model.point_at(u, v, float(depth[v, u]))]
+json.dump(out, sys.stdout)
+"""
+
+
+@pytest.mark.slow
+def test_gl_and_vtk_both_give_the_depth_visual_perception_reads():
+    import os
+    import subprocess
+    import sys
+    run = subprocess.run([sys.executable, "-c", BOTH_RENDERERS], capture_output=True, text=True,
+                         env={k: v for k, v in os.environ.items() if k != "DISPLAY"}, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    points = json.loads(run.stdout)
+    assert sorted(points) == ["gl", "vtk"]
+    for renderer, point in points.items():
+        assert np.linalg.norm(np.array(point) - [0.55, -0.1, 0.04]) < 0.015, (renderer, point)
+    assert np.linalg.norm(np.subtract(points["gl"], points["vtk"])) < 0.003, points
+
+
+def test_a_locator_server_failure_is_the_episodes_infrastructure_failure():
+    """As on the program call: the model never answered, so the episode ends
+    as an infrastructure error (the policy raises it), not the program."""
+    from showharness_drake.agent.backends.base import BackendError
+    from showharness_drake.paths import DEFAULT_SCENARIO
+    from showharness_drake.scenario import load_scenario
+
+    program = "move_by(0, 0, 0.01)\nlocate('block')"
+    with FakeOpenAIServer(lambda request: f"```python\n{program}\n```") as server:
+        policy = CapPolicy(backend_for(server), load_scenario(DEFAULT_SCENARIO).embodiment,
+                           CapOptions(perception="visual"), ("block::block",),
+                           camera=CameraModel.of(down_camera()))
+        policy.reset("pick the block", 0)
+        views = {"top": np.zeros((100, 200, 3), np.uint8)}
+        first = policy.decide(observation(views, {"top": hostile_depth()}))
+        assert first.actions[0].token == "MV_UP"
+        server.fail_next(503)                      # the locator's call, made next decision
+        with pytest.raises(BackendError):
+            policy.decide(observation(views, {"top": hostile_depth()}, step=1))
+    assert isinstance(policy.infrastructure_failure, BackendError)

@@ -69,20 +69,29 @@ class CameraModel:
                    float(cx), float(cy), camera.X_PB.GetDeterministicValue() @ X_BD)
 
     def pixel(self, point) -> tuple[int, int]:
-        """The pixel (column, row) of a 0..1000 image point (x right, y down)."""
+        """The pixel (column, row) holding a 0..1000 image point (x right, y down;
+        0 and 1000 are the image's edges, as the cue scales u / width * 1000)."""
         x, y = point
         if not (0 <= x <= SCALE and 0 <= y <= SCALE):
             raise LocateError(f"the point [{x:g}, {y:g}] is off the {self.name} image "
                               f"(0..{SCALE} on each side)")
-        # The cue's scale: x = u / width * 1000 with u the pixel index.
-        u = min(round(x / SCALE * self.width), self.width - 1)
-        v = min(round(y / SCALE * self.height), self.height - 1)
+        u = min(math.floor(x / SCALE * self.width), self.width - 1)
+        v = min(math.floor(y / SCALE * self.height), self.height - 1)
         return int(u), int(v)
 
     def deproject(self, u: float, v: float, z: float) -> np.ndarray:
-        """The world point at depth z (m, along the optical axis) on pixel (u, v)'s ray."""
+        """The world point at depth z (m, along the optical axis) on the ray of
+        image point (u, v), in pixels from the image's top-left corner."""
         p_C = np.array([(u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z])
         return self.X_WC @ p_C
+
+    def point_at(self, u: int, v: int, z: float) -> np.ndarray:
+        """The world point that pixel (u, v) of the depth image, holding z, shows.
+        Drake's render engines (GL and VTK alike) draw pixel (i, j) along the
+        ray of (i + 0.5, j + 0.5), with the principal point (cx, cy) as
+        CameraConfig gives it: the rendered table comes back flat so, 2-5 mm
+        off at the agentview's far rows with the ray of (i, j)."""
+        return self.deproject(u + 0.5, v + 0.5, z)
 
 
 def parse_point(answer) -> tuple[float, float] | None:
@@ -157,7 +166,7 @@ class VisualLocator:
             record.update(problem=str(e))
             call_log(record)
             raise
-        world = [float(c) for c in self.camera.deproject(u, v, z)]
+        world = [float(c) for c in self.camera.point_at(u, v, z)]
         record.update(pixel=[u, v], depth=round(z, 4), point=[round(c, 4) for c in world])
         call_log(record)
         return world, {"view": self.camera.name, "image_point": list(point), "pixel": [u, v],
