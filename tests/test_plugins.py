@@ -13,6 +13,7 @@ from showharness_drake.agent import plugins as plugin_registry
 from showharness_drake.agent import vlm_policy
 from showharness_drake.agent.plan import Plan
 from showharness_drake.agent.plugins import DEFAULT_ENABLED, PLUGIN_NAMES, parse_plugin_list
+from showharness_drake.agent.plugins.visual_prompt import VisualPrompt
 from showharness_drake.agent.policy import HistoryEntry, Observation, Proprioception
 from showharness_drake.agent.vlm_policy import VlmOptions, VlmPolicy
 from showharness_drake.embodiment import EmbodimentSpec
@@ -214,3 +215,13 @@ def test_plugin_list_syntax():
     assert parse_plugin_list("none,+visual_prompt") == {"visual_prompt"}
     with pytest.raises(ValueError, match="unknown plugin 'telepathy'"):
         parse_plugin_list("-telepathy")
+
+
+@pytest.mark.parametrize("point", [[True, 500], [500, False], [10**400, 5], [float("nan"), 5],
+                                   [5, 1001], ["5", 5], [1, 2, 3]])
+def test_the_visual_prompts_locator_refuses_a_point_that_is_not_two_numbers_in_range(point):
+    # A bad point is a ValueError (the plugin skips the mark), never an OverflowError or a bool read as 0/1.
+    with pytest.raises(ValueError):
+        VisualPrompt.parse_point({"point": point})
+    assert VisualPrompt.parse_point({"point": [250, 750.5]}) == (250.0, 750.5)
+    assert VisualPrompt.parse_point({"point": None}) is None

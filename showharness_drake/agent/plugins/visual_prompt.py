@@ -108,11 +108,14 @@ class VisualPrompt(Plugin):
         if point is None:
             return None
         if (not isinstance(point, (list, tuple)) or len(point) != 2
-                or not all(isinstance(v, (int, float)) for v in point)):
-            raise ValueError(f"'point' must be [x, y] in 0..1000, got {point!r}")
-        x, y = (float(v) for v in point)
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in point)):
+            raise ValueError(f"'point' must be [x, y] in 0..1000, got {str(point)[:80]}")
+        try:
+            x, y = (float(v) for v in point)
+        except OverflowError:       # a JSON integer of hundreds of digits
+            raise ValueError(f"'point' {str(point)[:80]} is outside 0..1000") from None
         if not (0 <= x <= 1000 and 0 <= y <= 1000):
-            raise ValueError(f"'point' {point!r} is outside 0..1000")
+            raise ValueError(f"'point' {str(point)[:80]} is outside 0..1000")
         return x, y
 
     @staticmethod
