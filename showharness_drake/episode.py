@@ -21,6 +21,7 @@ from pydrake.systems.framework import DiagramBuilder
 from showharness_drake.agent.decision import ArmBinding, DecisionSystem
 from showharness_drake.agent.policy import Policy
 from showharness_drake.data.recorder import EpisodeRecorder
+from showharness_drake.dense_sampler import add_dense_sampler
 from showharness_drake.durable import RecordingError
 from showharness_drake.interpreter import SemanticInterpreter
 from showharness_drake.protocol import EpisodeProtocol
@@ -52,7 +53,9 @@ class Harness:
 
 def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
                   listener: EpisodeListener | None = None, meshcat=None,
-                  protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> Harness:
+                  protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE,
+                  record_rate: float | None = None) -> Harness:
+    """`record_rate` (Hz) adds the dense record's sampler, feeding `listener.on_sample`."""
     if task.arms is not None and sorted(task.arms) != sorted(scenario.arm_names):
         raise ValueError(f"task {task.name!r} is written for arms {list(task.arms)}; "
                          f"the scenario has {scenario.arm_names}")
@@ -95,6 +98,9 @@ def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     builder.Connect(monitor.GetOutputPort("task_success"), decision.GetInputPort("task_success"))
     if policy.privileged:
         builder.Connect(st.GetOutputPort("body_poses"), decision.GetInputPort("body_poses"))
+    if record_rate:
+        add_dense_sampler(builder, st, {a.name: len(a.arm_joints) for a in scenario.arms},
+                          station.camera_names, record_rate, (listener or EpisodeListener()).on_sample)
     collisions = None
     if len(scenario.arms) > 1:
         collisions = builder.AddNamedSystem("arm_collisions", _collision_monitor(station, decision_config))
@@ -164,12 +170,15 @@ class EpisodeResult:
 
 def run_episode(trial: Trial, policy: Policy, out_dir: Path | None = None,
                 scenario_path: str = "", meshcat=None, progress=None,
-                protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> EpisodeResult:
+                protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE,
+                record_rate: float | None = None) -> EpisodeResult:
     """Run one episode of a prepared trial (tasks/trial.py) under the episode
     `protocol` (protocol.py); with `out_dir`, record it there.
-    `progress(record)` is called after every executed unit."""
+    `progress(record)` is called after every executed unit; `record_rate`
+    (Hz) adds the dense record (data/dense.py) to the folder."""
     session = EpisodeSession(trial, policy, out_dir, scenario_path=scenario_path,
-                             meshcat=meshcat, progress=progress, protocol=protocol)
+                             meshcat=meshcat, progress=progress, protocol=protocol,
+                             record_rate=record_rate)
     with session:
         if not session.advance():
             raise RuntimeError(f"policy {policy.name!r} paused the episode (AwaitingInput): "
@@ -194,7 +203,8 @@ class EpisodeSession:
     def __init__(self, trial: Trial, policy: Policy, out_dir: Path | None = None,
                  scenario_path: str = "", meshcat=None, progress=None,
                  realtime_rate: float | None = None,
-                 protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE):
+                 protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE,
+                 record_rate: float | None = None):
         self._start = time.perf_counter()
         self.protocol = protocol = EpisodeProtocol(protocol)
         scenario, task, seed, condition = trial.scenario, trial.task, trial.seed, trial.condition
@@ -205,8 +215,10 @@ class EpisodeSession:
         # leaves nothing behind. The recorder joins the listener once it exists.
         self._timed = _TimedListener(EpisodeListener())
         self._counter = _CollisionCounter(self._timed) if len(scenario.arms) > 1 else None
+        # Samples only with a folder to hold them.
+        record_rate = record_rate if out_dir is not None else None
         self.harness = build_harness(scenario, task, policy, self._counter or self._timed,
-                                     meshcat=meshcat, protocol=protocol)
+                                     meshcat=meshcat, protocol=protocol, record_rate=record_rate)
         self.recorder = None
         if out_dir is not None:
             self.recorder = EpisodeRecorder(
@@ -221,6 +233,7 @@ class EpisodeSession:
                                          "rpy": X.rotation().ToRollPitchYaw().vector().tolist()}
                                   for name, X in trial.placement.items()},
                     "cameras": [c.name for c in scenario.cameras],
+                    **({"record_rate": record_rate} if record_rate else {}),
                 }, views=[c.name for c in scenario.cameras], progress=progress)
             self._timed.inner = self.recorder
         elif progress is not None:
@@ -390,6 +403,9 @@ class _TimedListener(EpisodeListener):
     def on_episode_end(self, outcome, frames) -> None:
         self._timed(self.inner.on_episode_end, outcome, frames)
 
+    def on_sample(self, time, arms, frames) -> None:
+        self._timed(self.inner.on_sample, time, arms, frames)
+
 
 class _CollisionCounter(EpisodeListener):
     """Adds to each step row the arm-arm collisions that began while its unit
@@ -416,6 +432,9 @@ class _CollisionCounter(EpisodeListener):
 
     def on_episode_end(self, outcome, frames) -> None:
         self._inner.on_episode_end(outcome, frames)
+
+    def on_sample(self, time, arms, frames) -> None:
+        self._inner.on_sample(time, arms, frames)
 
 
 class ProgressOnly(EpisodeListener):

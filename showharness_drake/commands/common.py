@@ -78,6 +78,21 @@ def positive_int(text: str) -> int:
     return value
 
 
+def record_rate(text: str) -> float:
+    from showharness_drake.data.dense import check_record_rate
+    try:
+        return check_record_rate(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--record-rate ")) from None
+
+
+def add_record_rate_option(parser) -> None:
+    parser.add_argument("--record-rate", type=record_rate, metavar="HZ",
+                        help="also record the measured trajectory and every view HZ times per "
+                             "second of simulated time (the dense record, for `dataset export "
+                             "--action ee_pose|ee_delta|joint`; docs/datasets.md); default: off")
+
+
 def add_engine_options(parser) -> None:
     """Where `eval` and `dataset collect` run their trials (docs/scale.md)."""
     group = parser.add_argument_group("engine (docs/scale.md)")

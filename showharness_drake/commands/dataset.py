@@ -7,8 +7,8 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
-                                               add_scenario_text_option,
+from showharness_drake.commands.common import (add_engine_options, add_record_rate_option,
+                                               add_scenario_option, add_scenario_text_option,
                                                check_plugins_option, engine_from_args)
 from showharness_drake.commands.vlm_flags import add_vlm_flags, vlm_settings_from_args
 
@@ -39,6 +39,7 @@ def add_parser(sub) -> None:
                     help="run each episode until the policy says DONE or the step cap, judged "
                          "after DONE's settle time, as eval does (default: stop at the first "
                          "success, the demonstration's end)")
+    add_record_rate_option(co)
     add_vlm_flags(co.add_argument_group("vlm:<profile> policies"), profile=False)
     add_engine_options(co)
     ex = actions.add_parser("export", help="export episode folders to another format")
@@ -49,6 +50,14 @@ def add_parser(sub) -> None:
     ex.add_argument("--out", required=True, help="a new folder (lerobot, rollouts) or *.jsonl (sft)")
     ex.add_argument("--only-success", action="store_true", help="only successful episodes")
     ex.add_argument("--fps", type=int, default=10, help="lerobot: frames per second of the videos")
+    ex.add_argument("--action", choices=["unit", "ee_pose", "ee_delta", "joint"], default="unit",
+                    help="lerobot: one frame per executed unit, its index as the action "
+                         "(default), or continuous actions from the dense record at --rate: "
+                         "the next measured tool pose, its change, or the next joint "
+                         "positions, each with the finger width (docs/datasets.md)")
+    ex.add_argument("--rate", type=int, metavar="HZ",
+                    help="lerobot --action ee_pose|ee_delta|joint: control ticks per second "
+                         "(default 10; the episodes' --record-rate must be at least this)")
     im = actions.add_parser("import", help="turn the original Show-Harness rollouts into episodes")
     im.add_argument("source", help="a folder of rollout_NNN folders (or one rollout)")
     im.add_argument("--from", dest="source_format", required=True, choices=["showharness-rollouts"],
@@ -99,7 +108,7 @@ def _dataset_collect(args) -> int:
                      keep_failed=args.keep_failed, vlm_settings=vlm,
                      protocol=(EpisodeProtocol.UNTIL_DONE if args.until_done
                                else EpisodeProtocol.STOP_ON_SUCCESS),
-                     engine=engine_from_args(args))
+                     engine=engine_from_args(args), record_rate=args.record_rate)
     rows = result.rows
     successes = sum(bool(r.get("success")) for r in rows)
     rate = rows.ran / rows.elapsed_s * 60 if rows.elapsed_s > 0 and rows.ran else 0.0
@@ -113,13 +122,18 @@ def _dataset_export(args) -> int:
     from showharness_drake.data.export import select_episodes
     from showharness_drake.progress_bar import progress_bar, stage
 
+    _check_export_options(args)
     # A stage that runs for a while says so (a quick one, or a refusal, stays
     # silent); writing counts its episodes.
     with stage(f"export: reading the episodes in {args.source} ..."):
         episodes = select_episodes(args.source, only_success=args.only_success)
     track = lambda items: progress_bar(items, desc=f"export {args.format} -> {args.out}",
                                        unit="episode")
-    if args.format == "lerobot":
+    if args.format == "lerobot" and args.action != "unit":
+        from showharness_drake.data.lerobot_continuous import export_lerobot_continuous
+        counts = export_lerobot_continuous(episodes, args.out, args.action,
+                                           rate=10 if args.rate is None else args.rate, track=track)
+    elif args.format == "lerobot":
         from showharness_drake.data.lerobot import export_lerobot
         counts = export_lerobot(episodes, args.out, fps=args.fps, track=track)
     elif args.format == "sft":
@@ -134,7 +148,22 @@ def _dataset_export(args) -> int:
             print(f"note: {episode.path}/steps.jsonl ends in a half-written row (the run was "
                   f"killed mid-write); its {len(episode.steps)} whole steps were exported, "
                   "marked incomplete", file=sys.stderr)
+        if args.action != "unit" and episode.dense_truncated:
+            print(f"note: {episode.path}/dense.jsonl ends in a half-written row; its "
+                  f"{len(episode.samples)} whole samples were exported, marked incomplete",
+                  file=sys.stderr)
     return 0
+
+
+def _check_export_options(args) -> None:
+    from showharness_drake.data.export import ExportError
+    if args.action != "unit" and args.format != "lerobot":
+        raise ExportError(f"--action {args.action} is for --format lerobot")
+    if args.rate is not None and args.action == "unit":
+        raise ExportError("--rate is the continuous actions' tick rate (--action ee_pose|"
+                          "ee_delta|joint); the per-unit export's frame rate is --fps")
+    if args.rate is not None and args.rate < 1:
+        raise ExportError(f"--rate must be at least 1 tick per second, got {args.rate}")
 
 
 def _dataset_import(args) -> int:

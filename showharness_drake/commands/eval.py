@@ -7,7 +7,8 @@ import time
 from pathlib import Path
 
 from showharness_drake import interrupts
-from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
+from showharness_drake.commands.common import (add_engine_options, add_record_rate_option,
+                                               add_scenario_option,
                                                add_scenario_text_option,
                                                add_stop_on_success_option, check_common_options,
                                                EXIT_NOTHING_MEASURED, engine_flags,
@@ -37,6 +38,7 @@ def add_parser(sub) -> None:
     add_scenario_option(ev)
     add_scenario_text_option(ev)
     add_stop_on_success_option(ev)
+    add_record_rate_option(ev)
     ev.add_argument("--retry-errors", action="store_true",
                     help="when resuming, run again the trials that raised (error rows)")
     add_vlm_flags(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"),
@@ -70,7 +72,7 @@ def cmd_eval(args) -> int:
                          workers=args.workers, out=out, scenario_path=args.scenario,
                          scenario_text=args.scenario_text,
                          protocol=from_stop_on_success(args.stop_on_success),
-                         vlm_settings=vlm, retry_errors=args.retry_errors, engine=engine_from_args(args))
+                         record_rate=args.record_rate, vlm_settings=vlm, retry_errors=args.retry_errors, engine=engine_from_args(args))
     except (EvalError, EvalRuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2 if isinstance(e, EvalError) else 1

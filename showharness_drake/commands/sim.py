@@ -8,7 +8,8 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
+from showharness_drake.commands.common import (add_ft_options, add_record_rate_option,
+                                               add_scenario_option,
                                                add_scenario_text_option,
                                                add_stop_on_success_option, check_common_options,
                                                check_plugins_option,
@@ -37,6 +38,7 @@ def add_parser(sub) -> None:
     sim.add_argument("--meshcat", action="store_true",
                      help="open Drake's Meshcat 3D view; it stays open after the episode until Ctrl-C")
     add_stop_on_success_option(sim)
+    add_record_rate_option(sim)
     vlm = sim.add_argument_group("--policy vlm (zero-shot VLM agent)")
     add_vlm_flags(vlm, profile=True, replay=True)
     vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
@@ -112,7 +114,8 @@ def cmd_sim(args) -> int:
     try:
         result = run_episode(trial, policy, out, scenario_path=str(scenario_path),
                              meshcat=meshcat, progress=progress_printer(max_steps, scenario.arm_names),
-                             protocol=from_stop_on_success(args.stop_on_success))
+                             protocol=from_stop_on_success(args.stop_on_success),
+                             record_rate=args.record_rate)
     except (StationBuildError, EpisodeFolderTaken) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -12,6 +12,8 @@ files themselves:
     read_metadata("runs/seed3")              # metadata.json alone, checked the same way
     episode.complete                          # False for a run that crashed or was interrupted
     episode.calls, episode.events             # calls.jsonl / events.jsonl rows ([] without them)
+    episode.samples                           # the dense record (data/dense.py), typed; [] without one
+    episode.sample_frame(sample, "wrist")     # RGB uint8, the view at the sample's stamp
 
 A folder that is not an episode raises NotAnEpisodeError naming it; a
 damaged one (a row that is not JSON or has a field of the wrong type,
@@ -34,6 +36,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from showharness_drake.data.dense import DenseSample, read_dense, sample_frame_path
 from showharness_drake.data.episode_files import EpisodeError, check_metadata, check_row, inside
 from showharness_drake.records import RecordedStep
 
@@ -142,6 +145,29 @@ class Episode:
     def final_frame(self, view: str) -> np.ndarray | None:
         path = self.final_frame_path(view)
         return read_rgb(path) if path else None
+
+    @cached_property
+    def _dense(self) -> tuple[list[DenseSample], bool]:
+        return read_dense(self.path)
+
+    @property
+    def samples(self) -> list[DenseSample]:
+        """dense.jsonl's whole rows, oldest first ([] when it was not recorded)."""
+        return self._dense[0]
+
+    @property
+    def dense_truncated(self) -> bool:
+        """dense.jsonl ended in a half-written row (dropped from `samples`)."""
+        return self._dense[1]
+
+    def sample_frame(self, sample: DenseSample, view: str) -> np.ndarray:
+        """The view's RGB frame at the sample's stamp (EpisodeError if it is missing)."""
+        path = sample_frame_path(self.path, sample, view, self._resolved_dirs)
+        try:
+            return read_rgb(path)
+        except FileNotFoundError:
+            raise EpisodeError(f"{path} (dense sample {sample.sample}) is not a readable "
+                               "image") from None
 
     @cached_property
     def calls(self) -> list[dict]:

@@ -85,7 +85,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
                    robot_type: str = "", track=every) -> dict:
     """Write the dataset folder `out`; returns counts. `track` wraps the
     episodes' iteration (a progress bar)."""
-    pd, pa, pq = _modules()
+    pa = _modules()[1]
     episodes = [e for e in episodes if e.steps]
     if not episodes:
         raise ExportError("no episode with an executed step to export")
@@ -134,19 +134,8 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
                                           f"differs from {shapes[v]} of the first episode")
                     writers[v].add(image)
                     image_stats[v].add(image)
-            end = len(columns["index"])
-            row = {"episode_index": e_index, "tasks": [episode.instruction], "length": end - start,
-                   "data/chunk_index": 0, "data/file_index": 0,
-                   "dataset_from_index": start, "dataset_to_index": end,
-                   "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
-                   "source_episode": str(episode.path), "success": bool(episode.success),
-                   "truncated": not episode.complete}
-            for v in views:
-                row.update({f"videos/{video_key(v)}/chunk_index": 0,
-                            f"videos/{video_key(v)}/file_index": 0,
-                            f"videos/{video_key(v)}/from_timestamp": video_start,
-                            f"videos/{video_key(v)}/to_timestamp": video_start + (end - start) / fps})
-            episode_rows.append(row)
+            episode_rows.append(episode_row(e_index, episode, start, len(columns["index"]),
+                                            views, video_start, fps))
         for writer in writers.values():
             writer.close()
 
@@ -157,23 +146,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
             ("action.step_size", pa.float32()), ("action.ee_target", pa.list_(pa.float32(), 6)),
             ("sim_time", pa.float32()), ("timestamp", pa.float32()), ("frame_index", pa.int64()),
             ("episode_index", pa.int64()), ("index", pa.int64()), ("task_index", pa.int64())])
-        (root / "data" / "chunk-000").mkdir(parents=True)
-        pq.write_table(pa.Table.from_pydict(columns, schema=data_schema),
-                       root / "data" / f"{CHUNK}.parquet")
-        (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
-        pq.write_table(pa.Table.from_pylist(episode_rows),
-                       root / "meta" / "episodes" / f"{CHUNK}.parquet")
-        # LeRobot reads the tasks as a pandas frame indexed by the task text;
-        # the index lives in the file's pandas metadata, which pandas writes.
-        task_frame = pd.DataFrame({"task_index": range(len(tasks))}, index=pd.Index(tasks, name="task"))
-        task_frame.to_parquet(root / "meta" / "tasks.parquet")
-
-        features = {video_key(v): {
-            "dtype": "video", "shape": list(shapes[v]), "names": ["height", "width", "channels"],
-            "info": {"video.height": shapes[v][0], "video.width": shapes[v][1],
-                     "video.codec": CODEC_NAME, "video.pix_fmt": PIX_FMT,
-                     "video.is_depth_map": False, "video.fps": fps, "video.channels": 3,
-                     "has_audio": False}} for v in views}
+        features = video_features(views, shapes, fps)
         features.update({
             "observation.state": {"dtype": "float32", "shape": [len(state_names)], "names": state_names},
             "action": {"dtype": "int64", "shape": [1], "names": vocabulary},
@@ -182,19 +155,66 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
             "action.ee_target": {"dtype": "float32", "shape": [6], "names": POSE_NAMES},
             "sim_time": {"dtype": "float32", "shape": [1], "names": None},
             **BOOKKEEPING})
-        info = {"codebase_version": CODEBASE_VERSION, "robot_type": robot_type,
-                "total_episodes": len(episodes), "total_frames": len(columns["index"]),
-                "total_tasks": len(tasks), "chunks_size": 1000, "data_files_size_in_mb": 100,
-                "video_files_size_in_mb": 500, "fps": fps,
-                "splits": {"train": f"0:{len(episodes)}"}, "data_path": DATA_PATH,
-                "video_path": VIDEO_PATH, "features": features}
-        (root / "meta" / "info.json").write_text(json.dumps(info, indent=2))
-        stats = {name: _stats(np.asarray(columns[name], dtype=np.float64))
-                 for name in ("observation.state", "action", "action.step_size",
-                              "action.ee_target", "sim_time", *BOOKKEEPING)}
-        stats.update({video_key(v): image_stats[v].result() for v in views})
-        (root / "meta" / "stats.json").write_text(json.dumps(stats, indent=2))
+        info = write_dataset(root, columns, data_schema, episode_rows, tasks, features, fps,
+                             robot_type, ("observation.state", "action", "action.step_size",
+                                          "action.ee_target", "sim_time", *BOOKKEEPING),
+                             image_stats)
     return {"episodes": len(episodes), "frames": info["total_frames"], "tasks": len(tasks)}
+
+
+def episode_row(e_index: int, episode: Episode, start: int, end: int, views: list[str],
+                video_start: float, fps: float) -> dict:
+    """meta/episodes' row of an episode whose frames are rows [start, end)."""
+    row = {"episode_index": e_index, "tasks": [episode.instruction], "length": end - start,
+           "data/chunk_index": 0, "data/file_index": 0,
+           "dataset_from_index": start, "dataset_to_index": end,
+           "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
+           "source_episode": str(episode.path), "success": bool(episode.success),
+           "truncated": not episode.complete}
+    for v in views:
+        row.update({f"videos/{video_key(v)}/chunk_index": 0,
+                    f"videos/{video_key(v)}/file_index": 0,
+                    f"videos/{video_key(v)}/from_timestamp": video_start,
+                    f"videos/{video_key(v)}/to_timestamp": video_start + (end - start) / fps})
+    return row
+
+
+def video_features(views: list[str], shapes: dict[str, tuple], fps: float) -> dict:
+    return {video_key(v): {
+        "dtype": "video", "shape": list(shapes[v]), "names": ["height", "width", "channels"],
+        "info": {"video.height": shapes[v][0], "video.width": shapes[v][1],
+                 "video.codec": CODEC_NAME, "video.pix_fmt": PIX_FMT,
+                 "video.is_depth_map": False, "video.fps": fps, "video.channels": 3,
+                 "has_audio": False}} for v in views}
+
+
+def write_dataset(root: Path, columns: dict, data_schema, episode_rows: list[dict],
+                  tasks: list[str], features: dict, fps: float, robot_type: str,
+                  stats_names, image_stats: dict) -> dict:
+    """The data file, meta/episodes, meta/tasks, info.json and stats.json
+    (the videos are written already); returns info.json's content."""
+    pd, pa, pq = _modules()
+    (root / "data" / "chunk-000").mkdir(parents=True)
+    pq.write_table(pa.Table.from_pydict(columns, schema=data_schema),
+                   root / "data" / f"{CHUNK}.parquet")
+    (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
+    pq.write_table(pa.Table.from_pylist(episode_rows),
+                   root / "meta" / "episodes" / f"{CHUNK}.parquet")
+    # LeRobot reads the tasks as a pandas frame indexed by the task text;
+    # the index lives in the file's pandas metadata, which pandas writes.
+    task_frame = pd.DataFrame({"task_index": range(len(tasks))}, index=pd.Index(tasks, name="task"))
+    task_frame.to_parquet(root / "meta" / "tasks.parquet")
+    info = {"codebase_version": CODEBASE_VERSION, "robot_type": robot_type,
+            "total_episodes": len(episode_rows), "total_frames": len(columns["index"]),
+            "total_tasks": len(tasks), "chunks_size": 1000, "data_files_size_in_mb": 100,
+            "video_files_size_in_mb": 500, "fps": fps,
+            "splits": {"train": f"0:{len(episode_rows)}"}, "data_path": DATA_PATH,
+            "video_path": VIDEO_PATH, "features": features}
+    (root / "meta" / "info.json").write_text(json.dumps(info, indent=2))
+    stats = {name: _stats(np.asarray(columns[name], dtype=np.float64)) for name in stats_names}
+    stats.update({video_key(v): s.result() for v, s in image_stats.items()})
+    (root / "meta" / "stats.json").write_text(json.dumps(stats, indent=2))
+    return info
 
 
 def _stats(values: np.ndarray) -> dict:

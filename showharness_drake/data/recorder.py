@@ -8,6 +8,8 @@
     <out>/calls.jsonl             model policies: every model call (prompt, image hashes,
                                   parameters, raw answer, parsed decision, tokens, latency, cost)
     <out>/events.jsonl            model policies: the plan and its stage transitions
+    <out>/dense.jsonl, dense/     with --record-rate: the measured trajectory and every view
+                                  sampled at that rate (data/dense.py)
 
 Every step is on disk the moment it settles, so a crash or Ctrl-C loses
 nothing already executed; `close()` (also called on interruption) finalizes
@@ -30,6 +32,7 @@ import cv2
 import numpy as np
 
 from showharness_drake import interrupts
+from showharness_drake.data.dense import DENSE_LOG, ArmSample, DenseWriter
 from showharness_drake.data.episodes import read_metadata
 from showharness_drake.agent.policy import pixel_sha256
 from showharness_drake.durable import DurableLog, RecordingError, write_bytes, write_json_atomic
@@ -133,6 +136,15 @@ class EpisodeRecorder(EpisodeListener):
             if self._pending_video is not None:
                 self._add_video_frame(self._pending_video, self._caption)
                 self._pending_video = None
+
+    def on_sample(self, time: float, arms: dict[str, ArmSample],
+                  frames: dict[str, np.ndarray]) -> None:
+        """One dense-record sample, tagged with the unit executing (the first
+        unit for a sample before it starts)."""
+        if DENSE_LOG not in self._logs:
+            self._logs[DENSE_LOG] = DurableLog(self.out / DENSE_LOG)
+            self._dense = DenseWriter(self.out, self.views, self._logs[DENSE_LOG])
+        self._dense.add(time, self._framed_step or 0, arms, frames)
 
     def log_call(self, record: dict) -> None:
         self._append("calls.jsonl", record)

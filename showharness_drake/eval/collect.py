@@ -31,17 +31,19 @@ def collect(tasks: list[str], conditions: list[str], policy: str, episodes: int,
             workers: int | None, out: Path, scenario_path=None, keep_failed: bool = False,
             vlm_settings=None, progress: bool = True, engine=None,
             scenario_text: str = "",
-            protocol: EpisodeProtocol = EpisodeProtocol.STOP_ON_SUCCESS) -> Collection:
+            protocol: EpisodeProtocol = EpisodeProtocol.STOP_ON_SUCCESS,
+            record_rate: float | None = None) -> Collection:
     """Run `episodes` episodes of `policy` for each (task, condition); rerunning
     with the same `out` resumes. `engine` and `workers` as in run_suite (the
     failed episodes are deleted here, on the driver, after they arrived).
+    `record_rate` (Hz) adds the dense record to every episode run now.
     Raises EvalError on bad input."""
     cells = [Cell(task, condition) for task in dict.fromkeys(tasks)
              for condition in dict.fromkeys(conditions)]
     rows = run_suite(cells, [policy], trials=episodes, seed=seed, workers=workers, out=Path(out),
                      scenario_path=scenario_path, progress=progress, vlm_settings=vlm_settings,
                      engine=engine, progress_words=("collect", "episodes"),
-                     scenario_text=scenario_text, protocol=protocol)
+                     scenario_text=scenario_text, protocol=protocol, record_rate=record_rate)
     removed = 0
     kept = 0
     for row in rows:

@@ -73,7 +73,8 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
               retry_errors: bool = False, engine=None,
               progress_words: tuple[str, str] = ("eval", "trials"),
               scenario_text: str = "",
-              protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> SuiteRows:
+              protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE,
+              record_rate: float | None = None) -> SuiteRows:
     """Run every (policy, cell, trial) not already in `out`/results.jsonl; return all
     the rows of this request. A trial that raised counts as finished (an error
     row) unless `retry_errors`, which runs it again; its new row supersedes the
@@ -84,7 +85,8 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
     `progress_words`: the progress lines' command and noun ("collect", "episodes").
     `scenario_text` (--scenario-text) is laid over the run's scenario, not over
     those cells name. `protocol` (protocol.py) ends and judges every episode;
-    a folder started under the other one is refused."""
+    a folder started under the other one is refused. `record_rate` (Hz) adds
+    the dense record (data/dense.py) to every episode run now."""
     out = Path(out)
     try:
         protocol = EpisodeProtocol(protocol)
@@ -138,7 +140,7 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
         try:
             rows = _run_locked(cells, specs, trials, seed, workers, out, scenario_path,
                                progress, vlm_settings, retry_errors, engine, progress_words,
-                               scenario_text, protocol)
+                               scenario_text, protocol, record_rate)
         finally:
             engine.stop()
     return rows
@@ -146,7 +148,7 @@ def run_suite(cells: list[Cell], policies: list[str], trials: int, seed: int, wo
 
 def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progress, vlm_settings,
                 retry_errors, engine, progress_words, scenario_text="",
-                protocol=EpisodeProtocol.UNTIL_DONE) -> SuiteRows:
+                protocol=EpisodeProtocol.UNTIL_DONE, record_rate=None) -> SuiteRows:
     """run_suite's part under the out folder's lock; it starts the engine (run_suite stops it)."""
     # run.json is read and written under the lock: two runs never interleave.
     run = prepare_out(out, scenario_path, seed, scenario_text, protocol)
@@ -164,7 +166,7 @@ def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progres
             finished[key] = row
     if retry_errors:
         finished = {k: row for k, row in finished.items() if not is_error(row)}
-    jobs = plan_jobs(cells, specs, trials, seed, run["seed"], protocol)
+    jobs = plan_jobs(cells, specs, trials, seed, run["seed"], protocol, record_rate)
     todo = [job for job in jobs if job.key not in finished]
     if todo:                     # a finished run starts no cluster
         engine.start()
@@ -173,7 +175,7 @@ def _run_locked(cells, specs, trials, seed, workers, out, scenario_path, progres
     run["invocations"].append({
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "cells": [dataclasses.asdict(c) for c in cells],
         "policies": [s.text for s in specs], "trials": trials, "seed": seed, "workers": workers,
-        "protocol": protocol.value,
+        "protocol": protocol.value, **({"record_rate": record_rate} if record_rate else {}),
         **engine.describe(), "argv": sys.argv})
     write_json_atomic(out / RUN_FILE, run)
 

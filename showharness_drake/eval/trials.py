@@ -55,6 +55,7 @@ class Job:
     seed: int                       # the trial's episode seed
     episode: str                    # folder relative to out
     protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE   # the run's, in every row
+    record_rate: float | None = None  # Hz of the dense record (data/dense.py); None: none
 
     @property
     def key(self) -> tuple:
@@ -77,7 +78,8 @@ def key_of(row: dict) -> tuple:
 
 def plan_jobs(cells: list[Cell], policies: list[PolicySpec], trials: int, seed: int,
               first_seed: int,
-              protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE) -> list[Job]:
+              protocol: EpisodeProtocol = EpisodeProtocol.UNTIL_DONE,
+              record_rate: float | None = None) -> list[Job]:
     jobs = []
     suffix = "" if seed == first_seed else f"_seed{seed}"
     for policy in policies:
@@ -87,7 +89,7 @@ def plan_jobs(cells: list[Cell], policies: list[PolicySpec], trials: int, seed: 
                 episode = Path("episodes", policy.slug, *rig, cell.task, cell.condition,
                                f"trial_{trial:02d}{suffix}")
                 jobs.append(Job(policy, cell, trial, trial_seed(seed, cell.task, cell.condition, trial),
-                                episode.as_posix(), protocol))
+                                episode.as_posix(), protocol, record_rate))
     return jobs
 
 
@@ -120,7 +122,7 @@ def run_trial(scenarios: Scenarios, job: Job, out: Path, vlm_settings=None) -> d
         trial = prepare_trial(scenario, get_task(job.cell.task), job.cell.condition, job.seed)
         policy = make_column_policy(job.policy, trial, vlm_settings)
         result = run_episode(trial, policy, folder, scenario_path=scenario_path,
-                             protocol=job.protocol)
+                             protocol=job.protocol, record_rate=job.record_rate)
     except RecordingError:
         raise  # the disk, not the trial, failed: stop the run; resuming reruns this trial
     except Exception as e:
