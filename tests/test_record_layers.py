@@ -69,13 +69,14 @@ RAW_READERS = {
     "test_reliability.py": "strict JSON (no bare NaN) and whole rows after a full disk",
     "test_video.py": "whole rows on disk after a write error or a signal at every line",
     "test_protocol.py": "a refused resume leaves results.jsonl and run.json byte for byte",
+    "test_dense_export.py": "torn and damaged copies of dense.jsonl, made on purpose",
 }
 
 
 def test_tests_read_what_the_product_wrote_through_the_reader():
     # Episodes through data/episodes.py, results through eval/results.py.
-    parse = re.compile(r"json\.loads?\(.*(steps\.jsonl|metadata\.json|results\.jsonl)|"
-                       r"(steps\.jsonl|metadata\.json|results\.jsonl).*\.read(_text|_bytes)?\(")
+    files = r"(steps\.jsonl|dense\.jsonl|metadata\.json|results\.jsonl)"
+    parse = re.compile(rf"json\.loads?\(.*{files}|{files}.*\.read(_text|_bytes)?\(")
     found = []
     for path in sorted(Path(__file__).parent.rglob("*.py")):
         if path.name in RAW_READERS:
