@@ -15,6 +15,8 @@ Without --export it exports `episodes` into a temporary folder first.
 `--action ee_pose|ee_delta|joint` checks the continuous-action export
 (episodes recorded with --record-rate) against the dense records: every
 frame's action, state, timestamp and simulated time, and sampled images.
+That check reads the episodes without Drake: export with the project's CLI,
+then pass the export with --export to run it in the lerobot environment.
 """
 
 from __future__ import annotations
@@ -45,11 +47,11 @@ def main() -> int:
 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
+    if args.action != "unit":
+        return check_continuous(args, LeRobotDataset)
     from showharness_drake.data.export import canonical_token, select_episodes
     from showharness_drake.data.lerobot import export_lerobot
 
-    if args.action != "unit":
-        return check_continuous(args, LeRobotDataset, select_episodes(args.episodes))
     episodes = [e for e in select_episodes(args.episodes) if e.steps]
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.export) if args.export else Path(tmp) / "export"
@@ -100,7 +102,7 @@ def main() -> int:
 def expected_rows(episode, ticks, action: str) -> tuple[np.ndarray, np.ndarray]:
     """(state, action) per tick, computed here from the dense samples: poses
     compared as rotation matrices (the export unwraps the angles)."""
-    from showharness_drake.data.lerobot_continuous import rotation_matrix, rotation_vector
+    from showharness_drake.data.rotations import rotation_matrix, rotation_vector
     states, actions = [], []
     for now, after in zip(ticks[:-1], ticks[1:]):
         state, target = [], []
@@ -122,9 +124,16 @@ def expected_rows(episode, ticks, action: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array(states), np.array(actions)
 
 
+def linear(vector: np.ndarray, angles: bool) -> np.ndarray:
+    """The entries compared as numbers: all, or with `angles` each arm's
+    position and width (its rpy [3:6] of every 7 are compared as rotations)."""
+    return np.delete(vector, [k for k in range(len(vector)) if k % 7 in (3, 4, 5)]) if angles \
+        else vector
+
+
 def same(got: np.ndarray, want: np.ndarray, angles: bool) -> bool:
     """Equal to float32 precision; with `angles`, each arm's [3:6] compared as rotations."""
-    from showharness_drake.data.lerobot_continuous import rotation_matrix
+    from showharness_drake.data.rotations import rotation_matrix
     if not angles:
         return bool(np.allclose(got, want, atol=2e-5))
     for k in range(0, len(want), 7):
@@ -136,14 +145,29 @@ def same(got: np.ndarray, want: np.ndarray, angles: bool) -> bool:
     return True
 
 
-def check_continuous(args, LeRobotDataset, episodes) -> int:
-    from showharness_drake.data.lerobot_continuous import export_lerobot_continuous, pick_ticks
+def ticks_at(samples, rate: int) -> list:
+    """The sample nearest each stamp t0 + k / rate (the export's rule, written
+    again here so the check does not reuse the code it checks)."""
+    times = np.array([s.time for s in samples])
+    count = int(np.floor((times[-1] - times[0]) * rate + 1e-6)) + 1
+    nearest = [int(np.abs(times - (times[0] + k / rate)).argmin()) for k in range(count)]
+    return [samples[i] for i in dict.fromkeys(nearest)]
 
+
+def check_continuous(args, LeRobotDataset) -> int:
+    """The continuous export against the dense records. Reads the episodes
+    with the reader alone (no Drake), so with --export it runs in a lerobot
+    environment; without it, it exports first (which needs the project's
+    dependencies)."""
+    from showharness_drake.data.episodes import find_episodes
+
+    episodes = find_episodes(args.episodes)
     failures, worst = [], {"state": 0.0, "action": 0.0, "timestamp": 0.0, "sim_time": 0.0,
                            "pixels": 0.0}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.export) if args.export else Path(tmp) / "export"
         if not args.export:
+            from showharness_drake.data.lerobot_continuous import export_lerobot_continuous
             start = time.perf_counter()
             export_lerobot_continuous(episodes, root, args.action, rate=args.rate)
             print(f"exported {len(episodes)} episodes ({args.action} at {args.rate} Hz) in "
@@ -154,7 +178,7 @@ def check_continuous(args, LeRobotDataset, episodes) -> int:
               f"{dataset.num_episodes} episodes, {dataset.num_frames} frames, fps {dataset.fps}")
         rows = []
         for episode in episodes:
-            ticks = pick_ticks(episode.samples, args.rate, str(episode.path))
+            ticks = ticks_at(episode.samples, args.rate)
             states, actions = expected_rows(episode, ticks, args.action)
             rows += [(episode, k, tick, states[k], actions[k]) for k, tick in enumerate(ticks[:-1])]
         if dataset.num_frames != len(rows) or dataset.num_episodes != len(episodes):
@@ -170,8 +194,10 @@ def check_continuous(args, LeRobotDataset, episodes) -> int:
                 failures.append(f"frame {index}: observation.state differs")
             if not same(got_action, action, angles):
                 failures.append(f"frame {index}: action differs")
-            if not angles:
-                worst["action"] = max(worst["action"], float(np.abs(got_action - action).max()))
+            worst["action"] = max(worst["action"], float(np.abs(
+                linear(got_action, angles) - linear(action, angles)).max()))
+            worst["state"] = max(worst["state"], float(np.abs(
+                linear(got_state, args.action != "joint") - linear(state, args.action != "joint")).max()))
             worst["timestamp"] = max(worst["timestamp"], abs(float(item["timestamp"]) - k / args.rate))
             worst["sim_time"] = max(worst["sim_time"], abs(float(item["sim_time"]) - tick.time))
             if item["task"] != episode.instruction:
@@ -190,7 +216,9 @@ def check_continuous(args, LeRobotDataset, episodes) -> int:
         print(f"compared all {len(rows)} frames' state, action, timestamp, sim_time and "
               f"{len(images)} frames' images in {time.perf_counter() - start:.1f} s; worst: "
               + ", ".join(f"{k} {v:.2g}" for k, v in worst.items())
-              + " (pixels: mean difference video vs PNG, 0..1)")
+              + " (state, action: largest difference, positions and widths in m, joints "
+              "and rotation vectors in rad, rpy compared as rotations; pixels: mean "
+              "difference video vs PNG, 0..1)")
     for failure in failures[:20]:
         print("MISMATCH", failure)
     print(f"lerobot {args.action} export: " + ("OK" if not failures else f"{len(failures)} mismatches"))

@@ -13,7 +13,7 @@ from showharness_drake.agent.policies import OraclePolicy, ScriptedPolicy
 from showharness_drake.agent.policies.independent import IndependentArms
 from showharness_drake.cli import main
 from showharness_drake.data.episodes import read_episode
-from showharness_drake.data.lerobot_continuous import rotation_matrix, rotation_vector
+from showharness_drake.data.rotations import rotation_matrix, rotation_vector
 from showharness_drake.episode import run_episode
 from showharness_drake.paths import DEFAULT_SCENARIO
 from showharness_drake.protocol import EpisodeProtocol
@@ -257,3 +257,14 @@ def test_a_two_arm_rig_exports_both_arms_by_name(tmp_path):
     assert abs(action[:, 9].sum()) < 0.005                           # right stayed
     assert action[-1, 13] < state[0, 13] - 0.005                     # right closed
     assert action[-1, 6] == pytest.approx(state[0, 6], abs=1e-3)     # left stayed open
+
+
+@pytest.mark.slow
+def test_collect_carries_the_record_rate_to_every_episode(tmp_path, capsys):
+    out = tmp_path / "collect"
+    assert main(["dataset", "collect", "--policy", "scripted:MV_UP,DONE", "--episodes", "1",
+                 "--keep-failed", "--record-rate", "10", "--out", str(out)]) == 0
+    (folder,) = [p.parent for p in out.rglob("dense.jsonl")]
+    episode = read_episode(folder)
+    assert episode.metadata["record_rate"] == 10 and len(episode.samples) >= 10
+    assert np.allclose(np.diff([s.time for s in episode.samples]), 0.1)

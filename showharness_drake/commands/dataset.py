@@ -51,8 +51,8 @@ def add_parser(sub) -> None:
     ex.add_argument("--only-success", action="store_true", help="only successful episodes")
     ex.add_argument("--fps", type=int, default=10, help="lerobot: frames per second of the videos")
     ex.add_argument("--action", choices=["unit", "ee_pose", "ee_delta", "joint"], default="unit",
-                    help="lerobot: one frame per executed unit, its index as the action "
-                         "(default), or continuous actions from the dense record at --rate: "
+                    help="lerobot: unit (the default): one frame per executed unit, its "
+                         "index as the action; or continuous actions from the dense record at --rate: "
                          "the next measured tool pose, its change, or the next joint "
                          "positions, each with the finger width (docs/datasets.md)")
     ex.add_argument("--rate", type=int, metavar="HZ",
