@@ -3,9 +3,9 @@ for the dense record (data/dense.py), off unless `--record-rate` asks.
 
 A periodic publish event reads every arm's measured tool pose, joint
 positions and finger width and renders every camera, so images are drawn
-only at the sampled stamps (a decision at the same instant reuses the
-render: nothing changes the state between the two). It only reads: the
-episode runs exactly as it does without it.
+only at the sampled stamps (a decision at the same instant evaluates the same
+context, whose cache holds the image). It only reads: the episode runs
+exactly as it does without it.
 """
 
 from __future__ import annotations

@@ -196,6 +196,10 @@ def test_sim_records_the_dense_record_only_when_asked(tmp_path, capsys):
     episode = read_episode(tmp_path / "dense")
     assert episode.metadata["record_rate"] == 20
     assert np.allclose(np.diff([s.time for s in episode.samples]), 0.05)
+    # The sampler only reads: the episode is the one run without it.
+    plain = read_episode(tmp_path / "plain")
+    for a, b in zip(plain.steps, episode.steps, strict=True):
+        assert a["ee_pose_after"] == b["ee_pose_after"] and a["time"] == b["time"]
     # The unit export of a dense episode is the unit export it always was.
     assert main(["dataset", "export", str(tmp_path / "dense"), "--format", "lerobot",
                  "--out", str(tmp_path / "units")]) == 0
