@@ -20,6 +20,7 @@ from showharness_drake.agent.cap.visual import (
     CameraModel, CameraModelError, LocateError, VisualLocator)
 from showharness_drake.agent.decision import image_to_rgb
 from showharness_drake.agent.policy import Observation, Proprioception
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.station import ports
 from showharness_drake.station.sim_station import build_sim_station, with_depth
 from showharness_drake.tasks import get_task
@@ -319,7 +320,7 @@ def test_cap_visual_plays_block_to_plate(scenario, tmp_path):
         policy = make_policy("cap", trial, settings)
         result = run_episode(trial, policy, tmp_path / "episode")
     assert result.success, result
-    steps = [json.loads(x) for x in (tmp_path / "episode" / "steps.jsonl").read_text().splitlines()]
+    steps = read_episode(tmp_path / "episode").steps
     calls = [json.loads(x) for x in (tmp_path / "episode" / "calls.jsonl").read_text().splitlines()]
     located = steps[0]["info"]["cap"]["located"]
     assert [entry["name"] for entry in located] == ["block", "plate"]
