@@ -36,19 +36,23 @@ PATH_SAMPLES = 24
 
 
 class UnitMotion:
-    def __init__(self, ik: ReachabilityCheck, spec: EmbodimentSpec):
-        self._ik, self._spec = ik, spec
+    def __init__(self, ik: ReachabilityCheck, spec: EmbodimentSpec, jump_check=None):
+        """`jump_check(X_measured, X_new)`: "" or why the arm's driver would
+        refuse the setpoint X_new with the tool at X_measured (its jump
+        limits); the interpreter's check asks it before the plan."""
+        self._ik, self._spec, self._jump_check = ik, spec, jump_check
         self._max_step = np.radians(spec.max_joint_step_deg)
 
     @classmethod
     def for_arm(cls, control_plant, tool_frame: str, home, spec: EmbodimentSpec, *,
-                collision_model=None, limit_margin_deg: float = 2.0) -> "UnitMotion":
+                collision_model=None, limit_margin_deg: float = 2.0,
+                jump_check=None) -> "UnitMotion":
         """The plan for an arm: its control plant (optionally with its collision
         model), home as the IK's fallback seed, the embodiment's box and bound."""
         return cls(ReachabilityCheck(
             control_plant, tool_frame, extra_seeds=[home], position_tolerance=POSITION_TOLERANCE,
             orientation_tolerance_deg=ORIENTATION_TOLERANCE_DEG,
-            limit_margin_deg=limit_margin_deg, collision_model=collision_model), spec)
+            limit_margin_deg=limit_margin_deg, collision_model=collision_model), spec, jump_check)
 
     @property
     def ik(self) -> ReachabilityCheck:
@@ -67,8 +71,16 @@ class UnitMotion:
         return Reach(not reason, None if reason else q, reason)
 
     def reach_check(self):
-        """The plan as the interpreter asks it: "" or why not, from the measured joints."""
-        return lambda X, q: self.plan(X, q).reason
+        """The plan as the interpreter asks it: "" or why not, from the measured
+        joints; first the driver's jump limits from the tool there (forward
+        kinematics, as the driver measures it)."""
+        def check(X, q) -> str:
+            if self._jump_check is not None:
+                reason = self._jump_check(self._ik.tool_pose(q), X)
+                if reason:
+                    return f"the driver refuses such a jump: {reason}"
+            return self.plan(X, q).reason
+        return check
 
     def _why_not(self, X_target, seed, q_held) -> str:
         anywhere = self._ik.check(X_target, seed)

@@ -20,15 +20,27 @@ def _rotation_between_deg(R_a: RotationMatrix, R_b: RotationMatrix) -> float:
 def check_setpoint(device: str, X_measured: RigidTransform, X_new: RigidTransform,
                    limits: DriverLimits) -> None:
     """SetpointRefused unless `X_new` is within the jump limits of where the tool is."""
+    reason = setpoint_jump_reason(X_measured, X_new, limits)
+    if reason:
+        raise SetpointRefused(device, reason)
+
+
+def setpoint_jump_reason(X_measured: RigidTransform, X_new: RigidTransform, limits: DriverLimits,
+                         slack: float = 0.0, slack_deg: float = 0.0) -> str:
+    """"" when `X_new` is within the jump limits of `X_measured`, each less its
+    slack (the interpreter's check keeps some in hand), else why not."""
     jump = float(np.linalg.norm(X_new.translation() - X_measured.translation()))
-    if not jump <= limits.max_setpoint_jump:    # NaN refused too
-        raise SetpointRefused(device, f"setpoint {jump * 100:.1f} cm from the measured tool "
-                                      f"position; the limit is {limits.max_setpoint_jump * 100:.1f} cm")
+    if not jump <= limits.max_setpoint_jump - slack:    # NaN refused too
+        return (f"setpoint {jump * 100:.1f} cm from the measured tool position; the limit is "
+                f"{limits.max_setpoint_jump * 100:.1f} cm (limits.max_setpoint_jump)"
+                + (f", less {slack * 1000:g} mm" if slack else ""))
     turn = _rotation_between_deg(X_measured.rotation(), X_new.rotation())
-    if not turn <= limits.max_setpoint_rotation_jump_deg:
-        raise SetpointRefused(device, f"setpoint turned {turn:.1f} deg from the measured tool "
-                                      f"orientation; the limit is "
-                                      f"{limits.max_setpoint_rotation_jump_deg:.1f} deg")
+    if not turn <= limits.max_setpoint_rotation_jump_deg - slack_deg:
+        return (f"setpoint turned {turn:.1f} deg from the measured tool orientation; the limit "
+                f"is {limits.max_setpoint_rotation_jump_deg:.1f} deg "
+                f"(limits.max_setpoint_rotation_jump_deg)"
+                + (f", less {slack_deg:g} deg" if slack_deg else ""))
+    return ""
 
 
 def check_joint_targets(device: str, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
