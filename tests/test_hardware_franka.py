@@ -233,7 +233,7 @@ def test_a_refused_setpoint_is_logged_on_its_step_and_the_arm_holds(sim, tmp_pat
     result = _episode(scenario, ["MV_UP", "DONE"], out).run()
     assert result.reason == "done"
     first = _rows(out)[0]
-    assert first["timed_out"]                                    # the decision saw no motion
+    assert first["timed_out"] and first["status"] == "not_reached"   # the decision saw no motion
     assert "limit is 1.0 cm" in first["info"]["driver_refused"][0]
     moved = np.subtract(first["ee_pose_after"][:3], first["ee_pose"][:3])
     assert np.linalg.norm(moved) < 1e-3

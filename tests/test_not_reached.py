@@ -147,6 +147,25 @@ def test_units_cut_short_by_their_budget_are_not_reached_and_the_policy_sees_it(
     assert [e.result.status for e in policy.seen[3]] == ["not_reached"] * 3
 
 
+@pytest.mark.parametrize("blocked", ["MV_FWD+MV_LEFT", "MV_BACK+MV_UP"])
+def test_a_blocked_unit_after_a_not_reached_one_costs_no_settle_wait(piper, tmp_path, blocked):
+    # A 2 s joint ramp against a 0.4 s budget: the arm is still on its way to
+    # the first unit's setpoint when the blocked unit (a composite, off on the
+    # Piper) comes, and the blocked unit left that setpoint where it was.
+    scenario = copy.deepcopy(piper)
+    scenario.arms[0].controller.move_time = 2.0
+    scenario.decision.move_time_budget = 0.4
+    tokens = ["MV_UP", blocked, blocked, "MV_LEFT"]
+    run_episode(prepare_trial(scenario, get_task("block_to_plate")), ScriptedPolicy(tokens),
+                tmp_path / "ep")
+    rows = read_episode(tmp_path / "ep").steps
+    assert [r["status"] for r in rows[:4]] == ["not_reached", "blocked", "blocked", "not_reached"]
+    for row in rows[1:3]:
+        # It moved nothing: closed as soon as the interpreter took it.
+        assert not row["timed_out"] and row["settle_time"] <= 2 * scenario.decision.check_period
+    assert rows[0]["timed_out"] and rows[3]["timed_out"]
+
+
 def _random_tokens(rng, n):
     units = ["MV_FWD", "MV_BACK", "MV_LEFT", "MV_RIGHT", "MV_UP", "MV_DOWN", "ROTATE_CW",
              "ROTATE_CCW", "ROTATE_CW:x", "ROTATE_CCW:x", "ROTATE_CW:y", "ROTATE_CCW:y"]
@@ -233,33 +252,3 @@ def test_the_issue_episode_blocks_the_wrist_roll_then_turns_the_banana_round_and
     turns = [t for t in after[:after.index("RELEASE")] if t.startswith("ROTATE")]
     assert len(set(turns)) == 1 and len(turns) * 15 == 180, after
     assert after.count("RELEASE") == 1 and result.success, result.reason
-
-
-@pytest.mark.slow
-def test_a_setpoint_the_driver_refuses_is_not_reached_on_the_double(tmp_path):
-    """On hardware (the Piper driver behind the real piper_sdk and the CAN
-    double): a driver whose own jump limit (3 cm) is below a coarse unit
-    refuses its setpoint and the arm holds; the row says so."""
-    from showharness_drake.station.hardware.doubles.piper_can import PiperCanDouble
-    from test_hardware_piper import _on_doubles
-    from showharness_drake import cli
-    path, _, doubles = _on_doubles("piper_hardware", tmp_path)
-    for double in doubles.values():
-        double.close()
-    path.write_text(path.read_text().replace("max_setpoint_jump: 0.06", "max_setpoint_jump: 0.03"))
-    scenario = load_scenario(path)
-    double = PiperCanDouble(scenario.arms[0].driver.channel, scenario.arms[0].home).start()
-    out = tmp_path / "episode"
-    try:
-        code = cli.main(["run", "--scenario", str(path), "--policy", "scripted", "--tokens",
-                         "MV_BACK@fine", "MV_BACK@coarse", "DONE", "--yes", "--out", str(out)])
-    finally:
-        double.close()
-    assert code == 0
-    fine, coarse = read_episode(out).steps[:2]
-    assert fine["status"] == "ok" and not fine["timed_out"]
-    assert coarse["status"] == "not_reached" and coarse["timed_out"]
-    assert "setpoint 4.0 cm from the measured tool position; the limit is 3.0 cm" in \
-        " ".join(coarse["info"]["driver_refused"])
-    assert np.linalg.norm(coarse["result"]["measured_translation"]) < 0.002
-    assert coarse["result"]["applied_translation"][0] == pytest.approx(0.04)

@@ -202,6 +202,10 @@ class DecisionSystem(LeafSystem):
             result = p["step_result"].Eval(context)
             if result is None or result.seq != arm.seq:
                 return (False, False) if elapsed < budget else (True, True)
+            if result.blocked:
+                # It moved nothing: the arm may still be on its way to the
+                # setpoint of a unit it did not reach, which is no wait of this one.
+                return True, False
         previous = context.get_discrete_state(self._previous).get_value()[4 * index:4 * index + 4]
         X = p["measured"].Eval(context)
         width = p["width"].Eval(context)[0]
