@@ -282,16 +282,29 @@ def _ft(options: FtOptions, ctx: PolicyContext):
 def _ft_check(options: FtOptions, scenario: Scenario, rigs: tuple) -> None:
     from showharness_drake.train.policy import FtModelError, read_ft_config   # without torch
     condition = read_ft_config(options.model_path).get("condition_on", "none")
-    if condition != "none" and options.planner is None:
+    if condition == "none":
+        return
+    if options.planner is None:
         raise FtModelError(f"{options.model_path} was trained with --condition-on {condition}: "
-                           "its P_min line comes from a planner, which only `sim` and `run` "
-                           "give the ft policy (--backend PROFILE)")
+                           "its P_min line comes from a planner; name the planner's profile "
+                           f"in the column: ft:{options.model_path},planner=PROFILE")
+    from showharness_drake.agent.vlm_settings import _backend   # a bad profile or key, found once
+    _backend(options.planner)
 
 
-def _ft_arg(path: str) -> FtOptions:
+def _ft_arg(text: str) -> FtOptions:
+    """eval's `ft:RUN[,planner=PROFILE]`: the planner of a run trained with
+    --condition-on, as sim's --backend names it."""
+    path, comma, last = text.rpartition(",")
+    name, eq, profile = last.partition("=")
+    if not comma or not eq:          # no option (a comma of the path stays the path's)
+        path, profile = text, None
+    elif name.strip() != "planner" or not profile.strip():
+        raise UnknownPolicyError(f"ft:{text}: after the run folder comes planner=PROFILE "
+                                 f"(e.g. ft:runs/ft/qwen2b,planner=gemini); got {last!r}")
     if not path:
         raise UnknownPolicyError("name the run folder, e.g. ft:runs/ft/qwen2b")
-    return FtOptions(path)
+    return FtOptions(path, planner=None if profile is None else VlmSettings(backend=profile.strip()))
 
 
 register(PolicyEntry("oracle", "privileged scripted expert: shortest unit sequences from ground truth",

@@ -153,3 +153,45 @@ def test_the_train_flag_sets_the_condition_and_bad_input_is_one_error(tmp_path, 
     with pytest.raises(SystemExit) as exit_:
         main(["train", "--data", str(sft), "--condition-on", "stage"])
     assert exit_.value.code == 2
+
+
+@pytest.mark.slow     # a tiny conditioned run trained, then an eval trial
+def test_eval_gives_an_ft_column_its_planner_and_without_one_refuses_before_any_trial(
+        demos, tmp_path, capsys):
+    from showharness_drake.cli import main
+    from showharness_drake.train.loop import train
+    run = tmp_path / "run"
+    train(tiny_config(tiny_checkpoint(tmp_path / "tiny"), [demos], run, max_steps=1,
+                      condition_on="outline"))
+    capsys.readouterr()                  # training's own output
+    short = ["--suite", "smoke", "--trials", "1", "--scenario-text", "{decision: {max_steps: 2}}"]
+    # No planner: one error naming the column form, and nothing run.
+    out = tmp_path / "eval_none"
+    assert main(["eval", *short, "--policy", f"ft:{run}", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: policy ") and "--condition-on outline" in err[0]
+    assert f"ft:{run},planner=PROFILE" in err[0]
+    assert not (out / "results.jsonl").exists()
+    for bad, words in ((f"ft:{run},planer=x", "planner=PROFILE"), (f"ft:{run},planner=", "got")):
+        assert main(["eval", *short, "--policy", bad, "--out", str(tmp_path / "bad")]) == 2
+        assert words in capsys.readouterr().err
+    # A planner named in the column: it is asked, and the controller prompted with its outline.
+    planner_prompts = []
+
+    def model(request):
+        planner_prompts.append(FakeOpenAIServer.request_text(request))
+        return json.dumps(PLAN)
+
+    out = tmp_path / "eval"
+    with FakeOpenAIServer(model) as server:
+        profile = tmp_path / "planner.yaml"
+        profile.write_text(f"provider: vllm\nbase_url: {server.base_url}\nmodel: planner\n"
+                           "api_key_env: null\neffort: null\nimage_size: 64\nmax_retries: 0\n")
+        code = main(["eval", *short, "--policy", f"ft:{run},planner={profile}", "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    [row] = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert row["reason"] != "error" and row["policy"] == f"ft:{run},planner={profile}", row
+    assert len(planner_prompts) == 1 and "ROLE: SubgoalPlanner" in planner_prompts[0]
+    calls = [json.loads(line) for line in (out / row["episode"] / "calls.jsonl").read_text().splitlines()]
+    controller = [c for c in calls if c["role"] == "controller"]
+    assert controller and all(c["condition"].startswith("Task outline:") for c in controller)

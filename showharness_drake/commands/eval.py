@@ -26,8 +26,8 @@ def add_parser(sub) -> None:
     ev.add_argument("--suite", default="cross_task", help="a suite name (cross_task, smoke, ...)")
     ev.add_argument("--policy", action="append",
                     help="repeatable: oracle, random, scripted:TOKEN,TOKEN, vlm:<backend profile>, "
-                         "vlm-independent:<backend profile> or cap:<backend profile>[,turns=N] "
-                         "(default: oracle)")
+                         "vlm-independent:<backend profile>, cap:<backend profile>[,turns=N] "
+                         "or ft:<run folder>[,planner=<backend profile>] (default: oracle)")
     ev.add_argument("--trials", type=int, default=10, help="trials per task and policy")
     ev.add_argument("--seed", type=int, default=0, help="base seed of the trial placements")
     ev.add_argument("--workers", type=int, help="trials at once: worker processes (default 1) "

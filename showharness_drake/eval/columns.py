@@ -10,7 +10,8 @@ import zlib
 
 from showharness_drake.agent.vlm_settings import VlmSettings
 from showharness_drake.eval.errors import EvalError
-from showharness_drake.policy_registry import POLICIES, UnknownPolicyError, make_policy
+from showharness_drake.policy_registry import (
+    POLICIES, FtOptions, UnknownPolicyError, make_policy)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,13 +64,21 @@ def check_policy(spec: PolicySpec, scenario, vlm_settings, rigs=()) -> None:
 def column_options(spec: PolicySpec, vlm_settings):
     """The column's options; a VLM column (vlm, vlm-independent, cap) takes the
     run's VLM options (plugins, effort, ...) with its own backend (and keeps
-    what its settings add to VlmSettings: cap's perception and turns)."""
+    what its settings add to VlmSettings: cap's perception and turns); so
+    does an ft column's planner (`ft:RUN,planner=PROFILE`), as sim's does."""
+    if isinstance(spec.options, FtOptions) and spec.options.planner is not None:
+        return dataclasses.replace(spec.options,
+                                   planner=_with_run_flags(spec.options.planner, vlm_settings))
     if not isinstance(spec.options, VlmSettings):
         return spec.options
+    return _with_run_flags(spec.options, vlm_settings)
+
+
+def _with_run_flags(settings: VlmSettings, vlm_settings) -> VlmSettings:
     run = vlm_settings or VlmSettings()
-    return dataclasses.replace(spec.options, **{f.name: getattr(run, f.name)
-                                                for f in dataclasses.fields(VlmSettings)
-                                                if f.name != "backend"})
+    return dataclasses.replace(settings, **{f.name: getattr(run, f.name)
+                                            for f in dataclasses.fields(VlmSettings)
+                                            if f.name != "backend"})
 
 
 def make_column_policy(spec: PolicySpec, trial, vlm_settings):
