@@ -22,12 +22,13 @@ def running_gumi(out: Path, *args: str, startup_timeout: float = 120.0, answer: 
 
 @contextlib.contextmanager
 def gumi_process(out: Path, *args: str, startup_timeout: float = 120.0, answer: str | None = None,
-                 stop: int = signal.SIGINT, status: int = 0):
+                 stop: int = signal.SIGINT, status: int | None = None):
     """running_gumi, also yielding the process; stopped with signal `stop`
-    (unless it ended already), it must exit with `status`."""
+    (unless it ended already), it must exit with `status` (default 128 + the
+    signal: 130 for Ctrl-C, as every command)."""
     with cli_server(["gumi", "--port", "0", "--out", str(out), *args], "GUMI: open",
                     startup_timeout=startup_timeout, answer=answer, stop=stop,
-                    status=status) as served:
+                    status=128 + stop if status is None else status) as served:
         yield served
 
 

@@ -3,6 +3,7 @@ HTTP API of a real `showharness gumi` process (the original tool's
 /api/step, /api/state, /snapshot/<view>) with its safety rules."""
 
 import json
+import signal
 import time
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from showharness_drake.gumi.keys import CommandError, parse_command  # noqa: E40
 from showharness_drake.agent.policies.independent import IndependentArms  # noqa: E402
 from showharness_drake.gumi.takeover import JointTakeoverPolicy, TakeoverPolicy  # noqa: E402
 
-from gumi_helpers import running_gumi  # noqa: E402
+from gumi_helpers import gumi_process, running_gumi  # noqa: E402
 from websockets.exceptions import InvalidStatus  # noqa: E402
 from websockets.sync.client import connect as ws_connect  # noqa: E402
 
@@ -205,10 +206,10 @@ def test_off_loopback_needs_the_token(tmp_path):
             assert json.loads(ws.recv(timeout=10))["type"] == "hello"
 
 
-def test_ctrl_c_closes_the_open_episode(tmp_path):
-    with running_gumi(tmp_path, "--rate", "4") as (url, _):
+def test_ctrl_c_closes_the_open_episode_and_exits_130(tmp_path):
+    with gumi_process(tmp_path, "--rate", "4", stop=signal.SIGINT, status=130) as (url, _, _):
         state = httpx.post(url + "api/step", json={"command": "q e"}, timeout=60).json()
-    # running_gumi stopped it with SIGINT and checked it exited 0.
+    # gumi_process stopped it with SIGINT and checked it exited 130, as sim does.
     episode = read_episode(state["episode"])
     assert episode.status == "interrupted" and not episode.complete
     assert episode.tokens == ["MV_UP", "MV_DOWN"]

@@ -165,9 +165,9 @@ def test_a_second_ctrl_c_waits_until_the_robot_and_the_folder_are_closed(scenari
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    # 130: the second came during the cleanup, which finished first; killed by
-    # SIGINT: it came once the cleanup was done, while Python was exiting.
-    assert proc.returncode in (0, 130, -signal.SIGINT), rest
+    # 130, as for one Ctrl-C: the second came during the cleanup, which finished
+    # first; killed by SIGINT: it came once the cleanup was done, while Python was exiting.
+    assert proc.returncode in (130, -signal.SIGINT), rest
     assert "GUMI stopped" in rest
     assert read_episode(state["episode"]).status == "interrupted"
     assert _connects(scenario_file)                  # the robot was let go

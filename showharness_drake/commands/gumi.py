@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import signal
 import sys
 from pathlib import Path
 
@@ -151,12 +150,10 @@ def _start_note(args) -> str:
 
 
 def _stopped_status(stop: KeyboardInterrupt | None) -> int:
-    """Ctrl-C is how a person ends GUMI: 0. SIGTERM and SIGHUP (a scheduler,
-    `docker stop`, the terminal gone) exit 128 + N, as every command does."""
+    """128 + N for a stop signal, Ctrl-C too (130), as every command exits
+    (docs/usage.md); 0 when the server ended without one."""
     from showharness_drake import interrupts
-    if stop is None or interrupts.exit_status(stop) == 128 + signal.SIGINT:
-        return 0
-    return interrupts.exit_status(stop)
+    return 0 if stop is None else interrupts.exit_status(stop)
 
 
 def _connected_and_confirmed(scenario, yes: bool):
