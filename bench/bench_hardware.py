@@ -24,7 +24,6 @@ motion here by that factor; a real FR3 runs at 1x.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import platform
 import signal
@@ -37,9 +36,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from franky_sim_helpers import FolderFrames, franky_sim, franky_sim_scenario  # noqa: E402
+from franky_sim_helpers import franky_sim, franky_sim_scenario  # noqa: E402
 
-import showharness_drake.station.hardware as hardware  # noqa: E402
 from showharness_drake import interrupts  # noqa: E402
 from showharness_drake.hardware_episode import HardwareEpisode  # noqa: E402
 from showharness_drake.policy_registry import make_policy  # noqa: E402
@@ -165,8 +163,6 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=2, help="rounds of the six 2 cm moves")
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores; franky-sim (MuJoCo FR3)")
-    if importlib.util.find_spec("showharness_drake.station.hardware.cameras") is None:
-        hardware.make_camera_driver = FolderFrames    # replayed frames; cameras are not measured here
     with tempfile.TemporaryDirectory() as tmp, franky_sim(Path(tmp)) as server:
         scenario = franky_sim_scenario(server.host, Path(tmp) / "frames")
         accuracy(scenario, args.rounds)
