@@ -17,6 +17,7 @@ from showharness_drake.agent.policy import Observation, Proprioception
 from showharness_drake.agent.vlm_settings import VlmSettings
 from showharness_drake.config_errors import ConfigError
 from showharness_drake.data.episodes import read_episode
+from showharness_drake.eval.results import read_results
 from showharness_drake.train.config import TrainConfig
 from showharness_drake.train.samples import DatasetError, load_dataset
 
@@ -189,7 +190,7 @@ def test_eval_gives_an_ft_column_its_planner_and_without_one_refuses_before_any_
                            "api_key_env: null\neffort: null\nimage_size: 64\nmax_retries: 0\n")
         code = main(["eval", *short, "--policy", f"ft:{run},planner={profile}", "--out", str(out)])
     assert code == 0, capsys.readouterr().err
-    [row] = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    [row] = read_results(out / "results.jsonl")
     assert row["reason"] != "error" and row["policy"] == f"ft:{run},planner={profile}", row
     assert len(planner_prompts) == 1 and "ROLE: SubgoalPlanner" in planner_prompts[0]
     calls = [json.loads(line) for line in (out / row["episode"] / "calls.jsonl").read_text().splitlines()]
