@@ -62,7 +62,7 @@ def build_harness(scenario: Scenario, task: TaskSpec, policy: Policy,
     if missing:
         raise ValueError(f"task {task.name!r} needs bodies {missing} that the scenario lacks")
     decision_config = dataclasses.replace(
-        scenario.decision, max_steps=task.step_cap(scenario.decision.max_steps),
+        scenario.decision, max_steps=step_cap(task, scenario, policy),
         done_settle_time=task.settle_time(scenario.decision.done_settle_time))
 
     builder = DiagramBuilder()
@@ -119,6 +119,12 @@ def _reach_check(scenario: Scenario, arm):
     """The arm's reach check (the one the hardware harness and the Piper
     driver plan with too) as the interpreter asks it: "" or why not."""
     return arm_unit_motion(scenario, arm).reach_check()
+
+
+def step_cap(task: TaskSpec, scenario: Scenario, policy: Policy) -> int:
+    """Decisions an episode may take: the task's cap of units, or the cap of
+    control steps of a policy that commands continuous targets at a rate."""
+    return getattr(policy, "control_step_cap", None) or task.step_cap(scenario.decision.max_steps)
 
 
 def wire_arm(builder, arm: str, station, interpreter, decision, monitor=None) -> None:
@@ -254,17 +260,22 @@ class EpisodeSession:
         self._loop_start = time.perf_counter()
         self._loop_seconds = 0.0
         cfg = scenario.decision
-        self.horizon = cfg.horizon(task.step_cap(cfg.max_steps),
+        self.horizon = cfg.horizon(step_cap(task, scenario, policy),
                                    task.settle_time(cfg.done_settle_time))
 
     def __enter__(self) -> "EpisodeSession":
         return self
 
     def __exit__(self, kind, error, tb) -> None:
-        if error is not None:
-            self._interrupted(error)
-        elif self._result is None:
-            self._interrupted(None)
+        try:
+            if error is not None:
+                self._interrupted(error)
+            elif self._result is None:
+                self._interrupted(None)
+        finally:
+            close = getattr(self.policy, "close", None)   # a duck-typed joint policy may lack it
+            if close is not None:
+                close()
 
     @property
     def decision_context(self):

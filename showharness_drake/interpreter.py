@@ -15,6 +15,12 @@ diagonal when the embodiment has them off. A setpoint outside the box (an
 arm that started there) admits only moves that bring it back: nearer the box,
 further out on no axis. Every unit yields a
 StepResult saying what was commanded, what was applied, and why they differ.
+
+A continuous target (targets.py, a learned low-level policy's answer) takes
+the same limits in `project_target`: its position is clipped into the box
+(above the floor) and to the per-step translation, its turn to the per-step
+rotation, an orientation past max_tilt_deg is held, its width to the
+gripper's range; a pose the arm cannot reach is blocked, as a unit is.
 """
 
 from __future__ import annotations
@@ -26,11 +32,12 @@ from typing import Callable, Protocol
 import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from showharness_drake.actions import Action, Unit
 from showharness_drake.embodiment import EmbodimentSpec
+from showharness_drake.targets import Target, is_target
 
 STATUS_OK = "ok"
 STATUS_CLIPPED = "clipped"
@@ -44,10 +51,11 @@ STATUS_NOT_REACHED = "not_reached"
 
 @dataclasses.dataclass(frozen=True)
 class ActionCommand:
-    """What the DecisionSystem sends: the `seq`-th unit and its step size (m)."""
+    """What the DecisionSystem sends: the `seq`-th unit and its step size (m),
+    or a continuous Target (its step unused)."""
 
     seq: int = 0
-    action: Action | None = None
+    action: Action | Target | None = None
     step: float = 0.0
 
 
@@ -66,6 +74,9 @@ class StepResult:
     # The measured tool move, filled when the step of a moving unit closes.
     measured_translation: tuple[float, float, float] | None = None
     measured_rotation_deg: float | None = None
+    # A continuous target's finger opening (m), as answered and as applied.
+    commanded_gripper_width: float | None = None
+    applied_gripper_width: float | None = None
 
     @property
     def blocked(self) -> bool:
@@ -195,6 +206,71 @@ def _ground(spec: EmbodimentSpec, setpoint: RigidTransform, action: Action, step
         status=status, reason="; ".join(reasons))
 
 
+def project_target(spec: EmbodimentSpec, setpoint: RigidTransform, target: Target,
+                   reference_axis: np.ndarray, width: float, seq: int = 0,
+                   unreachable: Callable[[RigidTransform], str] | None = None
+                   ) -> tuple[RigidTransform, StepResult, float]:
+    """Apply one continuous target to `setpoint` (and the gripper `width`):
+    the new setpoint, what happened, and the new width."""
+    base = dict(seq=seq, token=target.token, kind=target.kind, step=0.0,
+                commanded_gripper_width=float(target.gripper_width))
+    zero = (0.0, 0.0, 0.0)
+    if not np.all(np.isfinite([*target.position, *target.rpy, target.gripper_width])):
+        return setpoint, StepResult(
+            **base, commanded_translation=zero, applied_translation=zero,
+            commanded_rotation_deg=0.0, applied_rotation_deg=0.0, status=STATUS_BLOCKED,
+            reason=f"the target {list(target.raw)} is not finite",
+            applied_gripper_width=width), width
+    x, Q = setpoint.translation(), setpoint.rotation()
+    lo, hi = spec.workspace_bounds()
+    goal = np.asarray(target.position, float)
+    reasons = []
+    for i, axis in enumerate("xyz"):
+        if goal[i] < lo[i] - 1e-9:
+            what = "table floor" if i == 2 and lo[2] == spec.table_floor else f"workspace {axis} min"
+            reasons.append(f"{axis} {goal[i]:.3f} m clipped to the {what} {lo[i]:.3f} m")
+        elif goal[i] > hi[i] + 1e-9:
+            reasons.append(f"{axis} {goal[i]:.3f} m clipped to the workspace {axis} max {hi[i]:.3f} m")
+    # Toward the box's nearest point: from outside it, nearer on every axis.
+    dx = np.clip(goal, lo, hi) - x
+    norm = float(np.linalg.norm(dx))
+    if norm > spec.max_translation_per_step + 1e-12:
+        dx = dx * (spec.max_translation_per_step / norm)
+        reasons.append(f"translation {norm:.3f} m clipped to the per-step limit "
+                       f"{spec.max_translation_per_step:.3f} m")
+    turn = RotationMatrix(RollPitchYaw(target.rpy)) @ Q.inverse()
+    angle_axis = turn.ToAngleAxis()
+    commanded_deg = float(np.degrees(angle_axis.angle()))
+    applied_deg = min(commanded_deg, spec.max_rotation_per_step_deg)
+    if applied_deg < commanded_deg:
+        reasons.append(f"rotation {commanded_deg:.1f} deg clipped to the per-step limit "
+                       f"{spec.max_rotation_per_step_deg:.1f} deg")
+    Q_new = RotationMatrix(AngleAxis(np.radians(applied_deg), angle_axis.axis())) @ Q
+    tilt = np.degrees(np.arccos(np.clip(Q_new.matrix()[:, 2] @ reference_axis, -1.0, 1.0)))
+    if not tilt <= spec.max_tilt_deg + 1e-9:
+        Q_new, applied_deg = Q, 0.0
+        reasons.append(f"orientation held: it would tilt the hand {tilt:.1f} deg, past the "
+                       f"limit {spec.max_tilt_deg:.1f} deg")
+    new_width = float(np.clip(target.gripper_width, spec.gripper_closed_width,
+                              spec.gripper_open_width))
+    if abs(new_width - target.gripper_width) > 1e-9:
+        reasons.append(f"gripper width {target.gripper_width:.4f} m clipped to "
+                       f"{new_width:.4f} m (the gripper's range)")
+    commanded = tuple(float(v) for v in goal - x)
+    new = RigidTransform(Q_new, x + dx)
+    moved = float(np.linalg.norm(dx)) > 1e-6 or applied_deg > 1e-3
+    asked = float(np.linalg.norm(goal - x)) > 1e-6 or commanded_deg > 1e-3
+    status = STATUS_OK if not reasons else (STATUS_CLIPPED if moved or not asked else STATUS_BLOCKED)
+    reason = unreachable(new) if unreachable is not None and moved else ""
+    if reason:
+        new, dx, applied_deg = setpoint, np.zeros(3), 0.0
+        status, reasons = STATUS_BLOCKED, [f"the arm cannot reach it: {reason}"]
+    return new, StepResult(
+        **base, commanded_translation=commanded, applied_translation=tuple(map(float, dx)),
+        commanded_rotation_deg=commanded_deg, applied_rotation_deg=float(applied_deg),
+        status=status, reason="; ".join(reasons), applied_gripper_width=new_width), new_width
+
+
 def _outside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """How far `x` is outside the box on each axis (m, 0 inside; a setpoint
     on a face, to rounding, is inside)."""
@@ -305,9 +381,15 @@ class SemanticInterpreter(LeafSystem):
         if self._reach is not None:
             q = np.array(self._joints_port.Eval(context)[:self._num_joints])
             unreachable = lambda X: self._reach(X, q)
-        setpoint, result = ground(self._spec, current.setpoint, command.action, command.step,
-                                  current.reference_axis, seq=command.seq, unreachable=unreachable)
         width = current.gripper_width
+        if is_target(command.action):
+            setpoint, result, width = project_target(
+                self._spec, current.setpoint, command.action, current.reference_axis, width,
+                seq=command.seq, unreachable=unreachable)
+        else:
+            setpoint, result = ground(self._spec, current.setpoint, command.action, command.step,
+                                      current.reference_axis, seq=command.seq,
+                                      unreachable=unreachable)
         if command.action.unit is Unit.GRASP:
             width = self._spec.gripper_closed_width
         elif command.action.unit is Unit.RELEASE:

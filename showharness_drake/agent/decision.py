@@ -10,7 +10,9 @@ task's success check holds), and otherwise takes the next units: from the curren
 open-loop chunks if any are queued, else from a fresh decision: one arm asks
 `policy.decide(observation)`; a two-arm rig asks a joint policy
 `policy.decide_joint({arm: observation})`, one unit per arm (STILL for an idle
-one), and waits until both have settled. Camera frames are read right then,
+one), and waits until both have settled. A continuous target (targets.py,
+a learned low-level policy's) is not waited on: its step closes when its
+control period is over, so the policy is asked at its rate. Camera frames are read right then,
 before the units execute, so each recorded frame pairs with the units chosen
 from it. In simulation the policy's thinking costs no simulated time: the
 arms hold their setpoints while it thinks.
@@ -44,6 +46,7 @@ from showharness_drake.records import (
     StepRecord)
 from showharness_drake.scenario import DecisionConfig
 from showharness_drake.station import ports
+from showharness_drake.targets import is_target
 
 PAUSED = "awaiting input"
 
@@ -208,6 +211,8 @@ class DecisionSystem(LeafSystem):
         dt = self._cfg.check_period
         if action is not None and action.unit is Unit.DONE:
             return elapsed >= self._cfg.done_settle_time, False
+        if is_target(action):
+            return elapsed >= action.period - 1e-9, False
         if gripper:
             still = abs(width - previous[3]) / dt < self._cfg.gripper_speed_tolerance
             ok = still and elapsed >= self._cfg.gripper_min_time
@@ -282,7 +287,8 @@ class DecisionSystem(LeafSystem):
                 if not queue:
                     queue = (STILL,)
             action, queue = queue[0], queue[1:]
-            step_value = binding.embodiment.rotation_step_deg if action.is_rotation else step
+            step_value = (binding.embodiment.rotation_step_deg if action.is_rotation
+                          else 0.0 if is_target(action) else step)
             p = self._ports[i]
             record = StepRecord(
                 step=state.steps, token=action.token, kind=action.kind, step_size=step_value,

@@ -26,6 +26,7 @@ from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.interpreter import (
     STATUS_CLIPPED, STATUS_NOT_REACHED, STATUS_OK, StepResult)
 from showharness_drake.scenario import DecisionConfig
+from showharness_drake.targets import is_target
 
 
 def judge_motion(spec: EmbodimentSpec, action: Action, result: StepResult | None,
@@ -34,11 +35,16 @@ def judge_motion(spec: EmbodimentSpec, action: Action, result: StepResult | None
     """`result` with the measured move filled in, and STATUS_NOT_REACHED when
     the tool did not make it; `before` and `after`: the measured tool pose
     when the unit was issued and when its step closed, `setpoint` the
-    interpreter's after the unit. Other units' results pass unchanged."""
+    interpreter's after the unit. Other units' results pass unchanged. A
+    continuous target gets its measured move only: its step ends with its
+    control period, before the tool can settle."""
     if result is None or result.status not in (STATUS_OK, STATUS_CLIPPED):
         return result
     moved = after.translation() - before.translation()
     R_moved = after.rotation() @ before.rotation().inverse()
+    if is_target(action):
+        return dataclasses.replace(result, measured_translation=tuple(float(v) for v in moved),
+                                   measured_rotation_deg=_degrees(R_moved))
     R_applied = _applied_rotation(spec, action, result)
     turned = _signed_turn(R_moved, spec, action)
     measured = dict(measured_translation=tuple(float(v) for v in moved),

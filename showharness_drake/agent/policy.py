@@ -93,6 +93,10 @@ class Policy:
         """The policy's figures for the episode result (model calls, answers, usage)."""
         return None
 
+    def close(self) -> None:
+        """Release what the policy holds for its episode (a policy process);
+        called when the episode closes, however it ends."""
+
 
 class JointPolicy(Policy):
     """Drives several arms at once: one decision per arm each step (an arm left

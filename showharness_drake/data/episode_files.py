@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from showharness_drake.actions import ActionParseError, parse_action
+from showharness_drake.targets import KIND_TARGET, TARGET_TOKEN
 
 
 class EpisodeError(ValueError):
@@ -120,8 +121,13 @@ def check_row(row, where: str) -> dict:
             continue
         if not check(row[field]):
             raise EpisodeError(f"{where}: {field} is {row[field]!r}, not {what}")
+    # A continuous target's row (a learned low-level policy's) names no unit.
+    target = row["token"] == TARGET_TOKEN and row["kind"] == KIND_TARGET
+    if target and not isinstance((row.get("info") or {}).get("target"), dict):
+        raise EpisodeError(f"{where}: a {TARGET_TOKEN} row needs info.target (the commanded target)")
     try:
-        parse_action(row["token"])
+        if not target:
+            parse_action(row["token"])
     except ActionParseError as e:
         raise EpisodeError(f"{where}: {e}") from None
     source = row["info"].get("source") if isinstance(row.get("info"), dict) else None

@@ -1,0 +1,129 @@
+"""`--policy lerobot:PATH`: a LeRobot-trained policy, closed loop, in its own process.
+
+Each decision sends the policy process (process.py, speaking wire.py) the
+views it asked for and the measured state, in the LeRobot export's layout
+(`observation.state`: tool pose [x y z roll pitch yaw], gripper width, arm
+joints), and turns its action vector into a continuous Target (targets.py)
+for one control step: the interpreter's safety projection takes it from
+there. The process starts at the episode's reset and ends with the episode
+(close()); a failure to start is the first decision's error, so it ends the
+episode with its reason rather than the run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from showharness_drake.agent.lerobot.process import PolicyProcess, PolicyProcessError
+from showharness_drake.agent.policy import Decision, Observation, Policy
+from showharness_drake.targets import SPACE_EE_DELTA, SPACE_EE_POSE, SPACES, Target
+
+IMAGE_PREFIX = "observation.images."
+
+
+@dataclasses.dataclass(frozen=True)
+class LeRobotOptions:
+    path: str = ""                 # the checkpoint folder (lerobot-train's pretrained_model/)
+    python: str = ""               # the interpreter that has lerobot (--lerobot-python)
+    server: str = ""               # the server script (default: the packaged server.py)
+    call_timeout: float = 10.0     # s a decision may take
+    startup_timeout: float = 180.0  # s to import lerobot and load the checkpoint
+    max_steps: int = 400           # control steps per episode (40 s at 10 Hz)
+    space: str = ""                # override what the action means (else the checkpoint's)
+    fps: float = 0.0               # override the control rate (else the checkpoint's, or 10)
+    device: str = "cpu"
+
+
+def default_server() -> str:
+    from pathlib import Path
+    return str(Path(__file__).with_name("server.py"))
+
+
+class LeRobotPolicy(Policy):
+    name = "lerobot"
+
+    def __init__(self, options: LeRobotOptions):
+        self.options = options
+        self.control_step_cap = options.max_steps
+        self._process: PolicyProcess | None = None
+        self._failure: PolicyProcessError | None = None
+        self._call_seconds: list[float] = []
+
+    def reset(self, task: str, seed: int) -> None:
+        self.close()
+        self._failure, self._call_seconds = None, []
+        o = self.options
+        args = ["--device", o.device] + (["--space", o.space] if o.space else []) + (
+            ["--fps", str(o.fps)] if o.fps else [])
+        try:
+            self._process = PolicyProcess(o.python, o.server or default_server(), o.path, args,
+                                          startup_timeout=o.startup_timeout,
+                                          call_timeout=o.call_timeout)
+            ready = self._process.ready
+            self.space = ready.get("space") or SPACE_EE_POSE
+            if self.space not in SPACES:
+                raise PolicyProcessError(f"the policy's action space {self.space!r} is not one of "
+                                         f"{', '.join(SPACES)}")
+            self.fps = float(ready.get("fps") or 10.0)
+            if not (math.isfinite(self.fps) and 0.5 <= self.fps <= 100):
+                raise PolicyProcessError(f"the policy's control rate {self.fps!r} Hz is not "
+                                         "between 0.5 and 100")
+            self.images = [str(n) for n in ready.get("images", [])]
+            self._process.call({"type": "reset", "task": task, "seed": seed}, expect="ok")
+        except PolicyProcessError as e:
+            self.close()
+            self._failure = e
+
+    def decide(self, observation: Observation) -> Decision:
+        if self._failure is not None:
+            raise self._failure
+        p = observation.proprio
+        rpy = RollPitchYaw(p.ee_pose.rotation()).vector()
+        state = [*p.ee_pose.translation(), *rpy, p.gripper_width, *p.joint_positions]
+        blobs = {}
+        for name in self.images:
+            view = name[len(IMAGE_PREFIX):] if name.startswith(IMAGE_PREFIX) else name
+            if view not in observation.images:
+                raise PolicyProcessError(f"the policy wants the view {view!r}; this scenario has "
+                                         f"{sorted(observation.images)}")
+            frame = np.ascontiguousarray(observation.images[view], dtype=np.uint8)
+            blobs[name] = (frame.tobytes(), frame.shape, "uint8")
+        start = time.perf_counter()
+        answer, _ = self._process.call(
+            {"type": "observe", "step": observation.step, "task": observation.task,
+             "state": [float(v) for v in state]}, blobs, expect="action")
+        self._call_seconds.append(time.perf_counter() - start)
+        target = self._target(answer.get("action"), p.ee_setpoint)
+        return Decision((target,), info={"target": target.to_dict()})
+
+    def _target(self, action, setpoint: RigidTransform) -> Target:
+        if (not isinstance(action, list) or len(action) != 7
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in action)):
+            self.close()
+            raise PolicyProcessError(f"the policy process answered the action {str(action)[:200]}, "
+                                     f"not 7 numbers ({self.space}: 6 pose values and the "
+                                     "gripper width)")
+        values = [float(v) for v in action]
+        if self.space == SPACE_EE_DELTA:
+            base = RollPitchYaw(setpoint.rotation()).vector()
+            position = setpoint.translation() + values[:3]
+            rpy = base + values[3:6]
+        else:
+            position, rpy = values[:3], values[3:6]
+        return Target(tuple(map(float, position)), tuple(map(float, rpy)), values[6],
+                      period=1.0 / self.fps, space=self.space, raw=tuple(values))
+
+    def stats(self) -> dict | None:
+        calls = self._call_seconds
+        return {"policy_calls": len(calls),
+                "ms_per_call": round(1000 * sum(calls) / len(calls), 2) if calls else None}
+
+    def close(self) -> None:
+        if self._process is not None:
+            self._process.close()
+            self._process = None
