@@ -341,3 +341,43 @@ def _cap_entry() -> PolicyEntry:
 
 
 register(_cap_entry())
+
+
+def _lerobot_entry() -> PolicyEntry:
+    """`lerobot:PATH`, a LeRobot-trained policy in its own process (agent/lerobot/):
+    continuous end-effector targets at its control rate, through the safety projection."""
+    def refusing(function):
+        def wrapped(*args):
+            try:
+                return function(*args)
+            except ValueError as e:
+                raise UnknownPolicyError(str(e)) from None
+        return wrapped
+
+    def factory(options, ctx: PolicyContext):
+        from showharness_drake.agent.lerobot.policy import LeRobotPolicy
+        from showharness_drake.agent.lerobot.settings import lerobot_options
+        return LeRobotPolicy(lerobot_options(options))
+
+    def joint(options, scenario: Scenario, task: TaskSpec, seed: int):
+        raise UnknownPolicyError("the lerobot policy drives one arm; this rig has "
+                                 f"{scenario.arm_names}")
+
+    def from_arg(text: str):
+        from showharness_drake.agent.lerobot.settings import lerobot_arg
+        return lerobot_arg(text)
+
+    def check(options, scenario: Scenario, rigs: tuple) -> None:
+        from showharness_drake.agent.lerobot.settings import lerobot_options
+        lerobot_options(options)
+        if rigs or len(scenario.arms) > 1:
+            joint(options, rigs[0] if rigs else scenario, None, 0)
+
+    from showharness_drake.agent.lerobot.policy import LeRobotOptions
+    return PolicyEntry("lerobot", "a LeRobot-trained policy (e.g. ACT) in its own process: "
+                       "continuous end-effector targets at its control rate, safety-projected",
+                       refusing(factory), options=LeRobotOptions, from_arg=refusing(from_arg),
+                       joint=joint, check=refusing(check))
+
+
+register(_lerobot_entry())

@@ -172,3 +172,30 @@ def ft_options(args):
     # The VLM flags name the planner of a run trained with --condition-on.
     planner = vlm_settings_from_args(args) if hasattr(args, "backend") else None
     return FtOptions(args.model_path, args.decoding, planner)
+
+
+def add_lerobot_option(parser) -> None:
+    """--lerobot-python for --policy lerobot:PATH (sim and eval alike)."""
+    parser.add_argument("--lerobot-python", metavar="PYTHON",
+                        help="--policy lerobot:PATH: the Python (>= 3.12) with lerobot that runs "
+                             "the policy process (default: $SHOWHARNESS_LEROBOT_PYTHON)")
+
+
+def use_lerobot_python(args) -> None:
+    """--lerobot-python, for every lerobot:PATH parsed from here on (and worker processes)."""
+    import os
+
+    from showharness_drake.agent.lerobot.settings import PYTHON_ENV
+    if getattr(args, "lerobot_python", None):
+        os.environ[PYTHON_ENV] = args.lerobot_python
+
+
+def lerobot_options(args):
+    """The LeRobotOptions of sim's --policy lerobot:PATH, None for any other policy."""
+    from showharness_drake.agent.lerobot.settings import lerobot_arg
+    name, colon, arg = args.policy.partition(":")
+    if name != "lerobot":
+        return None
+    if not colon or not arg:
+        raise ValueError("name the checkpoint folder: --policy lerobot:PATH")
+    return lerobot_arg(arg)

@@ -7,7 +7,8 @@ import time
 from pathlib import Path
 
 from showharness_drake import interrupts
-from showharness_drake.commands.common import (add_engine_options, add_scenario_option,
+from showharness_drake.commands.common import (add_engine_options, add_lerobot_option,
+                                               add_scenario_option, use_lerobot_python,
                                                add_scenario_text_option,
                                                add_stop_on_success_option, check_common_options,
                                                EXIT_NOTHING_MEASURED, engine_flags,
@@ -26,7 +27,8 @@ def add_parser(sub) -> None:
     ev.add_argument("--suite", default="cross_task", help="a suite name (cross_task, smoke, ...)")
     ev.add_argument("--policy", action="append",
                     help="repeatable: oracle, random, scripted:TOKEN,TOKEN, vlm:<backend profile>, "
-                         "vlm-independent:<backend profile> or cap:<backend profile>[,turns=N] "
+                         "vlm-independent:<backend profile>, cap:<backend profile>[,turns=N] "
+                         "or lerobot:CHECKPOINT[,space=ee_delta,fps=N,...] "
                          "(default: oracle)")
     ev.add_argument("--trials", type=int, default=10, help="trials per task and policy")
     ev.add_argument("--seed", type=int, default=0, help="base seed of the trial placements")
@@ -42,6 +44,7 @@ def add_parser(sub) -> None:
     add_vlm_flags(ev.add_argument_group("vlm:<profile> policies (all of them in this run)"),
                   profile=False)
     add_engine_options(ev)
+    add_lerobot_option(ev)
     ev.set_defaults(func=cmd_eval)
 
 
@@ -61,6 +64,7 @@ def cmd_eval(args) -> int:
     try:
         check_common_options(args)
         check_writable_folder(out, "--out")
+        use_lerobot_python(args)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -114,4 +118,6 @@ def resume_command(args, out: Path) -> list[str]:
     if args.scenario_text:
         again += ["--scenario-text", args.scenario_text]
     again += protocol_flag(from_stop_on_success(args.stop_on_success))
+    if args.lerobot_python:
+        again += ["--lerobot-python", args.lerobot_python]
     return again + vlm_flags_typed(args)

@@ -8,7 +8,9 @@ from pathlib import Path
 
 from showharness_drake import interrupts
 from showharness_drake.actions import ActionParseError
-from showharness_drake.commands.common import (add_ft_options, add_scenario_option,
+from showharness_drake.commands.common import (add_ft_options, add_lerobot_option,
+                                               add_scenario_option, lerobot_options,
+                                               use_lerobot_python,
                                                add_scenario_text_option,
                                                add_stop_on_success_option, check_common_options,
                                                check_plugins_option,
@@ -41,12 +43,13 @@ def add_parser(sub) -> None:
     add_vlm_flags(vlm, profile=True, replay=True)
     vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
     add_ft_options(sim)
+    add_lerobot_option(sim.add_argument_group("--policy lerobot:PATH (a LeRobot-trained policy)"))
     sim.set_defaults(func=cmd_sim)
 
 
 def cmd_sim(args) -> int:
     from showharness_drake.data.recorder import EpisodeFolderTaken
-    from showharness_drake.episode import END_INFRASTRUCTURE, run_episode
+    from showharness_drake.episode import END_INFRASTRUCTURE, run_episode, step_cap
     from showharness_drake.paths import resolve_scenario
     from showharness_drake.policy_registry import UnknownPolicyError, make_policy
     from showharness_drake.scenario import load_scenario
@@ -83,8 +86,10 @@ def cmd_sim(args) -> int:
         task = get_task(args.task)
         check_condition(args.condition, task.name)
         trial = prepare_trial(scenario, task, args.condition, args.seed)
-        policy = make_policy(args.policy, trial, tokens=args.tokens, vlm=vlm,
-                             options=ft_options(args))
+        use_lerobot_python(args)
+        lerobot = lerobot_options(args)
+        policy = make_policy("lerobot" if lerobot else args.policy, trial, tokens=args.tokens,
+                             vlm=vlm, options=lerobot or ft_options(args))
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
             UnknownPluginError, BackendError, FtUnavailableError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -105,7 +110,7 @@ def cmd_sim(args) -> int:
         from pydrake.geometry import StartMeshcat
         meshcat = StartMeshcat()
         print(f"meshcat: open {meshcat.web_url()} in a browser", flush=True)
-    max_steps = task.step_cap(scenario.decision.max_steps)
+    max_steps = step_cap(task, scenario, policy)
     condition = "" if args.condition == "default" else f" condition={args.condition}"
     print(f"{task.name}: \"{task.instruction}\"  policy={policy.name} seed={args.seed}{condition} "
           f"-> {out}", flush=True)
