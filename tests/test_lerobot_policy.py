@@ -208,9 +208,12 @@ def test_an_ee_delta_answer_is_taken_from_the_setpoint():
     policy = LeRobotPolicy(LeRobotOptions())
     policy.space, policy.fps = "ee_delta", 5.0
     setpoint = at([0.4, 0.0, 0.3])
+    # The turn is a rotation vector in world axes (the export's dr*): 0.1 rad about z.
     t = policy._target([0.01, -0.02, 0.0, 0.0, 0.0, 0.1, 0.03], setpoint)
     assert np.allclose(t.position, [0.41, -0.02, 0.3]) and t.period == 0.2
-    assert np.isclose(t.rpy[2], RollPitchYaw(setpoint.rotation()).vector()[2] + 0.1)
+    turned = RollPitchYaw(t.rpy).ToRotationMatrix() @ setpoint.rotation().inverse()
+    assert np.allclose(turned.matrix(), RollPitchYaw(0, 0, 0.1).ToRotationMatrix().matrix())
+    assert t.gripper_width == 0.03
 
 
 # -- the command line --------------------------------------------------------------------

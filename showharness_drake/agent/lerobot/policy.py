@@ -3,7 +3,7 @@
 Each decision sends the policy process (process.py, speaking wire.py) the
 views it asked for and the measured state, in the LeRobot export's layout
 (`observation.state`: tool pose [x y z roll pitch yaw], gripper width, arm
-joints), and turns its action vector into a continuous Target (targets.py)
+joints; a checkpoint's state of 7 takes the first 7), and turns its action vector into a continuous Target (targets.py)
 for one control step: the interpreter's safety projection takes it from
 there. The process starts at the episode's reset and ends with the episode
 (close()); a failure to start is the first decision's error, so it ends the
@@ -17,7 +17,8 @@ import math
 import time
 
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 from showharness_drake.agent.lerobot.process import PolicyProcess, PolicyProcessError
 from showharness_drake.agent.policy import Decision, Observation, Policy
@@ -53,10 +54,11 @@ class LeRobotPolicy(Policy):
         self._process: PolicyProcess | None = None
         self._failure: PolicyProcessError | None = None
         self._call_seconds: list[float] = []
+        self._rpy = None
 
     def reset(self, task: str, seed: int) -> None:
         self.close()
-        self._failure, self._call_seconds = None, []
+        self._failure, self._call_seconds, self._rpy = None, [], None
         o = self.options
         args = ["--device", o.device] + (["--space", o.space] if o.space else []) + (
             ["--fps", str(o.fps)] if o.fps else [])
@@ -84,6 +86,9 @@ class LeRobotPolicy(Policy):
             raise self._failure
         p = observation.proprio
         rpy = RollPitchYaw(p.ee_pose.rotation()).vector()
+        if self._rpy is not None:   # unwrapped along the episode, as the export's states are
+            rpy = self._rpy + (rpy - self._rpy + np.pi) % (2 * np.pi) - np.pi
+        self._rpy = rpy
         state = [*p.ee_pose.translation(), *rpy, p.gripper_width, *p.joint_positions]
         blobs = {}
         for name in self.images:
@@ -110,9 +115,15 @@ class LeRobotPolicy(Policy):
                                      "gripper width)")
         values = [float(v) for v in action]
         if self.space == SPACE_EE_DELTA:
-            base = RollPitchYaw(setpoint.rotation()).vector()
+            # The export's delta (docs/datasets.md): next minus now, the turn a rotation
+            # vector in world axes; laid on the setpoint, so the steps add up as commanded.
             position = setpoint.translation() + values[:3]
-            rpy = base + values[3:6]
+            turn = np.asarray(values[3:6])
+            angle = float(np.linalg.norm(turn)) if np.all(np.isfinite(turn)) else 0.0
+            R = RotationMatrix(AngleAxis(angle, turn / angle)) if angle > 1e-12 else RotationMatrix()
+            rpy = RollPitchYaw(R @ setpoint.rotation()).vector()
+            if not np.all(np.isfinite(turn)):
+                rpy = turn      # not finite: the projection blocks it and says so
         else:
             position, rpy = values[:3], values[3:6]
         return Target(tuple(map(float, position)), tuple(map(float, rpy)), values[6],

@@ -10,7 +10,8 @@ close. Imports only lerobot, torch, numpy and wire.py beside it.
 
 The action space and the rate come from the dataset the checkpoint was
 trained on (train_config.json's dataset root: meta/info.json's fps and the
-`action` feature's names, [dx ...] for ee_delta), unless --space / --fps say.
+`action` feature's names: x ... ee_pose, dx ... ee_delta, joint_1 ... joint),
+unless --space / --fps say.
 """
 
 import argparse
@@ -36,8 +37,9 @@ def dataset_facts(checkpoint: Path) -> dict:
 
 
 def space_of(names) -> str:
-    flat = [str(n) for n in (names if isinstance(names, list) else [])]
-    return "ee_delta" if flat and flat[0].lower().startswith("d") else "ee_pose"
+    """The export's action names (docs/datasets.md): x y z ..., dx dy dz ..., joint_1 ..."""
+    first = str(names[0]).lower() if isinstance(names, list) and names else "x"
+    return "ee_delta" if first == "dx" else "joint" if first.startswith("joint") else "ee_pose"
 
 
 def main() -> int:
