@@ -247,3 +247,17 @@ def test_bad_lerobot_options_are_one_error_line(tmp_path, command, args, env, sa
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0], done.stderr
     assert "Traceback" not in done.stderr
+
+
+@pytest.mark.slow
+def test_eval_has_a_lerobot_column(tmp_path):
+    ck = checkpoint(tmp_path, to=[0.45, 0.0, 0.3])
+    out = tmp_path / "run"
+    done = cli("eval", "--suite", "smoke", "--trials", "1", "--stop-on-success", "--out", str(out),
+               "--policy", f"lerobot:{ck},server={SERVER},max_steps=6", "--policy", "random",
+               "--lerobot-python", sys.executable)
+    assert done.returncode == 0, done.stderr
+    results = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    mine = [r for r in results if r["policy"].startswith("lerobot:")]
+    assert len(mine) == 1 and mine[0]["steps"] == 6 and mine[0]["reason"] == "step_cap", mine
+    assert "lerobot" in (out / "summary.md").read_text()

@@ -3,6 +3,7 @@
     lerobot:PATH                       the checkpoint folder
     lerobot:PATH,space=ee_delta,fps=5  overrides of what the checkpoint says
     lerobot:PATH,timeout=5,max_steps=300,startup=120
+    lerobot:PATH,server=my_server.py       a server of your own speaking the protocol
 
 The interpreter comes from --lerobot-python (sim, eval) or the environment
 variable SHOWHARNESS_LEROBOT_PYTHON, read when the option is parsed.
@@ -21,7 +22,8 @@ from showharness_drake.targets import SPACES
 
 PYTHON_ENV = "SHOWHARNESS_LEROBOT_PYTHON"
 _FIELDS = {"space": "space", "fps": "fps", "timeout": "call_timeout",
-           "startup": "startup_timeout", "max_steps": "max_steps", "device": "device"}
+           "startup": "startup_timeout", "max_steps": "max_steps", "device": "device",
+           "server": "server"}
 
 
 def lerobot_arg(text: str) -> LeRobotOptions:
@@ -54,6 +56,8 @@ def lerobot_options(options: LeRobotOptions) -> LeRobotOptions:
     check_python(python)
     if not Path(options.path).is_dir():
         raise ValueError(f"lerobot:{options.path}: no such checkpoint folder")
+    if options.server and not Path(options.server).is_file():
+        raise ValueError(f"lerobot server={options.server}: no such file")
     if options.space and options.space not in SPACES:
         raise ValueError(f"space={options.space}: choose one of {', '.join(SPACES)} "
                          "(joint targets are not supported)")
