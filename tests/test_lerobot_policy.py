@@ -42,8 +42,11 @@ def play(scenario, tmp_path, steps=20, timeout=3.0, startup=20.0, **script):
     trial = prepare_trial(scenario, get_task("block_to_plate"), seed=0)
     options = LeRobotOptions(path=str(folder), python=sys.executable, server=SERVER,
                              max_steps=steps, call_timeout=timeout, startup_timeout=startup)
+    policy = make_policy("lerobot", trial, options)
     start = time.monotonic()
-    result = run_episode(trial, make_policy("lerobot", trial, options), tmp_path / "episode")
+    result = run_episode(trial, policy, tmp_path / "episode")
+    # Ended with the episode, not left to the policy's collection.
+    assert not servers_of(folder), servers_of(folder)
     return result, time.monotonic() - start, folder
 
 
@@ -52,10 +55,17 @@ def rows(tmp_path):
 
 
 def servers_of(folder: Path) -> list[str]:
-    """Live processes started for this checkpoint folder."""
-    out = subprocess.run(["ps", "-eo", "pid,stat,args"], capture_output=True, text=True).stdout
-    return [line for line in out.splitlines()
-            if str(folder) in line and "lerobot_policy_server" in line and " Z" not in line]
+    """Live (not zombie) processes started for this checkpoint folder."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            args = (proc / "cmdline").read_bytes().decode(errors="replace").split("\0")
+            state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            continue
+        if str(folder) in args and any("lerobot_policy_server" in a for a in args) and state != "Z":
+            found.append(f"{proc.name} {' '.join(args)}")
+    return found
 
 
 @pytest.mark.slow
@@ -261,3 +271,33 @@ def test_eval_has_a_lerobot_column(tmp_path):
     mine = [r for r in results if r["policy"].startswith("lerobot:")]
     assert len(mine) == 1 and mine[0]["steps"] == 6 and mine[0]["reason"] == "step_cap", mine
     assert "lerobot" in (out / "summary.md").read_text()
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_the_policy_process_with_the_episode(tmp_path):
+    """SIGINT to the harness alone (not the process group), while it waits on a
+    process that will never answer nor notice the socket closing: the harness ends it."""
+    import signal
+    ck = checkpoint(tmp_path, to=[0.45, 0.0, 0.3], fail={"at": 3, "how": "hang"})
+    environment = {k: v for k, v in os.environ.items() if k != "SHOWHARNESS_LEROBOT_PYTHON"}
+    log = tmp_path / "sim.log"
+    with open(log, "w") as sink:
+        sim = subprocess.Popen([sys.executable, "-m", "showharness_drake.cli", "sim", "--out",
+                                str(tmp_path / "episode"), "--lerobot-python", sys.executable,
+                                "--policy", f"lerobot:{ck},server={SERVER},timeout=600"],
+                               cwd=REPO, env=environment, stdout=sink, stderr=subprocess.STDOUT,
+                               start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len((ck / "received.jsonl").read_text().splitlines()
+                  if (ck / "received.jsonl").exists() else []) < 3 or not servers_of(ck):
+            assert time.monotonic() < deadline and sim.poll() is None, log.read_text()
+            time.sleep(0.2)
+        sim.send_signal(signal.SIGINT)
+        sim.wait(timeout=60)
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+    out = log.read_text()
+    assert sim.returncode != 0 and "interrupted" in out, out
+    assert not servers_of(ck), servers_of(ck)
