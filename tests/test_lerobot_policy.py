@@ -214,6 +214,14 @@ def test_tilt_non_finite_width_and_reach(spec):
     assert np.allclose(X.translation(), x)
 
 
+def test_a_lerobot_policy_without_a_checkpoint_is_refused(scenario):
+    """`lerobot` alone (gumi's or run's policy list) names what is missing, not the folder '.'."""
+    from showharness_drake.policy_registry import UnknownPolicyError
+    trial = prepare_trial(scenario, get_task("block_to_plate"), seed=0)
+    with pytest.raises(UnknownPolicyError, match="name the checkpoint folder"):
+        make_policy("lerobot", trial, LeRobotOptions(python=sys.executable))
+
+
 def test_an_ee_delta_answer_is_taken_from_the_setpoint():
     policy = LeRobotPolicy(LeRobotOptions())
     policy.space, policy.fps = "ee_delta", 5.0

@@ -52,6 +52,8 @@ def lerobot_arg(text: str) -> LeRobotOptions:
 
 def lerobot_options(options: LeRobotOptions) -> LeRobotOptions:
     """`options` checked (ValueError naming the field), the interpreter filled in."""
+    if not options.path:
+        raise ValueError("name the checkpoint folder: --policy lerobot:PATH")
     python = options.python or os.environ.get(PYTHON_ENV, "")
     check_python(python)
     if not Path(options.path).is_dir():
