@@ -272,13 +272,14 @@ def test_eval_has_a_lerobot_column(tmp_path):
     ck = checkpoint(tmp_path, to=[0.45, 0.0, 0.3])
     out = tmp_path / "run"
     done = cli("eval", "--suite", "smoke", "--trials", "1", "--stop-on-success", "--out", str(out),
-               "--policy", f"lerobot:{ck},server={SERVER},max_steps=6", "--policy", "random",
+               "--policy", f"lerobot:{ck},server={SERVER},max_steps=6", "--policy", "scripted:DONE",
                "--lerobot-python", sys.executable)
     assert done.returncode == 0, done.stderr
     results = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     mine = [r for r in results if r["policy"].startswith("lerobot:")]
     assert len(mine) == 1 and mine[0]["steps"] == 6 and mine[0]["reason"] == "step_cap", mine
-    assert "lerobot" in (out / "summary.md").read_text()
+    summary = (out / "summary.md").read_text()
+    assert "lerobot" in summary and "scripted" in summary
 
 
 @pytest.mark.slow
