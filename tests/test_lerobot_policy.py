@@ -17,8 +17,9 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from showharness_drake.agent.lerobot.policy import LeRobotOptions, LeRobotPolicy
-from showharness_drake.data.episodes import read_episode
+from showharness_drake.data.episodes import read_episode, read_metadata
 from showharness_drake.episode import run_episode
+from showharness_drake.eval.results import read_results
 from showharness_drake.interpreter import (
     STATUS_BLOCKED, STATUS_CLIPPED, STATUS_OK, project_target)
 from showharness_drake.policy_registry import make_policy
@@ -51,7 +52,7 @@ def play(scenario, tmp_path, steps=20, timeout=3.0, startup=20.0, **script):
 
 
 def rows(tmp_path):
-    return [json.loads(line) for line in (tmp_path / "episode" / "steps.jsonl").read_text().splitlines()]
+    return read_episode(tmp_path / "episode").steps
 
 
 def servers_of(folder: Path) -> list[str]:
@@ -135,7 +136,7 @@ def test_a_failing_policy_process_ends_the_episode_with_its_reason(scenario, tmp
     assert result.steps == (0 if how == "no_connect" else 2)
     assert wall < 30
     assert not servers_of(folder), servers_of(folder)
-    metadata = json.loads((tmp_path / "episode" / "metadata.json").read_text())
+    metadata = read_metadata(tmp_path / "episode")
     assert says in metadata["result"]["detail"]
 
 
@@ -275,7 +276,7 @@ def test_eval_has_a_lerobot_column(tmp_path):
                "--policy", f"lerobot:{ck},server={SERVER},max_steps=6", "--policy", "scripted:DONE",
                "--lerobot-python", sys.executable)
     assert done.returncode == 0, done.stderr
-    results = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    results = read_results(out / "results.jsonl")
     mine = [r for r in results if r["policy"].startswith("lerobot:")]
     assert len(mine) == 1 and mine[0]["steps"] == 6 and mine[0]["reason"] == "step_cap", mine
     summary = (out / "summary.md").read_text()
