@@ -169,3 +169,36 @@ def test_an_eval_column_keeps_its_cap_options_and_takes_the_runs():
     assert (options.backend, options.turns, options.plugins) == ("vllm", 2, "none")
     vlm = column_options(parse_policy("vlm:ollama"), VlmSettings(plugins="none", effort="low"))
     assert (type(vlm), vlm.backend, vlm.plugins, vlm.effort) == (VlmSettings, "ollama", "none", "low")
+
+
+@pytest.mark.parametrize("flags, why", [
+    (["--policy", "cap", "--perception", "visual", "--scenario-text", "reference_view: wrist"],
+     "perception=visual: camera 'wrist' rides on"),
+    (["--policy", "cap", "--turns", "0"], "turns must be at least 1"),
+    (["--policy", "oracle", "--perception", "visual"], "--perception plays only with --policy cap"),
+    (["--policy", "random", "--turns", "2"], "--turns plays only with --policy cap"),
+])
+def test_sim_refuses_bad_cap_flags_in_one_line(tmp_path, capsys, flags, why):
+    from showharness_drake.cli import main
+    assert main(["sim", *flags, "--backend", "vllm", "--out", str(tmp_path / "episode")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and why in err and "Traceback" not in err
+    assert not (tmp_path / "episode").exists()
+
+
+@pytest.mark.slow
+def test_sim_plays_cap_with_visual_perception_and_its_turns(tmp_path):
+    # `sim --policy cap --perception visual --turns 1`: the program is told
+    # locate() points in the reference view, and one program is all it gets.
+    from showharness_drake.cli import main
+    from showharness_drake.data.episodes import read_episode
+    with FakeOpenAIServer(lambda request: "```python\nmove_by(0, 0, 0.02)\n```") as server:
+        code = main(["sim", "--policy", "cap", "--perception", "visual", "--turns", "1",
+                     "--backend", "vllm", "--base-url", server.base_url, "--model", "coder",
+                     "--out", str(tmp_path / "episode")])
+        requests = [FakeOpenAIServer.request_text(r.json) for r in server.requests]
+    assert code == 1                                   # the program never called done()
+    [program] = [r for r in requests if "ROLE: code-as-policy" in r]
+    assert "agentview" in program.split("locate(name)")[1].splitlines()[0]
+    episode = read_episode(tmp_path / "episode")
+    assert episode.tokens[0] == "MV_UP" and episode.tokens[-1] == "DONE"

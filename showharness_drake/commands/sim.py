@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -44,8 +45,33 @@ def add_parser(sub) -> None:
     add_vlm_flags(vlm, profile=True, replay=True)
     vlm.add_argument("--list-plugins", action="store_true", help="show the plugins and exit")
     add_ft_options(sim)
+    cap = sim.add_argument_group("--policy cap (code as policy; the VLM flags choose its model)")
+    cap.add_argument("--perception", choices=("privileged", "visual"),
+                     help="locate() from the simulator's poses or from the VLM's pointing and "
+                          "the camera's depth (default: privileged)")
+    cap.add_argument("--turns", type=int, help="programs an episode at most (default: 3)")
     add_lerobot_option(sim.add_argument_group("--policy lerobot:PATH (a LeRobot-trained policy)"))
     sim.set_defaults(func=cmd_sim)
+
+
+def cap_settings(args, vlm):
+    """--policy cap's settings: the VLM flags plus --perception and --turns
+    (None for another policy, which may not take them)."""
+    given = {name: value for name, value in (("perception", args.perception), ("turns", args.turns))
+             if value is not None}
+    if args.policy != "cap":
+        if given:
+            raise ValueError(f"--{next(iter(given))} plays only with --policy cap, "
+                             f"not --policy {args.policy}")
+        return None
+    from showharness_drake.agent.cap.policy import CapError
+    from showharness_drake.agent.cap.settings import CapSettings, cap_options
+    settings = CapSettings(**{f.name: getattr(vlm, f.name) for f in dataclasses.fields(vlm)}, **given)
+    try:
+        cap_options(settings)
+    except CapError as e:
+        raise ValueError(str(e)) from None
+    return settings
 
 
 def cmd_sim(args) -> int:
@@ -90,7 +116,7 @@ def cmd_sim(args) -> int:
         use_lerobot_python(args)
         lerobot = lerobot_options(args)
         policy = make_policy("lerobot" if lerobot else args.policy, trial, tokens=args.tokens,
-                             vlm=vlm, options=lerobot or ft_options(args))
+                             vlm=vlm, options=lerobot or cap_settings(args, vlm) or ft_options(args))
     except (ConfigError, UnknownTaskError, UnknownPolicyError, ActionParseError,
             UnknownPluginError, BackendError, FtUnavailableError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
