@@ -48,7 +48,7 @@ SLOW_TESTS = {
                   "test_policies_that_would_share_a_folder_are_refused_across_runs"},
     "test_exit_codes": {"test_sim_whose_model_server_fails_exits_with_its_own_code[not_json]"},
     "test_gumi": {"test_two_arm_policy_mode_take_over_and_hand_back", "test_off_loopback_needs_the_token",
-                  "test_ctrl_c_closes_the_open_episode", "test_http_mark_discard_and_new",
+                  "test_ctrl_c_closes_the_open_episode_and_exits_130", "test_http_mark_discard_and_new",
                   "test_two_arm_rig_over_http", "test_two_arm_rig_refuses_unknown_arms"},  # a second GUMI
     "test_gumi_limits": {"test_both_paths_refuse_the_same_bad_fields_and_change_nothing",
                          "test_stop_signals_close_the_episode_and_exit_128_plus_n"},
