@@ -107,3 +107,21 @@ def test_a_dropped_run_takes_its_process_along():
     del run
     gc.collect()
     assert process.poll() is not None
+
+
+def test_the_programs_time_starts_when_its_process_is_ready(tmp_path, monkeypatch):
+    # A loaded machine can take longer to start the program's interpreter than
+    # the program's whole cap: that start is not the program's time.
+    from showharness_drake.agent.cap import sandbox
+    slow = tmp_path / "slow_runner.py"
+    slow.write_text(f"import runpy, time\ntime.sleep(1.5)\n"
+                    f"runpy.run_path({str(sandbox.RUNNER)!r}, run_name='__main__')\n")
+    monkeypatch.setattr(sandbox, "RUNNER", slow)
+    end, calls, _ = run_to_end("p = locate('block')\ndone()")
+    assert end.how == "ok", end
+    assert [c.name for c in calls] == ["locate", "done"]
+    # ... and a process that never gets ready is a clear end, not a hang.
+    monkeypatch.setattr(sandbox, "STARTUP_S", 0.5)
+    end, _, run = run_to_end("done()")
+    assert end.how == "timeout" and "did not start within 0.5 s" in end.text, end
+    assert run._process.poll() is not None

@@ -3,7 +3,7 @@
 Started by sandbox.ProgramRun as `python -I -S runner.py` (no site, no
 PYTHONPATH, no project imports: only the standard library), it reads one JSON
 line {"program", "api", "memory_bytes", "cpu_s"}, limits its own address space
-and CPU time, and runs the program with a few safe builtins and the API
+and CPU time, says {"ready": true} and runs the program with a few safe builtins and the API
 names. Each API call is a JSON line to stdout ({"call", "args"}) answered by
 one JSON line on stdin ({"value"} or {"error"}; an error raises inside the
 program). The last line says how the program ended: {"end": "ok"} or
@@ -81,6 +81,7 @@ def main() -> None:
     scope.update({name: _primitive(name, inp, out) for name in start["api"]})
     try:
         code = compile(start["program"], "<program>", "exec")
+        _send(out, {"ready": True})   # the program's own time starts now
         exec(code, scope)
     except SystemExit:
         raise

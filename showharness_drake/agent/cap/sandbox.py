@@ -32,6 +32,9 @@ from showharness_drake.agent.cap.runner import SAFE_BUILTINS
 
 RUNNER = Path(__file__).with_name("runner.py")
 MAX_LINE = 65536          # bytes of one message from the program's process
+# The program process's interpreter start and set-up, before its program runs:
+# not the program's own time (a loaded machine can take a second to start it).
+STARTUP_S = 30.0
 
 _NODES = (
     ast.Module, ast.Expr, ast.Assign, ast.AugAssign, ast.For, ast.While, ast.If, ast.Break,
@@ -139,6 +142,7 @@ class ProgramRun:
         self.calls = 0
         self.wall_left = limits.wall_s
         self.ended: End | None = None
+        self._ready = False           # the process said it is about to run the program
         self._buffer = b""
         self._process = subprocess.Popen(
             [sys.executable, "-I", "-S", str(RUNNER)], stdin=subprocess.PIPE,
@@ -152,11 +156,20 @@ class ProgramRun:
     def next(self) -> Call | End:
         if self.ended is not None:
             return self.ended
-        start = time.monotonic()
-        try:
-            message = self._read_line()
-        finally:
-            self.wall_left -= time.monotonic() - start
+        message = None
+        if not self._ready:
+            message = self._read_line(STARTUP_S, f"the program process did not start within "
+                                                 f"{STARTUP_S:g} s")
+            self._ready = True
+            if message == {"ready": True}:
+                message = None        # else: it ended before running (its compile failed)
+        if message is None:
+            start = time.monotonic()
+            try:
+                message = self._read_line(self.wall_left, f"the program ran past its "
+                                                          f"{self.limits.wall_s:g} s cap")
+            finally:
+                self.wall_left -= time.monotonic() - start
         if isinstance(message, End):
             return self._end(message)
         if "end" in message:
@@ -196,15 +209,16 @@ class ProgramRun:
         except (BrokenPipeError, OSError):
             pass             # the process is gone: the next read says how
 
-    def _read_line(self) -> dict | End:
+    def _read_line(self, budget: float, late: str) -> dict | End:
+        """The next message within `budget` seconds; `late` says what a timeout means."""
         fd = self._process.stdout.fileno()
-        deadline = time.monotonic() + max(self.wall_left, 0.0)
+        deadline = time.monotonic() + max(budget, 0.0)
         while b"\n" not in self._buffer:
             if len(self._buffer) > MAX_LINE:
                 return End("crashed", f"the program process sent more than {MAX_LINE} bytes")
             left = deadline - time.monotonic()
             if left <= 0:
-                return End("timeout", f"the program ran past its {self.limits.wall_s:g} s cap")
+                return End("timeout", late)
             ready, _, _ = select.select([fd], [], [], left)
             if not ready:
                 continue
