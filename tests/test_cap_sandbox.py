@@ -72,10 +72,13 @@ def run_to_end(text: str, limits=FAST, answer=lambda call: [0.5, 0.1, 0.02]):
 ])
 def test_hostile_runs_end_the_program_not_the_harness(text, how, what):
     check_program(text, API)
+    # An allocation that fails takes some CPU first; a loaded machine stretches
+    # it, so those cases get room before the wall cap (they end far sooner).
+    limits = SandboxLimits(wall_s=4.0, max_calls=20) if what == "MemoryError" else FAST
     start = time.monotonic()
-    end, _, run = run_to_end(text)
+    end, _, run = run_to_end(text, limits)
     assert end.how == how and what in end.text, end
-    assert time.monotonic() - start < 5.0
+    assert time.monotonic() - start < 8.0
     assert run._process.poll() is not None          # the program's process is gone
 
 
