@@ -63,8 +63,13 @@ def _spread(rng, lo, hi, footprints, fixed=()) -> list[np.ndarray]:
 
 # -- tidy the table -------------------------------------------------------------------------
 TIDY_OBJECTS = {"left": ("block", "chess_piece"), "right": ("tennis_ball", "letter_h")}
-# Where the two objects go in the bowl (bowl frame, m): side by side, not on top of each other.
-BOWL_SPOTS = ((0.035, 0.0), (-0.035, 0.0))
+# Where the two objects go in the bowl (bowl frame, m): side by side, not on
+# top of each other. The first goes near its spot; the second as far from
+# the first as the bowl's wall lets it and the opened fingers (oracle_place.py):
+# a 2 cm lattice misses a spot by up to a centimetre a side, and a 6.5 cm
+# ball and a 5 cm cube leave an 18 cm bowl little room for that.
+BOWL_SPOTS = ((0.045, 0.0), (-0.045, 0.0))
+BOWL_INNER_RADIUS = 0.09                      # centre to wall (models/objects/rig_bowl.sdf)
 # The rig's bowl (models/objects/rig_bowl.sdf): the catalogue's bowl with an
 # octagonal wall and point-contact feet, cheaper to draw and to step on the
 # two-arm rig; the same inside, rim and footprint.
@@ -97,8 +102,9 @@ def tidy_the_table_task(bowl=RIG_BOWL) -> TaskSpec:
     def plan_for(arm):
         mine = objects[arm]
         return fixed_sequence(tuple(
-            goal_for(o, bowls[arm], spot=spot, obstacles=[x for x in mine if x is not o] + [bowls[arm]])
-            for o, spot in zip(mine, BOWL_SPOTS)))
+            goal_for(o, bowls[arm], spot=spot, obstacles=[x for x in mine if x is not o] + [bowls[arm]],
+                     room=BOWL_INNER_RADIUS, clear_of=mine[:k])
+            for k, (o, spot) in enumerate(zip(mine, BOWL_SPOTS))))
 
     every = [o for arm in ARMS for o in objects[arm]]
 

@@ -17,9 +17,11 @@ PLACEMENT_REGION = PlacementRegion(np.array([0.40, -0.22]), np.array([0.65, 0.22
 
 def goal_for(obj: ObjectInfo, target: ReceptacleInfo | None, *, spot=(0.0, 0.0),
              align_held_object: bool = False, obstacles=(),
-             place_clearance: float | None = None) -> PickPlaceGoal:
+             place_clearance: float | None = None, room: float | None = None,
+             clear_of=()) -> PickPlaceGoal:
     """Put `obj` at `spot` on `target` (or on the table, spot in the world);
-    `obstacles` are the other objects and receptacles standing around."""
+    `obstacles` are the other objects and receptacles standing around;
+    `room` and `clear_of` (objects) as PickPlaceGoal has them."""
     return PickPlaceGoal(
         object_body=obj.body, target_body=target.body if target else None,
         grasp_point=obj.grasp_point, object_centre=obj.centre,
@@ -28,7 +30,8 @@ def goal_for(obj: ObjectInfo, target: ReceptacleInfo | None, *, spot=(0.0, 0.0),
         grasp_axis=obj.grasp_axis, grasp_symmetry_deg=obj.grasp_symmetry_deg,
         target_offset=tuple(map(float, spot)), align_held_object=align_held_object,
         obstacles=tuple((o.body, o.top) for o in obstacles), place_clearance=place_clearance,
-        object_footprint=obj.footprint)
+        object_footprint=obj.footprint, room=room,
+        clear_of=tuple((o.body, o.centre) for o in clear_of))
 
 
 def resting_pose(obj: ObjectInfo, xy, yaw: float = 0.0, support: float = 0.0) -> RigidTransform:

@@ -51,6 +51,15 @@ class PickPlaceGoal:
     # Radius the object covers on the table (m): how far a grasp must be off
     # to close beside it (injected missed grasps, agent/policies/injected_failures.py).
     object_footprint: float = 0.03
+    # Given: the clear floor's radius (m) of the target (a bowl's inner
+    # wall). The oracle lets go over the lattice cell where the held object
+    # and the opened fingers stay inside it and farthest from the
+    # `clear_of` bodies (objects set in the target before this one), or
+    # with none, nearest the spot (agent/policies/oracle_place.py):
+    # a hand on a 2 cm lattice misses a spot by up to a centimetre a side,
+    # and two objects that share a bowl need the room.
+    room: float | None = None
+    clear_of: tuple[tuple[str, tuple[float, float, float]], ...] = ()   # (body, its centre)
 
     def spot(self, poses: dict[str, RigidTransform]) -> np.ndarray:
         """Where the object goes: world (x, y) and the support surface's height."""

@@ -44,6 +44,7 @@ from showharness_drake.agent.policies.lattice import NoPath
 from showharness_drake.agent.policies.oracle_blocked import BlockedUnits, unit_for
 from showharness_drake.agent.policies.oracle_count import MAX_GOALS, ShortestCount
 from showharness_drake.agent.policies.oracle_held_turn import HeldTurn
+from showharness_drake.agent.policies.oracle_place import RoomyPlace
 from showharness_drake.agent.policy import Decision, Observation, Policy
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.tasks.task_types import GoalPlan, PickPlaceGoal
@@ -60,7 +61,7 @@ DROP_DISTANCE = 0.03         # held object this far from where it sat in the han
 MAX_GRASP_ATTEMPTS = 3
 
 
-class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
+class OraclePolicy(BlockedUnits, HeldTurn, RoomyPlace, ShortestCount, Policy):
     name = "oracle"
     privileged = True
 
@@ -159,7 +160,7 @@ class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
         # or round objects topple or bounce out of place.
         carry_guard = self._cell_up(max([spot[2] + g.target_rim] + obstacle_tops)
                                     + CARRY_CLEARANCE + hold)
-        place_cell = list(self._cell([spot[0] - held_xy[0], spot[1] - held_xy[1], 0.0]))
+        place_cell = [*self._place_xy(g, poses, spot, held_xy), 0]
         # (The slack keeps a millimetre of tracking error in the measured hold
         # from moving the release a whole cell up.)
         if g.place_clearance is None:
@@ -204,6 +205,7 @@ class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
         if obs.privileged is None:
             raise ValueError("the oracle needs privileged state")
         setpoint = obs.proprio.ee_setpoint
+        self._fingers = setpoint.rotation().matrix()[:2, 1]   # the closing direction
         if self._origin is None:
             self._origin = self._R.T @ setpoint.translation()
             self.shortest_steps = self._shortest_from_start(obs)
@@ -278,7 +280,7 @@ class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
             centre = poses[g.object_body] @ np.asarray(g.object_centre, dtype=float)
             self._hold_offset = setpoint.translation()[2] - (centre[2] - g.object_half_height)
             self._in_hand = centre - obs.proprio.ee_pose.translation()
-            if g.align_held_object:
+            if g.align_held_object or g.room is not None:
                 self._held_xy = centre[:2] - setpoint.translation()[:2]
             if g.hold_lift is not None:   # straight up from here, and hold it there
                 self._lift_cell = (p[0], p[1], p[2] + math.ceil(g.hold_lift / self._f - 1e-9))
