@@ -55,6 +55,7 @@ APPROACH_CLEARANCE = 0.01    # fingertips above the object top while moving side
 CARRY_CLEARANCE = 0.012      # held object's bottom above the receptacle rim
 PLACE_CLEARANCE = 0.01       # held object's bottom above the support surface at release
 PLACE_SLACK = 0.004          # ... give or take this much
+MAX_PRESS = 0.006            # a set-down presses the object at most this far into its support
 CLEAR_HEIGHT = 0.016         # tool centre above the released object top (success wants 0.015)
 EMPTY_GRASP_WIDTH = 0.01     # fingers closed this far: nothing between them
 DROP_DISTANCE = 0.03         # held object this far from where it sat in the hand: dropped
@@ -167,6 +168,11 @@ class OraclePolicy(BlockedUnits, HeldTurn, RoomyPlace, ShortestCount, Policy):
             place_cell[2] = self._cell_up(spot[2] + PLACE_CLEARANCE + hold - PLACE_SLACK)
         else:   # set it down: the lattice height at or just below, pressing a little
             place_cell[2] = self._cell_up(spot[2] + g.place_clearance + hold) - 1
+            # (A coarse lattice (2 cm) can put that cell a centimetre and more
+            # under the support: the arm, stopped short, never lets go. Then
+            # the cell above, a drop of a few millimetres.)
+            if spot[2] + hold - (self._origin[2] + place_cell[2] * self._f) > MAX_PRESS:
+                place_cell[2] += 1
         place_cell[2] = min(place_cell[2], carry_guard)
         return tuple(grasp_cell), approach_guard, tuple(place_cell), carry_guard
 
