@@ -21,6 +21,12 @@ from showharness_drake.tasks.task_types import (
 # on the Piper's tennis_ball_to_plate trials 1 and 6 of cross_embodiment,
 # both resting on the plate at 3 s. Objects that roll are judged after this.
 ROLLING_SETTLE_TIME = 3.0   # s
+# A ball let go 1-2.6 cm above a plate (the release cell on a 2 cm lattice)
+# bounces and rolls over its low rim and off (Franka tennis_ball_to_plate,
+# cross_task trials 3 and 5): on a receptacle with a rim lower than this it
+# is set down instead, let go touching the surface (oracle.py, MAX_PRESS).
+ROLLING_RIM = 0.02          # m
+ROLLING_SET_DOWN = 0.0      # m: its bottom on the surface
 
 
 def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False, *,
@@ -60,7 +66,8 @@ def pick_place_task(obj_name: str, receptacle_name: str, held_out: bool = False,
         bodies=(obj.body, rec.body), sample_placement=placement,
         success=success or resting_on_it,
         goal=goal_for(obj, rec, align_held_object=align_held_object,
-                      place_clearance=place_clearance),
+                      place_clearance=(ROLLING_SET_DOWN if place_clearance is None and obj.trait == "rolls"
+                                       and rec.rim < ROLLING_RIM else place_clearance)),
         held_out=held_out, embodiment_overrides=dict(embodiment_overrides or {}),
         max_steps=max_steps, needs_rotation=needs_rotation,
         done_settle_time=ROLLING_SETTLE_TIME if obj.trait == "rolls" else None)
