@@ -44,6 +44,7 @@ from showharness_drake.agent.policies.lattice import NoPath
 from showharness_drake.agent.policies.oracle_blocked import BlockedUnits, unit_for
 from showharness_drake.agent.policies.oracle_count import MAX_GOALS, ShortestCount
 from showharness_drake.agent.policies.oracle_held_turn import HeldTurn
+from showharness_drake.agent.policies.oracle_place import RoomyPlace
 from showharness_drake.agent.policy import Decision, Observation, Policy
 from showharness_drake.embodiment import EmbodimentSpec
 from showharness_drake.tasks.task_types import GoalPlan, PickPlaceGoal
@@ -54,13 +55,14 @@ APPROACH_CLEARANCE = 0.01    # fingertips above the object top while moving side
 CARRY_CLEARANCE = 0.012      # held object's bottom above the receptacle rim
 PLACE_CLEARANCE = 0.01       # held object's bottom above the support surface at release
 PLACE_SLACK = 0.004          # ... give or take this much
+MAX_PRESS = 0.006            # a set-down presses the object at most this far into its support
 CLEAR_HEIGHT = 0.016         # tool centre above the released object top (success wants 0.015)
 EMPTY_GRASP_WIDTH = 0.01     # fingers closed this far: nothing between them
 DROP_DISTANCE = 0.03         # held object this far from where it sat in the hand: dropped
 MAX_GRASP_ATTEMPTS = 3
 
 
-class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
+class OraclePolicy(BlockedUnits, HeldTurn, RoomyPlace, ShortestCount, Policy):
     name = "oracle"
     privileged = True
 
@@ -159,13 +161,18 @@ class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
         # or round objects topple or bounce out of place.
         carry_guard = self._cell_up(max([spot[2] + g.target_rim] + obstacle_tops)
                                     + CARRY_CLEARANCE + hold)
-        place_cell = list(self._cell([spot[0] - held_xy[0], spot[1] - held_xy[1], 0.0]))
+        place_cell = [*self._place_xy(g, poses, spot, held_xy), 0]
         # (The slack keeps a millimetre of tracking error in the measured hold
         # from moving the release a whole cell up.)
         if g.place_clearance is None:
             place_cell[2] = self._cell_up(spot[2] + PLACE_CLEARANCE + hold - PLACE_SLACK)
         else:   # set it down: the lattice height at or just below, pressing a little
             place_cell[2] = self._cell_up(spot[2] + g.place_clearance + hold) - 1
+            # (A coarse lattice (2 cm) can put that cell a centimetre and more
+            # under the support: the arm, stopped short, never lets go. Then
+            # the cell above, a drop of a few millimetres.)
+            if spot[2] + hold - (self._origin[2] + place_cell[2] * self._f) > MAX_PRESS:
+                place_cell[2] += 1
         place_cell[2] = min(place_cell[2], carry_guard)
         return tuple(grasp_cell), approach_guard, tuple(place_cell), carry_guard
 
@@ -204,6 +211,7 @@ class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
         if obs.privileged is None:
             raise ValueError("the oracle needs privileged state")
         setpoint = obs.proprio.ee_setpoint
+        self._fingers = setpoint.rotation().matrix()[:2, 1]   # the closing direction
         if self._origin is None:
             self._origin = self._R.T @ setpoint.translation()
             self.shortest_steps = self._shortest_from_start(obs)
@@ -278,7 +286,7 @@ class OraclePolicy(BlockedUnits, HeldTurn, ShortestCount, Policy):
             centre = poses[g.object_body] @ np.asarray(g.object_centre, dtype=float)
             self._hold_offset = setpoint.translation()[2] - (centre[2] - g.object_half_height)
             self._in_hand = centre - obs.proprio.ee_pose.translation()
-            if g.align_held_object:
+            if g.align_held_object or g.room is not None:
                 self._held_xy = centre[:2] - setpoint.translation()[:2]
             if g.hold_lift is not None:   # straight up from here, and hold it there
                 self._lift_cell = (p[0], p[1], p[2] + math.ceil(g.hold_lift / self._f - 1e-9))
