@@ -4,12 +4,12 @@ the set-down height pressed the peg up to 1.6 cm into the floor: the arm,
 stopped short, reported not_reached, took the unit back and gave up with
 the peg in its fingers (0/10 under the paper's protocol)."""
 
-import json
 
 import numpy as np
 import pytest
 
 from showharness_drake.agent.policies.oracle import MAX_PRESS, OraclePolicy
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
@@ -43,6 +43,6 @@ def test_the_peg_goes_into_the_hole_on_the_2cm_lattice(franka, tmp_path):
     # fine_grained step_2cm trial 0 (seed 0 of the suite).
     trial = prepare_trial(franka, get_task("peg_insertion"), "step_2cm", seed=683175746)
     result = run_episode(trial, make_policy("oracle", trial), tmp_path / "ep")
-    rows = [json.loads(line) for line in (tmp_path / "ep" / "steps.jsonl").read_text().splitlines()]
+    rows = read_episode(tmp_path / "ep").steps
     assert "RELEASE" in [r["token"] for r in rows]
     assert result.success

@@ -6,13 +6,13 @@ setpoint, and the oracle went home with the block still in its fingers
 (6 of 20 trials under the paper's protocol). The oracle now lets go over
 the cell that leaves the first object most room (agent/policies/oracle_place.py)."""
 
-import json
 
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from showharness_drake.agent.policies.oracle import OraclePolicy
+from showharness_drake.data.episodes import read_episode
 from showharness_drake.episode import run_episode
 from showharness_drake.policy_registry import make_policy
 from showharness_drake.scenario import load_scenario
@@ -90,7 +90,7 @@ def test_the_right_arm_lets_go_of_the_letter_block_in_the_bowl(rig, tmp_path):
     # Trial 0 of the multi_arm suite (seed 0): the block's descent met the ball.
     trial = prepare_trial(rig, get_task("tidy_the_table"), seed=1527354261)
     result = run_episode(trial, make_policy("oracle", trial), tmp_path / "ep")
-    rows = [json.loads(line) for line in (tmp_path / "ep" / "steps.jsonl").read_text().splitlines()]
+    rows = read_episode(tmp_path / "ep").steps
     right = [r for r in rows if r["arm"] == "right"]
     assert [r["token"] for r in right].count("RELEASE") == 2
     assert not [r for r in right if r["status"] == "not_reached"]
