@@ -23,6 +23,7 @@ from showharness_drake.agent.policy import Policy
 from showharness_drake.data.recorder import EpisodeRecorder
 from showharness_drake.dense_sampler import add_dense_sampler
 from showharness_drake.durable import RecordingError
+from showharness_drake.episode_listeners import CollisionCounter, ProgressOnly, TimedListener
 from showharness_drake.interpreter import SemanticInterpreter
 from showharness_drake.protocol import EpisodeProtocol
 from showharness_drake.records import END_POLICY_ERROR, EpisodeListener, EpisodeOutcome
@@ -224,8 +225,8 @@ class EpisodeSession:
         policy.reset(task.instruction, seed)
         # Built before the folder is made: a scenario the station refuses
         # leaves nothing behind. The recorder joins the listener once it exists.
-        self._timed = _TimedListener(EpisodeListener())
-        self._counter = _CollisionCounter(self._timed) if len(scenario.arms) > 1 else None
+        self._timed = TimedListener(EpisodeListener())
+        self._counter = CollisionCounter(self._timed) if len(scenario.arms) > 1 else None
         # Samples only with a folder to hold them.
         record_rate = record_rate if out_dir is not None else None
         self.harness = build_harness(scenario, task, policy, self._counter or self._timed,
@@ -394,70 +395,3 @@ def _render_views(station: SimStation, context) -> None:
 
 def _discard(record) -> None:
     pass
-
-
-class _TimedListener(EpisodeListener):
-    """Forwards to `inner` and adds up the wall time spent there."""
-
-    def __init__(self, inner: EpisodeListener):
-        self.inner = inner
-        self.seconds = 0.0
-
-    def _timed(self, call, *args) -> None:
-        start = time.perf_counter()
-        try:
-            call(*args)
-        finally:
-            self.seconds += time.perf_counter() - start
-
-    def on_decision(self, record, frames) -> None:
-        self._timed(self.inner.on_decision, record, frames)
-
-    def on_step_end(self, record) -> None:
-        self._timed(self.inner.on_step_end, record)
-
-    def on_episode_end(self, outcome, frames) -> None:
-        self._timed(self.inner.on_episode_end, outcome, frames)
-
-    def on_sample(self, time, arms, frames) -> None:
-        self._timed(self.inner.on_sample, time, arms, frames)
-
-
-class _CollisionCounter(EpisodeListener):
-    """Adds to each step row the arm-arm collisions that began while its unit
-    ran (the monitor samples contacts every check period)."""
-
-    def __init__(self, inner: EpisodeListener | None):
-        self._inner = inner or EpisodeListener()
-        self._monitor = self._context = None
-        self._at_decision = 0
-
-    def attach(self, monitor: ArmCollisionMonitor, root_context) -> None:
-        self._monitor, self._context = monitor, monitor.GetMyContextFromRoot(root_context)
-
-    def total(self) -> int:
-        return self._monitor.tally(self._context).count
-
-    def on_decision(self, record, frames) -> None:
-        self._at_decision = self.total()
-        self._inner.on_decision(record, frames)
-
-    def on_step_end(self, record) -> None:
-        self._inner.on_step_end(dataclasses.replace(
-            record, collisions=self.total() - self._at_decision))
-
-    def on_episode_end(self, outcome, frames) -> None:
-        self._inner.on_episode_end(outcome, frames)
-
-    def on_sample(self, time, arms, frames) -> None:
-        self._inner.on_sample(time, arms, frames)
-
-
-class ProgressOnly(EpisodeListener):
-    """Calls `progress(record)` after every executed unit; records nothing."""
-
-    def __init__(self, progress):
-        self._progress = progress
-
-    def on_step_end(self, record) -> None:
-        self._progress(record)

@@ -43,7 +43,8 @@ from showharness_drake import interrupts
 from showharness_drake.agent.decision import ArmBinding, DecisionSystem, pose_vector
 from showharness_drake.agent.policy import Policy
 from showharness_drake.data.recorder import EpisodeRecorder
-from showharness_drake.episode import END_INFRASTRUCTURE, EpisodeResult, ProgressOnly, wire_arm
+from showharness_drake.episode import END_INFRASTRUCTURE, EpisodeResult, wire_arm
+from showharness_drake.episode_listeners import ProgressOnly
 from showharness_drake.interpreter import SemanticInterpreter
 from showharness_drake.protocol import EpisodeProtocol
 from showharness_drake.records import END_DONE, END_POLICY_ERROR, EpisodeListener, StepRecord
