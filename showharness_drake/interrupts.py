@@ -23,6 +23,7 @@ for those blocks too.
 
 from __future__ import annotations
 
+import _thread
 import atexit
 import contextlib
 import os
@@ -60,6 +61,9 @@ _stopping: tuple[int, float] | None = None   # the stop signal raised, and when
 _further = 0                                 # stop signals since then
 _force_after: float | None = FORCE_AFTER_S   # None: no hard exit (a rig is driven)
 _used = False                                # stop_signals_interrupt ran in this process
+# How held() hands a deferred signal back: raised here and now, or (a Ray
+# worker, whose main thread blocks SIGINT) tripped for the main thread.
+_deliver = signal.raise_signal
 
 
 def deferred(signum: int) -> bool:
@@ -141,6 +145,33 @@ def stop_signals_interrupt(hard_exit: bool = True, then_ignore: bool = False):
                 signal.signal(s, signal.SIG_IGN if then_ignore else handler)
 
 
+def _held_keyboard_interrupt(signum, frame):
+    if deferred(signum):
+        return
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def keyboard_interrupts_held():
+    """While the block runs, a KeyboardInterrupt for the main thread that
+    goes through SIGINT's Python handler (`_thread.interrupt_main()`, which
+    is how a Ray worker's trial is stopped: eval/ray_engine.py) waits for a
+    held() block to end, as the command's own handler makes a signal wait.
+    Python's default handler raises at once, inside a row or the video's
+    encode and mux, and leaves the folder `write_error` or `running`. The
+    deferred interrupt is tripped again, not raised as a signal: a Ray worker
+    blocks SIGINT, which would keep it pending for ever. Main thread only;
+    the previous handler is put back after."""
+    global _deliver
+    previous = signal.signal(signal.SIGINT, _held_keyboard_interrupt)
+    _deliver = _thread.interrupt_main
+    try:
+        yield
+    finally:
+        _deliver = signal.raise_signal
+        signal.signal(signal.SIGINT, previous)
+
+
 @contextlib.contextmanager
 def held():
     """Defer stop signals until the block ends, then deliver the first one to
@@ -158,4 +189,4 @@ def held():
             if signum is not None:
                 _pending.clear()
     if signum is not None:
-        signal.raise_signal(signum)
+        _deliver(signum)

@@ -166,3 +166,129 @@ def test_a_killed_driver_takes_the_ray_it_started_and_spares_one_it_joined(clust
     finally:
         shutil.rmtree(joined_tmp, ignore_errors=True)
     assert ray.get(ray.remote(lambda: "still here").remote(), timeout=60) == "still here"
+
+
+def _stop_at_every_line_of_the_record():
+    """A Ray task (nested, so that Ray sends it by value to a worker, which
+    cannot import the tests)."""
+    def task(out: str, poll_s: float) -> dict:
+        """On a Ray worker: run_trial_task (its real stop watcher and the run's
+        stop-flag actor) around a recorder episode, once for each line of the
+        held parts of the record (a row, a video frame's encode and mux, the
+        folder's close), the flag set from that line. A line tracer sets it and
+        waits until the watcher has interrupted the main thread, so the stop
+        lands exactly there. Each case's folder: its status, rows, count, video."""
+        import inspect
+        import signal as signals
+        import threading as threads
+
+        import ray as ray_here
+        import numpy as np
+
+        from showharness_drake import durable, video
+        from showharness_drake.data import recorder as rec
+        from showharness_drake.eval import ray_engine
+        from showharness_drake.records import EpisodeOutcome, StepRecord
+
+        class Flag(ray_engine.StopFlag):
+            def clear(self) -> None:
+                self._set = False
+
+        flag = ray_here.remote(num_cpus=0)(Flag).remote()
+
+        def stop_here():
+            ray_here.get(flag.set.remote())
+            for thread in threads.enumerate():
+                if thread.name == "showharness-stop-watcher":
+                    thread.join(10)
+            for _ in range(10):          # the interrupt is raised at the next bytecodes
+                time.sleep(0.005)
+
+        def tracer_for(filename, line, nth):
+            seen = [0]
+
+            def local(frame, event, arg):
+                if event == "line" and frame.f_lineno == line:
+                    seen[0] += 1
+                    if seen[0] == nth:
+                        sys.settrace(None)
+                        stopped.append(True)
+                        stop_here()
+                return local
+            return lambda frame, event, arg: local if frame.f_code.co_filename == filename else None
+
+        def episode(folder, filename, line, nth):
+            recorder = rec.EpisodeRecorder(folder, {"task": "t"}, views=["a", "b"])
+            try:
+                sys.settrace(tracer_for(filename, line, nth))
+                for step in range(4):
+                    frames = {v: np.full((48, 64, 3), 20 + 25 * step, np.uint8) for v in "ab"}
+                    record = StepRecord(step, "MV_UP", "move", 0.02, "policy", 0.0, (0,) * 6, 0.08, 0.0)
+                    recorder.on_decision(record, frames)
+                    recorder.on_step_end(record)
+                recorder.on_episode_end(EpisodeOutcome("done", False, 4, 1.0), frames)
+                recorder.close({"success": False})
+                return "row", None, None
+            except KeyboardInterrupt as stop:      # as EpisodeSession closes a stopped episode
+                try:
+                    recorder.close({"success": False, "detail": str(stop)}, status="interrupted")
+                except durable.RecordingError as e:
+                    return "write_error", e.path, e.reason    # as _run_trial_here returns it
+                raise
+            except durable.RecordingError as e:
+                return "write_error", e.path, e.reason
+            finally:
+                sys.settrace(None)
+
+        targets = []
+        for function, nths in ((video.VideoEncoder.add, (1, 3)), (durable.DurableLog.append, (1, 3)),
+                               (rec.EpisodeRecorder.close, (1,))):
+            lines, start = inspect.getsourcelines(function)
+            targets += [(function.__code__.co_filename, start + i, nth)
+                        for i in range(1, len(lines)) for nth in nths]
+        run_trial, poll = ray_engine._run_trial_here, ray_engine.STOP_POLL_S
+        ray_engine.STOP_POLL_S = poll_s
+        cases = []
+        try:
+            for index, (filename, line, nth) in enumerate(targets):
+                folder = f"{out}/{index}"
+                ray_engine._run_trial_here = lambda *args: episode(folder, filename, line, nth)
+                stopped = []
+                returned = ray_engine.run_trial_task(None, "", None, out, "shared", out, "", flag)
+                ray_here.get(flag.clear.remote())
+                meta = json.loads(open(f"{folder}/metadata.json").read())
+                with open(f"{folder}/steps.jsonl") as f:
+                    rows = len(f.read().splitlines())
+                if not stopped:
+                    continue              # a line this episode never runs (a failure's)
+                cases.append({"where": f"{os.path.basename(filename)}:{line}", "nth": nth,
+                              "returned": list(returned), "status": meta["status"], "rows": rows,
+                              "steps_recorded": meta.get("steps_recorded"), "video": meta.get("video"),
+                              "errors": meta.get("recording_errors")})
+        finally:
+            ray_engine._run_trial_here, ray_engine.STOP_POLL_S = run_trial, poll
+            ray_here.kill(flag)
+        return {"default_handler": signals.getsignal(signals.SIGINT) is signals.default_int_handler,
+                "cases": cases}
+
+    return task
+
+
+def test_a_stop_landing_inside_a_row_a_video_frame_or_the_close_leaves_the_folder_whole(
+        cluster, tmp_path):
+    """The Ray engine stops a trial with _thread.interrupt_main() (its watcher
+    thread), which Python's default SIGINT handler on a Ray worker raised at
+    once: inside the video's mux the muxer then refused the next frame
+    (`write_error`), inside close() the folder stayed `running`, inside a row
+    `steps_recorded` missed it. The interrupt must wait for those blocks."""
+    report = ray.get(ray.remote(num_cpus=1)(_stop_at_every_line_of_the_record()).remote(
+        str(tmp_path), 0.01), timeout=600)
+    assert report["default_handler"]         # what a Ray worker's trial runs under
+    cases = report["cases"]
+    assert len(cases) > 40
+    for case in cases:
+        assert case["returned"] == ["interrupted"], case      # the watcher's stop, not an error
+        assert case["status"] in ("interrupted", "finished") and case["errors"] is None, case
+        assert case["steps_recorded"] == case["rows"], case
+        assert case["video"] == "video.mp4", case
+    assert sum(c["status"] == "interrupted" for c in cases) > 20

@@ -207,17 +207,20 @@ def run_trial_task(job, scenario: str, vlm_settings, out: str, transfer: str, cw
     what they mean in the driver's working folder `cwd`, where this node has it.
     `ledger`: the run's endpoint-slot actor, which the model backends take their
     slots from. `scenario_text`: the run's --scenario-text."""
-    watcher = _StopWatcher(stop_flag)
     result = (INTERRUPTED,)
-    try:
+    # The watcher's interrupt waits for a row, a video frame or the folder's
+    # close to end (interrupts.held), as a stop signal does in the command.
+    with interrupts.keyboard_interrupts_held():
+        watcher = _StopWatcher(stop_flag)
         try:
-            result = _run_trial_here(job, scenario, vlm_settings, out, transfer, cwd, ledger,
-                                     scenario_text)
-        finally:
-            watcher.stop()
-    except KeyboardInterrupt:
-        if not watcher.fired:
-            raise
+            try:
+                result = _run_trial_here(job, scenario, vlm_settings, out, transfer, cwd, ledger,
+                                         scenario_text)
+            finally:
+                watcher.stop()
+        except KeyboardInterrupt:
+            if not watcher.fired:
+                raise
     return result
 
 
