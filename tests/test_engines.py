@@ -11,6 +11,7 @@ import sys
 import tempfile
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -128,14 +129,39 @@ def test_a_trial_on_a_killed_worker_is_rerun_never_duplicated(cluster, tmp_path,
     assert not glob.glob(str(Path(tempfile.gettempdir()) / f"{TRIAL_TMP_PREFIX}{killed[0]}-*"))
 
 
-def _a_trial_has_just_begun(out: Path) -> bool:
-    for steps in out.glob("episodes/*/*/*/trial_*/steps.jsonl"):
-        try:
-            if 1 <= steps.read_text().count("\n") <= 3:
-                return True
-        except OSError:
-            continue
+def _a_trial_has_just_begun(recording: list[Path]) -> bool:
+    for folder in recording:
+        for steps in folder.glob("episodes/*/*/*/trial_*/steps.jsonl"):
+            try:
+                if 1 <= steps.read_text().count("\n") <= 3:
+                    return True
+            except OSError:
+                continue
     return False
+
+
+def _recording_folders(out: Path, transfer: str) -> list[Path]:
+    """Where this test's trials record while they run: --out itself, or the
+    temporary folders of this test's trial processes."""
+    if transfer == "shared":
+        return [out]
+    return [Path(p) for pid in _trial_processes()
+            for p in glob.glob(str(Path(tempfile.gettempdir()) / f"{TRIAL_TMP_PREFIX}{pid}-*"))]
+
+
+@contextmanager
+def _frozen(pids):
+    """The processes stopped (SIGSTOP) until the block ends."""
+    for pid in pids:
+        os.kill(pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
 
 
 @pytest.mark.parametrize("transfer", ["archive", "shared"])
@@ -144,19 +170,33 @@ def test_ctrl_c_stops_the_trials_and_the_run_resumes(cluster, tmp_path, transfer
     cmd = [sys.executable, "-m", "showharness_drake.cli", "eval", "--suite", "smoke", "--policy",
            LONG_SCRIPT, "--trials", "4", "--seed", "3", "--out", str(out), "--engine", "ray",
            "--address", cluster, "--episode-transfer", transfer]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
+    err_lines, stop_set = [], threading.Event()
+
+    def read_err():
+        for line in proc.stderr:
+            err_lines.append(line)
+            if "trial(s) to close their episodes" in line:     # the stop flag is set
+                stop_set.set()
+    reader = threading.Thread(target=read_err, daemon=True)
+    reader.start()
     results = out / "results.jsonl"
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and proc.poll() is None:
-        # A row is written and (where it can be seen) a trial is early in its
-        # 11 steps: the stop must cut that one short.
+        # A row is written and a trial is early in its 11 steps: the stop must cut that one short.
         if (results.exists() and results.read_text().count("\n") >= 1
-                and (transfer == "archive" or _a_trial_has_just_begun(out))):
+                and _a_trial_has_just_begun(_recording_folders(out, transfer))):
             break
         time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGINT)       # what a terminal's Ctrl-C does
-    _, err = proc.communicate(timeout=60)
+    # The trials stand still until the driver has set the stop flag, however
+    # long a loaded machine makes it take: the stop lands in a running trial.
+    with _frozen(_trial_processes()):
+        os.killpg(proc.pid, signal.SIGINT)       # what a terminal's Ctrl-C does
+        stop_set.wait(60)
+    proc.wait(timeout=60)
+    reader.join(timeout=10)
+    err = "".join(err_lines)
     assert proc.returncode == 130, err
     assert "interrupted:" in err and "--engine ray --address" in err and "Traceback" not in err
     kept = read_results(results)
