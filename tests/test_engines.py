@@ -241,7 +241,7 @@ def test_ctrl_c_during_a_model_call_stops_the_trial_when_the_call_returns(cluste
              f"vlm:{profile}", "--plugins", "none", "--trials", "1", "--out", str(out),
              "--engine", "ray", "--address", cluster, "--episode-transfer", "shared"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-        assert asked.wait(90), proc.communicate(timeout=30)
+        assert asked.wait(180), proc.communicate(timeout=30)     # a loaded machine starts slowly
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
