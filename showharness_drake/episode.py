@@ -18,6 +18,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from showharness_drake import interrupts
 from showharness_drake.agent.decision import ArmBinding, DecisionSystem
 from showharness_drake.agent.policy import Policy
 from showharness_drake.data.recorder import EpisodeRecorder
@@ -209,19 +210,27 @@ class EpisodeSession:
                                      meshcat=meshcat, protocol=protocol)
         self.recorder = None
         if out_dir is not None:
-            self.recorder = EpisodeRecorder(
-                out_dir, {
-                    "scenario": scenario_path, "task": task.name, "instruction": task.instruction,
-                    "condition": condition, "protocol": protocol.value,
-                    "policy": policy.name, "seed": seed,
-                    "arms": {a.name: {"embodiment": a.embodiment.name,
-                                      "controller": controller_name(a.controller)}
-                             for a in scenario.arms},
-                    "placement": {name: {"translation": X.translation().tolist(),
-                                         "rpy": X.rotation().ToRollPitchYaw().vector().tolist()}
-                                  for name, X in trial.placement.items()},
-                    "cameras": [c.name for c in scenario.cameras],
-                }, views=[c.name for c in scenario.cameras], progress=progress)
+            metadata = {
+                "scenario": scenario_path, "task": task.name, "instruction": task.instruction,
+                "condition": condition, "protocol": protocol.value,
+                "policy": policy.name, "seed": seed,
+                "arms": {a.name: {"embodiment": a.embodiment.name,
+                                  "controller": controller_name(a.controller)}
+                         for a in scenario.arms},
+                "placement": {name: {"translation": X.translation().tolist(),
+                                     "rpy": X.rotation().ToRollPitchYaw().vector().tolist()}
+                              for name, X in trial.placement.items()},
+                "cameras": [c.name for c in scenario.cameras],
+            }
+            try:
+                # Held: a stop while the folder is being made is raised once the
+                # recorder exists, and the recorder closes the folder as interrupted.
+                with interrupts.held():
+                    self.recorder = EpisodeRecorder(out_dir, metadata, progress=progress,
+                                                    views=[c.name for c in scenario.cameras])
+            except KeyboardInterrupt as stop:
+                self._interrupted(stop)
+                raise
             self._timed.inner = self.recorder
         elif progress is not None:
             self._timed.inner = ProgressOnly(progress)

@@ -18,7 +18,9 @@ commands that drive a rig (stop_signals_interrupt(hard_exit=False)).
 `held()` defers a stop signal across a few lines that must not be cut short
 (a row being appended, the episode folder being finalized, a rig's devices
 closing); the signal is delivered when the block ends. The forced exit waits
-for those blocks too.
+for those blocks too. A Ray worker's trial is stopped by
+`_thread.interrupt_main()`, not a signal: `keyboard_interrupts_held()` makes
+that interrupt wait for held() blocks as well.
 """
 
 from __future__ import annotations
