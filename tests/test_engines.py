@@ -182,7 +182,7 @@ def test_ctrl_c_stops_the_trials_and_the_run_resumes(cluster, tmp_path, transfer
     reader = threading.Thread(target=read_err, daemon=True)
     reader.start()
     results = out / "results.jsonl"
-    deadline = time.monotonic() + 90
+    deadline = time.monotonic() + 180      # a loaded machine starts Ray's workers slowly
     while time.monotonic() < deadline and proc.poll() is None:
         # A row is written and a trial is early in its 11 steps: the stop must cut that one short.
         if (results.exists() and results.read_text().count("\n") >= 1
