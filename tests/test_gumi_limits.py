@@ -120,11 +120,15 @@ def test_a_websocket_message_over_the_limit_closes_that_socket_only(gumi):
     for message in ("x" * 5000, b"\0" * (8 * MB), ["x" * 1024] * 8):   # text, binary, fragments
         with ws_connect(socket_url, open_timeout=10, max_size=None) as ws:
             assert json.loads(ws.recv(timeout=10))["type"] == "hello"
-            ws.send(message)
             with pytest.raises(ConnectionClosedError) as closed:
+                ws.send(message)
                 while True:
                     ws.recv(timeout=30)
-            assert closed.value.rcvd.code == 1009            # message too big
+            # Message too big. The server closes as soon as it reads the 8 MB
+            # frame's header, so that send may break before its close frame is read.
+            received = closed.value.rcvd
+            assert (received.code == 1009 if received is not None
+                    else isinstance(message, bytes)), closed.value
     assert _rss_mb(proc.pid) - before < GROWTH
     with ws_connect(socket_url, open_timeout=10) as ws:      # the server goes on serving
         assert json.loads(ws.recv(timeout=10))["type"] == "hello"
