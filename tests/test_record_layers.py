@@ -70,6 +70,7 @@ RAW_READERS = {
     "test_video.py": "whole rows on disk after a write error or a signal at every line",
     "test_protocol.py": "a refused resume leaves results.jsonl and run.json byte for byte",
     "test_dense_export.py": "torn and damaged copies of dense.jsonl, made on purpose",
+    "test_ray_signals.py": "the rows on disk, torn or whole, after a stop at every line of the writers",
 }
 
 
