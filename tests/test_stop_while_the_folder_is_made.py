@@ -7,8 +7,11 @@ metadata. A real SIGINT, raised by a line tracer at each line."""
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+from showharness_drake.data.episodes import read_metadata
 
 _STOP_AT_EVERY_LINE = """
 import inspect, json, signal, sys
@@ -56,6 +59,6 @@ def test_a_stop_while_the_episode_folder_is_made_closes_it_interrupted(tmp_path)
     stopped = [(out, line) for out, line, was_stopped in cases if was_stopped]
     assert len(stopped) > 10
     for out, line in stopped:
-        meta = json.loads(open(f"{out}/metadata.json").read())
+        meta = read_metadata(out)
         assert meta["status"] == "interrupted" and meta["steps_recorded"] == 0, (line, meta)
-        assert open(f"{out}/steps.jsonl").read() == "", line
+        assert Path(out, "steps.jsonl").stat().st_size == 0, line
