@@ -16,7 +16,6 @@ says so). Off unless asked (`--record-rate HZ`): nothing else pays for it.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 from pathlib import Path
@@ -24,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from showharness_drake.data.episode_files import EpisodeError, inside
+from showharness_drake.data.episode_files import EpisodeError, inside, json_lines
 from showharness_drake.durable import RecordingError, write_bytes
 
 DENSE_LOG = "dense.jsonl"
@@ -130,22 +129,13 @@ def read_dense(folder: Path) -> tuple[list[DenseSample], bool]:
         return [], False
     path = inside(folder, DENSE_LOG, f"{folder}/{DENSE_LOG}")
     try:
-        lines = path.read_bytes().split(b"\n")
+        data = path.read_bytes()
     except OSError as e:
         raise EpisodeError(f"{folder}/{DENSE_LOG} cannot be read: {e.strerror or e}") from None
-    samples, truncated = [], False
-    for number, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
+    rows, truncated = json_lines(data, f"{folder}/{DENSE_LOG}")
+    samples = []
+    for number, row in rows:
         where = f"{folder}/{DENSE_LOG} line {number}"
-        try:
-            row = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            if all(not rest.strip() for rest in lines[number:]):
-                truncated = True      # the last row was being written when the run died
-                break
-            raise EpisodeError(f"{where} is not valid JSON (and not the last row, which a "
-                               "crash can leave half-written)") from None
         sample = _typed(row, where)
         if samples and sample.time <= samples[-1].time:
             raise EpisodeError(f"{where}: time {sample.time} does not follow "

@@ -11,6 +11,7 @@ EpisodeError naming the folder, the file and the line.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from collections.abc import Callable
@@ -82,6 +83,25 @@ def inside(folder: Path, relative: object, where: str | Callable[[], str],
         what = "is not a regular file" if os.path.lexists(resolved) else "does not exist"
         raise EpisodeError(f"{place()}: {relative} {what}")
     return Path(resolved)
+
+
+def json_lines(data: bytes, where: str) -> tuple[list[tuple[int, object]], bool]:
+    """The rows of a JSON-lines file as (line number, value), and whether its
+    last row was cut short: a crash can leave the row being written half there
+    (it is dropped); a bad row anywhere else is an EpisodeError naming its line."""
+    lines = data.split(b"\n")
+    rows = []
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append((number, json.loads(line)))
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            if all(not rest.strip() for rest in lines[number:]):
+                return rows, True
+            raise EpisodeError(f"{where} line {number} is not valid JSON (and not the last "
+                               "row, which a crash can leave half-written)") from None
+    return rows, False
 
 
 def _number(value) -> bool:

@@ -37,7 +37,8 @@ import cv2
 import numpy as np
 
 from showharness_drake.data.dense import DenseSample, read_dense, sample_frame_path
-from showharness_drake.data.episode_files import EpisodeError, check_metadata, check_row, inside
+from showharness_drake.data.episode_files import (EpisodeError, check_metadata, check_row, inside,
+                                                 json_lines)
 from showharness_drake.records import RecordedStep
 
 
@@ -200,23 +201,9 @@ def read_episode(path: str | Path) -> Episode:
             f"{path} is not an episode folder (it needs metadata.json and steps.jsonl, "
             "as `showharness sim` writes them)")
     metadata = read_metadata(path)
-    steps, numbers, truncated = [], [], False
-    lines = _read(path, "steps.jsonl").split(b"\n")
-    for number, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        where = f"{path}/steps.jsonl line {number}"
-        try:
-            row = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            if all(not rest.strip() for rest in lines[number:]):
-                truncated = True      # the last row was being written when the run died
-                break
-            raise EpisodeError(f"{where} is not valid JSON (and not the last row, which a "
-                               "crash can leave half-written)") from None
-        steps.append(check_row(row, where))
-        numbers.append(number)
-    return Episode(path, metadata, steps, truncated, numbers)
+    rows, truncated = json_lines(_read(path, "steps.jsonl"), f"{path}/steps.jsonl")
+    steps = [check_row(row, f"{path}/steps.jsonl line {number}") for number, row in rows]
+    return Episode(path, metadata, steps, truncated, [number for number, _ in rows])
 
 
 def read_metadata(path: str | Path) -> dict:
