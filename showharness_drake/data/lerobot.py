@@ -27,6 +27,14 @@ BOOKKEEPING = {name: {"dtype": dtype, "shape": [1], "names": None} for name, dty
     ("index", "int64"), ("task_index", "int64"))}
 
 
+def add_bookkeeping(columns: dict, f_index: int, fps: float, e_index: int, index: int,
+                    task_index: int) -> None:
+    """One frame's LeRobot bookkeeping columns (BOOKKEEPING), the same in both exports."""
+    for name, value in (("timestamp", f_index / fps), ("frame_index", f_index),
+                        ("episode_index", e_index), ("index", index), ("task_index", task_index)):
+        columns[name].append(value)
+
+
 def _modules():
     try:
         import pandas
@@ -122,11 +130,8 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
                 columns["action.step_size"].append(float(step.get("step_size") or float("nan")))
                 columns["action.ee_target"].append(list(target))
                 columns["sim_time"].append(float(step.get("time") or 0.0))
-                columns["timestamp"].append(f_index / fps)
-                columns["frame_index"].append(f_index)
-                columns["episode_index"].append(e_index)
-                columns["index"].append(start + f_index)
-                columns["task_index"].append(tasks.index(episode.instruction))
+                add_bookkeeping(columns, f_index, fps, e_index, start + f_index,
+                                tasks.index(episode.instruction))
                 for v in views:
                     image = episode.frame(step, v)
                     if image.shape != shapes[v]:

@@ -23,7 +23,8 @@ from showharness_drake.data.episodes import Episode
 from showharness_drake.data.export import ExportError, atomic_output, every, require_views
 from showharness_drake.data.rotations import rotation_matrix, rotation_vector
 from showharness_drake.data.lerobot import (BOOKKEEPING, POSE_NAMES, VIDEO_PATH, _ImageStats,
-                                            _modules, episode_row, recorded_robot_type,
+                                            _modules, add_bookkeeping, episode_row,
+                                            recorded_robot_type,
                                             video_features, video_key, write_dataset)
 from showharness_drake.video import VideoEncoder
 
@@ -163,11 +164,8 @@ def export_lerobot_continuous(episodes: list[Episode], out: str | Path, action: 
                 columns["action"].append(actions[f_index].tolist())
                 columns["sim_time"].append(tick.time)
                 columns["step"].append(tick.step)
-                columns["timestamp"].append(f_index / rate)
-                columns["frame_index"].append(f_index)
-                columns["episode_index"].append(e_index)
-                columns["index"].append(start + f_index)
-                columns["task_index"].append(tasks.index(episode.instruction))
+                add_bookkeeping(columns, f_index, rate, e_index, start + f_index,
+                                tasks.index(episode.instruction))
                 for v in views:
                     image = episode.sample_frame(tick, v)
                     if image.shape != shapes[v]:
