@@ -19,7 +19,7 @@ KIND_TARGET = "target"
 
 # What the policy's action vector means (the export's --action choices).
 SPACE_EE_POSE = "ee_pose"     # [x y z roll pitch yaw, gripper width]: the tool pose, world frame
-SPACE_EE_DELTA = "ee_delta"   # [dx dy dz droll dpitch dyaw, gripper width]: from the setpoint
+SPACE_EE_DELTA = "ee_delta"   # [dx dy dz, rotation vector drx dry drz (world axes), gripper width]: from the setpoint
 SPACES = (SPACE_EE_POSE, SPACE_EE_DELTA)
 
 
