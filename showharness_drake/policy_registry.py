@@ -322,17 +322,28 @@ register(PolicyEntry("ft", "a small VLM fine-tuned on demonstrations (showharnes
                      _ft, options=FtOptions, from_arg=_ft_arg, check=_ft_check))
 
 
+def _refusing(function, error: Callable[[], type]):
+    """`function` with the option errors of a policy's own module (`error()`,
+    imported only when one is raised) turned into the registry's."""
+    def wrapped(*args):
+        try:
+            return function(*args)
+        except Exception as e:
+            if isinstance(e, error()):
+                raise UnknownPolicyError(str(e)) from None
+            raise
+    return wrapped
+
+
 def _cap_entry() -> PolicyEntry:
     """`cap`, the code-as-policy agent (agent/cap/): the VLM's settings plus
     perception and turns; its option errors are the registry's."""
+    def cap_error():
+        from showharness_drake.agent.cap.policy import CapError
+        return CapError
+
     def refusing(function):
-        def wrapped(*args):
-            from showharness_drake.agent.cap.policy import CapError
-            try:
-                return function(*args)
-            except CapError as e:
-                raise UnknownPolicyError(str(e)) from None
-        return wrapped
+        return _refusing(function, cap_error)
 
     def factory(options: VlmSettings, ctx: PolicyContext):
         from showharness_drake.agent.cap.settings import make_cap_policy
@@ -360,12 +371,7 @@ def _lerobot_entry() -> PolicyEntry:
     """`lerobot:PATH`, a LeRobot-trained policy in its own process (agent/lerobot/):
     continuous end-effector targets at its control rate, through the safety projection."""
     def refusing(function):
-        def wrapped(*args):
-            try:
-                return function(*args)
-            except ValueError as e:
-                raise UnknownPolicyError(str(e)) from None
-        return wrapped
+        return _refusing(function, lambda: ValueError)
 
     def factory(options, ctx: PolicyContext):
         from showharness_drake.agent.lerobot.policy import LeRobotPolicy

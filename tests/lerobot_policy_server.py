@@ -14,7 +14,6 @@ Every observe it got goes to FOLDER/received.jsonl (state, image shapes), so a
 test can check what the harness sent.
 """
 
-import argparse
 import json
 import os
 import socket
@@ -26,13 +25,7 @@ from showharness_drake.agent.lerobot import wire
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--checkpoint", required=True)
-    parser.add_argument("--socket", required=True)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--space", default="")
-    parser.add_argument("--fps", type=float, default=0.0)
-    args = parser.parse_args()
+    args = wire.server_arguments()
     folder = Path(args.checkpoint)
     script = json.loads((folder / "script.json").read_text())
     fail = script.get("fail", {})

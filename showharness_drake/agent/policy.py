@@ -90,8 +90,9 @@ class Policy:
         """Start a new episode."""
 
     def decide(self, observation: Observation) -> Decision:
-        """Choose the next unit(s). Called only by the DecisionSystem."""
-        raise NotImplementedError
+        """Choose the next unit(s). Called only by the DecisionSystem; every
+        policy defines it (this base class only holds the shared defaults)."""
+        raise NotImplementedError(f"{type(self).__name__} does not define decide()")
 
     def attach_logs(self, call_log, event_log) -> None:
         """Where the policy's model calls and plan changes are logged (the recorder's files)."""
@@ -113,8 +114,9 @@ class JointPolicy(Policy):
     arms: tuple[str, ...] = ()
 
     def decide_joint(self, observations: dict[str, Observation]) -> dict[str, Decision]:
-        """`observations` holds the arms still acting (an arm that said DONE is gone)."""
-        raise NotImplementedError
+        """`observations` holds the arms still acting (an arm that said DONE is gone).
+        Every joint policy defines it."""
+        raise NotImplementedError(f"{type(self).__name__} does not define decide_joint()")
 
 
 def is_joint_policy(policy) -> bool:

@@ -14,7 +14,6 @@ trained on (train_config.json's dataset root: meta/info.json's fps and the
 unless --space / --fps say.
 """
 
-import argparse
 import json
 import socket
 import sys
@@ -43,13 +42,7 @@ def space_of(names) -> str:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--checkpoint", required=True)
-    parser.add_argument("--socket", required=True)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--space", default="")
-    parser.add_argument("--fps", type=float, default=0.0)
-    args = parser.parse_args()
+    args = wire.server_arguments()
 
     import numpy as np
     import torch

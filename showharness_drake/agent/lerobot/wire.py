@@ -19,6 +19,7 @@ trusts a length it was sent.
 
 from __future__ import annotations
 
+import argparse
 import json
 import socket
 import struct
@@ -101,3 +102,15 @@ def _read(sock: socket.socket, n: int, deadline: float | None) -> bytes:
         chunks.append(chunk)
         left -= len(chunk)
     return b"".join(chunks)
+
+
+def server_arguments(argv=None) -> argparse.Namespace:
+    """A policy server's command line, as PolicyProcess starts it:
+    --checkpoint PATH --socket SOCK [--device cpu] [--space S] [--fps F]."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--socket", required=True)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--space", default="")
+    parser.add_argument("--fps", type=float, default=0.0)
+    return parser.parse_args(argv)
