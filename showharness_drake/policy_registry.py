@@ -369,14 +369,17 @@ register(_cap_entry())
 
 def _lerobot_entry() -> PolicyEntry:
     """`lerobot:PATH`, a LeRobot-trained policy in its own process (agent/lerobot/):
-    continuous end-effector targets at its control rate, through the safety projection."""
+    continuous end-effector (or joint) targets at its control rate, through the safety projection."""
     def refusing(function):
         return _refusing(function, lambda: ValueError)
 
     def factory(options, ctx: PolicyContext):
         from showharness_drake.agent.lerobot.policy import LeRobotPolicy
         from showharness_drake.agent.lerobot.settings import lerobot_options
-        return LeRobotPolicy(lerobot_options(options))
+        from showharness_drake.station.arm_models import tool_pose_function
+        arm = ctx.scenario.arm(ctx.arm)
+        return LeRobotPolicy(lerobot_options(options),
+                             kinematics=lambda: tool_pose_function(ctx.scenario, arm))
 
     def joint(options, scenario: Scenario, task: TaskSpec, seed: int):
         raise UnknownPolicyError("the lerobot policy drives one arm; this rig has "
@@ -394,7 +397,8 @@ def _lerobot_entry() -> PolicyEntry:
 
     from showharness_drake.agent.lerobot.policy import LeRobotOptions
     return PolicyEntry("lerobot", "a LeRobot-trained policy (e.g. ACT) in its own process: "
-                       "continuous end-effector targets at its control rate, safety-projected",
+                       "continuous end-effector or joint targets at its control rate, "
+                       "safety-projected",
                        refusing(factory), options=LeRobotOptions, from_arg=refusing(from_arg),
                        joint=joint, check=refusing(check))
 

@@ -20,7 +20,10 @@ KIND_TARGET = "target"
 # What the policy's action vector means (the export's --action choices).
 SPACE_EE_POSE = "ee_pose"     # [x y z roll pitch yaw, gripper width]: the tool pose, world frame
 SPACE_EE_DELTA = "ee_delta"   # [dx dy dz, rotation vector drx dry drz (world axes), gripper width]: from the setpoint
-SPACES = (SPACE_EE_POSE, SPACE_EE_DELTA)
+# [q_1 .. q_J, gripper width]: the arm's joints, sent on as the tool pose they give
+# (forward kinematics), so the one projection keeps them in the box.
+SPACE_JOINT = "joint"
+SPACES = (SPACE_EE_POSE, SPACE_EE_DELTA, SPACE_JOINT)
 
 
 @dataclasses.dataclass(frozen=True)

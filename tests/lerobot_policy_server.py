@@ -9,6 +9,7 @@ FOLDER/script.json says what to do:
     {"space": "ee_pose", "fps": 10, "images": ["observation.images.agentview"],
      "up": [0.0, 0.0, 0.08], "up_steps": 5,     # rise from the first pose, in steps
      "to": [x, y, z],                          # then hold this point as the target
+     "joints": [q1, ...],                      # space joint: hold these joints
      "fail": {"at": N, "how": "crash" | "hang" | "garbage" | "bad_action" | "error"}}
 Every observe it got goes to FOLDER/received.jsonl (state, image shapes), so a
 test can check what the harness sent.
@@ -76,7 +77,9 @@ def main() -> int:
         else:
             pose = list(script.get("to", start[:3])) + start[3:6]
         width = script.get("width", 0.08)
-        if space == "ee_delta":
+        if space == "joint":
+            action = list(script["joints"]) + [width]
+        elif space == "ee_delta":
             action = [pose[i] - state[i] for i in range(3)] + [0.0, 0.0, 0.0, width]
         else:
             action = pose + [width]

@@ -228,11 +228,65 @@ def test_an_ee_delta_answer_is_taken_from_the_setpoint():
     policy.space, policy.fps = "ee_delta", 5.0
     setpoint = at([0.4, 0.0, 0.3])
     # The turn is a rotation vector in world axes (the export's dr*): 0.1 rad about z.
-    t = policy._target([0.01, -0.02, 0.0, 0.0, 0.0, 0.1, 0.03], setpoint)
+    t = policy._target([0.01, -0.02, 0.0, 0.0, 0.0, 0.1, 0.03], setpoint, 7)
     assert np.allclose(t.position, [0.41, -0.02, 0.3]) and t.period == 0.2
     turned = RollPitchYaw(t.rpy).ToRotationMatrix() @ setpoint.rotation().inverse()
     assert np.allclose(turned.matrix(), RollPitchYaw(0, 0, 0.1).ToRotationMatrix().matrix())
     assert t.gripper_width == 0.03
+
+
+def franka_kinematics(scenario):
+    from showharness_drake.station.arm_models import tool_pose_function
+    return tool_pose_function(scenario, scenario.arms[0])
+
+
+def test_a_joint_answer_is_the_tool_pose_its_joints_give_and_the_box_still_holds(scenario):
+    arm = scenario.arms[0]
+    tool_pose = franka_kinematics(scenario)
+    policy = LeRobotPolicy(LeRobotOptions(), kinematics=lambda: tool_pose)
+    policy.space, policy.fps, policy._tool_pose = "joint", 10.0, tool_pose
+    home = np.asarray(arm.home, float)
+    X_home = tool_pose(home)
+    turned = home + [0.3, 0.1, 0, 0, 0, 0, 0]          # base and shoulder: the tool moves
+    t = policy._target([*turned, 0.05], X_home, 7)
+    X = tool_pose(turned)
+    assert np.allclose(t.position, X.translation()) and t.space == "joint"
+    assert np.linalg.norm(X.translation() - X_home.translation()) > 0.05
+    assert np.allclose(RollPitchYaw(t.rpy).ToRotationMatrix().matrix(), X.rotation().matrix())
+    assert t.raw == (*turned, 0.05) and t.gripper_width == 0.05
+    # Joints that put the tool under the table: the projection clips it to the floor.
+    spec = arm.embodiment
+    lo, _ = spec.workspace_bounds()
+    down = home + [0, 1.5, 0, 0.5, 0, 0, 0]
+    assert tool_pose(down).translation()[2] < lo[2]
+    start = RigidTransform(X_home.rotation(), [X_home.translation()[0], 0.0, lo[2] + 0.01])
+    new, result, _ = project_target(spec, start, policy._target([*down, 0.08], start, 7),
+                                    np.array([0.0, 0.0, -1.0]), 0.08)
+    assert new.translation()[2] >= lo[2] - 1e-9 and "table floor" in result.reason
+    with pytest.raises(Exception, match=r"not 8 numbers \(joint: 7 joint positions and the gripper"):
+        policy._target([0.0] * 7, X_home, 7)
+    nan = policy._target([float("nan")] * 8, X_home, 7)
+    _, result, _ = project_target(spec, X_home, nan, np.array([0.0, 0.0, -1.0]), 0.08)
+    assert result.status == STATUS_BLOCKED and "not finite" in result.reason
+
+
+@pytest.mark.slow
+def test_a_joint_space_policy_drives_the_tool_where_its_joints_would(scenario, tmp_path):
+    home = np.asarray(scenario.arms[0].home, float)
+    joints = (home + [0.25, 0.15, 0, 0.2, 0, 0, 0]).tolist()
+    goal = franka_kinematics(scenario)(joints).translation()
+    result, _, folder = play(scenario, tmp_path, steps=30, space="joint", joints=joints, width=0.05)
+    assert result.reason == "step_cap" and result.steps == 30, result
+    assert np.allclose(result.final_state["tcp_xyz"], goal, atol=0.01), (result.final_state, goal)
+    steps = rows(tmp_path)
+    assert steps[0]["info"]["target"]["space"] == "joint"
+    assert steps[0]["info"]["target"]["raw"] == [*joints, 0.05]
+    assert steps[-1]["gripper_width"] == pytest.approx(0.05, abs=0.002)
+    # The process was sent the joint export's state: the 7 joints, then the width.
+    got = [json.loads(line) for line in (folder / "received.jsonl").read_text().splitlines()]
+    assert len(got[0]["state"]) == 8
+    assert np.allclose(got[0]["state"][:7], steps[0]["joint_positions"])
+    assert got[0]["state"][7] == pytest.approx(steps[0]["gripper_width"])
 
 
 # -- the command line --------------------------------------------------------------------
@@ -255,7 +309,7 @@ HAS = {"SHOWHARNESS_LEROBOT_PYTHON": sys.executable}
     (EVAL, ["--policy", "lerobot:{ck}"], {}, "name it with --lerobot-python PATH"),
     (SIM, ["--policy", "lerobot:{ck}", "--lerobot-python", "/no/python"], {}, "no such executable"),
     (EVAL, ["--policy", "lerobot:/no/checkpoint"], HAS, "no such checkpoint folder"),
-    (SIM, ["--policy", "lerobot:{ck},space=joint"], HAS, "choose one of ee_pose, ee_delta"),
+    (SIM, ["--policy", "lerobot:{ck},space=joints"], HAS, "choose one of ee_pose, ee_delta, joint"),
     (SIM, ["--policy", "lerobot:{ck},speed=3"], HAS, "is not one of"),
 ])
 def test_bad_lerobot_options_are_one_error_line(tmp_path, command, args, env, says):

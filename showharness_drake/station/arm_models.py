@@ -35,6 +35,22 @@ def make_control_plant(scenario: Scenario, arm: ArmConfig, *, shared: bool = Tru
                  arm.name, tuple(arm.arm_joints), tuple(arm.finger_joints))
 
 
+def tool_pose_function(scenario: Scenario, arm: ArmConfig):
+    """Forward kinematics on the control plant: q (the arm's joints, in
+    `arm.arm_joints` order) -> the tool frame's pose in the world."""
+    plant = make_control_plant(scenario, arm)
+    context = plant.CreateDefaultContext()
+    tool = plant.GetFrameByName(arm.tcp_frame)
+    starts = [plant.GetJointByName(j).position_start() for j in arm.arm_joints]
+
+    def tool_pose(q) -> RigidTransform:
+        positions = plant.GetPositions(context)
+        positions[starts] = np.asarray(q, float)
+        plant.SetPositions(context, positions)
+        return tool.CalcPoseInWorld(context)
+    return tool_pose
+
+
 def make_collision_model(scenario: Scenario, arm: ArmConfig) -> ArmCollisionModel:
     """The arm alone with its collision geometry and its self-collision
     filter lifted, placed as the scenario places it: what the reach check

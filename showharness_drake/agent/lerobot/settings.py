@@ -61,8 +61,7 @@ def lerobot_options(options: LeRobotOptions) -> LeRobotOptions:
     if options.server and not Path(options.server).is_file():
         raise ValueError(f"lerobot server={options.server}: no such file")
     if options.space and options.space not in SPACES:
-        raise ValueError(f"space={options.space}: choose one of {', '.join(SPACES)} "
-                         "(joint targets are not supported)")
+        raise ValueError(f"space={options.space}: choose one of {', '.join(SPACES)}")
     for name, low in (("fps", 0.0), ("call_timeout", 0.0), ("startup_timeout", 0.0)):
         value = getattr(options, name)
         if not (math.isfinite(value) and value >= low) or (name != "fps" and value == 0):
