@@ -6,9 +6,10 @@ views it asked for and the measured state, in the LeRobot export's layout
 joints, of which a checkpoint's state of 7 takes the first 7; for a joint-space
 checkpoint, the arm joints and the width), and turns its action vector into a
 continuous Target (targets.py) for one control step, joints as the tool pose
-they give: the interpreter's safety projection takes it from there. The process starts at the episode's reset and ends with the episode
-(close()); a failure to start is the first decision's error, so it ends the
-episode with its reason rather than the run.
+they give: the interpreter's safety projection takes it from there. The
+process starts at the episode's reset and ends with the episode (close()); a
+failure to start is the first decision's error, so it ends the episode with
+its reason rather than the run.
 """
 
 from __future__ import annotations
