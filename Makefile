@@ -38,8 +38,9 @@ system-packages:
 			chromium fonts-liberation xvfb libusb-1.0-0 libudev1; \
 	fi
 
+# --durations: each run names its slowest tests, where the suite's time goes.
 test: $(VENV)/.installed-test system-packages
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=25
 
 bench: $(VENV)/.installed
 	$(BIN)/python bench/bench_closed_loop.py --seeds 20
