@@ -97,12 +97,13 @@ def closed_loop(policy_text: str, seeds: list[int], python: str, control_steps: 
             shutil.rmtree(folder)
         result = run_episode(trial, policy, folder, protocol=EpisodeProtocol.STOP_ON_SUCCESS)
         stats = result.policy_stats or {}
-        # How far the block ended from where it started: whether the policy ever carried it.
+        # How far the block ended from where it started (did the policy ever carry
+        # it?), and how far from it the fingers first closed (a miss, or a drop?).
         final = (result.final_state or {}).get("bodies", {}).get("block::block", {})
         start = trial.placement["block::block"].translation()
-        miss = first_close_miss(folder, start[:2])
         moved = (100 * float(np.linalg.norm(np.subtract(final["xyz"], start)))
                  if "xyz" in final else None)
+        miss = first_close_miss(folder, start[:2])
         rows.append({"policy": name, "seed": seed, "success": result.success,
                      "reason": result.reason, "steps": result.steps,
                      "sim_s": round(result.sim_time, 1), "wall_s": round(result.wall_time, 1),
