@@ -108,15 +108,10 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
                                    "action.step_size", "action.ee_target", "sim_time",
                                    *BOOKKEEPING)}
         episode_rows = []
-        writers = {}
-        for v in views:
-            path = root / VIDEO_PATH.format(video_key=video_key(v), chunk_index=0, file_index=0)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            writers[v] = VideoEncoder(path, shapes[v][1], shapes[v][0], fps)
-        image_stats = {v: _ImageStats() for v in views}
+        videos = ViewVideos(root, views, shapes, fps)
         for e_index, episode in enumerate(track(episodes)):
             start = len(columns["index"])
-            video_start = writers[views[0]].frames / fps
+            video_start = videos.seconds()
             for f_index, step in enumerate(episode.steps):
                 try:
                     action = index_of[canonical_token(step["token"])]
@@ -137,12 +132,10 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
                     if image.shape != shapes[v]:
                         raise ExportError(f"{episode.frame_path(step, v)}: frame shape {image.shape} "
                                           f"differs from {shapes[v]} of the first episode")
-                    writers[v].add(image)
-                    image_stats[v].add(image)
+                    videos.add(v, image)
             episode_rows.append(episode_row(e_index, episode, start, len(columns["index"]),
                                             views, video_start, fps))
-        for writer in writers.values():
-            writer.close()
+        videos.close()
 
         state_names = POSE_NAMES + ["gripper_width"] + [f"joint_{i + 1}" for i in range(joints)]
         data_schema = pa.schema([
@@ -163,7 +156,7 @@ def export_lerobot(episodes: list[Episode], out: str | Path, fps: int = 10,
         info = write_dataset(root, columns, data_schema, episode_rows, tasks, features, fps,
                              robot_type, ("observation.state", "action", "action.step_size",
                                           "action.ee_target", "sim_time", *BOOKKEEPING),
-                             image_stats)
+                             videos.stats)
     return {"episodes": len(episodes), "frames": info["total_frames"], "tasks": len(tasks)}
 
 
@@ -227,6 +220,31 @@ def _stats(values: np.ndarray) -> dict:
     return {"min": np.nanmin(values, 0).tolist(), "max": np.nanmax(values, 0).tolist(),
             "mean": np.nanmean(values, 0).tolist(), "std": np.nanstd(values, 0).tolist(),
             "count": [len(values)]}
+
+
+class ViewVideos:
+    """The dataset's videos, one per view, and each view's image statistics."""
+
+    def __init__(self, root: Path, views: list[str], shapes: dict[str, tuple], fps: float):
+        self.fps, self._first = fps, views[0]
+        self.stats = {v: _ImageStats() for v in views}
+        self._writers = {}
+        for v in views:
+            path = root / VIDEO_PATH.format(video_key=video_key(v), chunk_index=0, file_index=0)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._writers[v] = VideoEncoder(path, shapes[v][1], shapes[v][0], fps)
+
+    def seconds(self) -> float:
+        """Where the next frame lands in every view's video (s)."""
+        return self._writers[self._first].frames / self.fps
+
+    def add(self, view: str, image: np.ndarray) -> None:
+        self._writers[view].add(image)
+        self.stats[view].add(image)
+
+    def close(self) -> None:
+        for writer in self._writers.values():
+            writer.close()
 
 
 class _ImageStats:

@@ -22,11 +22,9 @@ from showharness_drake.data.dense import DENSE_LOG, DenseSample
 from showharness_drake.data.episodes import Episode
 from showharness_drake.data.export import ExportError, atomic_output, every, require_views
 from showharness_drake.data.rotations import rotation_matrix, rotation_vector
-from showharness_drake.data.lerobot import (BOOKKEEPING, POSE_NAMES, VIDEO_PATH, _ImageStats,
-                                            _modules, add_bookkeeping, episode_row,
-                                            recorded_robot_type,
-                                            video_features, video_key, write_dataset)
-from showharness_drake.video import VideoEncoder
+from showharness_drake.data.lerobot import (BOOKKEEPING, POSE_NAMES, ViewVideos, _modules,
+                                            add_bookkeeping, episode_row, recorded_robot_type,
+                                            video_features, write_dataset)
 
 CONTINUOUS_ACTIONS = ("ee_pose", "ee_delta", "joint")
 DELTA_NAMES = ["dx", "dy", "dz", "drx", "dry", "drz"]
@@ -148,15 +146,11 @@ def export_lerobot_continuous(episodes: list[Episode], out: str | Path, action: 
         for a in arms.names})
     with atomic_output(out, is_dir=True) as root:
         columns = {k: [] for k in ("observation.state", "action", "sim_time", "step", *BOOKKEEPING)}
-        episode_rows, writers = [], {}
-        for v in views:
-            path = root / VIDEO_PATH.format(video_key=video_key(v), chunk_index=0, file_index=0)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            writers[v] = VideoEncoder(path, shapes[v][1], shapes[v][0], rate)
-        image_stats = {v: _ImageStats() for v in views}
+        episode_rows = []
+        videos = ViewVideos(root, views, shapes, rate)
         for e_index, episode in enumerate(track(episodes)):
             start = len(columns["index"])
-            video_start = writers[views[0]].frames / rate
+            video_start = videos.seconds()
             picked = ticks[episode.path]
             states, actions = _rows(arms.series(picked), action, arms.names)
             for f_index, tick in enumerate(picked[:-1]):
@@ -172,14 +166,12 @@ def export_lerobot_continuous(episodes: list[Episode], out: str | Path, action: 
                         raise ExportError(f"{episode.path}/{tick.frames[v]}: frame shape "
                                           f"{image.shape} differs from {shapes[v]} of the first "
                                           "episode")
-                    writers[v].add(image)
-                    image_stats[v].add(image)
+                    videos.add(v, image)
             row = episode_row(e_index, episode, start, len(columns["index"]), views,
                               video_start, rate)
             row["truncated"] = row["truncated"] or episode.dense_truncated
             episode_rows.append(row)
-        for writer in writers.values():
-            writer.close()
+        videos.close()
         data_schema = pa.schema([
             ("observation.state", pa.list_(pa.float32(), len(state_names))),
             ("action", pa.list_(pa.float32(), len(action_names))),
@@ -195,5 +187,5 @@ def export_lerobot_continuous(episodes: list[Episode], out: str | Path, action: 
             **BOOKKEEPING})
         info = write_dataset(root, columns, data_schema, episode_rows, tasks, features, rate,
                              robot_type, ("observation.state", "action", "sim_time", "step",
-                                          *BOOKKEEPING), image_stats)
+                                          *BOOKKEEPING), videos.stats)
     return {"episodes": len(episodes), "frames": info["total_frames"], "tasks": len(tasks)}
